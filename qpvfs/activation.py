@@ -1,0 +1,110 @@
+"""Scalar weights that switch features and projectors on and off smoothly.
+
+- :func:`transient` and :func:`border_activation`: the image-border activation buffer,
+  seed 000 eq. (48).
+- :func:`switching_weight`: the normalised sigmoid lambda-bar, seed 003 eqs. (25)-(26).
+- :func:`adaptive_gain`: beta, seed 003 eq. (30).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpvfs.errors import DomainError, ShapeError
+from qpvfs.validation import as_vector, check_nonnegative, check_positive, check_thresholds
+
+__all__ = ["adaptive_gain", "border_activation", "switching_weight", "transient"]
+
+
+def transient(x, eps: float):
+    """Transient function f_eps of seed 000, eq. (48).
+
+    f_eps(x) = 1/2 (1 + tanh(eps/x - 1/(1 - x/eps))) on (0, eps): it falls from 1 at
+    x = 0 to 0 at x = eps, with every derivative vanishing at both ends (C-infinity).
+    Outside the interval it is extended by its limits: 1 for x <= 0, 0 for x >= eps.
+
+    Parameters
+    ----------
+    x : float or array
+        Depth into the buffer (same unit as ``eps``).
+    eps : float
+        Buffer width, > 0.
+    """
+    eps = check_positive("eps", eps)
+    x = np.asarray(x, dtype=float)
+    inside = (x > 0.0) & (x < eps)
+    xi = np.where(inside, x, 0.5 * eps)  # a safe value where the formula is not used
+    with np.errstate(over="ignore"):
+        f = 0.5 * (1.0 + np.tanh(eps / xi - 1.0 / (1.0 - xi / eps)))
+    out = np.where(inside, f, np.where(x <= 0.0, 1.0, 0.0))
+    return float(out) if out.ndim == 0 else out
+
+
+def _axis_activation(x: np.ndarray, lo: float, hi: float, eps: float) -> np.ndarray:
+    """h_x of eq. (48) for one image axis: 1 inside, f_eps in the buffers, 0 outside."""
+    depth = np.maximum(x - (hi - eps), (lo + eps) - x)
+    return transient(depth, eps)
+
+
+def border_activation(s, bounds, eps) -> np.ndarray:
+    """Activation h of every feature row from the image bounds, seed 000 eq. (48).
+
+    Parameters
+    ----------
+    s : array (2p,)
+        Interleaved normalised image coordinates (x_1, y_1, ..., x_p, y_p).
+    bounds : (x_min, x_max, y_min, y_max)
+        Image range in normalised coordinates.
+    eps : float or (eps_x, eps_y)
+        Buffer widths in normalised coordinates, > 0 and at most half the image size.
+
+    Returns
+    -------
+    h : array (2p,)
+        h_2i = h_2i+1 = min(h_x(x_i), h_y(y_i)), in [0, 1].
+    """
+    s = as_vector("s", s)
+    if s.size % 2:
+        raise ShapeError(f"s must interleave (x, y) pairs, so have even length; got {s.size}")
+    x_min, x_max, y_min, y_max = as_vector("bounds", bounds, 4)
+    eps_x, eps_y = np.broadcast_to(np.asarray(eps, dtype=float), (2,))
+    for name, width, half in (("eps_x", eps_x, (x_max - x_min) / 2), ("eps_y", eps_y, (y_max - y_min) / 2)):
+        check_positive(name, width)
+        if width > half:
+            raise DomainError(f"{name} must be at most half the image size ({half}); got {width}")
+    hx = _axis_activation(s[0::2], x_min, x_max, eps_x)
+    hy = _axis_activation(s[1::2], y_min, y_max, eps_y)
+    return np.repeat(np.minimum(hx, hy), 2)
+
+
+def _sigmoid(norm_e: float, e0: float, e1: float) -> float:
+    """lambda(||e||) of eq. (26)."""
+    return 1.0 / (1.0 + np.exp(-12.0 * (norm_e - e0) / (e1 - e0) + 6.0))
+
+
+def switching_weight(norm_e: float, e0: float, e1: float) -> float:
+    """Switching weight lambda-bar(||e||) of seed 003, eqs. (25)-(26).
+
+    0 below e0, 1 above e1, and in between the sigmoid (26) rescaled by
+    (lambda - lambda_0) / (lambda_1 - lambda_0) so that it is exactly 0 at e0 and exactly
+    1 at e1: continuous everywhere, unlike the unnormalised sigmoid (which jumps by
+    1/(1 + e^6), about 0.25 %, at each threshold).
+    """
+    norm_e = check_nonnegative("norm_e", norm_e)
+    e0, e1 = check_thresholds(e0, e1)
+    if norm_e <= e0:
+        return 0.0
+    if norm_e >= e1:
+        return 1.0
+    lam0, lam1 = _sigmoid(e0, e0, e1), _sigmoid(e1, e0, e1)
+    return float((_sigmoid(norm_e, e0, e1) - lam0) / (lam1 - lam0))
+
+
+def adaptive_gain(norm_e: float, e0: float, e1: float) -> float:
+    """Adaptive gain beta(||e||) = 1 - lambda-bar + ||e|| lambda-bar, seed 003 eq. (30).
+
+    beta = ||e|| while the large projector is in use (||e|| >= e1) and 1 once the
+    classical one has taken over (||e|| <= e0).
+    """
+    lam = switching_weight(norm_e, e0, e1)
+    return 1.0 - lam + float(norm_e) * lam

@@ -1,0 +1,266 @@
+"""Matrix operators of the two papers: pseudo-inverses, the continuous inverse, projectors.
+
+- :func:`pinv`, :func:`damped_pinv`: Moore-Penrose and damped least-squares inverses
+  (seed 000 eqs. (31)-(32)).
+- :func:`continuous_inverse`: J^(+)H of seed 000, Definition 5.3, eq. (40), evaluated on
+  the buffer rows only; :func:`continuous_inverse_reference` follows Algorithms 1-2.
+- :func:`projector`, :func:`norm_projector`, :func:`switched_projector`: P_e, P_||e||
+  (seed 003 eq. (9)) and P_lambda (eq. (24)).
+
+Shapes: J is (k, n) (k feature rows, n degrees of freedom), e and h are (k,), the inverses
+are (n, k) and the projectors (n, n).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from qpvfs.activation import switching_weight
+from qpvfs.errors import BufferTooLargeError
+from qpvfs.validation import as_activation, as_matrix, as_vector, check_nonnegative
+
+__all__ = [
+    "DEFAULT_MAX_BUFFER",
+    "DEFAULT_MAX_REFERENCE_ROWS",
+    "NORM_RTOL",
+    "continuous_inverse",
+    "continuous_inverse_reference",
+    "coupling_matrices",
+    "damped_pinv",
+    "norm_projector",
+    "pinv",
+    "projector",
+    "switched_projector",
+]
+
+#: Largest number b of buffer rows (0 < h < 1) the fast continuous inverse blends:
+#: it inverts 2^b matrices, so b = 12 costs 4096 pseudo-inverses (a few ms).
+DEFAULT_MAX_BUFFER = 12
+#: Largest k the literal Algorithms 1-2 accept: they cost 2^k inverses and 3^k sums.
+DEFAULT_MAX_REFERENCE_ROWS = 12
+
+
+def _default_rtol(shape: tuple[int, ...]) -> float:
+    return max(shape[-2:]) * np.finfo(float).eps
+
+
+def _inverse_factors(a: np.ndarray, rtol: float | None):
+    """SVD of a matrix or stack (..., k, n) with 1/sigma where sigma is kept, 0 elsewhere."""
+    u, s, vt = np.linalg.svd(a, full_matrices=False)
+    keep = s > (_default_rtol(a.shape) if rtol is None else rtol) * s[..., :1]
+    return u, np.divide(1.0, s, out=np.zeros_like(s), where=keep), vt
+
+
+def _pinv(a: np.ndarray, rtol: float | None) -> np.ndarray:
+    """Pseudo-inverse of one (k, n) matrix, no input checks."""
+    u, s_inv, vt = _inverse_factors(a, rtol)
+    return vt.T @ (s_inv[:, None] * u.T)
+
+
+def _weighted_pinv_sum(stack: np.ndarray, weights: np.ndarray, rtol: float | None) -> np.ndarray:
+    """sum_s weights[s] stack[s]^+ for a stack (m, k, n), as one (n, m r) x (m r, k) product."""
+    u, s_inv, vt = _inverse_factors(stack, rtol)
+    m, r, n = vt.shape
+    left = (vt * (weights[:, None] * s_inv)[:, :, None]).reshape(m * r, n).T
+    return left @ u.transpose(0, 2, 1).reshape(m * r, -1)
+
+
+def pinv(J, rtol: float | None = None) -> np.ndarray:
+    """Moore-Penrose pseudo-inverse J^+ with an explicit singular-value threshold.
+
+    Singular values sigma_i <= rtol * sigma_max are treated as zero. The default
+    ``rtol = max(k, n) * machine epsilon`` (about 1.8e-15 for k = 8) is numpy's. A zero
+    matrix has a zero pseudo-inverse.
+    """
+    J = as_matrix("J", J)
+    if rtol is not None:
+        rtol = check_nonnegative("rtol", rtol)
+    return _pinv(J, rtol)
+
+
+def _damped_pinv(J: np.ndarray, eta: float) -> np.ndarray:
+    u, s, vt = np.linalg.svd(J, full_matrices=False)
+    return vt.T @ ((s / (s * s + eta * eta))[:, None] * u.T)
+
+
+def damped_pinv(J, eta: float) -> np.ndarray:
+    """Damped least-squares inverse J^dagger = V Sigma^dagger U^T, seed 000 eqs. (31)-(32).
+
+    sigma_i^dagger = sigma_i / (sigma_i^2 + eta^2). ``eta`` >= 0 is in the unit of the
+    singular values of J; eta = 0 gives :func:`pinv`.
+    """
+    J = as_matrix("J", J)
+    eta = check_nonnegative("eta", eta)
+    return _pinv(J, None) if eta == 0.0 else _damped_pinv(J, eta)
+
+
+@lru_cache(maxsize=None)
+def _subset_table(b: int) -> np.ndarray:
+    """Row s holds the bits of integer s: the subsets of b buffer rows, (2^b, b) bool."""
+    return ((np.arange(2**b)[:, None] >> np.arange(b)) & 1).astype(bool)
+
+
+def _continuous_inverse(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol) -> np.ndarray:
+    """J^(+)H without input checks (see :func:`continuous_inverse`)."""
+    buffer = np.flatnonzero((h > 0.0) & (h < 1.0))
+    b = buffer.size
+    if b > max_buffer:
+        raise BufferTooLargeError(
+            f"continuous_inverse: {b} rows have 0 < h < 1, more than max_buffer={max_buffer}; "
+            f"the cost grows as 2^b pseudo-inverses (raise max_buffer to allow it)"
+        )
+    full = (h >= 1.0).astype(float)
+    if b == 0:
+        return _pinv(full[:, None] * J, rtol)
+    subsets = _subset_table(b)
+    hb = h[buffer]
+    weights = np.where(subsets, hb, 1.0 - hb).prod(axis=1)
+    rows = np.repeat(full[None, :], subsets.shape[0], axis=0)
+    rows[:, buffer] = subsets
+    return _weighted_pinv_sum(rows[:, :, None] * J, weights, rtol)
+
+
+def continuous_inverse(J, h=None, *, max_buffer: int = DEFAULT_MAX_BUFFER, rtol=None):
+    """Continuous inverse J^(+)H of seed 000, Definition 5.3, eq. (40).
+
+    J^(+)H = sum over subsets P of prod_{i in P} h_i X_P is the unique multilinear
+    polynomial in h that equals (H_P J)^+ at every binary H (Theorem 5.1). Rows with
+    h = 0 or h = 1 fix their coordinate of the hypercube, so the polynomial is evaluated
+    on the b buffer rows (0 < h < 1) alone, as the multilinear interpolation
+
+        J^(+)H = sum_{S subset of B} prod_{i in S} h_i prod_{i in B minus S} (1 - h_i)
+                 (H_{A union S} J)^+,
+
+    with A the fully active rows: 2^b pseudo-inverses in one batched SVD, whatever k.
+
+    Parameters
+    ----------
+    J : (k, n) task Jacobian.
+    h : (k,) activations in [0, 1]; default all ones (then J^(+)H = J^+).
+    max_buffer : cap on b; a larger b raises :class:`~qpvfs.errors.BufferTooLargeError`.
+    rtol : singular-value threshold of each pseudo-inverse, as in :func:`pinv`.
+
+    Returns
+    -------
+    (n, k) matrix; the law (43) is qdot = -gain J^(+)H e.
+    """
+    J = as_matrix("J", J)
+    h = as_activation("h", h, J.shape[0])
+    return _continuous_inverse(J, h, int(max_buffer), rtol)
+
+
+def coupling_matrices(J, rtol=None) -> list[np.ndarray]:
+    """Coupling matrices X_P of seed 000, Definition 5.2, eq. (39), by Algorithm 2.
+
+    X_P = (H_P J)^+ - sum over proper subsets Q of P of X_Q, with X_{} = 0. The list is
+    indexed by the bit mask of P (bit i set when row i belongs to P), as the paper
+    suggests; there are 2^k matrices of shape (n, k) and 3^k subtractions.
+    """
+    J = as_matrix("J", J)
+    k = J.shape[0]
+    X = [np.zeros((J.shape[1], k))]
+    for mask in range(1, 2**k):
+        rows = np.array([(mask >> i) & 1 for i in range(k)], dtype=float)
+        x = _pinv(rows[:, None] * J, rtol)
+        sub = (mask - 1) & mask
+        while sub:
+            x = x - X[sub]
+            sub = (sub - 1) & mask
+        X.append(x)
+    return X
+
+
+def continuous_inverse_reference(
+    J, h=None, *, max_rows: int = DEFAULT_MAX_REFERENCE_ROWS, rtol=None
+) -> np.ndarray:
+    """J^(+)H by the literal Algorithms 1 and 2 of seed 000 (all 2^k subsets).
+
+    Kept as the reference of :func:`continuous_inverse` in tests and benchmarks; its cost
+    grows as 3^k, so ``k > max_rows`` raises :class:`~qpvfs.errors.BufferTooLargeError`.
+    """
+    J = as_matrix("J", J)
+    k = J.shape[0]
+    h = as_activation("h", h, k)
+    if k > max_rows:
+        raise BufferTooLargeError(
+            f"continuous_inverse_reference: J has k={k} rows, more than max_rows={max_rows}; "
+            f"Algorithms 1-2 cost 3^k operations"
+        )
+    X = coupling_matrices(J, rtol)
+    R = np.zeros((J.shape[1], k))
+    for mask, x in enumerate(X):
+        prod = 1.0
+        for i in range(k):
+            if (mask >> i) & 1:
+                prod *= h[i]
+        R += prod * x
+    return R
+
+
+def projector(J, rtol=None) -> np.ndarray:
+    """Classical null-space projector P_e = I - J^+ J, seed 003 eq. (2); rank n - rank J."""
+    J = as_matrix("J", J)
+    return _projector(J, rtol)
+
+
+def _projector(J: np.ndarray, rtol) -> np.ndarray:
+    return np.eye(J.shape[1]) - _pinv(J, rtol) @ J
+
+
+#: ||J^T e|| / ||e|| at or below this fraction of ||J||_F counts as zero (see norm_projector).
+NORM_RTOL = 1e-12
+
+
+def _norm_direction(J: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """w = J^T e and ||w||^2, or None where J_||e|| = e^T J / ||e|| vanishes (eq. (5))."""
+    w = J.T @ e
+    w2 = float(w @ w)
+    if w2 <= (NORM_RTOL * np.linalg.norm(J) * np.linalg.norm(e)) ** 2:
+        return None
+    return w, w2
+
+
+def _norm_projector(J: np.ndarray, e: np.ndarray) -> np.ndarray:
+    P = np.eye(J.shape[1])
+    direction = _norm_direction(J, e)
+    if direction is not None:
+        w, w2 = direction
+        P -= np.outer(w, w) / w2
+    return P
+
+
+def norm_projector(J, e) -> np.ndarray:
+    """Large projection operator P_||e|| = I - J^T e e^T J / (e^T J J^T e), seed 003 eq. (9).
+
+    The null-space projector of the 1 x n Jacobian J_||e|| = e^T J / ||e|| of the norm
+    task (eq. (5)): symmetric, idempotent, of rank n - 1 (n where J_||e|| = 0).
+
+    Singular set: at e = 0 or where J^T e = 0 the division of eq. (9) is 0/0. There
+    J_||e|| is the zero row, whose Moore-Penrose inverse is zero, so P_||e|| = I (and the
+    norm-task velocity (10) is zero). "Zero" means ||J^T e|| <= NORM_RTOL ||J||_F ||e||.
+    """
+    J = as_matrix("J", J)
+    e = as_vector("e", e, J.shape[0])
+    return _norm_projector(J, e)
+
+
+def _switched_projector(J: np.ndarray, e: np.ndarray, e0: float, e1: float, rtol) -> np.ndarray:
+    lam = switching_weight(float(np.linalg.norm(e)), e0, e1)
+    if lam == 0.0:
+        return _projector(J, rtol)
+    if lam == 1.0:
+        return _norm_projector(J, e)
+    return lam * _norm_projector(J, e) + (1.0 - lam) * _projector(J, rtol)
+
+
+def switched_projector(J, e, e0: float, e1: float, rtol=None) -> np.ndarray:
+    """P_lambda = lambda-bar P_||e|| + (1 - lambda-bar) P_e, seed 003 eq. (24).
+
+    lambda-bar = :func:`~qpvfs.activation.switching_weight` (||e||, e0, e1): the large
+    projector above e1, the classical one below e0, a convex blend in between.
+    """
+    J = as_matrix("J", J)
+    e = as_vector("e", e, J.shape[0])
+    return _switched_projector(J, e, e0, e1, rtol)

@@ -1,0 +1,95 @@
+"""Argument checks shared by every public function.
+
+Each check returns a clean float64 array (or float) or raises a
+:mod:`qpvfs.errors` exception naming the argument, what was expected and what came.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpvfs.errors import DomainError, ShapeError
+
+__all__ = [
+    "as_activation",
+    "as_matrix",
+    "as_vector",
+    "check_nonnegative",
+    "check_positive",
+    "check_thresholds",
+]
+
+
+def _finite(name: str, a: np.ndarray) -> np.ndarray:
+    if not np.isfinite(a).all():
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise DomainError(
+            f"{name} must be finite; found {a[tuple(bad)]} at index {tuple(int(i) for i in bad)}"
+        )
+    return a
+
+
+def as_matrix(name: str, value, rows: int | None = None, cols: int | None = None) -> np.ndarray:
+    """``value`` as a finite 2-D float array, optionally of shape ``(rows, cols)``."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim != 2:
+        raise ShapeError(f"{name} must be a 2-D matrix; got an array of shape {a.shape}")
+    if (rows is not None and a.shape[0] != rows) or (cols is not None and a.shape[1] != cols):
+        want = f"({'k' if rows is None else rows}, {'n' if cols is None else cols})"
+        raise ShapeError(f"{name} must have shape {want}; got {a.shape}")
+    return _finite(name, a)
+
+
+def as_vector(name: str, value, size: int | None = None) -> np.ndarray:
+    """``value`` as a finite 1-D float array, optionally of length ``size``."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim != 1:
+        raise ShapeError(f"{name} must be a 1-D vector; got an array of shape {a.shape}")
+    if size is not None and a.shape[0] != size:
+        raise ShapeError(f"{name} must have length {size}; got length {a.shape[0]}")
+    return _finite(name, a)
+
+
+def as_activation(name: str, value, size: int) -> np.ndarray:
+    """Activation weights: a vector of ``size`` values in [0, 1]; ``None`` means all ones."""
+    if value is None:
+        return np.ones(size)
+    h = as_vector(name, value, size)
+    if np.any((h < 0.0) | (h > 1.0)):
+        i = int(np.argmax((h < 0.0) | (h > 1.0)))
+        raise DomainError(f"{name} must lie in [0, 1]; found {h[i]} at index {i}")
+    return h
+
+
+def _scalar(name: str, value) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise DomainError(f"{name} must be a real number; got {value!r}") from None
+    if not np.isfinite(x):
+        raise DomainError(f"{name} must be finite; got {x}")
+    return x
+
+
+def check_positive(name: str, value) -> float:
+    """A finite scalar > 0."""
+    x = _scalar(name, value)
+    if x <= 0.0:
+        raise DomainError(f"{name} must be > 0; got {x}")
+    return x
+
+
+def check_nonnegative(name: str, value) -> float:
+    """A finite scalar >= 0."""
+    x = _scalar(name, value)
+    if x < 0.0:
+        raise DomainError(f"{name} must be >= 0; got {x}")
+    return x
+
+
+def check_thresholds(e0, e1) -> tuple[float, float]:
+    """Switching thresholds of seed 003 (25): 0 <= e0 < e1."""
+    lo, hi = check_nonnegative("e0", e0), check_positive("e1", e1)
+    if lo >= hi:
+        raise DomainError(f"e0 must be smaller than e1; got e0={lo}, e1={hi}")
+    return lo, hi
