@@ -1,0 +1,74 @@
+"""Bad input gets a clear error from one hierarchy, naming the argument and what was expected."""
+
+import numpy as np
+import pytest
+
+from qpvfs import (
+    DomainError,
+    QpvfsError,
+    ShapeError,
+    UnknownNameError,
+    continuous_inverse,
+    damped_pinv,
+    norm_projector,
+    switched_projector,
+)
+from qpvfs.laws import LAWS, get_law
+
+J = np.arange(12.0).reshape(2, 6) / 10 + np.eye(2, 6)
+E = np.array([0.1, -0.2])
+
+
+@pytest.mark.parametrize(
+    "call, error, match",
+    [
+        (lambda law: law(J[0], E), ShapeError, r"J must be a 2-D matrix; got an array of shape \(6,\)"),
+        (lambda law: law(J, np.ones(3)), ShapeError, "e must have length 2; got length 3"),
+        (lambda law: law(J, E, h=np.ones(3)), ShapeError, "h must have length 2"),
+        (lambda law: law(J, E, g=np.ones(5)), ShapeError, "g must have length 6; got length 5"),
+        (lambda law: law(J, [np.nan, 0.0]), DomainError, r"e must be finite; found nan at index \(0,\)"),
+        (lambda law: law(np.where(J > 0.5, np.inf, J), E), DomainError, "J must be finite; found inf"),
+        (lambda law: law(J, E, h=[0.5, 1.2]), DomainError, r"h must lie in \[0, 1\]; found 1.2 at index 1"),
+        (lambda law: law(J, E, h=[-0.1, 1.0]), DomainError, r"h must lie in \[0, 1\]"),
+        (lambda law: law(J, E, g=[0, 0, 0, 0, 0, np.nan]), DomainError, "g must be finite"),
+    ],
+)
+@pytest.mark.parametrize("name", list(LAWS))
+def test_every_law_rejects_bad_calls(name, call, error, match):
+    with pytest.raises(error, match=match) as info:
+        call(get_law(name))
+    assert isinstance(info.value, QpvfsError) and isinstance(info.value, ValueError)
+
+
+@pytest.mark.parametrize(
+    "name, params, match",
+    [
+        ("classical", {"gain": -1.0}, "gain must be > 0; got -1.0"),
+        ("continuous", {"gain": 0.0}, "gain must be > 0; got 0.0"),
+        ("dls", {"eta": -1e-3}, "eta must be > 0"),
+        ("large_projection", {"e0": 0.5, "e1": 0.2}, "e0 must be smaller than e1; got e0=0.5, e1=0.2"),
+        ("norm_switched", {"e0": -0.1}, "e0 must be >= 0"),
+        ("classical", {"gain_schedule": "fast"}, "gain_schedule must be 'constant' or 'norm'"),
+        ("no_approx", {"eta": 1e-3}, r"law 'no_approx' has no parameter 'eta'; its parameters are \['gain'\]"),
+        ("dls", {"gain": "high"}, "gain must be a real number; got 'high'"),
+    ],
+)
+def test_bad_parameters(name, params, match):
+    with pytest.raises(DomainError, match=match):
+        get_law(name, **params)
+
+
+def test_unknown_law_lists_the_available_ones():
+    with pytest.raises(UnknownNameError, match="unknown law 'pinv'; available laws: full_approx, no_approx"):
+        get_law("pinv")
+
+
+def test_operators_reject_bad_input():
+    with pytest.raises(DomainError, match="h must lie in"):
+        continuous_inverse(J, [0.2, 2.0])
+    with pytest.raises(DomainError, match="eta must be >= 0"):
+        damped_pinv(J, -1.0)
+    with pytest.raises(ShapeError, match="e must have length 2"):
+        norm_projector(J, np.ones(6))
+    with pytest.raises(DomainError, match="e0 must be smaller than e1"):
+        switched_projector(J, E, 0.3, 0.3)

@@ -1,0 +1,144 @@
+"""The law registry: each law against its equation, Theorem 4.1, seed 003's identities."""
+
+import re
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import generators
+
+from qpvfs import norm_projector, projector
+from qpvfs.laws import LAWS, Command, get_law
+
+SEED_000 = ["full_approx", "no_approx", "dls", "approx_jacobian", "approx_error", "continuous"]
+SEED_003 = ["classical", "norm", "norm_switched", "large_projection", "large_projection_adaptive"]
+
+
+def test_registry_holds_the_stable_names():
+    assert list(LAWS) == SEED_000 + SEED_003
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+def test_docstring_names_the_equation(name):
+    law = LAWS[name]
+    numbers = re.findall(r"\(\d+\)", law.equation)  # e.g. "003 (27), (24)" -> (27), (24)
+    assert numbers and all(number in law.__doc__ for number in numbers)
+    assert law.name == name
+
+
+@pytest.mark.parametrize("name", ["full_approx", "no_approx", "approx_jacobian", "approx_error", "continuous", "classical"])
+def test_fully_active_laws_are_the_classical_law(name, rng):
+    # With H = I every seed 000 law reduces to (2): qdot = -gain J^+ e.
+    J, e = rng.standard_normal((8, 6)), rng.standard_normal(8)
+    np.testing.assert_allclose(get_law(name, gain=0.7)(J, e), -0.7 * np.linalg.pinv(J) @ e, atol=1e-12)
+
+
+@given(generators(), st.lists(st.floats(0.01, 1.0), min_size=4, max_size=4), st.integers(0, 3))
+def test_theorem_4_1_full_and_no_approximation_agree_on_a_non_redundant_input(rng, h, zero):
+    # Active input non redundant (J full row rank): (HJ)^+ H = (H^ J)^+ H^, eq. (26).
+    J, e = rng.standard_normal((4, 6)), rng.standard_normal(4)
+    h = np.array(h)
+    h[zero] = 0.0
+    np.testing.assert_allclose(get_law("no_approx")(J, e, h), get_law("full_approx")(J, e, h), atol=1e-8)
+
+
+def test_no_approximation_is_weighted_on_a_fully_redundant_input(rng):
+    # Theorem 4.1 fails when the active input is redundant: the weights then matter.
+    J, e = rng.standard_normal((8, 6)), rng.standard_normal(8)
+    h = np.r_[np.ones(7), 0.5]
+    assert np.linalg.norm(get_law("no_approx")(J, e, h) - get_law("full_approx")(J, e, h)) > 1e-3
+
+
+def test_dls_matches_eq_31_32(rng):
+    J, e = rng.standard_normal((4, 6)), rng.standard_normal(4)
+    h = np.array([1.0, 0.4, 1.0, 0.9])
+    U, s, Vt = np.linalg.svd(h[:, None] * J, full_matrices=False)
+    expected = -0.5 * Vt.T @ np.diag(s / (s**2 + 0.1**2)) @ U.T @ (h * e)
+    np.testing.assert_allclose(get_law("dls", eta=0.1)(J, e, h), expected, atol=1e-12)
+
+
+def test_continuous_law_equals_no_approx_at_binary_activation(rng):
+    J, e = rng.standard_normal((8, 6)), rng.standard_normal(8)
+    h = np.array([1, 0, 1, 1, 0, 1, 1, 0], dtype=float)
+    np.testing.assert_allclose(get_law("continuous")(J, e, h), get_law("no_approx")(J, e, h), atol=1e-12)
+
+
+class TestSecondaryTask:
+    def test_classical_projects_g_into_the_null_space(self, rng):
+        J, e, g = rng.standard_normal((4, 6)), rng.standard_normal(4), rng.standard_normal(6)
+        cmd = get_law("classical", gain=0.5).command(J, e, g=g)
+        np.testing.assert_allclose(J @ cmd.qdot, -0.5 * e, atol=1e-12)  # exponential decrease kept
+        np.testing.assert_allclose(cmd.secondary, projector(J) @ g, atol=1e-12)
+        np.testing.assert_allclose(cmd.main + cmd.secondary, cmd.qdot)
+
+    def test_classical_leaves_no_freedom_to_a_full_rank_task(self, rng):
+        # Eight features of rank 6: P_e = 0, nothing of g survives (003 Sec. I).
+        J, e, g = rng.standard_normal((8, 6)), rng.standard_normal(8), rng.standard_normal(6)
+        assert np.linalg.norm(get_law("classical").command(J, e, g=g).secondary) < 1e-12
+
+    def test_norm_law_decreases_the_norm_exponentially_whatever_g(self, rng):
+        # (8) with (10): e^T J qdot = -gain ||e||^2, i.e. d||e||/dt = -gain ||e|| (eq. (12)).
+        J, e, g = rng.standard_normal((8, 6)), rng.standard_normal(8), rng.standard_normal(6)
+        cmd = get_law("norm", gain=0.3).command(J, e, g=g)
+        assert e @ J @ cmd.qdot == pytest.approx(-0.3 * e @ e, rel=1e-10)
+        np.testing.assert_allclose(cmd.secondary, norm_projector(J, e) @ g, atol=1e-12)
+        assert np.linalg.norm(cmd.secondary) > 0.1 * np.linalg.norm(g)
+
+    def test_seed_000_laws_use_the_active_task_projector_at_binary_h(self, rng):
+        J, e, g = rng.standard_normal((5, 6)), rng.standard_normal(5), rng.standard_normal(6)
+        h = np.array([1, 1, 0, 1, 0], dtype=float)
+        expected = projector(h[:, None] * J) @ g
+        for name in SEED_000:
+            np.testing.assert_allclose(get_law(name).command(J, e, h, g).secondary, expected, atol=1e-9)
+
+
+class TestSwitching:
+    @pytest.fixture
+    def task(self, rng):
+        J, e, g = rng.standard_normal((8, 6)), rng.standard_normal(8), rng.standard_normal(6)
+        return J, e / np.linalg.norm(e), g
+
+    def test_large_projection_tends_to_classical_as_the_error_vanishes(self, task):
+        J, u, g = task
+        classical = get_law("classical")
+        lp = get_law("large_projection", e0=0.1, e1=0.5)
+        gaps = [np.linalg.norm(lp(J, r * u, g=g) - classical(J, r * u, g=g)) for r in (0.4, 0.2, 0.12, 0.1, 0.01)]
+        assert all(a > b for a, b in zip(gaps[:3], gaps[1:4]))
+        assert gaps[3] < 1e-12 and gaps[4] < 1e-12
+        assert gaps[0] > 0.1
+
+    def test_norm_switched_is_the_norm_law_above_e1_and_classical_below_e0(self, task):
+        J, u, g = task
+        ns = get_law("norm_switched", gain=0.4, e0=0.1, e1=0.5)
+        np.testing.assert_allclose(ns(J, 0.8 * u, g=g), get_law("norm", gain=0.4)(J, 0.8 * u, g=g), atol=1e-12)
+        np.testing.assert_allclose(ns(J, 0.05 * u, g=g), get_law("classical", gain=0.4)(J, 0.05 * u, g=g), atol=1e-12)
+
+    def test_adaptive_gain_scales_the_main_task(self, task):
+        J, u, g = task
+        lpa = get_law("large_projection_adaptive", gain=2.0, e0=0.1, e1=0.5)
+        slow = get_law("classical", gain=2.0, gain_schedule="norm")
+        # Above e1, beta = ||e||: the main task is the slow classical law lambda_0 ||e||.
+        assert lpa.command(J, 0.8 * u).main == pytest.approx(slow(J, 0.8 * u))
+        np.testing.assert_allclose(slow(J, 0.8 * u), get_law("classical", gain=1.6)(J, 0.8 * u), atol=1e-12)
+        # Below e0, beta = 1.
+        np.testing.assert_allclose(lpa(J, 0.05 * u, g=g), get_law("large_projection", gain=2.0, e0=0.1, e1=0.5)(J, 0.05 * u, g=g), atol=1e-12)
+
+
+class TestSingularSet:
+    def test_norm_law_at_zero_error_and_in_the_kernel_of_J_transpose(self, rng):
+        J, g = rng.standard_normal((8, 6)), rng.standard_normal(6)
+        for name in ("norm", "norm_switched", "large_projection", "large_projection_adaptive"):
+            law = get_law(name)
+            cmd = law.command(J, np.zeros(8), g=g)
+            assert np.all(np.isfinite(cmd.qdot))
+        e = np.linalg.svd(J)[0][:, -1] * 0.7  # J^T e = 0: a local minimum of (2)
+        cmd = get_law("norm").command(J, e, g=g)
+        np.testing.assert_array_equal(cmd.main, np.zeros(6))
+        np.testing.assert_allclose(cmd.secondary, g)
+
+    def test_command_is_a_frozen_dataclass(self, rng):
+        cmd = get_law("classical").command(rng.standard_normal((2, 6)), np.ones(2))
+        assert isinstance(cmd, Command)
+        with pytest.raises(AttributeError):
+            cmd.qdot = None

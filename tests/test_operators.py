@@ -1,0 +1,156 @@
+"""Pseudo-inverses, the continuous inverse (000 (40)) and the projectors (003 (9), (24))."""
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import activations, generators, jacobians
+
+from qpvfs import (
+    BufferTooLargeError,
+    continuous_inverse,
+    continuous_inverse_reference,
+    coupling_matrices,
+    damped_pinv,
+    norm_projector,
+    pinv,
+    projector,
+    switched_projector,
+    switching_weight,
+)
+
+
+def classical(J, h):
+    """(HJ)^+ H, the value the continuous inverse must take at binary H (eq. (37))."""
+    return np.linalg.pinv(h[:, None] * J) * h
+
+
+class TestPseudoInverses:
+    @given(jacobians())
+    def test_pinv_satisfies_the_penrose_conditions(self, J):
+        X = pinv(J)
+        np.testing.assert_allclose(J @ X @ J, J, atol=1e-9)
+        np.testing.assert_allclose(X @ J @ X, X, atol=1e-9 * max(1.0, np.abs(X).max()) ** 2)
+        np.testing.assert_allclose(J @ X, (J @ X).T, atol=1e-9)
+        np.testing.assert_allclose(X @ J, (X @ J).T, atol=1e-9)
+
+    def test_pinv_threshold_is_relative_to_the_largest_singular_value(self):
+        J = np.diag([1.0, 1e-8])
+        np.testing.assert_allclose(pinv(J), np.diag([1.0, 1e8]))
+        np.testing.assert_allclose(pinv(J, rtol=1e-6), np.diag([1.0, 0.0]))
+        np.testing.assert_array_equal(pinv(np.zeros((2, 3))), np.zeros((3, 2)))
+
+    def test_damped_pinv_known_values(self):
+        # sigma / (sigma^2 + eta^2), eq. (32): 2/(4+1) and 0.5/(0.25+1).
+        np.testing.assert_allclose(damped_pinv(np.diag([2.0, 0.5]), 1.0), np.diag([0.4, 0.4]))
+        np.testing.assert_array_equal(damped_pinv(np.zeros((2, 2)), 1e-3), np.zeros((2, 2)))
+
+    def test_damped_pinv_tends_to_pinv(self, rng):
+        J = rng.standard_normal((4, 6))
+        np.testing.assert_allclose(damped_pinv(J, 1e-9), np.linalg.pinv(J), atol=1e-12)
+        np.testing.assert_allclose(damped_pinv(J, 0.0), np.linalg.pinv(J), atol=1e-12)
+
+
+class TestContinuousInverse:
+    @given(jacobians(max_rows=5), st.data())
+    def test_equals_the_pseudo_inverse_at_every_binary_activation(self, J, data):
+        k = J.shape[0]
+        for bits in itertools.product((0.0, 1.0), repeat=k):
+            h = np.array(bits)
+            np.testing.assert_allclose(continuous_inverse(J, h), classical(J, h), atol=1e-10)
+            np.testing.assert_allclose(continuous_inverse_reference(J, h), classical(J, h), atol=1e-10)
+
+    @given(jacobians(max_rows=7), st.data())
+    def test_fast_equals_the_literal_algorithms(self, J, data):
+        h = data.draw(activations(J.shape[0]))
+        np.testing.assert_allclose(continuous_inverse(J, h), continuous_inverse_reference(J, h), atol=1e-10)
+
+    @given(jacobians(min_rows=2, max_rows=5), st.data())
+    def test_is_affine_in_each_activation(self, J, data):
+        # Multilinear polynomial (45): with the other rows fixed, linear in h_i.
+        h = data.draw(activations(J.shape[0]))
+        i = data.draw(st.integers(0, J.shape[0] - 1))
+        t = data.draw(st.floats(0.0, 1.0))
+        lo, hi, mid = h.copy(), h.copy(), h.copy()
+        lo[i], hi[i], mid[i] = 0.0, 1.0, t
+        blend = (1 - t) * continuous_inverse(J, lo) + t * continuous_inverse(J, hi)
+        np.testing.assert_allclose(continuous_inverse(J, mid), blend, atol=1e-10)
+
+    def test_two_rows_match_remark_5_2(self, rng):
+        # J^(+)H = [h1 J1^+, h2 J2^+] + h1 h2 X12 with X12 = J^+ - [J1^+, J2^+] (eqs. (34), (41)).
+        J = rng.standard_normal((2, 3))
+        h = np.array([0.3, 0.8])
+        separate = np.column_stack([np.linalg.pinv(J[:1]), np.linalg.pinv(J[1:])])
+        X12 = np.linalg.pinv(J) - separate
+        expected = separate * h + h[0] * h[1] * X12
+        np.testing.assert_allclose(continuous_inverse(J, h), expected, atol=1e-12)
+        np.testing.assert_allclose(coupling_matrices(J)[0b11], X12, atol=1e-12)
+
+    def test_no_jump_along_a_fine_sweep(self, rng):
+        # A non-redundant row entering: (HJ)^+ H jumps at h = 0, the continuous inverse does not.
+        J = rng.standard_normal((4, 6))
+        hs = np.concatenate([[0.0], np.logspace(-12, 0, 1201)])
+        steps, jumps = [], []
+        for a, b in zip(hs[:-1], hs[1:]):
+            ha, hb = np.array([1, 1, 1, a]), np.array([1, 1, 1, b])
+            steps.append(np.linalg.norm(continuous_inverse(J, hb) - continuous_inverse(J, ha)) / (b - a))
+            jumps.append(np.linalg.norm(classical(J, hb) - classical(J, ha)))
+        assert max(steps) < 10.0  # bounded slope: Lipschitz in h
+        assert max(jumps) > 0.1  # the classical inverse, on the same sweep, jumps
+
+    def test_cost_follows_the_buffer_not_the_row_count(self, rng):
+        # 40 rows with 0/1 activations are a single pseudo-inverse; the literal algorithm refuses.
+        J = rng.standard_normal((40, 6))
+        h = (rng.random(40) > 0.5).astype(float)
+        h[:2] = [0.25, 0.75]
+        assert continuous_inverse(J, h).shape == (6, 40)
+        with pytest.raises(BufferTooLargeError, match="max_rows=12"):
+            continuous_inverse_reference(J, h)
+
+    def test_buffer_cap(self, rng):
+        J = rng.standard_normal((6, 6))
+        with pytest.raises(BufferTooLargeError, match="6 rows have 0 < h < 1, more than max_buffer=5"):
+            continuous_inverse(J, np.full(6, 0.5), max_buffer=5)
+
+
+class TestProjectors:
+    @given(jacobians())
+    def test_classical_projector(self, J):
+        P = projector(J)
+        np.testing.assert_allclose(P, P.T, atol=1e-10)
+        np.testing.assert_allclose(P @ P, P, atol=1e-10)
+        np.testing.assert_allclose(J @ P, 0.0, atol=1e-9)
+        assert np.linalg.matrix_rank(P, tol=1e-8) == J.shape[1] - np.linalg.matrix_rank(J)
+
+    @given(jacobians(), generators())
+    def test_norm_projector(self, J, rng):
+        e = rng.standard_normal(J.shape[0])
+        P = norm_projector(J, e)
+        n = J.shape[1]
+        np.testing.assert_allclose(P, P.T, atol=1e-12)
+        np.testing.assert_allclose(P @ P, P, atol=1e-10)
+        assert np.linalg.matrix_rank(P, tol=1e-8) >= n - 1
+        J_norm = e @ J / np.linalg.norm(e)  # eq. (5)
+        np.testing.assert_allclose(J_norm @ P, 0.0, atol=1e-9 * max(1.0, np.linalg.norm(J_norm)))
+
+    def test_norm_projector_is_rank_n_minus_1_when_the_task_is_full_rank(self, rng):
+        J = rng.standard_normal((8, 6))
+        assert np.linalg.matrix_rank(norm_projector(J, rng.standard_normal(8))) == 5
+        assert np.linalg.matrix_rank(projector(J), tol=1e-10) == 0
+
+    def test_singular_set_returns_the_identity(self, rng):
+        J = rng.standard_normal((8, 6))
+        np.testing.assert_array_equal(norm_projector(J, np.zeros(8)), np.eye(6))
+        e = np.linalg.svd(J)[0][:, -1]  # left null space: J^T e = 0
+        np.testing.assert_array_equal(norm_projector(J, e), np.eye(6))
+
+    def test_switched_projector_blends(self, rng):
+        J, e = rng.standard_normal((8, 6)), rng.standard_normal(8)
+        e_unit = e / np.linalg.norm(e)
+        np.testing.assert_allclose(switched_projector(J, 2.0 * e_unit, 0.1, 1.0), norm_projector(J, e_unit))
+        np.testing.assert_allclose(switched_projector(J, 0.05 * e_unit, 0.1, 1.0), projector(J), atol=1e-12)
+        lam = switching_weight(0.4, 0.1, 1.0)
+        expected = lam * norm_projector(J, e_unit) + (1 - lam) * projector(J)
+        np.testing.assert_allclose(switched_projector(J, 0.4 * e_unit, 0.1, 1.0), expected, atol=1e-12)
