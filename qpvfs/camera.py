@@ -1,0 +1,266 @@
+"""Pinhole camera, image-point features and their interaction matrix.
+
+Features are normalised image coordinates s = (x_1, y_1, ..., x_p, y_p) with
+x = X/Z, y = Y/Z for a point P = (X, Y, Z) in the camera frame (metres); pixels appear
+only at the camera boundary (intrinsics, image size, buffer width). A point at or
+behind the camera plane (Z <= :data:`Z_MIN`) is flagged *behind*: its depth is clamped
+to Z_MIN so that s and L stay finite, and its activation is forced to 0.
+
+The interaction matrix of a point, ds/dt = L v with v = (v, omega) the camera twist in
+the camera frame, is the classical one of seed 000 Sec. VI-A (Chaumette-Hutchinson):
+
+    L_x = [-1/Z,    0, x/Z,   x y, -(1 + x^2),  y]
+    L_y = [   0, -1/Z, y/Z, 1 + y^2,     -x y, -x]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qpvfs.activation import border_activation
+from qpvfs.errors import DomainError, ShapeError, UnknownNameError
+from qpvfs.validation import as_matrix, as_vector, check_positive
+
+__all__ = [
+    "INTERACTION_MODES",
+    "Z_MIN",
+    "Camera",
+    "PointFeatures",
+    "interaction_matrix",
+    "point_interaction_matrix",
+    "project",
+]
+
+Z_MIN = 1e-3
+"""Smallest depth (m) of a visible point; nearer points are flagged behind the camera."""
+
+INTERACTION_MODES = ("current", "desired", "mean")
+"""Choices of the interaction matrix used by the law: L, L* or (L + L*)/2."""
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole camera: intrinsics and image size in pixels, activation buffer (48).
+
+    Parameters
+    ----------
+    px, py : float
+        Focal lengths in pixels (> 0).
+    u0, v0 : float
+        Principal point in pixels.
+    width, height : float
+        Image size in pixels (> 0); the image spans [0, width] x [0, height].
+    buffer_px : float
+        Width eps of the activation buffer of eq. (48) along the border, in pixels.
+    """
+
+    px: float = 800.0
+    py: float = 800.0
+    u0: float = 320.0
+    v0: float = 240.0
+    width: float = 640.0
+    height: float = 480.0
+    buffer_px: float = 40.0
+
+    def __post_init__(self):
+        for name in ("px", "py", "width", "height", "buffer_px"):
+            object.__setattr__(self, name, check_positive(name, getattr(self, name)))
+        for name in ("u0", "v0"):
+            value = float(getattr(self, name))
+            if not np.isfinite(value):
+                raise DomainError(f"{name} must be finite; got {value}")
+        if 2 * self.buffer_px > min(self.width, self.height):
+            raise DomainError(
+                f"buffer_px must be at most half the image size ({min(self.width, self.height) / 2}); "
+                f"got {self.buffer_px}"
+            )
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """Image range (x_min, x_max, y_min, y_max) in normalised coordinates."""
+        return (
+            -self.u0 / self.px,
+            (self.width - self.u0) / self.px,
+            -self.v0 / self.py,
+            (self.height - self.v0) / self.py,
+        )
+
+    @property
+    def eps(self) -> tuple[float, float]:
+        """Buffer widths (eps_x, eps_y) of eq. (48) in normalised coordinates."""
+        return self.buffer_px / self.px, self.buffer_px / self.py
+
+    def to_pixels(self, s) -> np.ndarray:
+        """Interleaved normalised (x, y) -> interleaved pixel (u, v)."""
+        uv = np.array(s, dtype=float)
+        uv[0::2] = self.u0 + self.px * uv[0::2]
+        uv[1::2] = self.v0 + self.py * uv[1::2]
+        return uv
+
+    def activation(self, s, behind) -> np.ndarray:
+        """Activation h (2p,) of eq. (48) from the image border, 0 for points behind."""
+        h = border_activation(s, self.bounds, self.eps)
+        h[np.repeat(np.asarray(behind, dtype=bool), 2)] = 0.0
+        return h
+
+
+def _project_into(P: np.ndarray, s: np.ndarray, depth: np.ndarray, behind: np.ndarray) -> None:
+    """Kernel of :func:`project`: writes s (2p,), depth (p,) and behind (p,) in place."""
+    np.less_equal(P[:, 2], Z_MIN, out=behind)
+    np.maximum(P[:, 2], Z_MIN, out=depth)
+    np.divide(P[:, :2], depth[:, None], out=s.reshape(-1, 2))
+
+
+def project(points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Normalised projection of points given in the camera frame.
+
+    Parameters
+    ----------
+    points : array (p, 3)
+        Points (X, Y, Z) in the camera frame, metres.
+
+    Returns
+    -------
+    s : array (2p,)
+        Interleaved (x_i, y_i), with Z clamped to :data:`Z_MIN` (always finite).
+    depth : array (p,)
+        The clamped depths max(Z, Z_MIN), metres.
+    behind : array (p,) of bool
+        True where Z <= Z_MIN.
+    """
+    P = as_matrix("points", points, cols=3)
+    p = P.shape[0]
+    s, depth, behind = np.empty(2 * p), np.empty(p), np.empty(p, dtype=bool)
+    _project_into(P, s, depth, behind)
+    return s, depth, behind
+
+
+# L of one point as a linear map of its monomials w = (1, x, y, 1/Z, x/Z, y/Z, xy, x^2, y^2):
+# the rows (L_x, L_y) flattened are w @ _MONOMIALS_TO_L (9, 12).
+_MONOMIALS_TO_L = np.zeros((9, 12))
+for _row, _col, _value in [
+    (3, 0, -1), (4, 2, 1), (6, 3, 1), (0, 4, -1), (7, 4, -1), (2, 5, 1),  # L_x
+    (3, 7, -1), (5, 8, 1), (0, 9, 1), (8, 9, 1), (6, 10, -1), (1, 11, -1),  # L_y
+]:
+    _MONOMIALS_TO_L[_row, _col] = _value
+
+
+def _monomials(p: int) -> np.ndarray:
+    """A (p, 9) monomial buffer for :func:`_interaction_into`, its constant column set."""
+    w = np.empty((p, 9))
+    w[:, 0] = 1.0
+    return w
+
+
+def _interaction_into(s: np.ndarray, depth: np.ndarray, w: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Kernel of :func:`point_interaction_matrix`: L (2p, 6) into ``out``, via monomials ``w``."""
+    xy = s.reshape(-1, 2)
+    w[:, 1:3] = xy
+    np.divide(1.0, depth, out=w[:, 3])
+    np.multiply(xy, w[:, 3:4], out=w[:, 4:6])
+    np.multiply(xy[:, 0], xy[:, 1], out=w[:, 6])
+    np.square(xy, out=w[:, 7:9])
+    np.matmul(w, _MONOMIALS_TO_L, out=out.reshape(-1, 12))
+    return out
+
+
+def point_interaction_matrix(s, depth) -> np.ndarray:
+    """Stacked classical interaction matrix (2p, 6) of p image points.
+
+    Parameters
+    ----------
+    s : array (2p,)
+        Interleaved normalised coordinates.
+    depth : array (p,)
+        Depths Z > 0 of the points in the camera frame, metres.
+    """
+    s = as_vector("s", s)
+    if s.size % 2:
+        raise ShapeError(f"s must interleave (x, y) pairs, so have even length; got {s.size}")
+    depth = as_vector("depth", depth, s.size // 2)
+    if np.any(depth <= 0.0):
+        raise DomainError(f"every depth must be > 0; got {depth.min()}")
+    return _interaction_into(s, depth, _monomials(depth.size), np.empty((s.size, 6)))
+
+
+def interaction_matrix(s, depth, mode: str = "current", desired=None) -> np.ndarray:
+    """Interaction matrix used by the law, by ``mode``.
+
+    ``current``: L(s, Z); ``desired``: the constant L* (``desired``, computed once at the
+    desired pose); ``mean``: (L(s, Z) + L*) / 2. Shapes (2p, 6).
+    """
+    if mode not in INTERACTION_MODES:
+        raise UnknownNameError(f"interaction mode must be one of {INTERACTION_MODES}; got {mode!r}")
+    if mode == "current":
+        return point_interaction_matrix(s, depth)
+    L_star = as_matrix("desired", desired, len(s), 6)
+    if mode == "desired":
+        return L_star
+    return 0.5 * (point_interaction_matrix(s, depth) + L_star)
+
+
+class PointFeatures:
+    """The image of a rigid point target seen by a camera, with buffers reused per call.
+
+    Validates once at construction; :meth:`observe` then runs without allocation-heavy
+    checks (the closed loop's hot path). After ``observe(cMo)`` the attributes hold:
+    ``s`` (2p,) features, ``depth`` (p,) m, ``behind`` (p,) bool, ``h`` (2p,) activation
+    of eq. (48), and :meth:`interaction` fills L (2p, 6) of the chosen ``mode``.
+
+    Parameters
+    ----------
+    camera : Camera
+    points : array (p, 3)
+        Target points in the object frame, metres.
+    desired : pinocchio.SE3
+        Desired object pose in the camera frame: gives s* and L*.
+    mode : str
+        One of :data:`INTERACTION_MODES`.
+    """
+
+    def __init__(self, camera: Camera, points, desired, mode: str = "current"):
+        if mode not in INTERACTION_MODES:
+            raise UnknownNameError(f"interaction mode must be one of {INTERACTION_MODES}; got {mode!r}")
+        self.camera, self.mode = camera, mode
+        self.points = as_matrix("points", points, cols=3)
+        p = self.points.shape[0]
+        self._Ph = np.hstack([self.points, np.ones((p, 1))])  # homogeneous coordinates
+        self._Pc = np.empty((p, 3))
+        self.s, self.depth, self.behind = np.empty(2 * p), np.empty(p), np.empty(p, dtype=bool)
+        self.h = np.ones(2 * p)
+        self.s_star, depth_star, behind_star = project(self.points @ desired.rotation.T + desired.translation)
+        if behind_star.any():
+            raise DomainError(f"every target point must be in front of the camera at the desired pose; "
+                              f"points {np.flatnonzero(behind_star).tolist()} are not")
+        self._w = _monomials(p)
+        self.L_star = _interaction_into(self.s_star, depth_star, self._w, np.empty((2 * p, 6)))
+        self._L = self.L_star.copy()
+        # full-activation area of eq. (48) as |s - center| <= half, row by row
+        x_min, x_max, y_min, y_max = camera.bounds
+        eps_x, eps_y = camera.eps
+        self._center = np.tile([(x_min + x_max) / 2, (y_min + y_max) / 2], p)
+        self._half = np.tile([(x_max - x_min) / 2 - eps_x, (y_max - y_min) / 2 - eps_y], p)
+        self._offset = np.empty(2 * p)
+
+    def observe(self, cMo) -> None:
+        """Project the target at object pose ``cMo`` (``pinocchio.SE3``); update s, depth, behind, h."""
+        np.matmul(self._Ph, cMo.homogeneous[:3].T, out=self._Pc)
+        _project_into(self._Pc, self.s, self.depth, self.behind)
+        np.subtract(self.s, self._center, out=self._offset)
+        np.abs(self._offset, out=self._offset)
+        if self.behind.any() or (self._offset > self._half).any():
+            self.h[:] = self.camera.activation(self.s, self.behind)
+        else:  # every point in the full-activation area: h = 1, no tanh to evaluate
+            self.h.fill(1.0)
+
+    def interaction(self) -> np.ndarray:
+        """L (2p, 6) of ``mode`` at the last observation (a buffer, overwritten next call)."""
+        if self.mode == "desired":
+            return self.L_star
+        _interaction_into(self.s, self.depth, self._w, self._L)
+        if self.mode == "mean":
+            self._L += self.L_star
+            self._L *= 0.5
+        return self._L

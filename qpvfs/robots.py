@@ -1,0 +1,223 @@
+"""Robots that carry the camera: a free-flying camera and a Pinocchio arm (eye-in-hand).
+
+Both expose the same small interface to the closed loop of :mod:`qpvfs.simulate`:
+
+- ``dof``: number of command components n;
+- ``cMo``: the object pose in the camera frame (``pinocchio.SE3``);
+- ``task_jacobian(L)``: J = L cVe eJe, the Jacobian of the image features w.r.t. the
+  command (seed 000 eq. (47), seed 003 Sec. VI);
+- ``camera_twist(qdot)``: the camera twist (v m/s, omega rad/s) in the camera frame;
+- ``twist_to_command(twist)``: a command realising a camera twist (for a twist-valued g);
+- ``step(qdot, dt)``: integrate the command over dt seconds;
+- ``configuration``: the logged state vector.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from qpvfs.errors import DomainError, UnknownNameError
+from qpvfs.validation import as_vector, check_positive
+
+__all__ = [
+    "ARMS",
+    "Arm",
+    "FreeCamera",
+    "pose_to_se3",
+    "se3_to_pose",
+    "seven_dof_arm",
+    "six_dof_arm",
+]
+
+
+def pose_to_se3(pose) -> pin.SE3:
+    """(tx, ty, tz, theta-u x, y, z) in metres and radians -> ``pinocchio.SE3``."""
+    p = as_vector("pose", pose, 6)
+    return pin.SE3(pin.exp3(p[3:]), p[:3])
+
+
+def se3_to_pose(M: pin.SE3) -> np.ndarray:
+    """``pinocchio.SE3`` -> (tx, ty, tz, theta-u x, y, z) in metres and radians."""
+    return np.concatenate([M.translation, pin.log3(M.rotation)])
+
+
+class FreeCamera:
+    """A free-flying camera: six DOF, the command is the camera twist in the camera frame.
+
+    The camera pose in the object frame oMc is integrated exactly over dt with the SE(3)
+    exponential, oMc <- oMc exp(v dt); equivalently cMo <- exp(-v dt) cMo.
+
+    Parameters
+    ----------
+    cMo : pinocchio.SE3
+        Initial object pose in the camera frame.
+    """
+
+    dof = 6
+
+    def __init__(self, cMo: pin.SE3):
+        self._initial = pin.SE3(cMo)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial pose."""
+        self.cMo = pin.SE3(self._initial)
+
+    @property
+    def configuration(self) -> np.ndarray:
+        """The object pose in the camera frame as (t m, theta-u rad), shape (6,)."""
+        return se3_to_pose(self.cMo)
+
+    def task_jacobian(self, L: np.ndarray) -> np.ndarray:
+        """J = L: the command is the camera twist."""
+        return L
+
+    def camera_twist(self, qdot: np.ndarray) -> np.ndarray:
+        """The command itself."""
+        return qdot
+
+    def twist_to_command(self, twist: np.ndarray) -> np.ndarray:
+        """The twist itself."""
+        return twist
+
+    def step(self, qdot: np.ndarray, dt: float) -> None:
+        """Apply the twist ``qdot`` (m/s, rad/s) for ``dt`` seconds."""
+        self.cMo = pin.exp6(-dt * qdot) * self.cMo
+
+
+class Arm:
+    """A Pinocchio arm with a camera frame fixed on its end effector (eye-in-hand).
+
+    The command is the joint velocity (rad/s). The target is placed in the world so that
+    at ``q0`` the object pose in the camera frame equals ``cMo``. Joint velocities are
+    scaled down uniformly to respect the velocity limits (the direction is kept), joint
+    positions are clamped to their limits after ``pinocchio.integrate``.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        Kinematic model; its velocity and position limits are used.
+    camera_frame : str
+        Name of the camera frame (z = optical axis, x to the right, y down).
+    q0 : array (nq,)
+        Initial configuration, within the position limits.
+    cMo : pinocchio.SE3
+        Object pose in the camera frame at ``q0``.
+    """
+
+    def __init__(self, model: pin.Model, camera_frame: str, q0, cMo: pin.SE3):
+        if not model.existFrame(camera_frame):
+            raise UnknownNameError(f"camera_frame {camera_frame!r} is not a frame of model {model.name!r}")
+        self.model, self.data = model, model.createData()
+        self.frame = model.getFrameId(camera_frame)
+        self._q0 = as_vector("q0", q0, model.nq)
+        lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+        if np.any((self._q0 < lo) | (self._q0 > hi)):
+            i = int(np.argmax((self._q0 < lo) | (self._q0 > hi)))
+            raise DomainError(f"q0[{i}] must lie in [{lo[i]}, {hi[i]}]; got {self._q0[i]}")
+        self._vmax = np.where(model.velocityLimit > 0, model.velocityLimit, np.inf)
+        self.reset()
+        self.wMo = self.data.oMf[self.frame] * cMo
+
+    @property
+    def dof(self) -> int:
+        """Number of joint velocities nv."""
+        return self.model.nv
+
+    def reset(self) -> None:
+        """Back to ``q0``."""
+        self.q = self._q0.copy()
+        self._update()
+
+    def _update(self) -> None:
+        pin.computeJointJacobians(self.model, self.data, self.q)
+        pin.updateFramePlacement(self.model, self.data, self.frame)
+        self.cJc = pin.getFrameJacobian(self.model, self.data, self.frame, pin.LOCAL)
+
+    @property
+    def cMo(self) -> pin.SE3:
+        """Object pose in the camera frame at the current configuration."""
+        return self.data.oMf[self.frame].actInv(self.wMo)
+
+    @property
+    def configuration(self) -> np.ndarray:
+        """Joint positions q (rad), shape (nq,)."""
+        return self.q.copy()
+
+    def task_jacobian(self, L: np.ndarray) -> np.ndarray:
+        """J = L cVe eJe = L cJc, with cJc the camera frame Jacobian in the LOCAL frame."""
+        return L @ self.cJc
+
+    def camera_twist(self, qdot: np.ndarray) -> np.ndarray:
+        """Camera twist cJc qdot in the camera frame."""
+        return self.cJc @ qdot
+
+    def twist_to_command(self, twist: np.ndarray) -> np.ndarray:
+        """Least-norm joint velocity cJc^+ twist realising a camera twist."""
+        return np.linalg.lstsq(self.cJc, twist, rcond=None)[0]
+
+    def step(self, qdot: np.ndarray, dt: float) -> None:
+        """Integrate the joint velocity over ``dt`` s, within velocity and position limits."""
+        scale = min(1.0, float(np.min(self._vmax / np.maximum(np.abs(qdot), 1e-300))))
+        q = pin.integrate(self.model, self.q, scale * dt * qdot)
+        self.q = np.clip(q, self.model.lowerPositionLimit, self.model.upperPositionLimit)
+        self._update()
+
+    @classmethod
+    def from_urdf(cls, path, camera_frame: str, q0, cMo: pin.SE3, camera_placement=None) -> Arm:
+        """An arm from a URDF file; ``camera_placement`` (t m, theta-u rad), if given, adds a
+        frame named ``"camera"`` at that pose relative to the frame ``camera_frame``."""
+        model = pin.buildModelFromUrdf(str(path))
+        if camera_placement is not None:
+            if not model.existFrame(camera_frame):
+                raise UnknownNameError(f"camera_frame {camera_frame!r} is not a frame of {path}")
+            parent = model.frames[model.getFrameId(camera_frame)]
+            placement = parent.placement * pose_to_se3(camera_placement)
+            model.addFrame(pin.Frame("camera", parent.parentJoint, placement, pin.FrameType.OP_FRAME))
+            camera_frame = "camera"
+        return cls(model, camera_frame, q0, cMo)
+
+
+_AXES = {"x": pin.JointModelRX, "y": pin.JointModelRY, "z": pin.JointModelRZ}
+
+
+def _serial_arm(name: str, joints, camera_offset: float, velocity: float) -> pin.Model:
+    """A serial chain of revolute joints ``(axis, offset along the parent z in m, limit rad)``
+    with a ``"camera"`` frame ``camera_offset`` m along the last joint's z axis."""
+    model = pin.Model()
+    model.name = name
+    parent = 0
+    for i, (axis, offset, limit) in enumerate(joints, start=1):
+        placement = pin.SE3(np.eye(3), np.array([0.0, 0.0, offset]))
+        parent = model.addJoint(
+            parent, _AXES[axis](), placement, f"joint{i}",
+            np.array([100.0]), np.array([velocity]), np.array([-limit]), np.array([limit]),
+        )
+    camera = pin.SE3(np.eye(3), np.array([0.0, 0.0, check_positive("camera_offset", camera_offset)]))
+    model.addFrame(pin.Frame("camera", parent, camera, pin.FrameType.OP_FRAME))
+    return model
+
+
+def six_dof_arm() -> tuple[pin.Model, np.ndarray]:
+    """An anthropomorphic 6-DOF arm (shoulder 0.5 m, forearm 0.5 m, spherical wrist).
+
+    Returns the model, whose camera frame is ``"camera"``, and a home configuration that
+    keeps the camera looking forward and down, away from the elbow and wrist singularities.
+    """
+    joints = [("z", 0.3, 2.9), ("y", 0.0, 2.0), ("y", 0.5, 2.8), ("z", 0.25, 2.9), ("y", 0.25, 2.0), ("z", 0.1, 2.9)]
+    return _serial_arm("arm6", joints, 0.05, 2.0), np.array([0.0, -0.6, 2.0, 0.0, 0.8, 0.0])
+
+
+def seven_dof_arm() -> tuple[pin.Model, np.ndarray]:
+    """A redundant 7-DOF arm of the S-R-S kind (z y z y z y z, links 0.4 m).
+
+    Returns the model, whose camera frame is ``"camera"``, and a home configuration away
+    from singularities (bent elbow, rolled upper arm and forearm).
+    """
+    joints = [("z", 0.34, 2.9), ("y", 0.0, 2.0), ("z", 0.0, 2.9), ("y", 0.4, 2.6), ("z", 0.0, 2.9), ("y", 0.4, 2.0), ("z", 0.126, 3.0)]
+    return _serial_arm("arm7", joints, 0.05, 2.0), np.array([0.0, -0.5, 0.3, 1.8, -0.3, 0.9, 0.0])
+
+
+ARMS = {"arm6": six_dof_arm, "arm7": seven_dof_arm}
+"""Built-in arms by name: each builder returns (model, home configuration)."""

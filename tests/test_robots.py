@@ -1,0 +1,123 @@
+"""Free camera and Pinocchio arms: exact SE(3) integration, task Jacobian, limits."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpvfs.camera import Camera, PointFeatures
+from qpvfs.errors import DomainError, UnknownNameError
+from qpvfs.robots import ARMS, Arm, FreeCamera, pose_to_se3, se3_to_pose
+
+TOL = {"exact": 1e-10, "finite_difference": 1e-6}
+SQUARE = [[-0.1, -0.1, 0.0], [0.1, -0.1, 0.0], [0.1, 0.1, 0.0], [-0.1, 0.1, 0.0]]
+START = pose_to_se3([0.05, -0.02, 0.8, 0.1, -0.2, 0.3])
+
+
+def _rz(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_pose_round_trip(rng):
+    pose = np.concatenate([rng.normal(size=3), rng.uniform(-1.0, 1.0, size=3)])
+    np.testing.assert_allclose(se3_to_pose(pose_to_se3(pose)), pose, atol=TOL["exact"])
+
+
+def test_free_camera_pure_rotation_about_the_optical_axis_is_exact():
+    omega, dt, steps = 0.7, 0.05, 40
+    cam = FreeCamera(START)
+    for _ in range(steps):
+        cam.step(np.array([0.0, 0.0, 0.0, 0.0, 0.0, omega]), dt)
+    # oMc(t) = oMc(0) Rz(omega t)  <=>  cMo(t) = Rz(-omega t) cMo(0)
+    expected = pin.SE3(_rz(-omega * dt * steps), np.zeros(3)) * START
+    np.testing.assert_allclose(cam.cMo.homogeneous, expected.homogeneous, atol=TOL["exact"])
+
+
+def test_free_camera_screw_motion_follows_the_closed_form_helix():
+    vz, omega, dt, steps = 0.1, -0.4, 0.02, 100
+    cam = FreeCamera(START)
+    for _ in range(steps):
+        cam.step(np.array([0.0, 0.0, vz, 0.0, 0.0, omega]), dt)
+    t = dt * steps
+    oMc = START.inverse() * pin.SE3(_rz(omega * t), np.array([0.0, 0.0, vz * t]))
+    np.testing.assert_allclose(cam.cMo.homogeneous, oMc.inverse().homogeneous, atol=TOL["exact"])
+    cam.reset()
+    np.testing.assert_allclose(cam.cMo.homogeneous, START.homogeneous, atol=TOL["exact"])
+
+
+@pytest.fixture(params=sorted(ARMS))
+def arm(request):
+    model, home = ARMS[request.param]()
+    return Arm(model, "camera", home, START)
+
+
+def test_arm_places_the_target_at_the_initial_pose(arm):
+    np.testing.assert_allclose(arm.cMo.homogeneous, START.homogeneous, atol=TOL["exact"])
+
+
+def test_arm_task_jacobian_matches_finite_differences(arm, rng):
+    features = PointFeatures(Camera(), SQUARE, START)
+    model, q = arm.model, arm.q.copy()
+
+    def s_at(qq):
+        arm.q = qq
+        arm._update()
+        features.observe(arm.cMo)
+        return features.s.copy()
+
+    s_at(q)
+    J = arm.task_jacobian(features.interaction().copy())
+    step = 1e-6
+    for _ in range(3):
+        dq = rng.normal(size=model.nv)
+        plus = s_at(pin.integrate(model, q, step * dq))
+        minus = s_at(pin.integrate(model, q, -step * dq))
+        np.testing.assert_allclose(J @ dq, (plus - minus) / (2 * step), atol=TOL["finite_difference"])
+
+
+def test_arm_camera_twist_is_consistent_with_the_free_camera(arm, rng):
+    qdot = 0.1 * rng.normal(size=arm.dof)
+    twist = arm.camera_twist(qdot)
+    dt = 1e-6
+    before = arm.cMo
+    arm.step(qdot, dt)
+    np.testing.assert_allclose(pin.log6(arm.cMo * before.inverse()).vector, -twist * dt, atol=1e-11)
+    np.testing.assert_allclose(arm.camera_twist(arm.twist_to_command(twist)), twist, atol=1e-9)
+
+
+def test_arm_respects_velocity_and_position_limits(arm):
+    qdot = np.full(arm.dof, 100.0)
+    q0 = arm.q.copy()
+    arm.step(qdot, 0.01)
+    np.testing.assert_allclose(arm.q - q0, arm.model.velocityLimit * 0.01, rtol=1e-12)  # direction kept
+    for _ in range(200):
+        arm.step(qdot, 0.1)
+    np.testing.assert_allclose(arm.q, arm.model.upperPositionLimit)
+
+
+def test_arm_refuses_bad_input():
+    model, home = ARMS["arm6"]()
+    with pytest.raises(UnknownNameError, match="camera_frame 'eye'"):
+        Arm(model, "eye", home, START)
+    with pytest.raises(DomainError, match=r"q0\[1\] must lie in"):
+        Arm(model, "camera", [0.0, 5.0, 0.0, 0.0, 0.0, 0.0], START)
+
+
+URDF = """<robot name="pan_tilt">
+  <link name="base"/><link name="pan_link"/><link name="tool"/>
+  <joint name="pan" type="revolute"><parent link="base"/><child link="pan_link"/>
+    <origin xyz="0 0 0.2"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" velocity="1" effort="1"/></joint>
+  <joint name="tilt" type="revolute"><parent link="pan_link"/><child link="tool"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit lower="-1.5" upper="1.5" velocity="1" effort="1"/></joint>
+</robot>
+"""
+
+
+def test_arm_from_urdf_with_a_camera_placement(tmp_path):
+    path = tmp_path / "pan_tilt.urdf"
+    path.write_text(URDF)
+    arm = Arm.from_urdf(path, "tool", [0.3, -0.2], START, camera_placement=[0.0, 0.0, 0.05, 0.0, 0.0, 0.0])
+    assert arm.dof == 2 and arm.model.existFrame("camera")
+    np.testing.assert_allclose(arm.cMo.homogeneous, START.homogeneous, atol=TOL["exact"])
+    with pytest.raises(UnknownNameError, match="camera_frame 'flange'"):
+        Arm.from_urdf(path, "flange", [0.0, 0.0], START, camera_placement=[0.0] * 6)
