@@ -16,6 +16,18 @@ from qpvfs.validation import as_vector, check_nonnegative, check_positive, check
 __all__ = ["adaptive_gain", "border_activation", "switching_weight", "transient"]
 
 
+def _transient(x: np.ndarray, eps) -> np.ndarray:
+    """f_eps of eq. (48) on an array, no input checks (see :func:`transient`).
+
+    Depths below 1e-100 eps are given f = 1, the formula's exact float64 value there,
+    which keeps eps / x finite.
+    """
+    inside = (x > 1e-100 * eps) & (x < eps)
+    xi = np.where(inside, x, 0.5 * eps)  # a safe value where the formula is not used
+    f = 0.5 * (1.0 + np.tanh(eps / xi - 1.0 / (1.0 - xi / eps)))
+    return np.where(inside, f, x < eps)
+
+
 def transient(x, eps: float):
     """Transient function f_eps of seed 000, eq. (48).
 
@@ -31,19 +43,15 @@ def transient(x, eps: float):
         Buffer width, > 0.
     """
     eps = check_positive("eps", eps)
-    x = np.asarray(x, dtype=float)
-    inside = (x > 0.0) & (x < eps)
-    xi = np.where(inside, x, 0.5 * eps)  # a safe value where the formula is not used
-    with np.errstate(over="ignore"):
-        f = 0.5 * (1.0 + np.tanh(eps / xi - 1.0 / (1.0 - xi / eps)))
-    out = np.where(inside, f, np.where(x <= 0.0, 1.0, 0.0))
+    out = _transient(np.asarray(x, dtype=float), eps)
     return float(out) if out.ndim == 0 else out
 
 
-def _axis_activation(x: np.ndarray, lo: float, hi: float, eps: float) -> np.ndarray:
-    """h_x of eq. (48) for one image axis: 1 inside, f_eps in the buffers, 0 outside."""
-    depth = np.maximum(x - (hi - eps), (lo + eps) - x)
-    return transient(depth, eps)
+def _border_activation(s: np.ndarray, bounds: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """h of eq. (48), no input checks (see :func:`border_activation`); eps = (eps_x, eps_y)."""
+    points = s.reshape(-1, 2)
+    depth = np.maximum(points - (bounds[1::2] - eps), (bounds[0::2] + eps) - points)
+    return np.repeat(_transient(depth, eps).min(axis=1), 2)
 
 
 def border_activation(s, bounds, eps) -> np.ndarray:
@@ -61,20 +69,19 @@ def border_activation(s, bounds, eps) -> np.ndarray:
     Returns
     -------
     h : array (2p,)
-        h_2i = h_2i+1 = min(h_x(x_i), h_y(y_i)), in [0, 1].
+        h_2i = h_2i+1 = min(h_x(x_i), h_y(y_i)), in [0, 1]: 1 inside, f_eps of the depth
+        into the buffer, 0 on or beyond the border.
     """
     s = as_vector("s", s)
     if s.size % 2:
         raise ShapeError(f"s must interleave (x, y) pairs, so have even length; got {s.size}")
-    x_min, x_max, y_min, y_max = as_vector("bounds", bounds, 4)
-    eps_x, eps_y = np.broadcast_to(np.asarray(eps, dtype=float), (2,))
-    for name, width, half in (("eps_x", eps_x, (x_max - x_min) / 2), ("eps_y", eps_y, (y_max - y_min) / 2)):
+    bounds = as_vector("bounds", bounds, 4)
+    eps = np.broadcast_to(np.asarray(eps, dtype=float), (2,))
+    for name, width, half in zip(("eps_x", "eps_y"), eps, (bounds[1::2] - bounds[0::2]) / 2):
         check_positive(name, width)
         if width > half:
             raise DomainError(f"{name} must be at most half the image size ({half}); got {width}")
-    hx = _axis_activation(s[0::2], x_min, x_max, eps_x)
-    hy = _axis_activation(s[1::2], y_min, y_max, eps_y)
-    return np.repeat(np.minimum(hx, hy), 2)
+    return _border_activation(s, bounds, eps)
 
 
 def _sigmoid(norm_e: float, e0: float, e1: float) -> float:
@@ -106,5 +113,9 @@ def adaptive_gain(norm_e: float, e0: float, e1: float) -> float:
     beta = ||e|| while the large projector is in use (||e|| >= e1) and 1 once the
     classical one has taken over (||e|| <= e0).
     """
-    lam = switching_weight(norm_e, e0, e1)
-    return 1.0 - lam + float(norm_e) * lam
+    return _adaptive_gain(float(norm_e), switching_weight(norm_e, e0, e1))
+
+
+def _adaptive_gain(norm_e: float, lam: float) -> float:
+    """beta of eq. (30) from ||e|| and a computed switching weight lambda-bar."""
+    return 1.0 - lam + norm_e * lam

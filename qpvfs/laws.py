@@ -24,17 +24,16 @@ from typing import ClassVar
 
 import numpy as np
 
-from qpvfs.activation import adaptive_gain, switching_weight
+from qpvfs.activation import _adaptive_gain, switching_weight
 from qpvfs.errors import DomainError, QpvfsError, UnknownNameError
 from qpvfs.operators import (
     DEFAULT_MAX_BUFFER,
+    _blend_projectors,
     _continuous_inverse,
     _damped_pinv,
     _norm_direction,
     _norm_projector,
     _pinv,
-    _projector,
-    _switched_projector,
 )
 from qpvfs.validation import (
     as_activation,
@@ -240,9 +239,10 @@ def _active_task(J: np.ndarray, e: np.ndarray, h: np.ndarray):
     return h[:, None] * J, h * e
 
 
-def _classical_velocity(J: np.ndarray, e: np.ndarray, gain: float) -> np.ndarray:
-    """qdot_e = -gain J^+ e, seed 003 eq. (2)."""
-    return -gain * (_pinv(J, None) @ e)
+def _classical(J: np.ndarray, e: np.ndarray, gain: float):
+    """qdot_e = -gain J^+ e (seed 003 eq. (2)) and P_e = I - J^+ J, from one pseudo-inverse."""
+    J_inv = _pinv(J, None)
+    return -gain * (J_inv @ e), np.eye(J.shape[1]) - J_inv @ J
 
 
 def _norm_velocity(J: np.ndarray, e: np.ndarray, gain: float) -> np.ndarray:
@@ -274,17 +274,7 @@ class Classical(Law):
     def _solve(self, J, e, h):
         J, e = _active_task(J, e, h)
         gain = self.gain * (np.linalg.norm(e) if self.params["gain_schedule"] == "norm" else 1.0)
-        return _classical_velocity(J, e, gain), _projector(J, None)
-
-
-class _SwitchedLaw(Law):
-    """Seed 003 laws that switch on ||e|| between the thresholds e0 < e1 (eq. (25))."""
-
-    defaults = {"gain": 0.5, "e0": 0.1, "e1": 0.3}
-
-    def _check_params(self):
-        super()._check_params()
-        self.e0, self.e1 = check_thresholds(self.params["e0"], self.params["e1"])
+        return _classical(J, e, gain)
 
 
 class Norm(Law):
@@ -297,6 +287,30 @@ class Norm(Law):
         return _norm_velocity(J, e, self.gain), _norm_projector(J, e)
 
 
+class _SwitchedLaw(Law):
+    """Seed 003 laws that switch on ||e|| between thresholds e0 < e1, eqs. (24)-(25).
+
+    :meth:`_solve` gives the switching weight lambda-bar, the classical velocity and
+    P_lambda to :meth:`_main`, which returns the main-task velocity.
+    """
+
+    defaults = {"gain": 0.5, "e0": 0.1, "e1": 0.3}
+
+    def _check_params(self):
+        super()._check_params()
+        self.e0, self.e1 = check_thresholds(self.params["e0"], self.params["e1"])
+
+    def _solve(self, J, e, h):
+        J, e = _active_task(J, e, h)
+        norm_e = float(np.linalg.norm(e))
+        lam = switching_weight(norm_e, self.e0, self.e1)
+        qdot_e, P_e = _classical(J, e, self.gain)
+        return self._main(J, e, norm_e, lam, qdot_e), _blend_projectors(J, e, P_e, lam)
+
+    def _main(self, J, e, norm_e: float, lam: float, qdot_e: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
 class NormSwitched(_SwitchedLaw):
     """Switched norm task, seed 003 eq. (27) with (24).
 
@@ -305,11 +319,10 @@ class NormSwitched(_SwitchedLaw):
 
     name, equation = "norm_switched", "003 (27), (24)"
 
-    def _solve(self, J, e, h):
-        J, e = _active_task(J, e, h)
-        lam = switching_weight(float(np.linalg.norm(e)), self.e0, self.e1)
-        main = lam * _norm_velocity(J, e, self.gain) + (1.0 - lam) * _classical_velocity(J, e, self.gain)
-        return main, _switched_projector(J, e, self.e0, self.e1, None)
+    def _main(self, J, e, norm_e, lam, qdot_e):
+        if lam == 0.0:
+            return qdot_e
+        return lam * _norm_velocity(J, e, self.gain) + (1.0 - lam) * qdot_e
 
 
 class LargeProjection(_SwitchedLaw):
@@ -317,26 +330,21 @@ class LargeProjection(_SwitchedLaw):
 
     name, equation = "large_projection", "003 (29)"
 
-    def _solve(self, J, e, h):
-        J, e = _active_task(J, e, h)
-        return _classical_velocity(J, e, self.gain), _switched_projector(J, e, self.e0, self.e1, None)
+    def _main(self, J, e, norm_e, lam, qdot_e):
+        return qdot_e
 
 
 class LargeProjectionAdaptive(_SwitchedLaw):
     """Large projection with adaptive gain, seed 003 eq. (31).
 
-    qdot = -gain beta(||e||) J^+ e + P_lambda g, beta of eq. (30); ``gain`` is lambda_0.
+    qdot = -gain beta(||e||) J^+ e + P_lambda g, beta = 1 - lambda-bar + ||e|| lambda-bar
+    (eq. (30)); ``gain`` is lambda_0.
     """
 
     name, equation = "large_projection_adaptive", "003 (31)"
 
-    def _solve(self, J, e, h):
-        J, e = _active_task(J, e, h)
-        beta = adaptive_gain(float(np.linalg.norm(e)), self.e0, self.e1)
-        return (
-            _classical_velocity(J, e, self.gain * beta),
-            _switched_projector(J, e, self.e0, self.e1, None),
-        )
+    def _main(self, J, e, norm_e, lam, qdot_e):
+        return _adaptive_gain(norm_e, lam) * qdot_e
 
 
 LAWS: dict[str, type[Law]] = {

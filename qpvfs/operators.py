@@ -42,8 +42,11 @@ DEFAULT_MAX_BUFFER = 12
 DEFAULT_MAX_REFERENCE_ROWS = 12
 
 
+_EPS = float(np.finfo(float).eps)
+
+
 def _default_rtol(shape: tuple[int, ...]) -> float:
-    return max(shape[-2:]) * np.finfo(float).eps
+    return max(shape[-2:]) * _EPS
 
 
 def _inverse_factors(a: np.ndarray, rtol: float | None):
@@ -56,7 +59,7 @@ def _inverse_factors(a: np.ndarray, rtol: float | None):
 def _pinv(a: np.ndarray, rtol: float | None) -> np.ndarray:
     """Pseudo-inverse of one (k, n) matrix, no input checks."""
     u, s_inv, vt = _inverse_factors(a, rtol)
-    return vt.T @ (s_inv[:, None] * u.T)
+    return (vt.T * s_inv) @ u.T
 
 
 def _weighted_pinv_sum(stack: np.ndarray, weights: np.ndarray, rtol: float | None) -> np.ndarray:
@@ -246,13 +249,12 @@ def norm_projector(J, e) -> np.ndarray:
     return _norm_projector(J, e)
 
 
-def _switched_projector(J: np.ndarray, e: np.ndarray, e0: float, e1: float, rtol) -> np.ndarray:
-    lam = switching_weight(float(np.linalg.norm(e)), e0, e1)
+def _blend_projectors(J: np.ndarray, e: np.ndarray, P_e: np.ndarray, lam: float) -> np.ndarray:
+    """P_lambda = lam P_||e|| + (1 - lam) P_e (eq. (24)) from a computed P_e."""
     if lam == 0.0:
-        return _projector(J, rtol)
-    if lam == 1.0:
-        return _norm_projector(J, e)
-    return lam * _norm_projector(J, e) + (1.0 - lam) * _projector(J, rtol)
+        return P_e
+    P_norm = _norm_projector(J, e)
+    return P_norm if lam == 1.0 else lam * P_norm + (1.0 - lam) * P_e
 
 
 def switched_projector(J, e, e0: float, e1: float, rtol=None) -> np.ndarray:
@@ -263,4 +265,5 @@ def switched_projector(J, e, e0: float, e1: float, rtol=None) -> np.ndarray:
     """
     J = as_matrix("J", J)
     e = as_vector("e", e, J.shape[0])
-    return _switched_projector(J, e, e0, e1, rtol)
+    lam = switching_weight(float(np.linalg.norm(e)), e0, e1)
+    return _blend_projectors(J, e, _projector(J, rtol), lam)

@@ -55,7 +55,7 @@ def as_activation(name: str, value, size: int) -> np.ndarray:
     if value is None:
         return np.ones(size)
     h = as_vector(name, value, size)
-    if np.any((h < 0.0) | (h > 1.0)):
+    if h.size and (h.min() < 0.0 or h.max() > 1.0):
         i = int(np.argmax((h < 0.0) | (h > 1.0)))
         raise DomainError(f"{name} must lie in [0, 1]; found {h[i]} at index {i}")
     return h
