@@ -1,0 +1,163 @@
+"""The backend protocol: a dense QP, its solution, and the base class of every solver.
+
+A backend solves::
+
+    min_x  1/2 x^T P x + q^T x   s.t.   A x = b,   l <= C x <= u
+
+with n about 6 to 20. ``l`` and ``u`` may hold infinities; the rest must be finite.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from qpvfs.errors import BackendError, DomainError, ShapeError, SolverError
+
+__all__ = ["QP", "Backend", "Solution"]
+
+_EMPTY = np.zeros(0)
+
+
+@dataclass(frozen=True)
+class QP:
+    """Dense QP data; ``A``/``b`` and ``C``/``l``/``u`` are optional (no rows)."""
+
+    P: np.ndarray
+    q: np.ndarray
+    A: np.ndarray | None = None
+    b: np.ndarray | None = None
+    C: np.ndarray | None = None
+    l: np.ndarray | None = None
+    u: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        """Number of variables."""
+        return self.q.shape[0]
+
+    @property
+    def n_eq(self) -> int:
+        """Number of equality rows."""
+        return 0 if self.A is None else self.A.shape[0]
+
+    @property
+    def n_in(self) -> int:
+        """Number of two-sided inequality rows."""
+        return 0 if self.C is None else self.C.shape[0]
+
+    def stacked(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One two-sided block ``[A; C] x`` in ``[[b; l], [b; u]]`` (equalities first)."""
+        blocks = [(self.A, self.b, self.b)] if self.n_eq else []
+        if self.n_in:
+            blocks.append((self.C, self.l, self.u))
+        if len(blocks) == 2:
+            (A, b, _), (C, l, u) = blocks
+            return np.vstack([A, C]), np.concatenate([b, l]), np.concatenate([b, u])
+        return blocks[0] if blocks else (np.zeros((0, self.n)), _EMPTY, _EMPTY)
+
+    def check(self) -> QP:
+        """Raise :class:`ShapeError`/:class:`DomainError` on bad shapes, NaN or inf data."""
+        n = self.n
+        _check("P", self.P, (n, n))
+        _check("q", self.q, (n,))
+        if self.A is not None:
+            _check("A", self.A, (self.n_eq, n))
+            _check("b", self.b, (self.n_eq,))
+        if self.C is not None:
+            _check("C", self.C, (self.n_in, n))
+            _check("l", self.l, (self.n_in,), bound=True)
+            _check("u", self.u, (self.n_in,), bound=True)
+            if np.any(self.l > self.u):
+                i = int(np.argmax(self.l > self.u))
+                raise DomainError(f"l must be <= u; row {i} has l={self.l[i]} > u={self.u[i]}")
+        return self
+
+
+def _check(name: str, a, shape: tuple[int, ...], bound: bool = False) -> None:
+    if a is None or np.shape(a) != shape:
+        raise ShapeError(f"QP.{name} must have shape {shape}; got {np.shape(a)}")
+    bad = np.isnan(a) if bound else ~np.isfinite(a)
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        want = "not NaN" if bound else "finite"
+        raise DomainError(f"QP.{name} must be {want}; found {a[where]} at index {where}")
+
+
+@dataclass(frozen=True)
+class Solution:
+    """What a backend returns: a found solution, never ``None``.
+
+    ``y`` holds the equality duals, ``z`` the inequality duals (positive on an active
+    upper bound, negative on an active lower bound), ``solve_time_us`` the wall time of
+    the raw solver call (update + solve, without qpvfs's checks) in microseconds.
+    """
+
+    x: np.ndarray
+    y: np.ndarray = field(default_factory=lambda: _EMPTY)
+    z: np.ndarray = field(default_factory=lambda: _EMPTY)
+    status: str = "solved"
+    iterations: int = 0
+    solve_time_us: float = 0.0
+    backend: str = ""
+
+
+class Backend:
+    """Base class: subclasses implement :meth:`_solve`; :meth:`solve` checks data and result.
+
+    ``settings`` are the solver's tolerances and options (see ``docs/backends.md``);
+    ``regularization`` is the solver-internal primal proximal weight (ProxQP's rho,
+    OSQP's sigma), 0 when the solver adds none.
+    """
+
+    name: ClassVar[str] = ""
+    defaults: ClassVar[dict] = {}
+    #: most solver objects a persistent backend keeps, one per problem shape
+    max_objects: ClassVar[int] = 32
+
+    def __init__(self, **settings):
+        unknown = set(settings) - set(self.defaults)
+        if unknown:
+            raise BackendError(
+                f"unknown setting(s) {sorted(unknown)} for backend {self.name!r}; "
+                f"known: {sorted(self.defaults)}"
+            )
+        self.settings = {**self.defaults, **settings}
+        self._objects: dict[tuple, object] = {}
+
+    def _keep(self, shape: tuple, solver):
+        """Remember ``solver`` for problems of ``shape`` (forgetting the oldest if full)."""
+        if len(self._objects) >= self.max_objects:
+            self._objects.pop(next(iter(self._objects)))
+        self._objects[shape] = solver
+        return solver
+
+    @property
+    def regularization(self) -> float:
+        """Solver-internal primal regularisation added to P (0: none)."""
+        return 0.0
+
+    def solve(self, qp: QP) -> Solution:
+        """Solve ``qp``; raise :class:`SolverError` (with problem and status) on failure."""
+        sol = self._solve(qp.check())
+        if not np.all(np.isfinite(sol.x)):
+            self.fail(qp, f"{sol.status} with a non-finite x")
+        return sol
+
+    def _solve(self, qp: QP) -> Solution:
+        raise NotImplementedError
+
+    def fail(self, qp: QP, status: object) -> None:
+        """Raise the :class:`SolverError` of a failed solve of ``qp``."""
+        raise SolverError(
+            f"backend {self.name!r} failed on a QP with n={qp.n}, {qp.n_eq} equalities, "
+            f"{qp.n_in} inequalities: status {status}",
+            status=status,
+            problem=qp,
+        )
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.name!r}, {self.settings})"
+

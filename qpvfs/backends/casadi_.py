@@ -1,0 +1,78 @@
+"""The ``casadi:<plugin>`` backends: casadi's ``conic`` interface, built once per shape.
+
+A ``casadi.conic`` function is created per (n, n_eq + n_in) dense sparsity pattern on
+first use and called with new values afterwards: the conic function and its plugin
+instance are reused instead of being rebuilt at every control iteration. Equalities are
+rows with ``lba = uba``. Settings are passed to the plugin's own options.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from qpvfs.backends.base import QP, Backend, Solution
+
+__all__ = ["CasadiBackend", "casadi_names"]
+
+try:
+    import casadi
+except ImportError:  # pragma: no cover - the registry reports it
+    casadi = None
+
+# plugin -> (its quiet options, its default tolerances); licensed plugins are left out
+_PLUGINS = {
+    "daqp": ({}, {}),
+    "highs": ({"highs": {"output_flag": False}}, {}),
+    "osqp": ({"osqp": {"verbose": False}},
+             {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 20_000, "polishing": False}),
+    "proxqp": ({"proxqp": {}}, {"eps_abs": 1e-9, "eps_rel": 0.0}),
+    "qpoases": ({"printLevel": "none"}, {}),
+    "qrqp": ({"print_iter": False, "print_header": False, "print_info": False}, {}),
+}
+
+
+def casadi_names() -> list[str]:
+    """Backend names ``casadi:<plugin>`` of the conic plugins casadi can load."""
+    if casadi is None:
+        return []
+    return [f"casadi:{p}" for p in _PLUGINS if casadi.has_conic(p)]
+
+
+class CasadiBackend(Backend):
+    """``casadi.conic(plugin)``; settings go to the plugin's options."""
+
+    def __init__(self, plugin: str, **settings):
+        self.name = f"casadi:{plugin}"
+        self.plugin = plugin
+        quiet, tolerances = _PLUGINS.get(plugin, ({}, {}))
+        self.settings = {**tolerances, **settings}
+        self._options = _options(plugin, quiet, self.settings)
+        self._objects = {}
+
+    def _solve(self, qp: QP) -> Solution:
+        M, lba, uba = qp.stacked()
+        solver = self._objects.get(M.shape) or self._keep(M.shape, self._create(*M.shape))
+        start = time.perf_counter()
+        out = solver(h=qp.P, g=qp.q, a=M, lba=lba, uba=uba)
+        elapsed_us = (time.perf_counter() - start) * 1e6
+        stats = solver.stats()
+        if not stats.get("success", False):
+            self.fail(qp, stats.get("return_status", "failed"))
+        lam = np.asarray(out["lam_a"]).ravel()
+        return Solution(np.asarray(out["x"]).ravel(), lam[: qp.n_eq], lam[qp.n_eq:], "solved",
+                        max(int(stats.get("iter_count", 0)), 0), elapsed_us, self.name)
+
+    def _create(self, m: int, n: int):
+        sparsity = {"h": casadi.Sparsity.dense(n, n), "a": casadi.Sparsity.dense(m, n)}
+        return casadi.conic("qp", self.plugin, sparsity, self._options)
+
+
+def _options(plugin: str, quiet: dict, settings: dict) -> dict:
+    """casadi options: quiet flags, ``error_on_fail`` off, settings in the plugin's dict."""
+    opts = {key: dict(value) if isinstance(value, dict) else value for key, value in quiet.items()}
+    opts.get(plugin, opts).update(settings)
+    opts["error_on_fail"] = False
+    return opts
+

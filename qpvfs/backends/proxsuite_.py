@@ -1,0 +1,60 @@
+"""The ``proxsuite`` backend: dense ProxQP objects kept alive between calls.
+
+One ``proxsuite.proxqp.dense.QP`` per dimension triple (n, n_eq, n_in), created on first
+use and then only updated; each solve warm-starts from the previous result of the same
+object (``WARM_START_WITH_PREVIOUS_RESULT``). A varying feature set that comes back to
+an earlier size reuses the earlier object.
+"""
+
+from __future__ import annotations
+
+import time
+
+from qpvfs.backends.base import QP, Backend, Solution
+
+__all__ = ["ProxsuiteBackend"]
+
+try:
+    from proxsuite import proxqp
+except ImportError:  # pragma: no cover - the registry reports it
+    proxqp = None
+
+
+class ProxsuiteBackend(Backend):
+    """Dense ProxQP; settings in ``defaults`` (see ``docs/backends.md``)."""
+
+    name = "proxsuite"
+    defaults = {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_primal_inf": 1e-12,
+                "eps_dual_inf": 1e-12, "max_iter": 10_000, "rho": 1e-12, "warm_start": True}
+
+    @property
+    def regularization(self) -> float:
+        """ProxQP's primal proximal parameter rho."""
+        return self.settings["rho"]
+
+    def _solve(self, qp: QP) -> Solution:
+        solver = self._objects.get((qp.n, qp.n_eq, qp.n_in))
+        start = time.perf_counter()
+        if solver is None:
+            solver = self._keep((qp.n, qp.n_eq, qp.n_in), self._create(qp))
+        else:
+            solver.update(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u)
+        solver.solve()
+        elapsed_us = (time.perf_counter() - start) * 1e6
+        info = solver.results.info
+        if info.status != proxqp.QPSolverOutput.PROXQP_SOLVED:
+            self.fail(qp, info.status.name)
+        res = solver.results
+        return Solution(res.x.copy(), res.y.copy(), res.z.copy(), "solved", int(info.iter),
+                        elapsed_us, self.name)
+
+    def _create(self, qp: QP):
+        solver = proxqp.dense.QP(qp.n, qp.n_eq, qp.n_in)
+        s, opts = solver.settings, self.settings
+        for key in ("eps_abs", "eps_rel", "eps_primal_inf", "eps_dual_inf", "max_iter"):
+            setattr(s, key, opts[key])
+        s.verbose = False
+        s.initial_guess = (proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+                           if opts["warm_start"] else proxqp.InitialGuess.NO_INITIAL_GUESS)
+        solver.init(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u, rho=opts["rho"])
+        return solver

@@ -1,0 +1,76 @@
+"""The ``qpsolvers:<solver>`` backends: any solver qpsolvers finds, one-shot per call.
+
+qpsolvers builds the problem and calls the solver from scratch at every solve: this is
+the reference point of the persistent backends. Two-sided rows ``l <= C x <= u`` become
+``G x <= h`` rows for their finite bounds. Settings are passed to the solver unchanged.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+from qpvfs.backends.base import QP, Backend, Solution
+
+__all__ = ["QpsolversBackend", "qpsolvers_names"]
+
+try:
+    import qpsolvers
+    from scipy import sparse
+except ImportError:  # pragma: no cover - the registry reports it
+    qpsolvers = None
+
+_DEFAULTS = {
+    "clarabel": {"tol_gap_abs": 1e-9, "tol_feas": 1e-9},
+    "daqp": {},
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 20_000, "polishing": False},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
+    "quadprog": {},
+}
+
+
+def qpsolvers_names() -> list[str]:
+    """Backend names ``qpsolvers:<solver>`` of the solvers qpsolvers finds installed."""
+    return [] if qpsolvers is None else [f"qpsolvers:{s}" for s in qpsolvers.available_solvers]
+
+
+class QpsolversBackend(Backend):
+    """``qpsolvers.solve_problem`` with the solver ``solver``; settings go to the solver."""
+
+    def __init__(self, solver: str, **settings):
+        self.name = f"qpsolvers:{solver}"
+        self.solver = solver
+        self.settings = {**_DEFAULTS.get(solver, {}), **settings}
+
+    def _solve(self, qp: QP) -> Solution:
+        G, h, rows, signs = _one_sided(qp)
+        P, A = qp.P, qp.A
+        if self.solver not in qpsolvers.dense_solvers:  # sparse-only: avoid its warning
+            P, G, A = (None if m is None else sparse.csc_matrix(m) for m in (P, G, A))
+        with warnings.catch_warnings():  # a failure raises SolverError below instead
+            warnings.simplefilter("ignore")
+            start = time.perf_counter()
+            problem = qpsolvers.Problem(P, qp.q, G, h, A, qp.b)
+            sol = qpsolvers.solve_problem(problem, self.solver, **self.settings)
+            elapsed_us = (time.perf_counter() - start) * 1e6
+        if not sol.found or sol.x is None:
+            self.fail(qp, "not found")
+        z = np.zeros(qp.n_in)
+        if rows.size and sol.z is not None:
+            np.add.at(z, rows, signs * sol.z)
+        y = sol.y if sol.y is not None and qp.n_eq else np.zeros(qp.n_eq)
+        return Solution(np.asarray(sol.x, dtype=float), y, z, "solved", 0, elapsed_us, self.name)
+
+
+def _one_sided(qp: QP):
+    """``l <= C x <= u`` as ``G x <= h`` (finite bounds only), with each row's origin."""
+    if not qp.n_in:
+        return None, None, np.zeros(0, dtype=int), np.zeros(0)
+    up, lo = np.flatnonzero(np.isfinite(qp.u)), np.flatnonzero(np.isfinite(qp.l))
+    if not up.size + lo.size:
+        return None, None, np.zeros(0, dtype=int), np.zeros(0)
+    G = np.vstack([qp.C[up], -qp.C[lo]])
+    h = np.concatenate([qp.u[up], -qp.l[lo]])
+    return G, h, np.concatenate([up, lo]), np.concatenate([np.ones(up.size), -np.ones(lo.size)])

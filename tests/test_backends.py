@@ -1,0 +1,144 @@
+"""QP backends: the registry, known solutions, persistence, and the failure paths."""
+
+import numpy as np
+import pytest
+
+from qpvfs.backends import QP, available_backends, get_backend
+from qpvfs.errors import BackendError, DomainError, ShapeError, SolverError, UnknownNameError
+
+#: every backend qpvfs can name; the ones not installed are skipped with their reason
+ALL = [
+    "numpy", "proxsuite", "osqp",
+    "qpsolvers:daqp", "qpsolvers:quadprog", "qpsolvers:proxqp", "qpsolvers:osqp",
+    "casadi:qpoases", "casadi:osqp", "casadi:daqp", "casadi:proxqp", "casadi:highs",
+    "casadi:qrqp",
+]
+#: absolute tolerance on x for each backend with its default settings
+TOL = {"casadi:proxqp": 1e-6, "casadi:highs": 1e-6}
+ACTIVE_SET_FREE = {"numpy"}  # backends that need the inequalities inactive
+
+
+def backend_params(names=ALL):
+    out = []
+    for name in names:
+        marks = [] if name in available_backends() else [
+            pytest.mark.skip(reason=f"backend {name!r} not installed")]
+        out.append(pytest.param(name, marks=marks, id=name))
+    return out
+
+
+def known_qp(rng, n=6, n_eq=2, n_in=4, active=(0, 1)):
+    """A strictly convex QP built from its KKT point: rows in ``active`` are tight."""
+    M = rng.standard_normal((n + 2, n))
+    P = M.T @ M + 0.1 * np.eye(n)
+    x = rng.standard_normal(n)
+    A, C = rng.standard_normal((n_eq, n)), rng.standard_normal((n_in, n))
+    y, z = rng.standard_normal(n_eq), np.zeros(n_in)
+    Cx = C @ x
+    l, u = Cx - 1.0, Cx + 1.0
+    l[1::3] = -np.inf
+    for i in active:
+        if i % 2:
+            u[i], z[i] = Cx[i], 1.0 + rng.random()
+        else:
+            l[i], z[i] = Cx[i], -1.0 - rng.random()
+    q = -(P @ x + A.T @ y + C.T @ z)
+    return QP(P, q, A, A @ x, C, l, u), x, y, z
+
+
+class TestRegistry:
+    def test_lists_the_persistent_backends(self):
+        assert {"numpy", "proxsuite", "osqp"} <= set(available_backends())
+        assert available_backends() == sorted(available_backends())
+
+    def test_unknown_name_lists_the_available_ones(self):
+        with pytest.raises(UnknownNameError, match=r"unknown backend 'cvxopt'.*numpy, osqp"):
+            get_backend("cvxopt")
+
+    @pytest.mark.parametrize("name", ["qpsolvers:nosuchsolver", "casadi:nosuchplugin"])
+    def test_missing_solver_of_a_family(self, name):
+        with pytest.raises(BackendError, match=r"finds no solver 'nosuch.*available backends"):
+            get_backend(name)
+
+    def test_unknown_setting(self):
+        with pytest.raises(BackendError, match=r"unknown setting\(s\) \['tolerance'\]"):
+            get_backend("proxsuite", tolerance=1e-3)
+
+
+@pytest.mark.parametrize("name", backend_params())
+class TestEveryBackend:
+    def test_equality_qp(self, name, rng):
+        qp, x, y, _ = known_qp(rng, n_in=0, active=())
+        sol = get_backend(name).solve(QP(qp.P, qp.q, qp.A, qp.b))
+        tol = TOL.get(name, 1e-7)
+        np.testing.assert_allclose(sol.x, x, atol=tol)
+        np.testing.assert_allclose(sol.y, y, atol=100 * tol)
+        assert sol.status == "solved" and sol.solve_time_us > 0 and sol.backend == name
+
+    def test_active_inequalities(self, name, rng):
+        if name in ACTIVE_SET_FREE:
+            pytest.skip(f"{name} is a reference for inactive inequalities only")
+        backend = get_backend(name)
+        for _ in range(3):  # the same object, new data each call
+            qp, x, y, z = known_qp(rng)
+            sol = backend.solve(qp)
+            np.testing.assert_allclose(sol.x, x, atol=TOL.get(name, 1e-7))
+            np.testing.assert_allclose(sol.z, z, atol=1e-4)
+
+    def test_infeasible_raises_with_problem_and_status(self, name):
+        C = np.array([[1.0, 0.0], [1.0, 0.0]])
+        qp = QP(np.eye(2), np.zeros(2), C=C, l=np.array([1.0, -np.inf]), u=np.array([np.inf, 0.0]))
+        with pytest.raises(SolverError, match=r"failed on a QP with n=2.*status") as info:
+            get_backend(name).solve(qp)
+        assert info.value.problem is qp and info.value.status is not None
+
+
+@pytest.mark.parametrize("name", backend_params(["numpy", "proxsuite", "osqp"]))
+def test_semidefinite_least_squares(name, rng):
+    """P = M^T M of rank 3 < n: the solvers attain the optimum, numpy the minimum norm."""
+    M = rng.standard_normal((3, 6))
+    r = rng.standard_normal(3)
+    sol = get_backend(name).solve(QP(M.T @ M, -M.T @ r))
+    np.testing.assert_allclose(M @ sol.x, r, atol=1e-6)
+    if name == "numpy":
+        np.testing.assert_allclose(sol.x, np.linalg.pinv(M) @ r, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", backend_params(["proxsuite", "osqp", "casadi:qpoases"]))
+def test_solver_objects_persist_per_shape(name, rng):
+    backend = get_backend(name)
+    cache = backend._objects
+    for n_in in (4, 4, 3, 4):
+        qp, x, _, _ = known_qp(rng, n_in=n_in, active=(0,))
+        np.testing.assert_allclose(backend.solve(qp).x, x, atol=1e-7)
+    assert len(cache) == 2  # one per shape, reused when the shape comes back
+
+
+def test_proxsuite_warm_start_from_previous_result(rng):
+    backend = get_backend("proxsuite")
+    qp, _, _, _ = known_qp(rng)
+    cold = backend.solve(qp).iterations
+    assert backend.solve(qp).iterations < max(cold, 1)
+    assert backend.regularization == backend.settings["rho"]
+
+
+class TestProblemChecks:
+    def test_nan_in_data(self):
+        P = np.eye(2)
+        P[1, 0] = np.nan
+        with pytest.raises(DomainError, match=r"QP.P must be finite; found nan at index \(1, 0\)"):
+            get_backend("proxsuite").solve(QP(P, np.zeros(2)))
+
+    def test_nan_bound(self):
+        qp = QP(np.eye(2), np.zeros(2), C=np.eye(2), l=np.array([0.0, np.nan]), u=np.ones(2))
+        with pytest.raises(DomainError, match=r"QP.l must be not NaN"):
+            get_backend("osqp").solve(qp)
+
+    def test_crossed_bounds(self):
+        qp = QP(np.eye(2), np.zeros(2), C=np.eye(2), l=np.array([0.0, 2.0]), u=np.ones(2))
+        with pytest.raises(DomainError, match=r"l must be <= u; row 1 has l=2.0 > u=1.0"):
+            get_backend("numpy").solve(qp)
+
+    def test_wrong_shape(self):
+        with pytest.raises(ShapeError, match=r"QP.b must have shape \(1,\); got \(2,\)"):
+            get_backend("numpy").solve(QP(np.eye(2), np.zeros(2), np.ones((1, 2)), np.ones(2)))
