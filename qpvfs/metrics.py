@@ -1,0 +1,160 @@
+"""Metrics computed from a trajectory (the arrays of a ``DIR/<label>.npz`` file).
+
+Three axes, each a small function of the logged arrays:
+
+- continuity: :func:`continuity` (largest command jump, acceleration peak overall and
+  around each :func:`activation_events`), :func:`oscillation_count`;
+- convergence: :func:`convergence`;
+- secondary-task freedom: :func:`secondary_freedom`;
+- cost: :func:`cost`.
+
+:func:`summarize` gathers the scalar metrics of one trajectory into a JSON-ready dict.
+Arrays used: ``t`` (N,) s, ``qdot`` (N, n), ``e`` and ``h`` (N, k), ``secondary`` and ``g``
+(N, n), ``projector_rank`` (N,), ``law_us`` (N,) µs; a missing optional array skips its metric.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "REALISED_THRESHOLD",
+    "activation_events",
+    "continuity",
+    "convergence",
+    "cost",
+    "load_trajectory",
+    "oscillation_count",
+    "secondary_freedom",
+    "summarize",
+]
+
+#: ||part of qdot due to g|| / ||g|| above which the secondary task counts as realised.
+REALISED_THRESHOLD = 0.5
+#: Velocity components below this fraction of the run's largest |qdot| have no sign.
+_SIGN_FLOOR = 1e-6
+
+
+def load_trajectory(path: str | Path) -> dict[str, np.ndarray]:
+    """The arrays of a trajectory file, loaded into memory."""
+    with np.load(path, allow_pickle=False) as data:
+        return {key: data[key] for key in data.files}
+
+
+def _dt(traj: Mapping[str, np.ndarray]) -> float:
+    t = np.asarray(traj["t"], dtype=float)
+    return float(np.median(np.diff(t))) if t.size > 1 else float(traj.get("dt", 1.0))
+
+
+def activation_events(h: np.ndarray) -> list[dict]:
+    """Iterations where a row's h leaves 0, reaches 1, leaves 1 or reaches 0.
+
+    Rows with identical activation columns (the two rows of an image point) give one
+    event; ``row`` is the first of them.
+    """
+    h = np.asarray(h, dtype=float)
+    _, first_rows = np.unique(h.T, axis=0, return_index=True)
+    events = []
+    kinds = {
+        "leaves 0": lambda a, b: (a == 0.0) & (b > 0.0),
+        "reaches 1": lambda a, b: (a < 1.0) & (b == 1.0),
+        "leaves 1": lambda a, b: (a == 1.0) & (b < 1.0),
+        "reaches 0": lambda a, b: (a > 0.0) & (b == 0.0),
+    }
+    for row in sorted(first_rows):
+        before, after = h[:-1, row], h[1:, row]
+        for kind, test in kinds.items():
+            for i in np.flatnonzero(test(before, after)):
+                events.append({"iteration": int(i + 1), "row": int(row), "kind": kind})
+    return sorted(events, key=lambda event: (event["iteration"], event["row"]))
+
+
+def continuity(traj: Mapping[str, np.ndarray], window: int = 5) -> dict:
+    """Largest ||delta qdot|| and acceleration peak ||delta qdot|| / dt, overall and per event.
+
+    An event's peak is the largest acceleration within ``window`` iterations of it.
+    """
+    qdot = np.asarray(traj["qdot"], dtype=float)
+    jumps = np.linalg.norm(np.diff(qdot, axis=0), axis=1) if len(qdot) > 1 else np.zeros(1)
+    accel = jumps / _dt(traj)
+    events = activation_events(traj["h"]) if "h" in traj else []
+    for event in events:
+        i = event["iteration"]
+        lo, hi = max(0, i - window - 1), min(accel.size, i + window)
+        event["peak_acceleration"] = float(accel[lo:hi].max()) if hi > lo else 0.0
+    return {"max_jump": float(jumps.max()), "peak_acceleration": float(accel.max()), "events": events}
+
+
+def oscillation_count(traj: Mapping[str, np.ndarray]) -> int:
+    """Sign changes of the velocity components while some feature sits in the buffer (0 < h < 1).
+
+    Components smaller than 1e-6 of the run's largest |qdot| count as signless, so that a
+    converged, motionless robot does not count as oscillating.
+    """
+    qdot = np.asarray(traj["qdot"], dtype=float)
+    h = np.asarray(traj["h"], dtype=float)
+    floor = _SIGN_FLOOR * np.abs(qdot).max(initial=0.0)
+    sign = np.where(np.abs(qdot) > floor, np.sign(qdot), 0.0)
+    in_buffer = ((h > 0.0) & (h < 1.0)).any(axis=1)
+    both = in_buffer[1:] & in_buffer[:-1]
+    flips = (sign[1:] * sign[:-1] < 0.0) & both[:, None]
+    return int(flips.sum())
+
+
+def convergence(traj: Mapping[str, np.ndarray], tol: float) -> dict:
+    """Converged or not, iterations to ||e|| < tol, final ||e||, every |e_i| non-increasing."""
+    e = np.asarray(traj["e"], dtype=float)
+    norm = np.linalg.norm(e, axis=1)
+    below = np.flatnonzero(norm < tol)
+    magnitude = np.abs(e)
+    slack = 1e-12 + 1e-9 * magnitude[:-1]
+    return {
+        "converged": bool(below.size),
+        "iterations_to_tol": int(below[0]) if below.size else None,
+        "final_error": float(norm[-1]),
+        "components_decreasing": bool(np.all(np.diff(magnitude, axis=0) <= slack)),
+    }
+
+
+def secondary_freedom(traj: Mapping[str, np.ndarray], threshold: float = REALISED_THRESHOLD) -> dict:
+    """How much of g survives: ||secondary|| / ||g|| per iteration and the iterations above threshold."""
+    secondary = np.linalg.norm(np.asarray(traj["secondary"], dtype=float), axis=1)
+    g = np.linalg.norm(np.asarray(traj["g"], dtype=float), axis=1) if "g" in traj else np.zeros_like(secondary)
+    ratio = np.divide(secondary, g, out=np.zeros_like(secondary), where=g > 0.0)
+    result = {
+        "realised_ratio_max": float(ratio.max(initial=0.0)),
+        "realised_ratio_mean": float(ratio.mean()) if ratio.size else 0.0,
+        "iterations_realised": int((ratio > threshold).sum()),
+        "threshold": threshold,
+    }
+    if "projector_rank" in traj:
+        rank = np.asarray(traj["projector_rank"])
+        result["projector_rank_min"], result["projector_rank_max"] = int(rank.min()), int(rank.max())
+    return result
+
+
+def cost(traj: Mapping[str, np.ndarray]) -> dict | None:
+    """Median and 95th percentile µs per law call, or None when the run logged no timing."""
+    if "law_us" not in traj:
+        return None
+    us = np.asarray(traj["law_us"], dtype=float)
+    return {"median_us": float(np.median(us)), "p95_us": float(np.percentile(us, 95))}
+
+
+def summarize(traj: Mapping[str, np.ndarray], tol: float, window: int = 5) -> dict:
+    """Every scalar metric of one trajectory (cost excluded: it is not reproducible)."""
+    cont = continuity(traj, window)
+    return {
+        "continuity": {
+            "max_jump": cont["max_jump"],
+            "peak_acceleration": cont["peak_acceleration"],
+            "event_peak_acceleration": max((ev["peak_acceleration"] for ev in cont["events"]), default=0.0),
+            "events": len(cont["events"]),
+            "oscillations": oscillation_count(traj),
+        },
+        "convergence": convergence(traj, tol),
+        "freedom": secondary_freedom(traj),
+    }
