@@ -1,0 +1,328 @@
+"""Declarative TOML scenarios -> camera, target, robot, secondary task and runs.
+
+The file format is documented in ``docs/scenarios.md``. Every invalid value raises a
+:class:`~qpvfs.errors.ScenarioError` naming the file, the key (``control.dt``), the
+expected type and the value found. Bundled scenarios live in ``comparisons/`` at the
+top of the repository and are found by name (``seed000_exp1``) or by path.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from qpvfs.camera import INTERACTION_MODES, Camera, PointFeatures
+from qpvfs.errors import QpvfsError, ScenarioError, UnknownNameError
+from qpvfs.laws import LAWS
+from qpvfs.robots import ARMS, Arm, FreeCamera, pose_to_se3
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "COMPARISONS_DIR",
+    "RobotSpec",
+    "RunSpec",
+    "Scenario",
+    "SecondarySpec",
+    "bundled_scenarios",
+    "find_scenario",
+    "load_scenario",
+]
+
+COMPARISONS_DIR = Path(__file__).resolve().parent.parent / "comparisons"
+"""The bundled scenarios: ``comparisons/`` at the top of the repository."""
+
+_REQUIRED = object()
+_ROBOT_KINDS = ("free_camera", *ARMS, "urdf")
+_SECONDARY_KINDS = ("twist", "joint", "posture")
+_ANGULAR_UNITS = ("deg", "rad")
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """``[robot]``: kind, arm initial configuration (rad), URDF path and camera frame."""
+
+    kind: str = "free_camera"
+    q0: tuple[float, ...] | None = None
+    urdf: Path | None = None
+    camera_frame: str = "camera"
+    camera_placement: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class SecondarySpec:
+    """``[secondary]``: the motion g given to the laws.
+
+    ``twist``: a constant camera twist ``g`` (m/s, rad/s after unit conversion), mapped to
+    joints by cJc^+ on an arm; ``joint``: a constant joint velocity ``g`` (rad/s, arms);
+    ``posture``: g = -gain (q - q_ref) (rad/s, arms).
+    """
+
+    kind: str
+    g: tuple[float, ...] | None = None
+    gain: float = 1.0
+    q_ref: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One ``[[runs]]`` entry: output ``label``, registry ``law`` name and its ``params``."""
+
+    label: str
+    law: str
+    params: dict
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A loaded scenario; poses are object poses in the camera frame (cMo)."""
+
+    name: str
+    description: str
+    path: Path | None
+    robot: RobotSpec
+    camera: Camera
+    points: np.ndarray
+    initial: pin.SE3
+    desired: pin.SE3
+    interaction: str
+    dt: float
+    iterations: int
+    tolerance: float
+    stop_at_tolerance: bool
+    secondary: SecondarySpec | None
+    runs: tuple[RunSpec, ...]
+
+    def build_robot(self) -> FreeCamera | Arm:
+        """A fresh robot at the initial pose (the target placed for an arm)."""
+        spec = self.robot
+        if spec.kind == "free_camera":
+            return FreeCamera(self.initial)
+        if spec.kind == "urdf":
+            return Arm.from_urdf(spec.urdf, spec.camera_frame, spec.q0, self.initial, spec.camera_placement)
+        model, home = ARMS[spec.kind]()
+        return Arm(model, "camera", home if spec.q0 is None else spec.q0, self.initial)
+
+    def features(self) -> PointFeatures:
+        """The target's image features, with s* and L* at the desired pose."""
+        return PointFeatures(self.camera, self.points, self.desired, self.interaction)
+
+    def run(self, label: str) -> RunSpec:
+        """The run entry labelled ``label``."""
+        for run in self.runs:
+            if run.label == label:
+                return run
+        raise UnknownNameError(f"scenario {self.name!r} has no run {label!r}; runs: {[r.label for r in self.runs]}")
+
+
+class _Table:
+    """A TOML table being read: typed look-ups whose errors name file and key."""
+
+    def __init__(self, data: dict, where: str, source: str):
+        self.data, self.where, self.source = data, where, source
+
+    def fail(self, key: str, expected: str, found) -> ScenarioError:
+        return ScenarioError(f"{self.source}: key '{self.where}{key}': expected {expected}; found {found!r}")
+
+    def check_keys(self, allowed) -> None:
+        for key in self.data:
+            if key not in allowed:
+                raise self.fail(key, f"one of the keys {sorted(allowed)}", key)
+
+    def get(self, key: str, expected: str, test, default=_REQUIRED):
+        if key not in self.data:
+            if default is _REQUIRED:
+                raise self.fail(key, expected, "nothing (missing key)")
+            return default
+        value = self.data[key]
+        if not test(value):
+            raise self.fail(key, expected, value)
+        return value
+
+    def number(self, key: str, default=_REQUIRED, minimum: float = -np.inf, strict: bool = False) -> float:
+        bound = f" > {minimum}" if strict else (f" >= {minimum}" if minimum > -np.inf else "")
+        return float(self.get(key, f"a number{bound}", lambda v: _is_number(v) and (v > minimum if strict else v >= minimum), default))
+
+    def string(self, key: str, choices=None, default=_REQUIRED) -> str:
+        expected = f"one of {list(choices)}" if choices else "a string"
+        return self.get(key, expected, lambda v: isinstance(v, str) and (not choices or v in choices), default)
+
+    def vector(self, key: str, size: int | None = None, default=_REQUIRED):
+        expected = f"a list of {size or 'n'} numbers"
+        value = self.get(key, expected, lambda v: isinstance(v, list) and all(map(_is_number, v)) and (size is None or len(v) == size), default)
+        return None if value is None else tuple(float(x) for x in value)
+
+    def table(self, key: str, default=_REQUIRED) -> _Table:
+        value = self.get(key, "a table", lambda v: isinstance(v, dict), default)
+        return _Table(value, f"{self.where}{key}.", self.source)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+
+
+def _merge(base: dict, override: dict) -> dict:
+    """``override`` on top of ``base``, table by table (a run list is replaced whole)."""
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    """The TOML data of ``path``, with its ``extends`` chain merged in."""
+    if path in seen:
+        raise ScenarioError(f"{path.name}: key 'extends': expected no cycle; found {[p.name for p in seen]}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{path.name}: not valid TOML: {err}") from None
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ScenarioError(f"{path.name}: key 'extends': expected a path string; found {base!r}")
+    return _merge(_read((path.parent / base).resolve(), (*seen, path)), data)
+
+
+def _pose(poses: _Table, key: str, unit: str) -> pin.SE3:
+    pose = np.array(poses.vector(key, 6))
+    if unit == "deg":
+        pose[3:] = np.deg2rad(pose[3:])
+    return pose_to_se3(pose)
+
+
+def _robot(table: _Table, base: Path | None) -> RobotSpec:
+    table.check_keys({"kind", "q0", "urdf", "camera_frame", "camera_placement"})
+    kind = table.string("kind", _ROBOT_KINDS)
+    urdf = table.string("urdf", default=None)
+    if kind == "urdf" and urdf is None:
+        raise table.fail("urdf", "a URDF path (robot.kind = 'urdf')", None)
+    return RobotSpec(
+        kind=kind,
+        q0=table.vector("q0", default=None),
+        urdf=None if urdf is None else (base / urdf if base else Path(urdf)),
+        camera_frame=table.string("camera_frame", default="camera"),
+        camera_placement=table.vector("camera_placement", 6, default=None),
+    )
+
+
+def _camera(table: _Table) -> Camera:
+    fields = ("px", "py", "u0", "v0", "width", "height", "buffer_px")
+    table.check_keys(set(fields))
+    defaults = Camera()
+    values = {name: table.number(name, getattr(defaults, name)) for name in fields}
+    try:
+        return Camera(**values)
+    except QpvfsError as err:
+        raise ScenarioError(f"{table.source}: table 'camera': {err}") from None
+
+
+def _points(table: _Table) -> np.ndarray:
+    table.check_keys({"points"})
+    points = table.get(
+        "points", "a list of [X, Y, Z] points (m)",
+        lambda v: isinstance(v, list) and len(v) > 0
+        and all(isinstance(p, list) and len(p) == 3 and all(map(_is_number, p)) for p in v),
+    )
+    return np.array(points, dtype=float)
+
+
+def _secondary(table: _Table | None, robot: RobotSpec) -> SecondarySpec | None:
+    if table is None:
+        return None
+    table.check_keys({"kind", "g", "angular_unit", "gain", "q_ref"})
+    kind = table.string("kind", _SECONDARY_KINDS)
+    if kind != "twist" and robot.kind == "free_camera":
+        raise table.fail("kind", "'twist' on a free camera", kind)
+    if kind == "posture":
+        return SecondarySpec(kind, gain=table.number("gain", 1.0, 0.0), q_ref=table.vector("q_ref", default=None))
+    g = np.array(table.vector("g", 6 if kind == "twist" else None))
+    if kind == "twist" and table.string("angular_unit", _ANGULAR_UNITS) == "deg":
+        g[3:] = np.deg2rad(g[3:])
+    return SecondarySpec(kind, g=tuple(g))
+
+
+def _runs(data: dict, source: str) -> tuple[RunSpec, ...]:
+    runs = data.get("runs")
+    if not isinstance(runs, list) or not runs or not all(isinstance(r, dict) for r in runs):
+        raise ScenarioError(f"{source}: key 'runs': expected a non-empty array of [[runs]] tables; found {runs!r}")
+    specs = []
+    for i, entry in enumerate(runs):
+        table = _Table(entry, f"runs[{i}].", source)
+        table.check_keys({"label", "law", "params"})
+        law = table.string("law", tuple(LAWS))
+        params = dict(table.table("params", {}).data)
+        try:
+            LAWS[law](**params)
+        except QpvfsError as err:
+            raise table.fail("params", f"parameters of law {law!r} ({err})", params) from None
+        label = table.string("label", default=law)
+        if any(spec.label == label for spec in specs):
+            raise table.fail("label", "a label unique in the scenario", label)
+        specs.append(RunSpec(label, law, params))
+    return tuple(specs)
+
+
+def _scenario(data: dict, source: str, path: Path | None) -> Scenario:
+    top = _Table(data, "", source)
+    top.check_keys({"description", "robot", "camera", "target", "poses", "control", "secondary", "runs"})
+    poses = top.table("poses")
+    poses.check_keys({"rotation_unit", "initial", "desired"})
+    unit = poses.string("rotation_unit", _ANGULAR_UNITS)
+    control = top.table("control")
+    control.check_keys({"interaction", "dt", "iterations", "tolerance", "stop_at_tolerance"})
+    robot = _robot(top.table("robot", {}), None if path is None else path.parent)
+    iterations = control.get("iterations", "an integer >= 1", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1)
+    return Scenario(
+        name=path.stem if path else "scenario",
+        description=top.string("description", default=""),
+        path=path,
+        robot=robot,
+        camera=_camera(top.table("camera", {})),
+        points=_points(top.table("target")),
+        initial=_pose(poses, "initial", unit),
+        desired=_pose(poses, "desired", unit),
+        interaction=control.string("interaction", INTERACTION_MODES, "current"),
+        dt=control.number("dt", minimum=0.0, strict=True),
+        iterations=iterations,
+        tolerance=control.number("tolerance", 1e-4, 0.0),
+        stop_at_tolerance=control.get("stop_at_tolerance", "a boolean", lambda v: isinstance(v, bool), True),
+        secondary=_secondary(top.table("secondary", None) if "secondary" in data else None, robot),
+        runs=_runs(data, source),
+    )
+
+
+def load_scenario(source) -> Scenario:
+    """A scenario from a bundled name, a ``.toml`` path, or an already parsed dict."""
+    if isinstance(source, dict):
+        return _scenario(source, "<dict>", None)
+    path = find_scenario(source)
+    return _scenario(_read(path), path.name, path)
+
+
+def find_scenario(name) -> Path:
+    """The path of a scenario file: ``name`` itself if it exists, else a bundled one."""
+    path = Path(name)
+    if path.is_file():
+        return path.resolve()
+    bundled = COMPARISONS_DIR / f"{path.stem}.toml"
+    if bundled.is_file():
+        return bundled
+    names = ", ".join(p.stem for p in sorted(COMPARISONS_DIR.glob("*.toml")))
+    raise UnknownNameError(f"no scenario file {name!r}; bundled scenarios: {names or 'none found'}")
+
+
+def bundled_scenarios() -> list[tuple[str, str]]:
+    """(name, one-line description) of every bundled scenario, sorted by name."""
+    return [
+        (path.stem, str(_read(path).get("description", "")).strip().split("\n", 1)[0])
+        for path in sorted(COMPARISONS_DIR.glob("*.toml"))
+    ]

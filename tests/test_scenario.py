@@ -1,0 +1,117 @@
+"""Scenario files: loading, units, inheritance, and errors that name key, type and value."""
+
+import copy
+
+import numpy as np
+import pytest
+
+from qpvfs.errors import ScenarioError, UnknownNameError
+from qpvfs.scenario import bundled_scenarios, find_scenario, load_scenario
+
+MINIMAL = {
+    "description": "a test scenario",
+    "robot": {"kind": "free_camera"},
+    "target": {"points": [[-0.1, 0.0, 0.0], [0.1, 0.0, 0.0]]},
+    "poses": {"rotation_unit": "deg", "initial": [0.0, 0.0, 1.0, 0.0, 0.0, 90.0], "desired": [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]},
+    "control": {"interaction": "desired", "dt": 0.04, "iterations": 10},
+    "runs": [{"label": "c", "law": "continuous", "params": {"gain": 0.5}}],
+}
+
+
+def _with(path, value):
+    """MINIMAL with the dotted key ``path`` set to ``value`` (None deletes it)."""
+    data = copy.deepcopy(MINIMAL)
+    *parents, last = path.split(".")
+    table = data
+    for key in parents:
+        table = table[int(key)] if key.isdigit() else table.setdefault(key, {})
+    if value is None:
+        del table[last]
+    else:
+        table[last] = value
+    return data
+
+
+def test_minimal_scenario_loads_with_documented_defaults():
+    sc = load_scenario(MINIMAL)
+    assert sc.tolerance == 1e-4 and sc.stop_at_tolerance and sc.secondary is None
+    assert sc.camera.width == 640 and sc.runs[0].params == {"gain": 0.5}
+    np.testing.assert_allclose(sc.initial.rotation, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
+
+
+def test_degrees_and_radians_give_the_same_pose():
+    rad = _with("poses.rotation_unit", "rad")
+    rad["poses"]["initial"] = [0.0, 0.0, 1.0, 0.0, 0.0, np.pi / 2]
+    np.testing.assert_allclose(load_scenario(rad).initial.homogeneous, load_scenario(MINIMAL).initial.homogeneous, atol=1e-12)
+
+
+def test_twist_secondary_task_converts_deg_per_second():
+    data = _with("secondary", {"kind": "twist", "g": [0.1, 0, 0, 0, 0, 90], "angular_unit": "deg"})
+    np.testing.assert_allclose(load_scenario(data).secondary.g, [0.1, 0, 0, 0, 0, np.pi / 2])
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "match"),
+    [
+        ("control.dt", None, r"key 'control\.dt': expected a number > 0\.0; found 'nothing \(missing key\)'"),
+        ("control.dt", "fast", r"key 'control\.dt': expected a number > 0\.0; found 'fast'"),
+        ("control.dt", -0.1, r"key 'control\.dt': expected a number > 0\.0; found -0\.1"),
+        ("control.iterations", 2.5, r"key 'control\.iterations': expected an integer >= 1; found 2\.5"),
+        ("control.interaction", "exact", r"key 'control\.interaction': expected one of \['current', 'desired', 'mean'\]"),
+        ("control.gain", 1.0, r"key 'control\.gain': expected one of the keys"),
+        ("poses.rotation_unit", "grad", r"key 'poses\.rotation_unit': expected one of \['deg', 'rad'\]; found 'grad'"),
+        ("poses.initial", [0, 0, 1], r"key 'poses\.initial': expected a list of 6 numbers; found \[0, 0, 1\]"),
+        ("target.points", [[0, 0]], r"key 'target\.points': expected a list of \[X, Y, Z\] points"),
+        ("robot.kind", "drone", r"key 'robot\.kind': expected one of \['free_camera', 'arm6', 'arm7', 'urdf'\]; found 'drone'"),
+        ("camera.px", True, r"key 'camera\.px': expected a number; found True"),
+        ("camera.buffer_px", 400.0, r"table 'camera': buffer_px must be at most half the image size"),
+        ("runs.0.law", "pid", r"key 'runs\[0\]\.law': expected one of \[.*'continuous'.*\]; found 'pid'"),
+        ("runs.0.params", {"gain": -1.0}, r"key 'runs\[0\]\.params': expected parameters of law 'continuous' \(gain must be > 0"),
+        ("runs.0.params", {"eta": 1.0}, r"law 'continuous' has no parameter 'eta'"),
+        ("runs", [], r"key 'runs': expected a non-empty array of \[\[runs\]\] tables; found \[\]"),
+        ("secondary", {"kind": "posture"}, r"key 'secondary\.kind': expected 'twist' on a free camera; found 'posture'"),
+        ("secondary", {"kind": "twist", "g": [1, 2]}, r"key 'secondary\.g': expected a list of 6 numbers; found \[1, 2\]"),
+        ("robot", {"kind": "urdf"}, r"key 'robot\.urdf': expected a URDF path"),
+    ],
+)
+def test_invalid_values_name_the_key_the_type_and_the_value(path, value, match):
+    with pytest.raises(ScenarioError, match=match):
+        load_scenario(_with(path, value))
+
+
+def test_duplicate_labels_are_refused():
+    data = _with("runs", [{"law": "continuous"}, {"law": "continuous"}])
+    with pytest.raises(ScenarioError, match=r"key 'runs\[1\]\.label': expected a label unique in the scenario; found 'continuous'"):
+        load_scenario(data)
+
+
+def test_file_errors(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("control = [")
+    with pytest.raises(ScenarioError, match="bad.toml: not valid TOML"):
+        load_scenario(bad)
+    loop = tmp_path / "loop.toml"
+    loop.write_text('extends = "loop.toml"\n')
+    with pytest.raises(ScenarioError, match="key 'extends': expected no cycle"):
+        load_scenario(loop)
+    with pytest.raises(UnknownNameError, match="no scenario file 'nope'; bundled scenarios: .*seed003_case1"):
+        find_scenario("nope")
+
+
+def test_extends_overrides_table_by_table(tmp_path):
+    child = tmp_path / "child.toml"
+    child.write_text(f'extends = "{find_scenario("seed003_case1")}"\n[control]\ndt = 0.01\n')
+    parent, sc = load_scenario("seed003_case1"), load_scenario(child)
+    assert sc.name == "child" and sc.dt == 0.01 and sc.iterations == parent.iterations
+    np.testing.assert_array_equal(sc.points, parent.points)
+
+
+@pytest.mark.parametrize(("name", "description"), bundled_scenarios())
+def test_bundled_scenarios_load_and_describe_themselves(name, description):
+    sc = load_scenario(name)
+    assert description and sc.description.startswith(description)
+    assert len({run.label for run in sc.runs}) == len(sc.runs)
+    features = sc.features()
+    robot = sc.build_robot()
+    np.testing.assert_allclose(robot.cMo.homogeneous, sc.initial.homogeneous, atol=1e-12)
+    assert features.h.size == 2 * len(sc.points)

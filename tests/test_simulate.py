@@ -1,0 +1,126 @@
+"""The closed loop on the bundled scenarios: the papers' qualitative claims, the log."""
+
+import numpy as np
+import pytest
+
+from qpvfs.errors import ScenarioError
+from qpvfs.scenario import load_scenario
+from qpvfs.simulate import run_scenario, simulate
+
+# Thresholds of the claims, in one place.
+CLAIM = {
+    "jump_ratio": 10.0,  # Exp. 1: acceleration peak of (17), (18) over (43)
+    "border_crossings": 10,  # Exp. 2: times (18) lets the point re-enter the image
+    "decay_band": (0.975, 0.985),  # Case 1: e_{k+1}/e_k of classical, 1 - gain dt = 0.98
+    "realised": 0.5,  # Cases 2-3: ||P g|| / ||g|| counted as realised
+    "realised_span": 30,  # ... over at least this many consecutive iterations
+}
+
+
+def _run(name, label, iterations=None):
+    scenario = load_scenario(name)
+    return scenario, simulate(scenario, scenario.run(label), iterations)
+
+
+def _acceleration(scenario, result):
+    """||dv/dt|| of the camera twist, iterations 1.. (the first step starts from rest)."""
+    return np.linalg.norm(np.diff(result.trajectory["v"], axis=0), axis=1)[1:] / scenario.dt
+
+
+def _longest_run(mask):
+    best = current = 0
+    for value in mask:
+        current = current + 1 if value else 0
+        best = max(best, current)
+    return best
+
+
+def test_exp1_discontinuous_laws_jump_when_the_point_enters_and_the_continuous_law_does_not():
+    peaks = {}
+    for label in ("full_approx", "no_approx", "continuous"):
+        scenario, result = _run("seed000_exp1", label, 600)
+        entry = int(np.argmax(result.trajectory["h"][:, 2] > 0))
+        assert result.trajectory["h"][0, 2] == 0.0 and 50 < entry < 500  # enters during the servo
+        acceleration = _acceleration(scenario, result)
+        peaks[label] = acceleration.max()
+        if label != "continuous":
+            assert abs(int(np.argmax(acceleration)) + 1 - entry) <= 3  # the jump is at the entry
+    for label in ("full_approx", "no_approx"):
+        assert peaks[label] >= CLAIM["jump_ratio"] * peaks["continuous"]
+
+
+def test_exp2_no_approx_oscillates_at_the_border_and_continuous_converges():
+    _, no_approx = _run("seed000_exp2", "no_approx")
+    h = no_approx.trajectory["h"][:, ::2].min(axis=1)
+    assert np.sum((h[1:] > 0) & (h[:-1] == 0)) >= CLAIM["border_crossings"]
+    _, continuous = _run("seed000_exp2", "continuous")
+    h = continuous.trajectory["h"][:, ::2].min(axis=1)
+    assert continuous.converged and h.min() > 0.0 and h.min() < 0.5  # in the buffer, never out
+
+
+def test_case1_classical_decreases_every_error_component_exponentially():
+    scenario, result = _run("seed003_case1", "classical", 600)
+    e = result.trajectory["e"]
+    moving = np.abs(e[0]) > 1e-9
+    ratio = e[1:, moving] / e[:-1, moving]
+    low, high = CLAIM["decay_band"]
+    assert np.all((ratio > low) & (ratio < high))
+    assert np.abs(e[:, ~moving]).max() < 1e-12  # the components at zero stay there
+
+
+def test_case1_norm_alone_is_unstable_near_zero_and_switching_converges():
+    _, norm = _run("seed003_case1", "norm")
+    en, qdot = norm.trajectory["error_norm"], norm.trajectory["qdot"]
+    assert en[200] < 0.1 * en[0]  # the norm first decreases fast
+    assert not norm.converged and en[-500:].min() > 1e-4  # then stalls near zero
+    flips = np.sum(np.diff(np.sign(np.diff(qdot[-500:], axis=0)), axis=0) != 0, axis=0)
+    assert flips.min() > 100  # with a chattering command
+    for label in ("norm_switched", "classical", "large_projection_adaptive"):
+        assert _run("seed003_case1", label)[1].converged, label
+
+
+def test_case1_gain_lambda0_norm_converges_extremely_slowly():
+    _, slow = _run("seed003_case1", "classical_gain_norm")
+    _, fast = _run("seed003_case1", "classical")
+    assert slow.final_error > 1e-2 > 1e6 * fast.final_error
+
+
+@pytest.mark.parametrize("name", ["seed003_case2", "seed003_case3"])
+def test_large_projection_realises_the_secondary_task_and_the_classical_projector_none(name):
+    scenario = load_scenario(name)
+    g = np.linalg.norm(scenario.secondary.g)
+    share = {
+        label: np.linalg.norm(simulate(scenario, scenario.run(label), 400).trajectory["secondary"], axis=1) / g
+        for label in ("classical", "large_projection")
+    }
+    assert share["classical"].max() < 1e-10  # eight features, rank 6: I - J^+ J = 0
+    assert _longest_run(share["large_projection"] > CLAIM["realised"]) >= CLAIM["realised_span"]
+    assert share["large_projection"][-100:].max() < 1e-6  # switched back to the classical one
+
+
+def test_run_scenario_writes_one_trajectory_per_label(tmp_path):
+    scenario = load_scenario("seed000_exp1")
+    results = run_scenario(scenario, tmp_path, labels=["dls"], iterations=50)
+    assert [r.label for r in results] == ["dls_eta1e-9", "dls_eta1e-3", "dls_eta1"]
+    data = np.load(tmp_path / "dls_eta1e-3.npz")
+    assert str(data["law"]) == "dls" and '"eta": 0.001' in str(data["params"])
+    assert data["t"].shape == (50,) and data["qdot"].shape == (50, 6) == data["secondary"].shape
+    assert data["e"].shape == data["s"].shape == data["h"].shape == (50, 4)
+    assert data["behind"].shape == (50, 2) and data["pose"].shape == (50, 6)
+    np.testing.assert_allclose(data["pose"][0], [0.0, 0.21, 1.0, 0.0, 0.0, np.deg2rad(39.0)], atol=1e-12)
+    with pytest.raises(ScenarioError, match="has no run named"):
+        run_scenario(scenario, labels=["pid"])
+
+
+def test_a_point_behind_the_camera_is_flagged_and_the_command_stays_finite():
+    scenario = load_scenario({
+        "robot": {"kind": "free_camera"},
+        "target": {"points": [[-0.1, 0.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.1, -1.5]]},
+        "poses": {"rotation_unit": "deg", "initial": [0.0, 0.0, 1.0, 0, 0, 0], "desired": [0.0, 0.0, 2.0, 0, 0, 0]},
+        "control": {"interaction": "current", "dt": 0.04, "iterations": 200},
+        "runs": [{"law": "no_approx"}],
+    })
+    traj = simulate(scenario, scenario.runs[0]).trajectory
+    assert traj["behind"][0].tolist() == [False, False, True]
+    assert np.all(traj["h"][traj["behind"].repeat(2, axis=1)] == 0.0)
+    assert np.all(np.isfinite(traj["qdot"])) and not traj["behind"][-1].any()  # it came into view
