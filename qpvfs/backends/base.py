@@ -9,6 +9,7 @@ with n about 6 to 20. ``l`` and ``u`` may hold infinities; the rest must be fini
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -76,14 +77,24 @@ class QP:
         return self
 
 
+def _finite(a: np.ndarray) -> bool:
+    """Whether every entry is finite; fast path: a NaN or an inf makes the sum non-finite."""
+    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
+
+
+def _nan_free(a: np.ndarray) -> bool:
+    """Whether no entry is NaN (infinite bounds are allowed)."""
+    return not math.isnan(a.sum()) or not np.isnan(a).any()
+
+
 def _check(name: str, a, shape: tuple[int, ...], bound: bool = False) -> None:
     if a is None or np.shape(a) != shape:
         raise ShapeError(f"QP.{name} must have shape {shape}; got {np.shape(a)}")
-    bad = np.isnan(a) if bound else ~np.isfinite(a)
-    if bad.any():
-        where = tuple(int(i) for i in np.argwhere(bad)[0])
-        want = "not NaN" if bound else "finite"
-        raise DomainError(f"QP.{name} must be {want}; found {a[where]} at index {where}")
+    if _nan_free(a) if bound else _finite(a):
+        return
+    where = tuple(int(i) for i in np.argwhere(np.isnan(a) if bound else ~np.isfinite(a))[0])
+    want = "not NaN" if bound else "finite"
+    raise DomainError(f"QP.{name} must be {want}; found {a[where]} at index {where}")
 
 
 @dataclass(frozen=True)
@@ -142,7 +153,7 @@ class Backend:
     def solve(self, qp: QP) -> Solution:
         """Solve ``qp``; raise :class:`SolverError` (with problem and status) on failure."""
         sol = self._solve(qp.check())
-        if not np.all(np.isfinite(sol.x)):
+        if not _finite(sol.x):
             self.fail(qp, f"{sol.status} with a non-finite x")
         return sol
 

@@ -24,9 +24,10 @@ except ImportError:  # pragma: no cover - the registry reports it
 # plugin -> (its quiet options, its default tolerances); licensed plugins are left out
 _PLUGINS = {
     "daqp": ({}, {}),
-    "highs": ({"highs": {"output_flag": False}}, {}),
+    "highs": ({"highs": {"output_flag": False}}, {"qp_regularization_value": 1e-12}),
     "osqp": ({"osqp": {"verbose": False}},
-             {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 20_000, "polishing": False}),
+             {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
+              "max_iter": 20_000, "sigma": 1e-12, "polishing": False}),
     "proxqp": ({"proxqp": {}}, {"eps_abs": 1e-9, "eps_rel": 0.0}),
     "qpoases": ({"printLevel": "none"}, {}),
     "qrqp": ({"print_iter": False, "print_header": False, "print_info": False}, {}),

@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from qpvfs.backends.base import QP, Backend, Solution
 
 __all__ = ["ProxsuiteBackend"]
+
+_EMPTY = np.zeros(0)
 
 try:
     from proxsuite import proxqp
@@ -45,8 +49,8 @@ class ProxsuiteBackend(Backend):
         if info.status != proxqp.QPSolverOutput.PROXQP_SOLVED:
             self.fail(qp, info.status.name)
         res = solver.results
-        return Solution(res.x.copy(), res.y.copy(), res.z.copy(), "solved", int(info.iter),
-                        elapsed_us, self.name)
+        y, z = (res.y.copy() if qp.n_eq else _EMPTY), (res.z.copy() if qp.n_in else _EMPTY)
+        return Solution(res.x.copy(), y, z, "solved", int(info.iter), elapsed_us, self.name)
 
     def _create(self, qp: QP):
         solver = proxqp.dense.QP(qp.n, qp.n_eq, qp.n_in)

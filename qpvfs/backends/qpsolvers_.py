@@ -25,8 +25,9 @@ except ImportError:  # pragma: no cover - the registry reports it
 _DEFAULTS = {
     "clarabel": {"tol_gap_abs": 1e-9, "tol_feas": 1e-9},
     "daqp": {},
-    "osqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 20_000, "polishing": False},
-    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
+             "max_iter": 20_000, "sigma": 1e-12, "polishing": False},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "rho": 1e-12},
     "quadprog": {},
 }
 

@@ -1,0 +1,69 @@
+"""Convex reformulations of the laws: ``wls`` and ``hqp``, on any backend.
+
+>>> import numpy as np
+>>> from qpvfs.formulations import make_law
+>>> law = make_law("classical", "hqp", "numpy", gain=0.5)
+>>> J, e = np.eye(2), np.array([1.0, -2.0])
+>>> law(J, e)
+array([-0.5,  1. ])
+
+:func:`make_law` is what :func:`qpvfs.laws.get_law` calls for any formulation but
+``closed_form``. Every law of :data:`qpvfs.laws.LAWS` exists in both formulations (the
+continuous law (43) as the blend of its 2^b subset problems); :data:`INEQUALITY_LAWS`
+(``decrease``, ``visibility``, ``joint_limits``) exist only here.
+"""
+
+from __future__ import annotations
+
+from qpvfs.backends import Backend, get_backend
+from qpvfs.errors import DomainError, UnknownNameError
+from qpvfs.formulations.constrained import INEQUALITY_LAWS
+from qpvfs.formulations.hqp import Hqp
+from qpvfs.formulations.law import Context, FormulatedLaw, TaskLaw
+from qpvfs.formulations.wls import Wls
+from qpvfs.laws import LAWS
+
+__all__ = [
+    "DEFAULT_BACKEND",
+    "FORMULATIONS",
+    "INEQUALITY_LAWS",
+    "Context",
+    "FormulatedLaw",
+    "Hqp",
+    "Wls",
+    "law_names",
+    "make_law",
+]
+
+FORMULATIONS = {"hqp": Hqp, "wls": Wls}
+DEFAULT_BACKEND = "proxsuite"
+
+
+def law_names() -> list[str]:
+    """Every law name the formulations accept."""
+    return [*LAWS, *INEQUALITY_LAWS]
+
+
+def make_law(name: str, formulation: str, backend: str | Backend | None = None, **params):
+    """Law ``name`` solved by ``formulation`` ("wls" or "hqp") on ``backend``.
+
+    ``backend`` is a backend name (default ``"proxsuite"``) or a :class:`Backend` (to set
+    its tolerances); each law built from a name owns its solver objects. ``params`` are
+    the law's (gain, eta, e0, e1, ...) and the formulation's (``eps`` for wls; ``ridge``,
+    ``rtol`` for hqp).
+    """
+    if formulation not in FORMULATIONS:
+        raise UnknownNameError(f"unknown formulation {formulation!r}; available: "
+                               f"closed_form, {', '.join(FORMULATIONS)}")
+    if name not in LAWS and name not in INEQUALITY_LAWS:
+        raise UnknownNameError(f"unknown law {name!r}; available laws: {', '.join(law_names())}")
+    cls = FORMULATIONS[formulation]
+    own = {key: params.pop(key) for key in cls.defaults if key in params}
+    if name == "dls" and "eps" in own:
+        raise DomainError("law 'dls' sets eps = eta^2: pass eta, not eps")
+    if not isinstance(backend, Backend):
+        backend = get_backend(DEFAULT_BACKEND if backend is None else backend)
+    solver = cls(backend, **own)
+    if name in INEQUALITY_LAWS:
+        return INEQUALITY_LAWS[name](solver, **params)
+    return TaskLaw(LAWS[name](**params), solver)

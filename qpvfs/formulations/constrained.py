@@ -1,0 +1,136 @@
+"""Inequality laws, beyond the papers: hard constraints instead of projections and buffers.
+
+- ``decrease``: the norm task as a decrease inequality (a control-Lyapunov-function QP)
+  e^T J qdot <= -gain ||e||^2 on (HJ, He), then min ||qdot - g||^2: g is realised exactly
+  whenever it already decreases ||e|| at least at the rate gain; otherwise qdot is its
+  projection on the half-space, which is seed 003's (8)+(10) on the boundary.
+- ``visibility``: the classical task (2) under hard bounds on the predicted image position
+  of every point inside the image: x_min <= x + dt_s (J qdot)_x <= x_max (same for y), J
+  being the Jacobian of the features s (e = s - s*). Needs ``context.s``.
+- ``joint_limits``: the classical task (2) under the joint bounds
+  max(-qdot_max, (q_min - q) / dt_s) <= qdot <= min(qdot_max, (q_max - q) / dt_s).
+  Needs ``context.q``.
+
+Constant data (bounds, dt_s, limits) are law parameters; the per-iteration state (s, q)
+comes in the :class:`~qpvfs.formulations.law.Context` of each call. The part due to g is
+qdot(g) - qdot(None): these laws are not linear in g.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from qpvfs.errors import DomainError, ShapeError
+from qpvfs.formulations.law import Context, FormulatedLaw
+from qpvfs.formulations.tasks import Hard, Task
+from qpvfs.validation import as_vector, check_positive
+
+__all__ = ["INEQUALITY_LAWS", "Decrease", "JointLimits", "Visibility"]
+
+
+class _InequalityLaw(FormulatedLaw):
+    """A task and hard constraints: main = solve(g=None), secondary = solve(g) - main."""
+
+    name: ClassVar[str]
+    defaults: ClassVar[dict] = {"gain": 0.5}
+
+    def __init__(self, formulation, **params):
+        unknown = sorted(set(params) - set(self.defaults))
+        if unknown:
+            raise DomainError(f"law {self.name!r} has no parameter {unknown[0]!r}; "
+                              f"its parameters are {sorted(self.defaults)}")
+        params = {**self.defaults, **params}
+        self.gain = check_positive("gain", params["gain"])
+        self._check_params(params)
+        super().__init__(self.name, formulation, params)
+
+    def _check_params(self, params: dict) -> None:
+        """Validate and store the parameters beyond gain."""
+
+    def _parts(self, J, e, h, g, context):
+        task, hard = self._problem(h[:, None] * J, h * e, context)
+        main = self.formulation.solve(task, None, hard)
+        if g is None:
+            return main, np.zeros_like(main)
+        return main, self.formulation.solve(task, g, hard) - main
+
+    def _problem(self, J, e, context: Context | None) -> tuple[Task, Hard]:
+        raise NotImplementedError
+
+    def _classical(self, J, e) -> Task:
+        return Task(J, -self.gain * e)
+
+    def _state(self, context: Context | None, field: str, size: int) -> np.ndarray:
+        value = None if context is None else getattr(context, field)
+        if value is None:
+            raise DomainError(f"law {self.name!r} needs context.{field} (see Context)")
+        return as_vector(f"context.{field}", value, size)
+
+
+class Decrease(_InequalityLaw):
+    """e^T J qdot <= -gain ||e||^2 (CLF-QP), then min ||qdot - g||^2."""
+
+    name = "decrease"
+
+    def _problem(self, J, e, context):
+        row = (J.T @ e)[None, :]
+        bound = np.array([-self.gain * float(e @ e)])
+        return Task(np.zeros((0, J.shape[1])), np.zeros(0)), (row, np.array([-np.inf]), bound)
+
+
+class Visibility(_InequalityLaw):
+    """Classical task; every visible point stays in ``bounds`` one step ``dt_s`` ahead."""
+
+    name = "visibility"
+    defaults = {"gain": 0.5, "bounds": (-0.5, 0.5, -0.5, 0.5), "dt_s": 0.04}
+
+    def _check_params(self, params):
+        self.bounds = as_vector("bounds", params["bounds"], 4)
+        if self.bounds[0] >= self.bounds[1] or self.bounds[2] >= self.bounds[3]:
+            raise DomainError(f"bounds must be (x_min, x_max, y_min, y_max) with min < max; "
+                              f"got {tuple(self.bounds)}")
+        self.dt_s = check_positive("dt_s", params["dt_s"])
+
+    def _problem(self, J, e, context):
+        s = self._state(context, "s", J.shape[0])
+        if s.size % 2:
+            raise ShapeError(f"context.s must interleave (x, y) pairs; got length {s.size}")
+        lo, hi = np.resize(self.bounds[[0, 2]], s.size), np.resize(self.bounds[[1, 3]], s.size)
+        inside = np.repeat(((s > lo) & (s < hi)).reshape(-1, 2).all(axis=1), 2)
+        hard = (self.dt_s * J[inside], lo[inside] - s[inside], hi[inside] - s[inside])
+        return self._classical(J, e), hard
+
+
+class JointLimits(_InequalityLaw):
+    """Classical task within joint position and velocity limits over one step ``dt_s``."""
+
+    name = "joint_limits"
+    defaults = {"gain": 0.5, "q_min": None, "q_max": None, "qdot_max": None, "dt_s": 0.04}
+
+    def _check_params(self, params):
+        for key in ("q_min", "q_max", "qdot_max"):
+            if params[key] is None:
+                raise DomainError(f"law {self.name!r} needs the parameter {key!r} (n values)")
+            setattr(self, key, as_vector(key, params[key]))
+        if not self.q_min.shape == self.q_max.shape == self.qdot_max.shape:
+            raise ShapeError("q_min, q_max and qdot_max must have the same length; got "
+                             f"{self.q_min.size}, {self.q_max.size}, {self.qdot_max.size}")
+        if np.any(self.q_min >= self.q_max) or np.any(self.qdot_max <= 0.0):
+            raise DomainError("joint limits need q_min < q_max and qdot_max > 0")
+        self.dt_s = check_positive("dt_s", params["dt_s"])
+
+    def _problem(self, J, e, context):
+        n = J.shape[1]
+        if self.q_min.size != n:
+            raise ShapeError(f"joint limits have {self.q_min.size} joints; J has n={n}")
+        q = self._state(context, "q", n)
+        lower = np.maximum(-self.qdot_max, (self.q_min - q) / self.dt_s)
+        upper = np.minimum(self.qdot_max, (self.q_max - q) / self.dt_s)
+        return self._classical(J, e), (np.eye(n), lower, upper)
+
+
+INEQUALITY_LAWS: dict[str, type[_InequalityLaw]] = {
+    cls.name: cls for cls in (Decrease, Visibility, JointLimits)
+}

@@ -1,0 +1,63 @@
+"""``hqp``: each law as a lexicographic cascade of QPs.
+
+Level 1 is the law's task min ||M qdot - r||^2 (the active rows; or seed 003's 1-row norm
+task e^T J qdot = -gain ||e||^2), within the law's hard constraints. Its optimum is then held
+fixed: every later level keeps V_r^T qdot = V_r^T qdot_1, V_r the right singular vectors of
+M with singular values above ``rtol`` sigma_max (M's row space, the directions level 1
+decides), to the backend's primal tolerance. Level 2 is min ||qdot - g||^2 and the last
+level min ||qdot||^2: level 2 is strictly convex, so the last level only acts without g,
+where it is level 2 with g = 0. The cascade thus returns the closed form exactly:
+M^+ r + (I - M^+ M) g, seed 003's (1)-(2) and (8) included.
+
+``ridge`` (default 1e-12, unit of M^T M) is added to level 1's Hessian M^T M so that solvers
+needing a positive-definite Hessian (quadprog, daqp) accept a rank-deficient task; it
+perturbs V_r^T qdot_1 by about ridge / sigma_r^2 relative. A task with damping (law (19))
+is one strictly convex level: it is solved as its single damped QP, like ``wls``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpvfs.backends import Backend
+from qpvfs.formulations.tasks import Hard, Task
+from qpvfs.validation import check_nonnegative
+
+__all__ = ["Hqp"]
+
+
+class Hqp:
+    """The ``hqp`` formulation on ``backend``."""
+
+    name = "hqp"
+    defaults = {"ridge": 1e-12, "rtol": None}
+
+    def __init__(self, backend: Backend, ridge: float = 1e-12, rtol: float | None = None):
+        self.backend = backend
+        self.ridge = check_nonnegative("ridge", ridge)
+        self.rtol = None if rtol is None else check_nonnegative("rtol", rtol)
+        self.params = {"ridge": self.ridge, "rtol": self.rtol}
+
+    @property
+    def effective_eta(self) -> float:
+        """Damping felt at a rank change: sqrt(ridge + the solver's own regularisation)."""
+        return float(np.sqrt(self.ridge + self.backend.regularization))
+
+    def solve(self, task: Task, g: np.ndarray | None, hard: Hard = None) -> np.ndarray:
+        """The cascade's qdot for ``task``, secondary motion ``g`` and hard constraints."""
+        if task.damping:
+            return self.backend.solve(task.qp(task.damping, g, hard)).x
+        Vr = self._row_space(task.M)
+        last = Task(np.zeros((0, task.M.shape[1])), np.zeros(0))  # min ||qdot - g||^2
+        if not Vr.shape[0]:
+            return self.backend.solve(last.qp(1.0, g, hard)).x
+        first = self.backend.solve(task.qp(self.ridge, None, hard)).x
+        return self.backend.solve(last.qp(1.0, g, hard, Vr, Vr @ first)).x
+
+    def _row_space(self, M: np.ndarray) -> np.ndarray:
+        """V_r^T (r, n): an orthonormal basis of the row space of M."""
+        if not M.shape[0]:
+            return M
+        _, s, vt = np.linalg.svd(M, full_matrices=False)
+        rtol = max(M.shape) * np.finfo(float).eps if self.rtol is None else self.rtol
+        return vt[s > rtol * s[0]] if s[0] > 0.0 else vt[:0]

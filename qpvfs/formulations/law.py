@@ -1,0 +1,89 @@
+"""A law solved by a formulation on a backend: the interface of :mod:`qpvfs.laws`.
+
+``law.command(J, e, h=None, g=None, *, context=None) -> Command`` and ``law(J, e, h, g)``
+behave as for the closed-form laws; ``Command.projector`` is None (a QP has no projector
+matrix: ``Command.secondary`` is the measured part of qdot due to g). ``context`` carries
+the per-iteration state the inequality laws need (:class:`Context`); the other laws
+ignore it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qpvfs.errors import QpvfsError
+from qpvfs.formulations.tasks import law_terms
+from qpvfs.laws import Command
+from qpvfs.validation import as_activation, as_matrix, as_vector
+
+__all__ = ["Context", "FormulatedLaw", "TaskLaw"]
+
+
+@dataclass(frozen=True)
+class Context:
+    """Per-iteration state beyond (J, e, h, g).
+
+    Attributes
+    ----------
+    s : (k,) current features, interleaved normalised image coordinates (x1, y1, ...);
+        needed by ``visibility`` (rows of J are their Jacobian).
+    q : (n,) joint positions, rad; needed by ``joint_limits``.
+    """
+
+    s: np.ndarray | None = None
+    q: np.ndarray | None = None
+
+
+class FormulatedLaw:
+    """Base class: validates the call, splits the command, guards the output.
+
+    Subclasses implement :meth:`_parts`, returning (main, secondary) velocities.
+    """
+
+    def __init__(self, name: str, formulation, params: dict):
+        self.name = name
+        self.formulation = formulation
+        self.params = {**params, **formulation.params, "backend": formulation.backend.name}
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.name!r}, {self.formulation.name!r}, {self.params})"
+
+    def command(self, J, e, h=None, g=None, *, context: Context | None = None) -> Command:
+        """The command for Jacobian J (k, n), error e (k,), activation h (k,), motion g (n,)."""
+        J = as_matrix("J", J)
+        k, n = J.shape
+        e = as_vector("e", e, k)
+        h = as_activation("h", h, k)
+        g = None if g is None else as_vector("g", g, n)
+        main, secondary = self._parts(J, e, h, g, context)
+        qdot = main + secondary
+        if not np.isfinite(qdot).all():
+            raise QpvfsError(f"law {self.name!r} produced a non-finite command {qdot}")
+        return Command(qdot, secondary, None)
+
+    def __call__(self, J, e, h=None, g=None, *, context: Context | None = None) -> np.ndarray:
+        return self.command(J, e, h, g, context=context).qdot
+
+    def _parts(self, J, e, h, g, context):
+        raise NotImplementedError
+
+
+class TaskLaw(FormulatedLaw):
+    """A closed-form law of :mod:`qpvfs.laws` rewritten as least-squares tasks."""
+
+    def __init__(self, law, formulation):
+        super().__init__(law.name, formulation, law.params)
+        self.law = law
+        self.equation = law.equation
+
+    def _parts(self, J, e, h, g, context):
+        terms = law_terms(self.law, J, e, h)
+        solve = self.formulation.solve
+        main = sum((t.main * solve(t.task, None) for t in terms if t.main), np.zeros(J.shape[1]))
+        if g is None:
+            return main, np.zeros(J.shape[1])
+        secondary = sum((t.secondary * solve(t.task.without_error(), g)
+                         for t in terms if t.secondary), np.zeros(J.shape[1]))
+        return main, secondary

@@ -1,0 +1,229 @@
+"""wls and hqp formulations: equal to the closed forms, their regularisation, their freedom."""
+
+import numpy as np
+import pytest
+from test_backends import ALL, backend_params
+
+from qpvfs.backends import get_backend
+from qpvfs.errors import DomainError, SolverError, UnknownNameError
+from qpvfs.formulations import Context, make_law
+from qpvfs.laws import LAWS, get_law
+
+SWITCHED = {"norm_switched", "large_projection", "large_projection_adaptive"}
+EPS = 1e-6  # the wls default
+#: (wls, hqp) solver error relative to 1 + ||qdot|| with default settings, measured on the
+#: seeded problems below (docs/backends.md): the eps-weighted directions of wls are
+#: resolved to about (dual tolerance) / eps by iterative solvers
+TOL = {
+    "proxsuite": (3e-5, 1e-6),  # warm-started: wls error depends on the previous call
+    "qpsolvers:proxqp": (1e-5, 1e-6),
+    "casadi:qpoases": (1e-3, 1e-4),
+    "casadi:osqp": (1e-3, 1e-5),
+    "casadi:proxqp": (1e-3, 1e-3),
+    "casadi:highs": (1e-5, 1e-5),
+}
+WLS_TOL = {name: TOL.get(name, (1e-6, 1e-6))[0] for name in ALL}
+HQP_TOL = {name: TOL.get(name, (1e-6, 1e-6))[1] for name in ALL}
+FAST = ["numpy", "proxsuite", "osqp"]
+
+
+def problem(rng, active: int, k: int = 8, n: int = 6):
+    """Seeded J (k, n), e (k,), g (n,) and a binary h with ``active`` rows on."""
+    J, e, g = rng.standard_normal((k, n)), rng.standard_normal(k), rng.standard_normal(n)
+    h = np.zeros(k)
+    h[rng.permutation(k)[:active]] = 1.0
+    return J, e, h, g
+
+
+def wls_bias(J, e, h):
+    """Bound on the relative bias of wls: eps / sigma^2 for the smallest sigma of its tasks."""
+    s = np.linalg.svd(h[:, None] * J, compute_uv=False)
+    sigma = min(s[s > 1e-12].min(), np.linalg.norm(J.T @ (h * e)))
+    return 2.0 * EPS / sigma**2
+
+
+def law_params(name, J, e, h):
+    """Thresholds that put ||He|| inside the switching interval (e0, e1)."""
+    if name == "dls":
+        return {"eta": 1e-3}  # the paper's 1e-6 (eps = 1e-12) is beyond iterative solvers
+    if name not in SWITCHED:
+        return {}
+    norm = float(np.linalg.norm(h * e))
+    return {"e0": 0.5 * norm, "e1": 2.0 * norm}
+
+
+@pytest.mark.parametrize("backend", backend_params())
+@pytest.mark.parametrize("formulation", ["wls", "hqp"])
+@pytest.mark.parametrize("name", list(LAWS))
+def test_equal_to_closed_form_at_binary_activations(name, formulation, backend):
+    rng = np.random.default_rng(4)
+    for active in (8, 6, 4):
+        J, e, h, g = problem(rng, active)
+        params = law_params(name, J, e, h)
+        ref = get_law(name, **params).command(J, e, h, g)
+        cmd = make_law(name, formulation, backend, **params).command(J, e, h, g)
+        tol = HQP_TOL[backend]
+        if formulation == "wls":
+            tol = WLS_TOL[backend] + (0.0 if name == "dls" else wls_bias(J, e, h))
+        tol *= 1.0 + np.linalg.norm(ref.qdot)
+        np.testing.assert_allclose(cmd.main, ref.main, atol=tol, err_msg=f"{active} active")
+        np.testing.assert_allclose(cmd.secondary, ref.secondary, atol=tol)
+
+
+@pytest.mark.parametrize("backend", backend_params(FAST))
+@pytest.mark.parametrize("formulation", ["wls", "hqp"])
+def test_continuous_blend_in_the_buffer(formulation, backend, rng):
+    """(43) off binary activations: the blend of the 2^b subset problems is J^(+)H."""
+    J, e, _, g = problem(rng, 8)
+    h = np.array([1.0, 0.3, 1.0, 0.8, 1.0, 0.0, 1.0, 1.0])
+    law = make_law("continuous", formulation, backend)
+    ref = get_law("continuous").command(J, e, h, g)
+    cmd = law.command(J, e, h, g)
+    tol = WLS_TOL[backend] + wls_bias(J, e, h) if formulation == "wls" else 1e-6
+    tol *= 1.0 + np.linalg.norm(ref.qdot)
+    np.testing.assert_allclose(cmd.qdot, ref.qdot, atol=tol)
+    np.testing.assert_allclose(cmd.secondary, ref.secondary, atol=tol)
+    if formulation == "wls" and backend != "numpy":  # 4 subsets share one warm solver
+        assert len(law.formulation.backend._objects) == 1
+
+
+class TestRegularisation:
+    """At a rank change, wls (18) with eps is (19) with eta = sqrt(eps); the solvers' own
+    proximal terms (ProxQP rho, OSQP sigma) act the same way, reported as effective_eta.
+
+    Rows 0-5 of J are orthonormal, so the singular value that row 5 brings is its
+    activation t: (18) jumps by gain |e_5| as t leaves 0, (19) blends it in around t = eta.
+    """
+
+    rng = np.random.default_rng(3)
+    J = np.vstack([np.linalg.qr(rng.standard_normal((6, 6)))[0], rng.standard_normal((2, 6))])
+    e = rng.standard_normal(8)
+    base = np.array([1.0, 1, 1, 1, 1, 0, 0, 0])
+
+    def activation(self, t):
+        h = self.base.copy()
+        h[5] = t
+        return h
+
+    @pytest.mark.parametrize("backend", backend_params(FAST))
+    def test_wls_18_is_19_with_eta_sqrt_eps(self, backend):
+        wls = make_law("no_approx", "wls", backend, eps=1e-6)
+        assert wls.formulation.effective_eta == pytest.approx(1e-3)
+        dls = get_law("dls", eta=1e-3)
+        for t in np.logspace(-6, 0, 7):
+            h = self.activation(t)
+            np.testing.assert_allclose(wls(self.J, self.e, h), dls(self.J, self.e, h),
+                                       atol=WLS_TOL[backend])
+
+    def test_the_blend_is_centred_on_eta(self):
+        wls = make_law("no_approx", "wls", "numpy", eps=1e-6)
+        closed = get_law("no_approx")
+        off = closed(self.J, self.e, self.base)
+        jump = 0.5 * abs(self.e[5])  # gain |e_5|
+        assert np.linalg.norm(closed(self.J, self.e, self.activation(1e-9)) - off) == pytest.approx(jump)
+        for t, fraction in ((1e-5, 1e-4), (1e-3, 0.5), (1e-1, 1 - 1e-4)):
+            moved = np.linalg.norm(wls(self.J, self.e, self.activation(t)) - off)
+            assert moved == pytest.approx(fraction * jump, rel=1e-3)
+
+    @pytest.mark.parametrize(("backend", "setting"), [("proxsuite", "rho"), ("osqp", "sigma")])
+    def test_solver_regularisation_acts_like_eta(self, backend, setting):
+        """hqp (18) without ridge: exact on numpy; on a proximal solver the new row is kept
+        above t ~ effective_eta = sqrt(rho) and lost below, wherever rho puts it."""
+        closed, off = get_law("no_approx"), get_law("no_approx")(self.J, self.e, self.base)
+        for reg, t, kept in ((1e-6, 1e-1, True), (1e-6, 1e-5, False), (1e-12, 1e-5, True)):
+            hqp = make_law("no_approx", "hqp", get_backend(backend, **{setting: reg}), ridge=0.0)
+            assert hqp.formulation.effective_eta == pytest.approx(np.sqrt(reg))
+            h = self.activation(t)
+            ref = closed(self.J, self.e, h)
+            exact = make_law("no_approx", "hqp", "numpy", ridge=0.0)
+            np.testing.assert_allclose(exact(self.J, self.e, h), ref, atol=1e-5)  # cond t^-2
+            share = np.linalg.norm(hqp(self.J, self.e, h) - off) / np.linalg.norm(ref - off)
+            assert share == pytest.approx(1.0, abs=1e-2) if kept else share < 0.5
+
+
+class TestSecondaryFreedom:
+    """8 features, rank 6, all active: what each law lets through of g."""
+
+    rng = np.random.default_rng(8)
+    J, e, g = rng.standard_normal((8, 6)), rng.standard_normal(8), rng.standard_normal(6)
+
+    @pytest.mark.parametrize("backend", backend_params(FAST))
+    def test_classical_task_realises_none_of_g(self, backend):
+        cmd = make_law("classical", "hqp", backend).command(self.J, self.e, None, self.g)
+        np.testing.assert_allclose(cmd.secondary, 0.0, atol=1e-7)
+
+    @pytest.mark.parametrize("backend", backend_params(FAST))
+    def test_norm_task_realises_all_of_g_but_along_its_jacobian(self, backend):
+        cmd = make_law("norm", "hqp", backend).command(self.J, self.e, None, self.g)
+        a = self.J.T @ self.e  # J_||e|| up to 1/||e||
+        np.testing.assert_allclose(cmd.secondary, self.g - (a @ self.g) / (a @ a) * a, atol=1e-7)
+        np.testing.assert_allclose(a @ cmd.qdot, -0.5 * self.e @ self.e, rtol=1e-7)
+
+    @pytest.mark.parametrize("backend", backend_params(["proxsuite", "osqp", "qpsolvers:daqp"]))
+    def test_decrease_inequality_realises_g_when_it_decreases_the_error(self, backend):
+        law = make_law("decrease", "hqp", backend, gain=0.5)
+        a = self.J.T @ self.e
+        fast = self.g - ((a @ self.g) + self.e @ self.e) / (a @ a) * a  # e^T J g = -||e||^2
+        np.testing.assert_allclose(law(self.J, self.e, None, fast), fast, atol=1e-7)
+        slow = self.g - (a @ self.g) / (a @ a) * a  # e^T J g = 0: not enough
+        ref = get_law("norm", gain=0.5)(self.J, self.e, None, slow)
+        np.testing.assert_allclose(law(self.J, self.e, None, slow), ref, atol=1e-7)
+
+
+@pytest.mark.parametrize("formulation", ["wls", "hqp"])
+class TestHardConstraints:
+    def test_visibility_keeps_the_points_in_the_image(self, formulation, rng):
+        J, e, _, g = problem(rng, 8)
+        s = rng.uniform(-0.4, 0.4, 8)
+        law = make_law("visibility", formulation, "proxsuite", dt_s=0.5)
+        qdot = law(J, e, None, 10 * g, context=Context(s=s))
+        assert np.all(np.abs(s + 0.5 * J @ qdot) <= 0.5 + 1e-7)
+
+    def test_joint_limits_bound_the_velocity(self, formulation, rng):
+        J, e, _, g = problem(rng, 8)
+        limits = {"q_min": -np.ones(6), "q_max": np.ones(6), "qdot_max": np.full(6, 0.2)}
+        law = make_law("joint_limits", formulation, "osqp", dt_s=0.1, **limits)
+        q = np.array([0.0, 0.99, 0.0, -0.99, 0.0, 0.0])
+        qdot = law(J, 5 * e, None, g, context=Context(q=q))
+        assert np.all(np.abs(qdot) <= 0.2 + 1e-7)
+        assert qdot[1] <= 0.1 + 1e-7 and qdot[3] >= -0.1 - 1e-7
+
+
+class TestErrors:
+    def test_infeasible_decrease(self):
+        J = np.array([[1.0, 0.0], [1.0, 0.0]])  # J^T e = 0 for e = (1, -1): no decrease
+        with pytest.raises(SolverError, match=r"failed on a QP with n=2.*status") as info:
+            make_law("decrease", "hqp", "proxsuite")(J, np.array([1.0, -1.0]))
+        assert info.value.problem.n_in == 1
+
+    def test_nan_in_the_jacobian(self):
+        J = np.eye(2)
+        J[0, 1] = np.nan
+        with pytest.raises(DomainError, match=r"J must be finite; found nan at index \(0, 1\)"):
+            make_law("classical", "wls", "proxsuite")(J, np.ones(2))
+
+    def test_nan_in_g(self):
+        with pytest.raises(DomainError, match=r"g must be finite"):
+            make_law("norm", "hqp", "osqp")(np.eye(2), np.ones(2), None, np.array([0.0, np.nan]))
+
+    def test_unknown_backend_through_get_law(self):
+        with pytest.raises(UnknownNameError, match=r"unknown backend 'cplex'.*proxsuite"):
+            get_law("classical", formulation="hqp", backend="cplex")
+
+    def test_unknown_formulation_and_law(self):
+        with pytest.raises(UnknownNameError, match=r"unknown formulation 'lp'.*closed_form, hqp"):
+            make_law("classical", "lp")
+        with pytest.raises(UnknownNameError, match=r"unknown law 'pid'.*decrease"):
+            make_law("pid", "wls")
+
+    def test_dls_takes_eta_not_eps(self):
+        with pytest.raises(DomainError, match=r"'dls' sets eps = eta\^2"):
+            make_law("dls", "wls", eps=1e-4)
+
+    def test_missing_context(self):
+        with pytest.raises(DomainError, match=r"'visibility' needs context.s"):
+            make_law("visibility", "hqp")(np.eye(2), np.ones(2))
+
+    def test_joint_limits_need_their_limits(self):
+        with pytest.raises(DomainError, match=r"needs the parameter 'q_min'"):
+            make_law("joint_limits", "hqp")
