@@ -1,5 +1,7 @@
 """wls and hqp formulations: equal to the closed forms, their regularisation, their freedom."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from test_backends import ALL, backend_params
@@ -8,6 +10,8 @@ from qpvfs.backends import get_backend
 from qpvfs.errors import DomainError, SolverError, UnknownNameError
 from qpvfs.formulations import Context, make_law
 from qpvfs.laws import LAWS, get_law
+from qpvfs.scenario import bundled_scenarios, load_scenario
+from qpvfs.simulate import simulate
 
 SWITCHED = {"norm_switched", "large_projection", "large_projection_adaptive"}
 EPS = 1e-6  # the wls default
@@ -85,6 +89,24 @@ def test_continuous_blend_in_the_buffer(formulation, backend, rng):
     np.testing.assert_allclose(cmd.secondary, ref.secondary, atol=tol)
     if formulation == "wls" and backend != "numpy":  # 4 subsets share one warm solver
         assert len(law.formulation.backend._objects) == 1
+
+
+@pytest.mark.parametrize("backend", backend_params(["numpy", "proxsuite"]))
+def test_equal_to_closed_form_on_the_bundled_scenarios(backend):
+    """hqp reproduces every run of every bundled scenario over its first 5 iterations."""
+    for name, _ in bundled_scenarios():
+        scenario = load_scenario(name)
+        for run in scenario.runs:
+            if backend != "numpy" and run.params.get("eta", 1.0) < 1e-3:
+                continue  # eps = eta^2 below what an iterative solver resolves (see docs)
+            ref = simulate(scenario, run, iterations=5)
+            params = {**run.params, "formulation": "hqp", "backend": backend}
+            got = simulate(scenario, replace(run, params=params), iterations=5)
+            assert got.status == ref.status, (name, run.label, got.message)
+            qdot = ref.trajectory["qdot"]
+            np.testing.assert_allclose(got.trajectory["qdot"], qdot,
+                                       atol=1e-6 * (1.0 + np.abs(qdot).max()),
+                                       err_msg=f"{name}: {run.label}")
 
 
 class TestRegularisation:

@@ -67,7 +67,7 @@ def _null_space(P, q, A, b, rtol: float, residual_rtol: float):
     else:
         xp, N = np.zeros(n), np.eye(n)
     H, g = N.T @ P @ N, N.T @ (P @ xp + q)
-    z = -np.linalg.pinv(H, rcond=rtol, hermitian=True) @ g
+    z = -np.linalg.lstsq(H, g, rcond=rtol)[0]
     if _large(H @ z + g, np.linalg.norm(H) * np.linalg.norm(z) + np.linalg.norm(g), residual_rtol):
         return xp, np.zeros(A.shape[0]), "dual infeasible (unbounded)"
     x = xp + N @ z
