@@ -18,10 +18,12 @@ import numpy as np
 import pinocchio as pin
 
 from qpvfs.errors import DomainError, UnknownNameError
+from qpvfs.operators import damped_pinv
 from qpvfs.validation import as_vector, check_positive
 
 __all__ = [
     "ARMS",
+    "TWIST_DAMPING",
     "Arm",
     "FreeCamera",
     "pose_to_se3",
@@ -29,6 +31,10 @@ __all__ = [
     "seven_dof_arm",
     "six_dof_arm",
 ]
+
+
+TWIST_DAMPING = 0.05
+"""Damping eta (unit of the singular values of cJc) of :meth:`Arm.twist_to_command`."""
 
 
 def pose_to_se3(pose) -> pin.SE3:
@@ -154,8 +160,10 @@ class Arm:
         return self.cJc @ qdot
 
     def twist_to_command(self, twist: np.ndarray) -> np.ndarray:
-        """Least-norm joint velocity cJc^+ twist realising a camera twist."""
-        return np.linalg.lstsq(self.cJc, twist, rcond=None)[0]
+        """Joint velocity realising a camera twist at best: damped least squares
+        cJc^T (cJc cJc^T + eta^2 I)^-1 twist, eta = :data:`TWIST_DAMPING`, bounded near
+        singular configurations."""
+        return damped_pinv(self.cJc, TWIST_DAMPING) @ twist
 
     def step(self, qdot: np.ndarray, dt: float) -> None:
         """Integrate the joint velocity over ``dt`` s, within velocity and position limits."""
@@ -206,7 +214,7 @@ def six_dof_arm() -> tuple[pin.Model, np.ndarray]:
     keeps the camera looking forward and down, away from the elbow and wrist singularities.
     """
     joints = [("z", 0.3, 2.9), ("y", 0.0, 2.0), ("y", 0.5, 2.8), ("z", 0.25, 2.9), ("y", 0.25, 2.0), ("z", 0.1, 2.9)]
-    return _serial_arm("arm6", joints, 0.05, 2.0), np.array([0.0, -0.6, 2.0, 0.0, 0.8, 0.0])
+    return _serial_arm("arm6", joints, 0.05, 2.0), np.array([0.0, -0.3, 1.8, 0.5, 1.8, 0.0])
 
 
 def seven_dof_arm() -> tuple[pin.Model, np.ndarray]:
@@ -216,7 +224,7 @@ def seven_dof_arm() -> tuple[pin.Model, np.ndarray]:
     from singularities (bent elbow, rolled upper arm and forearm).
     """
     joints = [("z", 0.34, 2.9), ("y", 0.0, 2.0), ("z", 0.0, 2.9), ("y", 0.4, 2.6), ("z", 0.0, 2.9), ("y", 0.4, 2.0), ("z", 0.126, 3.0)]
-    return _serial_arm("arm7", joints, 0.05, 2.0), np.array([0.0, -0.5, 0.3, 1.8, -0.3, 0.9, 0.0])
+    return _serial_arm("arm7", joints, 0.05, 2.0), np.array([0.0, -0.3, 0.3, 1.6, 0.5, 1.3, 0.0])
 
 
 ARMS = {"arm6": six_dof_arm, "arm7": seven_dof_arm}

@@ -43,6 +43,7 @@ _REQUIRED = object()
 _ROBOT_KINDS = ("free_camera", *ARMS, "urdf")
 _SECONDARY_KINDS = ("twist", "joint", "posture")
 _ANGULAR_UNITS = ("deg", "rad")
+_SECONDARY_KEYS = {"twist": ("g", "angular_unit"), "joint": ("g",), "posture": ("gain", "q_ref")}
 
 
 @dataclass(frozen=True)
@@ -168,11 +169,16 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
 
 
+_REPLACED_WHOLE = ("secondary", "runs")
+
+
 def _merge(base: dict, override: dict) -> dict:
-    """``override`` on top of ``base``, table by table (a run list is replaced whole)."""
+    """``override`` on top of ``base``, key by key in tables; ``[secondary]`` and the
+    ``[[runs]]`` list are replaced whole."""
     out = dict(base)
     for key, value in override.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+        nested = isinstance(value, dict) and isinstance(out.get(key), dict) and key not in _REPLACED_WHOLE
+        out[key] = _merge(out[key], value) if nested else value
     return out
 
 
@@ -238,8 +244,8 @@ def _points(table: _Table) -> np.ndarray:
 def _secondary(table: _Table | None, robot: RobotSpec) -> SecondarySpec | None:
     if table is None:
         return None
-    table.check_keys({"kind", "g", "angular_unit", "gain", "q_ref"})
     kind = table.string("kind", _SECONDARY_KINDS)
+    table.check_keys({"kind", *_SECONDARY_KEYS[kind]})
     if kind != "twist" and robot.kind == "free_camera":
         raise table.fail("kind", "'twist' on a free camera", kind)
     if kind == "posture":

@@ -6,7 +6,7 @@ import pytest
 
 from qpvfs.camera import Camera, PointFeatures
 from qpvfs.errors import DomainError, UnknownNameError
-from qpvfs.robots import ARMS, Arm, FreeCamera, pose_to_se3, se3_to_pose
+from qpvfs.robots import ARMS, TWIST_DAMPING, Arm, FreeCamera, pose_to_se3, se3_to_pose
 
 TOL = {"exact": 1e-10, "finite_difference": 1e-6}
 SQUARE = [[-0.1, -0.1, 0.0], [0.1, -0.1, 0.0], [0.1, 0.1, 0.0], [-0.1, 0.1, 0.0]]
@@ -82,7 +82,9 @@ def test_arm_camera_twist_is_consistent_with_the_free_camera(arm, rng):
     before = arm.cMo
     arm.step(qdot, dt)
     np.testing.assert_allclose(pin.log6(arm.cMo * before.inverse()).vector, -twist * dt, atol=1e-11)
-    np.testing.assert_allclose(arm.camera_twist(arm.twist_to_command(twist)), twist, atol=1e-9)
+    J = arm.cJc
+    damped = J.T @ np.linalg.solve(J @ J.T + TWIST_DAMPING**2 * np.eye(6), twist)
+    np.testing.assert_allclose(arm.twist_to_command(twist), damped, atol=1e-12)
 
 
 def test_arm_respects_velocity_and_position_limits(arm):

@@ -1,6 +1,7 @@
 """Scenario files: loading, units, inheritance, and errors that name key, type and value."""
 
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -72,6 +73,7 @@ def test_twist_secondary_task_converts_deg_per_second():
         ("secondary", {"kind": "posture"}, r"key 'secondary\.kind': expected 'twist' on a free camera; found 'posture'"),
         ("secondary", {"kind": "twist", "g": [1, 2]}, r"key 'secondary\.g': expected a list of 6 numbers; found \[1, 2\]"),
         ("robot", {"kind": "urdf"}, r"key 'robot\.urdf': expected a URDF path"),
+        ("secondary", {"kind": "twist", "g": [0] * 6, "angular_unit": "deg", "gain": 1.0}, r"key 'secondary\.gain': expected one of the keys"),
     ],
 )
 def test_invalid_values_name_the_key_the_type_and_the_value(path, value, match):
@@ -115,3 +117,11 @@ def test_bundled_scenarios_load_and_describe_themselves(name, description):
     robot = sc.build_robot()
     np.testing.assert_allclose(robot.cMo.homogeneous, sc.initial.homogeneous, atol=1e-12)
     assert features.h.size == 2 * len(sc.points)
+
+
+def test_the_documented_example_loads(tmp_path):
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "scenarios.md").read_text()
+    example = tmp_path / "example.toml"
+    example.write_text(doc.split("```toml\n", 1)[1].split("```", 1)[0])
+    sc = load_scenario(example)
+    assert [r.label for r in sc.runs] == ["dls_eta1e-3", "continuous"] and sc.camera.buffer_px == 60.0

@@ -124,3 +124,22 @@ def test_a_point_behind_the_camera_is_flagged_and_the_command_stays_finite():
     assert traj["behind"][0].tolist() == [False, False, True]
     assert np.all(traj["h"][traj["behind"].repeat(2, axis=1)] == 0.0)
     assert np.all(np.isfinite(traj["qdot"])) and not traj["behind"][-1].any()  # it came into view
+
+
+@pytest.mark.parametrize("arm", ["arm6", "arm7"])
+def test_the_claims_hold_with_the_camera_on_an_arm(arm):
+    _, classical = _run(f"seed003_case1_{arm}", "classical")
+    assert classical.converged
+    scenario, jump = _run(f"seed000_exp1_{arm}", "no_approx", 400)
+    _, smooth = _run(f"seed000_exp1_{arm}", "continuous", 400)
+    assert _acceleration(scenario, jump).max() >= CLAIM["jump_ratio"] * _acceleration(scenario, smooth).max()
+
+
+def test_on_the_redundant_arm_the_classical_projector_keeps_one_direction():
+    scenario = load_scenario("seed003_case2_arm7_posture")
+    realised = {
+        label: np.linalg.norm(simulate(scenario, scenario.run(label), 300).trajectory["secondary"], axis=1)
+        for label in ("classical", "large_projection")
+    }
+    assert realised["classical"].max() > 1e-3  # rank 6 task, 7 joints: a 1-D null space
+    assert realised["large_projection"][:50].mean() > 2 * realised["classical"][:50].mean()
