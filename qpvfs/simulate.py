@@ -29,7 +29,7 @@ from qpvfs.laws import get_law
 from qpvfs.robots import Arm, FreeCamera
 from qpvfs.scenario import RunSpec, Scenario, SecondarySpec
 
-__all__ = ["RunResult", "run_scenario", "save_trajectory", "simulate"]
+__all__ = ["BENCH_CASES", "ClosedLoop", "RunResult", "closed_loop_bench", "run_scenario", "save_trajectory", "simulate"]
 
 
 @dataclass
@@ -72,15 +72,54 @@ def _secondary_motion(spec: SecondarySpec | None, robot) -> Callable[[], np.ndar
     return lambda: -spec.gain * (robot.q - q_ref)
 
 
-def _allocate(N: int, k: int, n: int, p: int, nq: int | None) -> dict[str, np.ndarray]:
-    log = {
-        "qdot": np.zeros((N, n)), "secondary": np.zeros((N, n)), "v": np.zeros((N, 6)),
-        "e": np.zeros((N, k)), "s": np.zeros((N, k)), "h": np.zeros((N, k)),
-        "error_norm": np.zeros(N), "behind": np.zeros((N, p), dtype=bool), "pose": np.zeros((N, 6)),
-    }
-    if nq is not None:
-        log["q"] = np.zeros((N, nq))
-    return log
+class ClosedLoop:
+    """One run of a scenario: robot, features, law, secondary motion and the log buffers.
+
+    :meth:`step` is one control iteration, written for speed: validation happens here in
+    the constructor, the buffers are allocated once.
+    """
+
+    def __init__(self, scenario: Scenario, run: RunSpec, iterations: int | None = None):
+        self.scenario, self.run = scenario, run
+        self.robot = scenario.build_robot()
+        self.features = scenario.features()
+        self.law = get_law(run.law, **run.params)
+        self._g = _secondary_motion(scenario.secondary, self.robot)
+        self.iterations = scenario.iterations if iterations is None else int(iterations)
+        N, k, p, n = self.iterations, self.features.s.size, self.features.behind.size, self.robot.dof
+        self.log = {
+            "qdot": np.zeros((N, n)), "secondary": np.zeros((N, n)), "v": np.zeros((N, 6)),
+            "e": np.zeros((N, k)), "s": np.zeros((N, k)), "h": np.zeros((N, k)),
+            "error_norm": np.zeros(N), "behind": np.zeros((N, p), dtype=bool), "pose": np.zeros((N, 6)),
+        }
+        if isinstance(self.robot, Arm):
+            self.log["q"] = np.zeros((N, self.robot.model.nq))
+
+    def step(self, i: int) -> float:
+        """Iteration i: observe, command, log in row i, integrate; returns ||e||.
+
+        Raises the law's :class:`~qpvfs.errors.QpvfsError` (e.g. a non-finite command).
+        """
+        robot, features, log = self.robot, self.features, self.log
+        cMo = robot.cMo
+        features.observe(cMo)
+        J = robot.task_jacobian(features.interaction())
+        e = np.subtract(features.s, features.s_star, out=log["e"][i])
+        cmd = self.law.command(J, e, features.h, None if self._g is None else self._g())
+        log["s"][i], log["h"][i], log["behind"][i] = features.s, features.h, features.behind
+        log["qdot"][i], log["secondary"][i], log["v"][i] = cmd.qdot, cmd.secondary, robot.camera_twist(cmd.qdot)
+        log["pose"][i, :3], log["pose"][i, 3:] = cMo.translation, pin.log3(cMo.rotation)
+        if "q" in log:
+            log["q"][i] = robot.q
+        log["error_norm"][i] = norm = float(np.sqrt(e @ e))
+        robot.step(cmd.qdot, self.scenario.dt)
+        return norm
+
+    def trajectory(self, done: int) -> dict[str, np.ndarray]:
+        """The first ``done`` rows of the log, with the time stamps ``t`` (s)."""
+        out = {name: array[:done] for name, array in self.log.items()}
+        out["t"] = self.scenario.dt * np.arange(done)
+        return out
 
 
 def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on_step=None) -> RunResult:
@@ -93,48 +132,22 @@ def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on
     on_step : callable(i), optional
         Called every 100 iterations with the iteration index (progress display).
     """
-    robot = scenario.build_robot()
-    features = scenario.features()
-    law = get_law(run.law, **run.params)
-    g_of = _secondary_motion(scenario.secondary, robot)
-    N = scenario.iterations if iterations is None else int(iterations)
-    k, p = features.s.size, features.behind.size
-    log = _allocate(N, k, robot.dof, p, robot.model.nq if isinstance(robot, Arm) else None)
-    qdot_log, sec_log, v_log, e_log = log["qdot"], log["secondary"], log["v"], log["e"]
-    s_log, h_log, norm_log, behind_log, pose_log = log["s"], log["h"], log["error_norm"], log["behind"], log["pose"]
-    q_log = log.get("q")
-    s_star, dt, tol = features.s_star, scenario.dt, scenario.tolerance
+    loop = ClosedLoop(scenario, run, iterations)
     status, message, done = "max_iterations", "", 0
-    for i in range(N):
-        cMo = robot.cMo
-        features.observe(cMo)
-        J = robot.task_jacobian(features.interaction())
-        e = np.subtract(features.s, s_star, out=e_log[i])
+    for i in range(loop.iterations):
         try:
-            cmd = law.command(J, e, features.h, None if g_of is None else g_of())
+            norm = loop.step(i)
         except QpvfsError as err:
             status, message = "diverged", f"iteration {i}: {err}"
             break
-        s_log[i], h_log[i], behind_log[i] = features.s, features.h, features.behind
-        qdot_log[i], sec_log[i], v_log[i] = cmd.qdot, cmd.secondary, robot.camera_twist(cmd.qdot)
-        pose_log[i, :3], pose_log[i, 3:] = cMo.translation, pin.log3(cMo.rotation)
-        if q_log is not None:
-            q_log[i] = robot.q
-        norm_log[i] = norm = float(np.sqrt(e @ e))
         done = i + 1
         if on_step is not None and i % 100 == 0:
             on_step(i)
-        if norm <= tol:
-            status = "converged"
-            if scenario.stop_at_tolerance:
-                break
-        else:
-            status = "max_iterations"
-        robot.step(cmd.qdot, dt)
-    trajectory = {name: array[:done] for name, array in log.items()}
-    trajectory["t"] = dt * np.arange(done)
-    final = float(norm_log[done - 1]) if done else float("nan")
-    return RunResult(run.label, run.law, status, done, final, message, trajectory)
+        status = "converged" if norm <= scenario.tolerance else "max_iterations"
+        if status == "converged" and scenario.stop_at_tolerance:
+            break
+    final = float(loop.log["error_norm"][done - 1]) if done else float("nan")
+    return RunResult(run.label, run.law, status, done, final, message, loop.trajectory(done))
 
 
 def save_trajectory(result: RunResult, run: RunSpec, dt: float, out_dir) -> Path:
@@ -168,3 +181,34 @@ def run_scenario(scenario: Scenario, out_dir=None, labels=None, iterations=None,
             save_trajectory(result, run, scenario.dt, out_dir)
         results.append(result)
     return results
+
+
+#: (what, bundled scenario, run label) timed by :func:`closed_loop_bench`.
+BENCH_CASES = (
+    ("free camera, 4 points", "seed003_case1", "classical"),
+    ("free camera, 4 points, g", "seed003_case2", "large_projection"),
+    ("7-DOF arm, 4 points", "seed003_case1_arm7", "classical"),
+)
+
+
+def closed_loop_bench() -> list[dict]:
+    """Median cost of one closed-loop iteration (features, activation, interaction matrix,
+    law, integration, log) and of the law alone on the same inputs, in µs.
+
+    Rows ``{"name", "median_us", "p95_us", "n_calls"}``; the loop runs on along the servo
+    while it is timed.
+    """
+    from qpvfs.bench import time_call
+    from qpvfs.scenario import load_scenario
+
+    rows = []
+    for what, name, label in BENCH_CASES:
+        scenario = load_scenario(name)
+        loop = ClosedLoop(scenario, scenario.run(label), iterations=1)
+        rows.append({"name": f"closed loop {label}, {what}", **time_call(lambda loop=loop: loop.step(0))})
+        loop.features.observe(loop.robot.cMo)
+        J = loop.robot.task_jacobian(loop.features.interaction()).copy()
+        e, h = loop.features.s - loop.features.s_star, loop.features.h.copy()
+        g = None if loop._g is None else loop._g()
+        rows.append({"name": f"law {label} alone, {what}", **time_call(lambda law=loop.law: law.command(J, e, h, g))})
+    return rows

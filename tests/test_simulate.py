@@ -1,11 +1,17 @@
 """The closed loop on the bundled scenarios: the papers' qualitative claims, the log."""
 
+import argparse
+import io
+
 import numpy as np
 import pytest
+from rich.console import Console
 
-from qpvfs.errors import ScenarioError
+import qpvfs.simulate
+from qpvfs.commands import add_run_parser, add_scenarios_parser
+from qpvfs.errors import QpvfsError, ScenarioError
 from qpvfs.scenario import load_scenario
-from qpvfs.simulate import run_scenario, simulate
+from qpvfs.simulate import BENCH_CASES, closed_loop_bench, run_scenario, simulate
 
 # Thresholds of the claims, in one place.
 CLAIM = {
@@ -143,3 +149,46 @@ def test_on_the_redundant_arm_the_classical_projector_keeps_one_direction():
     }
     assert realised["classical"].max() > 1e-3  # rank 6 task, 7 joints: a 1-D null space
     assert realised["large_projection"][:50].mean() > 2 * realised["classical"][:50].mean()
+
+
+def test_a_law_error_stops_the_run_as_diverged(monkeypatch):
+    scenario = load_scenario("seed003_case1")
+    real = qpvfs.simulate.get_law
+
+    class Failing:
+        def __init__(self, law):
+            self.law, self.calls = law, 0
+
+        def command(self, *args):
+            self.calls += 1
+            if self.calls > 5:
+                raise QpvfsError("non-finite command")
+            return self.law.command(*args)
+
+    monkeypatch.setattr(qpvfs.simulate, "get_law", lambda name, **params: Failing(real(name, **params)))
+    result = simulate(scenario, scenario.run("classical"))
+    assert result.status == "diverged" and result.iterations == 5 and "iteration 5: non-finite" in result.message
+    assert result.trajectory["qdot"].shape == (5, 6) and np.all(np.isfinite(result.trajectory["qdot"]))
+
+
+def test_run_and_scenarios_commands(tmp_path):
+    parser = argparse.ArgumentParser()
+    commands = parser.add_subparsers(dest="command", required=True)
+    add_run_parser(commands)
+    add_scenarios_parser(commands)
+    console = Console(file=io.StringIO(), width=120)
+    args = parser.parse_args(["run", "seed003_case1", "--law", "classical", "--iterations", "30", "--out", str(tmp_path)])
+    results = args.func(args, console)
+    assert [r.label for r in results] == ["classical", "classical_gain_norm"]  # by label or law name
+    assert (tmp_path / "classical_gain_norm.npz").is_file()
+    assert "max_iterations" in console.file.getvalue()
+    args = parser.parse_args(["scenarios"])
+    names = [name for name, _ in args.func(args, console)]
+    assert "seed000_exp1" in names and "seed003_case3_arm7" in names
+    assert "Marey & Chaumette 2010, Case 1" in console.file.getvalue()
+
+
+def test_closed_loop_bench_rows():
+    rows = closed_loop_bench()
+    assert [row["name"].split(",")[0] for row in rows[::2]] == [f"closed loop {label}" for *_, label in BENCH_CASES]
+    assert all(row["median_us"] > 0 and row["n_calls"] > 0 for row in rows)
