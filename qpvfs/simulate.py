@@ -6,6 +6,9 @@ g), log, integrate qdot over dt. A trajectory file ``DIR/<label>.npz`` holds, on
 iteration:
 
 - ``t`` (N,) s; ``qdot`` (N, n) the command; ``secondary`` (N, n) its part due to g;
+  ``g`` (N, n) the secondary motion given to the law (zeros without one);
+  ``projector_rank`` (N,) rank of the matrix applied to g; ``law_us`` (N,) the law's
+  wall time, µs;
 - ``e``, ``s``, ``h`` (N, k); ``error_norm`` (N,); ``behind`` (N, p) bool, points at or
   behind the camera plane;
 - ``v`` (N, 6) camera twist in the camera frame (m/s, rad/s);
@@ -19,6 +22,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from time import perf_counter
 from typing import Callable
 
 import numpy as np
@@ -29,7 +33,20 @@ from qpvfs.laws import get_law
 from qpvfs.robots import Arm, FreeCamera
 from qpvfs.scenario import RunSpec, Scenario, SecondarySpec
 
-__all__ = ["BENCH_CASES", "ClosedLoop", "RunResult", "closed_loop_bench", "run_scenario", "save_trajectory", "simulate"]
+__all__ = [
+    "BENCH_CASES",
+    "PROJECTOR_RANK_TOL",
+    "ClosedLoop",
+    "RunResult",
+    "closed_loop_bench",
+    "run_scenario",
+    "save_trajectory",
+    "simulate",
+]
+
+
+PROJECTOR_RANK_TOL = 1e-8
+"""Singular values of the matrix applied to g above this count in ``projector_rank``."""
 
 
 @dataclass
@@ -84,14 +101,16 @@ class ClosedLoop:
         self.robot = scenario.build_robot()
         self.features = scenario.features()
         self.law = get_law(run.law, **run.params)
-        self._g = _secondary_motion(scenario.secondary, self.robot)
+        self.secondary_motion = _secondary_motion(scenario.secondary, self.robot)
         self.iterations = scenario.iterations if iterations is None else int(iterations)
         N, k, p, n = self.iterations, self.features.s.size, self.features.behind.size, self.robot.dof
         self.log = {
             "qdot": np.zeros((N, n)), "secondary": np.zeros((N, n)), "v": np.zeros((N, 6)),
             "e": np.zeros((N, k)), "s": np.zeros((N, k)), "h": np.zeros((N, k)),
             "error_norm": np.zeros(N), "behind": np.zeros((N, p), dtype=bool), "pose": np.zeros((N, 6)),
+            "g": np.zeros((N, n)), "law_us": np.zeros(N),
         }
+        self._projectors = np.zeros((N, n, n))  # ranks computed once, in :meth:`trajectory`
         if isinstance(self.robot, Arm):
             self.log["q"] = np.zeros((N, self.robot.model.nq))
 
@@ -105,7 +124,13 @@ class ClosedLoop:
         features.observe(cMo)
         J = robot.task_jacobian(features.interaction())
         e = np.subtract(features.s, features.s_star, out=log["e"][i])
-        cmd = self.law.command(J, e, features.h, None if self._g is None else self._g())
+        g = None if self.secondary_motion is None else self.secondary_motion()
+        start = perf_counter()
+        cmd = self.law.command(J, e, features.h, g)
+        log["law_us"][i] = 1e6 * (perf_counter() - start)
+        if g is not None:
+            log["g"][i] = g
+        self._projectors[i] = cmd.projector
         log["s"][i], log["h"][i], log["behind"][i] = features.s, features.h, features.behind
         log["qdot"][i], log["secondary"][i], log["v"][i] = cmd.qdot, cmd.secondary, robot.camera_twist(cmd.qdot)
         log["pose"][i, :3], log["pose"][i, 3:] = cMo.translation, pin.log3(cMo.rotation)
@@ -119,6 +144,8 @@ class ClosedLoop:
         """The first ``done`` rows of the log, with the time stamps ``t`` (s)."""
         out = {name: array[:done] for name, array in self.log.items()}
         out["t"] = self.scenario.dt * np.arange(done)
+        P = self._projectors[:done]  # projectors: singular values in [0, 1], an absolute threshold
+        out["projector_rank"] = np.linalg.matrix_rank(P, tol=PROJECTOR_RANK_TOL) if done else np.zeros(0, dtype=int)
         return out
 
 
@@ -209,6 +236,6 @@ def closed_loop_bench() -> list[dict]:
         loop.features.observe(loop.robot.cMo)
         J = loop.robot.task_jacobian(loop.features.interaction()).copy()
         e, h = loop.features.s - loop.features.s_star, loop.features.h.copy()
-        g = None if loop._g is None else loop._g()
+        g = None if loop.secondary_motion is None else loop.secondary_motion()
         rows.append({"name": f"law {label} alone, {what}", **time_call(lambda law=loop.law: law.command(J, e, h, g))})
     return rows

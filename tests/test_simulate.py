@@ -95,10 +95,9 @@ def test_case1_gain_lambda0_norm_converges_extremely_slowly():
 def test_large_projection_realises_the_secondary_task_and_the_classical_projector_none(name):
     scenario = load_scenario(name)
     g = np.linalg.norm(scenario.secondary.g)
-    share = {
-        label: np.linalg.norm(simulate(scenario, scenario.run(label), 400).trajectory["secondary"], axis=1) / g
-        for label in ("classical", "large_projection")
-    }
+    runs = {label: simulate(scenario, scenario.run(label), 400).trajectory for label in ("classical", "large_projection")}
+    share = {label: np.linalg.norm(traj["secondary"], axis=1) / g for label, traj in runs.items()}
+    assert runs["classical"]["projector_rank"].max() == 0 and runs["large_projection"]["projector_rank"][0] == 5
     assert share["classical"].max() < 1e-10  # eight features, rank 6: I - J^+ J = 0
     assert _longest_run(share["large_projection"] > CLAIM["realised"]) >= CLAIM["realised_span"]
     assert share["large_projection"][-100:].max() < 1e-6  # switched back to the classical one
@@ -113,6 +112,9 @@ def test_run_scenario_writes_one_trajectory_per_label(tmp_path):
     assert data["t"].shape == (50,) and data["qdot"].shape == (50, 6) == data["secondary"].shape
     assert data["e"].shape == data["s"].shape == data["h"].shape == (50, 4)
     assert data["behind"].shape == (50, 2) and data["pose"].shape == (50, 6)
+    assert data["g"].shape == (50, 6) and not data["g"].any() and data["law_us"].min() > 0
+    assert np.all(data["projector_rank"] == 6)  # damping: I - A^dagger A is never singular
+    assert np.all(np.load(tmp_path / "dls_eta1e-9.npz")["projector_rank"] == 4)  # one point: 6 - 2
     np.testing.assert_allclose(data["pose"][0], [0.0, 0.21, 1.0, 0.0, 0.0, np.deg2rad(39.0)], atol=1e-12)
     with pytest.raises(ScenarioError, match="has no run named"):
         run_scenario(scenario, labels=["pid"])
