@@ -142,3 +142,20 @@ class TestProblemChecks:
     def test_wrong_shape(self):
         with pytest.raises(ShapeError, match=r"QP.b must have shape \(1,\); got \(2,\)"):
             get_backend("numpy").solve(QP(np.eye(2), np.zeros(2), np.ones((1, 2)), np.ones(2)))
+
+
+def test_solver_bench_rows_and_targets():
+    from qpvfs.solver_bench import solver_bench, solver_targets
+
+    rows = solver_bench(backends=["numpy", "proxsuite"], laws=["classical", "decrease"])
+    names = {row["name"] for row in rows}
+    assert {"closed_form classical", "wls classical proxsuite", "hqp decrease proxsuite",
+            "target wls classical proxsuite", "qp n=20 proxsuite"} <= names
+    assert "wls decrease numpy" not in names  # the reference needs inactive inequalities
+    for row in rows:
+        assert row["median_us"] > 0 and row["p95_us"] >= row["median_us"] and row["n_calls"] > 0
+        if " proxsuite" in row["name"]:
+            assert 0 < row["raw_us"] < row["median_us"] and row["overhead_us"] > 0
+    checks = solver_targets(rows)
+    assert checks[0]["target"].startswith("wls classical on proxsuite <= 2x")
+    assert all(check["ratio"] > 0 and isinstance(check["met"], bool) for check in checks)

@@ -28,7 +28,8 @@ class OsqpBackend(Backend):
 
     name = "osqp"
     defaults = {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
-                "max_iter": 20_000, "sigma": 1e-12, "rho": 0.1, "polishing": False}
+                "max_iter": 20_000, "sigma": 1e-12, "rho": 0.1, "adaptive_rho": True,
+                "scaling": 0, "warm_starting": True, "polishing": False}
 
     @property
     def regularization(self) -> float:

@@ -1,0 +1,165 @@
+"""Cost of every law on every formulation and backend, and the solver speed targets.
+
+:func:`solver_bench` times one control iteration (``law.command``) at k = 8, n = 6 with the
+error changing between calls (a cycle of 32 perturbed errors, so that warm starts do not
+see the same problem twice). ``overhead_us`` is the median minus the raw solver time per
+call (the solvers' update + solve, summed over the QPs of one command): qpvfs's own cost.
+:func:`solver_targets` turns the rows into the issue's two ratios.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from qpvfs.backends import QP, available_backends, get_backend
+from qpvfs.formulations import INEQUALITY_LAWS, Context, make_law
+from qpvfs.formulations.tasks import Task
+from qpvfs.laws import LAWS, get_law
+
+__all__ = ["DEFAULT_BACKENDS", "qp_rows", "solver_bench", "solver_targets"]
+
+K, N = 8, 6
+#: the backends of the default grid (every persistent one, one per one-shot family)
+DEFAULT_BACKENDS = ("numpy", "proxsuite", "osqp", "qpsolvers:proxqp", "qpsolvers:daqp",
+                    "casadi:qpoases", "casadi:proxqp")
+_PARAMS = {
+    "visibility": {"dt_s": 0.04},
+    "joint_limits": {"q_min": -np.ones(N), "q_max": np.ones(N), "qdot_max": np.full(N, 2.0)},
+}
+
+
+def _inputs(seed: int = 0, b: int = 2):
+    """Cycles of (J, e) with e perturbed at each call, the activation h (b buffer rows,
+    one row off), g and the context of the inequality laws."""
+    rng = np.random.default_rng(seed)
+    J, e, g = rng.standard_normal((K, N)), rng.standard_normal(K), rng.standard_normal(N)
+    errors = [e + 0.05 * rng.standard_normal(K) for _ in range(32)]
+    h = np.ones(K)
+    h[:b] = np.linspace(0.2, 0.8, b)
+    h[-1] = 0.0
+    context = Context(s=rng.uniform(-0.3, 0.3, K), q=np.zeros(N))
+    return J, itertools.cycle(errors), h, g, context
+
+
+def _raw_timer(backend) -> list[float]:
+    """Make ``backend`` append the raw solver time of each solve to the returned list."""
+    times: list[float] = []
+    solve = backend._solve
+
+    def timed(qp):
+        sol = solve(qp)
+        times.append(sol.solve_time_us)
+        return sol
+
+    backend._solve = timed
+    return times
+
+
+def _row(name: str, command, raw: list[float] | None) -> dict:
+    from qpvfs.bench import time_call
+
+    command()  # build the solver objects outside the timing
+    timing = time_call(command)
+    row = {"name": name, **timing}
+    if raw is not None:
+        raw.clear()
+        for _ in range(64):
+            command()
+        row["raw_us"] = float(np.sum(raw) / 64)
+        row["overhead_us"] = row["median_us"] - row["raw_us"]
+    return row
+
+
+def _closed_form_rows(J, errors, h, g) -> list[dict]:
+    rows = []
+    for name in LAWS:
+        law = get_law(name)
+        rows.append(_row(f"closed_form {name}", lambda law=law: law(J, next(errors), h, g), None))
+    return rows
+
+
+def solver_bench(backends=None, laws=None) -> list[dict]:
+    """Median/p95 µs per command of each law x formulation x backend, and the targets' rows.
+
+    ``backends`` defaults to :data:`DEFAULT_BACKENDS` (those installed); ``laws`` to every
+    law of :data:`qpvfs.laws.LAWS` and the inequality laws. Rows are named
+    ``"<formulation> <law> <backend>"`` (``"closed_form <law>"`` for the references).
+    """
+    backends = [b for b in (backends or DEFAULT_BACKENDS) if b in available_backends()]
+    names = list(laws or [*LAWS, *INEQUALITY_LAWS])
+    J, errors, h, g, context = _inputs()
+    rows = _closed_form_rows(J, errors, h, g)
+    for name, formulation, backend in itertools.product(names, ("wls", "hqp"), backends):
+        if name in INEQUALITY_LAWS and backend == "numpy":
+            continue  # the numpy reference needs inactive inequalities
+        law = make_law(name, formulation, backend, **_PARAMS.get(name, {}))
+        raw = _raw_timer(law.formulation.backend)
+
+        def command(law=law):
+            return law(J, next(errors), h, g, context=context)
+
+        rows.append(_row(f"{formulation} {name} {backend}", command, raw))
+    return rows + _target_rows(J, errors, context) + qp_rows()
+
+
+def qp_rows(sizes=(6, 12, 20)) -> list[dict]:
+    """One backend call on a cycle of 32 wls-like QPs with 2n bound rows (a few active),
+    for n in ``sizes``: the persistent proxsuite object against one-shot qpsolvers:proxqp."""
+    rows = []
+    for n in sizes:
+        qps = _bounded_qps(n)
+        for backend in ("proxsuite", "qpsolvers:proxqp"):
+            if backend in available_backends():
+                solver, cycle = get_backend(backend), itertools.cycle(qps)
+                raw = _raw_timer(solver)
+                rows.append(_row(f"qp n={n} {backend}", lambda: solver.solve(next(cycle)), raw))
+    return rows
+
+
+def _bounded_qps(n: int, count: int = 32) -> list[QP]:
+    rng = np.random.default_rng(n)
+    J, e = rng.standard_normal((n + 2, n)), rng.standard_normal(n + 2)
+    C = 0.1 * rng.standard_normal((2 * n, n))
+    bounds = (C, np.full(2 * n, -0.05), np.full(2 * n, 0.05))
+    return [Task(J, -0.5 * (e + 0.05 * rng.standard_normal(n + 2))).qp(1e-6, None, bounds)
+            for _ in range(count)]
+
+
+def _target_rows(J, errors, context) -> list[dict]:
+    """The targets' rows (h = None, g = None): closed-form and wls classical, and wls
+    classical and visibility (16 image-bound rows) on proxsuite and qpsolvers:proxqp."""
+    rows = [_row("target closed_form classical", lambda: get_law("classical")(J, next(errors)),
+                 None)]
+    for name, backend in itertools.product(("classical", "visibility"),
+                                           ("proxsuite", "qpsolvers:proxqp")):
+        if backend in available_backends():
+            law = make_law(name, "wls", backend, **_PARAMS.get(name, {}))
+            raw = _raw_timer(law.formulation.backend)
+            rows.append(_row(f"target wls {name} {backend}",
+                             lambda law=law: law(J, next(errors), context=context), raw))
+    return rows
+
+
+def solver_targets(rows: list[dict]) -> list[dict]:
+    """The issue's speed targets, as ratios of medians from the same run."""
+    t = {row["name"]: row["median_us"] for row in rows}
+    wls, closed = t["target wls classical proxsuite"], t["target closed_form classical"]
+    checks = [{
+        "target": "wls classical on proxsuite <= 2x closed-form classical (k=8, n=6)",
+        "ratio": wls / closed,
+        "met": wls / closed <= 2.0,
+    }]
+    pairs = [(f"wls {name}", f"target wls {name}") for name in ("classical", "visibility")]
+    pairs += [(row["name"][:-10], row["name"][:-10]) for row in rows
+              if row["name"].startswith("qp n=") and row["name"].endswith(" proxsuite")]
+    for label, key in pairs:
+        if f"{key} qpsolvers:proxqp" in t:
+            ratio = t[f"{key} qpsolvers:proxqp"] / t[f"{key} proxsuite"]
+            checks.append({
+                "target": f"persistent proxsuite >= 4x faster than qpsolvers:proxqp ({label})",
+                "ratio": ratio,
+                "met": ratio >= 4.0,
+            })
+    return checks
