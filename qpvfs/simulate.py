@@ -7,7 +7,8 @@ iteration:
 
 - ``t`` (N,) s; ``qdot`` (N, n) the command; ``secondary`` (N, n) its part due to g;
   ``g`` (N, n) the secondary motion given to the law (zeros without one);
-  ``projector_rank`` (N,) rank of the matrix applied to g; ``law_us`` (N,) the law's
+  ``projector_rank`` (N,) rank of the matrix applied to g (when the law gives that
+  matrix); ``law_us`` (N,) the law's
   wall time, µs;
 - ``e``, ``s``, ``h`` (N, k); ``error_norm`` (N,); ``behind`` (N, p) bool, points at or
   behind the camera plane;
@@ -111,6 +112,7 @@ class ClosedLoop:
             "g": np.zeros((N, n)), "law_us": np.zeros(N),
         }
         self._projectors = np.zeros((N, n, n))  # ranks computed once, in :meth:`trajectory`
+        self._projector_known = True  # QP formulations may give no projector
         if isinstance(self.robot, Arm):
             self.log["q"] = np.zeros((N, self.robot.model.nq))
 
@@ -130,7 +132,10 @@ class ClosedLoop:
         log["law_us"][i] = 1e6 * (perf_counter() - start)
         if g is not None:
             log["g"][i] = g
-        self._projectors[i] = cmd.projector
+        if cmd.projector is None:
+            self._projector_known = False
+        else:
+            self._projectors[i] = cmd.projector
         log["s"][i], log["h"][i], log["behind"][i] = features.s, features.h, features.behind
         log["qdot"][i], log["secondary"][i], log["v"][i] = cmd.qdot, cmd.secondary, robot.camera_twist(cmd.qdot)
         log["pose"][i, :3], log["pose"][i, 3:] = cMo.translation, pin.log3(cMo.rotation)
@@ -144,8 +149,8 @@ class ClosedLoop:
         """The first ``done`` rows of the log, with the time stamps ``t`` (s)."""
         out = {name: array[:done] for name, array in self.log.items()}
         out["t"] = self.scenario.dt * np.arange(done)
-        P = self._projectors[:done]  # projectors: singular values in [0, 1], an absolute threshold
-        out["projector_rank"] = np.linalg.matrix_rank(P, tol=PROJECTOR_RANK_TOL) if done else np.zeros(0, dtype=int)
+        if self._projector_known:  # projectors: singular values in [0, 1], an absolute threshold
+            out["projector_rank"] = np.linalg.matrix_rank(self._projectors[:done], tol=PROJECTOR_RANK_TOL)
         return out
 
 

@@ -125,3 +125,19 @@ def test_the_documented_example_loads(tmp_path):
     example.write_text(doc.split("```toml\n", 1)[1].split("```", 1)[0])
     sc = load_scenario(example)
     assert [r.label for r in sc.runs] == ["dls_eta1e-3", "continuous"] and sc.camera.buffer_px == 60.0
+
+
+def test_urdf_robot_path_is_relative_to_the_scenario_file(tmp_path):
+    from test_robots import URDF
+
+    (tmp_path / "robots").mkdir()
+    (tmp_path / "robots" / "pan_tilt.urdf").write_text(URDF)
+    scenario = tmp_path / "pan_tilt.toml"
+    scenario.write_text(
+        'extends = "{}"\n[robot]\nkind = "urdf"\nurdf = "robots/pan_tilt.urdf"\ncamera_frame = "tool"\n'
+        "q0 = [0.1, 0.2]\ncamera_placement = [0.0, 0.0, 0.05, 0.0, 0.0, 0.0]\n".format(find_scenario("seed003_case1"))
+    )
+    sc = load_scenario(scenario)
+    robot = sc.build_robot()
+    assert sc.robot.urdf == tmp_path / "robots" / "pan_tilt.urdf" and robot.dof == 2
+    np.testing.assert_allclose(robot.cMo.homogeneous, sc.initial.homogeneous, atol=1e-12)
