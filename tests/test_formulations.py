@@ -72,6 +72,7 @@ def test_equal_to_closed_form_at_binary_activations(name, formulation, backend):
         tol *= 1.0 + np.linalg.norm(ref.qdot)
         np.testing.assert_allclose(cmd.main, ref.main, atol=tol, err_msg=f"{active} active")
         np.testing.assert_allclose(cmd.secondary, ref.secondary, atol=tol)
+        np.testing.assert_allclose(cmd.projector, ref.projector, atol=tol)
 
 
 @pytest.mark.parametrize("backend", backend_params(FAST))
@@ -186,10 +187,13 @@ class TestSecondaryFreedom:
         law = make_law("decrease", "hqp", backend, gain=0.5)
         a = self.J.T @ self.e
         fast = self.g - ((a @ self.g) + self.e @ self.e) / (a @ a) * a  # e^T J g = -||e||^2
-        np.testing.assert_allclose(law(self.J, self.e, None, fast), fast, atol=1e-7)
+        cmd = law.command(self.J, self.e, None, fast)
+        np.testing.assert_allclose(cmd.qdot, fast, atol=1e-7)
         slow = self.g - (a @ self.g) / (a @ a) * a  # e^T J g = 0: not enough
-        ref = get_law("norm", gain=0.5)(self.J, self.e, None, slow)
-        np.testing.assert_allclose(law(self.J, self.e, None, slow), ref, atol=1e-7)
+        ref = get_law("norm", gain=0.5).command(self.J, self.e, None, slow)
+        cmd = law.command(self.J, self.e, None, slow)
+        np.testing.assert_allclose(cmd.qdot, ref.qdot, atol=1e-7)
+        np.testing.assert_allclose(cmd.projector, ref.projector, atol=1e-7)  # the active row
 
 
 @pytest.mark.parametrize("formulation", ["wls", "hqp"])

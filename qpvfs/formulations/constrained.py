@@ -52,9 +52,8 @@ class _InequalityLaw(FormulatedLaw):
     def _parts(self, J, e, h, g, context):
         task, hard = self._problem(h[:, None] * J, h * e, context)
         main = self.formulation.solve(task, None, hard)
-        if g is None:
-            return main, np.zeros_like(main)
-        return main, self.formulation.solve(task, g, hard) - main
+        qdot = main if g is None else self.formulation.solve(task, g, hard)
+        return main, qdot - main, _active_projector(task.M, hard, qdot)
 
     def _problem(self, J, e, context: Context | None) -> tuple[Task, Hard]:
         raise NotImplementedError
@@ -129,6 +128,16 @@ class JointLimits(_InequalityLaw):
         lower = np.maximum(-self.qdot_max, (self.q_min - q) / self.dt_s)
         upper = np.minimum(self.qdot_max, (self.q_max - q) / self.dt_s)
         return self._classical(J, e), (np.eye(n), lower, upper)
+
+
+def _active_projector(M: np.ndarray, hard: Hard, qdot: np.ndarray, tol: float = 1e-7):
+    """I - R^+ R for R = [M; the hard rows active at qdot]: the directions left to g."""
+    C, l, u = hard
+    Cq = C @ qdot
+    scale = tol * (1.0 + np.abs(Cq))
+    active = (np.abs(Cq - l) <= scale) | (np.abs(Cq - u) <= scale)
+    R = np.vstack([M, C[active]])
+    return np.eye(M.shape[1]) - np.linalg.pinv(R) @ R
 
 
 INEQUALITY_LAWS: dict[str, type[_InequalityLaw]] = {

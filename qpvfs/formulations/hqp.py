@@ -21,6 +21,7 @@ import numpy as np
 
 from qpvfs.backends import Backend
 from qpvfs.formulations.tasks import Hard, Task
+from qpvfs.formulations.wls import damped_projector
 from qpvfs.validation import check_nonnegative
 
 __all__ = ["Hqp"]
@@ -53,6 +54,13 @@ class Hqp:
             return self.backend.solve(last.qp(1.0, g, hard)).x
         first = self.backend.solve(task.qp(self.ridge, None, hard)).x
         return self.backend.solve(last.qp(1.0, g, hard, Vr, Vr @ first)).x
+
+    def projector(self, task: Task) -> np.ndarray:
+        """The matrix the cascade applies to g: I - V_r V_r^T (damped: as ``wls``)."""
+        if task.damping:
+            return damped_projector(task.M, task.damping)
+        Vr = self._row_space(task.M)
+        return np.eye(task.M.shape[1]) - Vr.T @ Vr
 
     def _row_space(self, M: np.ndarray) -> np.ndarray:
         """V_r^T (r, n): an orthonormal basis of the row space of M."""

@@ -1,10 +1,11 @@
 """A law solved by a formulation on a backend: the interface of :mod:`qpvfs.laws`.
 
 ``law.command(J, e, h=None, g=None, *, context=None) -> Command`` and ``law(J, e, h, g)``
-behave as for the closed-form laws; ``Command.projector`` is None (a QP has no projector
-matrix: ``Command.secondary`` is the measured part of qdot due to g). ``context`` carries
-the per-iteration state the inequality laws need (:class:`Context`); the other laws
-ignore it.
+behave as for the closed-form laws. ``Command.secondary`` is the part of qdot the QPs
+give to g; ``Command.projector`` the matrix they apply to g (for the inequality laws, the
+null-space projector of the task and of the hard rows active at qdot: a linearisation).
+``context`` carries the per-iteration state the inequality laws need (:class:`Context`);
+the other laws ignore it.
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ class Context:
 class FormulatedLaw:
     """Base class: validates the call, splits the command, guards the output.
 
-    Subclasses implement :meth:`_parts`, returning (main, secondary) velocities.
+    Subclasses implement :meth:`_parts`, returning the main and secondary velocities and
+    the projector applied to g.
     """
 
     def __init__(self, name: str, formulation, params: dict):
@@ -57,11 +59,11 @@ class FormulatedLaw:
         e = as_vector("e", e, k)
         h = as_activation("h", h, k)
         g = None if g is None else as_vector("g", g, n)
-        main, secondary = self._parts(J, e, h, g, context)
+        main, secondary, projector = self._parts(J, e, h, g, context)
         qdot = main + secondary
         if not np.isfinite(qdot).all():
             raise QpvfsError(f"law {self.name!r} produced a non-finite command {qdot}")
-        return Command(qdot, secondary, None)
+        return Command(qdot, secondary, projector)
 
     def __call__(self, J, e, h=None, g=None, *, context: Context | None = None) -> np.ndarray:
         return self.command(J, e, h, g, context=context).qdot
@@ -79,11 +81,13 @@ class TaskLaw(FormulatedLaw):
         self.equation = law.equation
 
     def _parts(self, J, e, h, g, context):
+        n = J.shape[1]
         terms = law_terms(self.law, J, e, h)
-        solve = self.formulation.solve
-        main = sum((t.main * solve(t.task, None) for t in terms if t.main), np.zeros(J.shape[1]))
+        solve, projector = self.formulation.solve, self.formulation.projector
+        main = sum((t.main * solve(t.task, None) for t in terms if t.main), np.zeros(n))
+        P = sum((t.secondary * projector(t.task) for t in terms if t.secondary), np.zeros((n, n)))
         if g is None:
-            return main, np.zeros(J.shape[1])
+            return main, np.zeros(n), P
         secondary = sum((t.secondary * solve(t.task.without_error(), g)
-                         for t in terms if t.secondary), np.zeros(J.shape[1]))
-        return main, secondary
+                         for t in terms if t.secondary), np.zeros(n))
+        return main, secondary, P

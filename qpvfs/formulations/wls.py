@@ -19,7 +19,7 @@ from qpvfs.backends import Backend
 from qpvfs.formulations.tasks import Hard, Task
 from qpvfs.validation import check_positive
 
-__all__ = ["Wls"]
+__all__ = ["Wls", "damped_projector"]
 
 
 class Wls:
@@ -41,3 +41,18 @@ class Wls:
     def solve(self, task: Task, g: np.ndarray | None, hard: Hard = None) -> np.ndarray:
         """qdot minimising ||M qdot - r||^2 + eps ||qdot - g||^2 within ``hard``."""
         return self.backend.solve(task.qp(task.damping or self.eps, g, hard)).x
+
+    def projector(self, task: Task) -> np.ndarray:
+        """The matrix the unconstrained solution applies to g: eps (M^T M + eps I)^-1."""
+        return damped_projector(task.M, task.damping or self.eps)
+
+
+def damped_projector(M: np.ndarray, eps: float) -> np.ndarray:
+    """I - M^dagger M = V diag(eps / (sigma^2 + eps)) V^T, M^dagger the damped inverse."""
+    n = M.shape[1]
+    if not M.shape[0]:
+        return np.eye(n)
+    _, s, vt = np.linalg.svd(M)
+    sigma2 = np.zeros(n)
+    sigma2[: s.size] = s[:n] ** 2
+    return (vt.T * (eps / (sigma2 + eps))) @ vt
