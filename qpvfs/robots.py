@@ -8,8 +8,7 @@ Both expose the same small interface to the closed loop of :mod:`qpvfs.simulate`
   command (seed 000 eq. (47), seed 003 Sec. VI);
 - ``camera_twist(qdot)``: the camera twist (v m/s, omega rad/s) in the camera frame;
 - ``twist_to_command(twist)``: a command realising a camera twist (for a twist-valued g);
-- ``step(qdot, dt)``: integrate the command over dt seconds;
-- ``configuration``: the logged state vector.
+- ``step(qdot, dt)``: integrate the command over dt seconds.
 """
 
 from __future__ import annotations
@@ -70,11 +69,6 @@ class FreeCamera:
         """Back to the initial pose."""
         self.cMo = pin.SE3(self._initial)
 
-    @property
-    def configuration(self) -> np.ndarray:
-        """The object pose in the camera frame as (t m, theta-u rad), shape (6,)."""
-        return se3_to_pose(self.cMo)
-
     def task_jacobian(self, L: np.ndarray) -> np.ndarray:
         """J = L: the command is the camera twist."""
         return L
@@ -106,13 +100,15 @@ class Arm:
         Kinematic model; its velocity and position limits are used.
     camera_frame : str
         Name of the camera frame (z = optical axis, x to the right, y down).
-    q0 : array (nq,)
-        Initial configuration, within the position limits.
+    q0 : array (nq,), optional
+        Initial configuration (rad), within the position limits; default the model's
+        neutral configuration.
     cMo : pinocchio.SE3
         Object pose in the camera frame at ``q0``.
     """
 
     def __init__(self, model: pin.Model, camera_frame: str, q0, cMo: pin.SE3):
+        q0 = pin.neutral(model) if q0 is None else q0
         if not model.existFrame(camera_frame):
             raise UnknownNameError(f"camera_frame {camera_frame!r} is not a frame of model {model.name!r}")
         self.model, self.data = model, model.createData()
@@ -133,10 +129,11 @@ class Arm:
 
     def reset(self) -> None:
         """Back to ``q0``."""
-        self.q = self._q0.copy()
-        self._update()
+        self.set_configuration(self._q0)
 
-    def _update(self) -> None:
+    def set_configuration(self, q) -> None:
+        """Move to joint positions ``q`` (rad) and update the camera pose and Jacobian."""
+        self.q = np.array(q, dtype=float)
         pin.computeJointJacobians(self.model, self.data, self.q)
         pin.updateFramePlacement(self.model, self.data, self.frame)
         self.cJc = pin.getFrameJacobian(self.model, self.data, self.frame, pin.LOCAL)
@@ -145,11 +142,6 @@ class Arm:
     def cMo(self) -> pin.SE3:
         """Object pose in the camera frame at the current configuration."""
         return self.data.oMf[self.frame].actInv(self.wMo)
-
-    @property
-    def configuration(self) -> np.ndarray:
-        """Joint positions q (rad), shape (nq,)."""
-        return self.q.copy()
 
     def task_jacobian(self, L: np.ndarray) -> np.ndarray:
         """J = L cVe eJe = L cJc, with cJc the camera frame Jacobian in the LOCAL frame."""
@@ -169,8 +161,7 @@ class Arm:
         """Integrate the joint velocity over ``dt`` s, within velocity and position limits."""
         scale = min(1.0, float(np.min(self._vmax / np.maximum(np.abs(qdot), 1e-300))))
         q = pin.integrate(self.model, self.q, scale * dt * qdot)
-        self.q = np.clip(q, self.model.lowerPositionLimit, self.model.upperPositionLimit)
-        self._update()
+        self.set_configuration(np.clip(q, self.model.lowerPositionLimit, self.model.upperPositionLimit))
 
     @classmethod
     def from_urdf(cls, path, camera_frame: str, q0, cMo: pin.SE3, camera_placement=None) -> Arm:
@@ -208,20 +199,24 @@ def _serial_arm(name: str, joints, camera_offset: float, velocity: float) -> pin
 
 
 def six_dof_arm() -> tuple[pin.Model, np.ndarray]:
-    """An anthropomorphic 6-DOF arm (shoulder 0.5 m, forearm 0.5 m, spherical wrist).
+    """An anthropomorphic 6-DOF arm (upper arm 0.5 m, forearm 0.5 m, spherical wrist),
+    joint ranges up to +-2.9 rad, velocity limits 2 rad/s.
 
-    Returns the model, whose camera frame is ``"camera"``, and a home configuration that
-    keeps the camera looking forward and down, away from the elbow and wrist singularities.
+    Returns the model, whose camera frame is ``"camera"``, and a home configuration with
+    the camera 0.7 m high looking down at the table in front of the robot, away from the
+    elbow and wrist singularities along the bundled experiments.
     """
     joints = [("z", 0.3, 2.9), ("y", 0.0, 2.0), ("y", 0.5, 2.8), ("z", 0.25, 2.9), ("y", 0.25, 2.0), ("z", 0.1, 2.9)]
     return _serial_arm("arm6", joints, 0.05, 2.0), np.array([0.0, -0.3, 1.8, 0.5, 1.8, 0.0])
 
 
 def seven_dof_arm() -> tuple[pin.Model, np.ndarray]:
-    """A redundant 7-DOF arm of the S-R-S kind (z y z y z y z, links 0.4 m).
+    """A redundant 7-DOF arm of the S-R-S kind (z y z y z y z, links 0.4 m), joint
+    ranges up to +-3 rad, velocity limits 2 rad/s.
 
-    Returns the model, whose camera frame is ``"camera"``, and a home configuration away
-    from singularities (bent elbow, rolled upper arm and forearm).
+    Returns the model, whose camera frame is ``"camera"``, and a home configuration with
+    the camera 0.7 m high looking down at the table, away from singularities (bent
+    elbow, rolled upper arm and forearm).
     """
     joints = [("z", 0.34, 2.9), ("y", 0.0, 2.0), ("z", 0.0, 2.9), ("y", 0.4, 2.6), ("z", 0.0, 2.9), ("y", 0.4, 2.0), ("z", 0.126, 3.0)]
     return _serial_arm("arm7", joints, 0.05, 2.0), np.array([0.0, -0.3, 0.3, 1.6, 0.5, 1.3, 0.0])

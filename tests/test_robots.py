@@ -60,8 +60,7 @@ def test_arm_task_jacobian_matches_finite_differences(arm, rng):
     model, q = arm.model, arm.q.copy()
 
     def s_at(qq):
-        arm.q = qq
-        arm._update()
+        arm.set_configuration(qq)
         features.observe(arm.cMo)
         return features.s.copy()
 
