@@ -206,7 +206,10 @@ def six_dof_arm() -> tuple[pin.Model, np.ndarray]:
     the camera 0.7 m high looking down at the table in front of the robot, away from the
     elbow and wrist singularities along the bundled experiments.
     """
-    joints = [("z", 0.3, 2.9), ("y", 0.0, 2.0), ("y", 0.5, 2.8), ("z", 0.25, 2.9), ("y", 0.25, 2.0), ("z", 0.1, 2.9)]
+    joints = [
+        ("z", 0.3, 2.9), ("y", 0.0, 2.0), ("y", 0.5, 2.8),
+        ("z", 0.25, 2.9), ("y", 0.25, 2.0), ("z", 0.1, 2.9),
+    ]
     return _serial_arm("arm6", joints, 0.05, 2.0), np.array([0.0, -0.3, 1.8, 0.5, 1.8, 0.0])
 
 
@@ -218,7 +221,10 @@ def seven_dof_arm() -> tuple[pin.Model, np.ndarray]:
     the camera 0.7 m high looking down at the table, away from singularities (bent
     elbow, rolled upper arm and forearm).
     """
-    joints = [("z", 0.34, 2.9), ("y", 0.0, 2.0), ("z", 0.0, 2.9), ("y", 0.4, 2.6), ("z", 0.0, 2.9), ("y", 0.4, 2.0), ("z", 0.126, 3.0)]
+    joints = [
+        ("z", 0.34, 2.9), ("y", 0.0, 2.0), ("z", 0.0, 2.9), ("y", 0.4, 2.6),
+        ("z", 0.0, 2.9), ("y", 0.4, 2.0), ("z", 0.126, 3.0),
+    ]
     return _serial_arm("arm7", joints, 0.05, 2.0), np.array([0.0, -0.3, 0.3, 1.6, 0.5, 1.3, 0.0])
 
 

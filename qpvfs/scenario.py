@@ -149,15 +149,21 @@ class _Table:
 
     def number(self, key: str, default=_REQUIRED, minimum: float = -np.inf, strict: bool = False) -> float:
         bound = f" > {minimum}" if strict else (f" >= {minimum}" if minimum > -np.inf else "")
-        return float(self.get(key, f"a number{bound}", lambda v: _is_number(v) and (v > minimum if strict else v >= minimum), default))
+
+        def test(v):
+            return _is_number(v) and (v > minimum if strict else v >= minimum)
+
+        return float(self.get(key, f"a number{bound}", test, default))
 
     def string(self, key: str, choices=None, default=_REQUIRED) -> str:
         expected = f"one of {list(choices)}" if choices else "a string"
         return self.get(key, expected, lambda v: isinstance(v, str) and (not choices or v in choices), default)
 
     def vector(self, key: str, size: int | None = None, default=_REQUIRED):
-        expected = f"a list of {size or 'n'} numbers"
-        value = self.get(key, expected, lambda v: isinstance(v, list) and all(map(_is_number, v)) and (size is None or len(v) == size), default)
+        def test(v):
+            return isinstance(v, list) and all(map(_is_number, v)) and (size is None or len(v) == size)
+
+        value = self.get(key, f"a list of {size or 'n'} numbers", test, default)
         return None if value is None else tuple(float(x) for x in value)
 
     def table(self, key: str, default=_REQUIRED) -> _Table:
@@ -286,7 +292,9 @@ def _scenario(data: dict, source: str, path: Path | None) -> Scenario:
     control = top.table("control")
     control.check_keys({"interaction", "dt", "iterations", "tolerance", "stop_at_tolerance"})
     robot = _robot(top.table("robot", {}), None if path is None else path.parent)
-    iterations = control.get("iterations", "an integer >= 1", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1)
+    iterations = control.get(
+        "iterations", "an integer >= 1", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1
+    )
     return Scenario(
         name=path.stem if path else "scenario",
         description=top.string("description", default=""),
