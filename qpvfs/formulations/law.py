@@ -3,13 +3,15 @@
 ``law.command(J, e, h=None, g=None, *, context=None) -> Command`` and ``law(J, e, h, g)``
 behave as for the closed-form laws. ``Command.secondary`` is the part of qdot the QPs
 give to g; ``Command.projector`` the matrix they apply to g (for the inequality laws, the
-null-space projector of the task and of the hard rows active at qdot: a linearisation).
+null-space projector of the task and of the hard rows active at qdot: a linearisation),
+computed on first access only: commanding the robot does not need it.
 ``context`` carries the per-iteration state the inequality laws need (:class:`Context`);
 the other laws ignore it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +21,7 @@ from qpvfs.formulations.tasks import law_terms
 from qpvfs.laws import Command
 from qpvfs.validation import as_activation, as_matrix, as_vector
 
-__all__ = ["Context", "FormulatedLaw", "TaskLaw"]
+__all__ = ["Context", "FormulatedLaw", "LazyCommand", "TaskLaw"]
 
 
 @dataclass(frozen=True)
@@ -37,11 +39,28 @@ class Context:
     q: np.ndarray | None = None
 
 
+class LazyCommand(Command):
+    """A :class:`~qpvfs.laws.Command` whose projector is computed on first access."""
+
+    def __init__(self, qdot: np.ndarray, secondary: np.ndarray,
+                 projector: Callable[[], np.ndarray]):
+        object.__setattr__(self, "qdot", qdot)
+        object.__setattr__(self, "secondary", secondary)
+        object.__setattr__(self, "_projector", projector)
+
+    @property
+    def projector(self) -> np.ndarray:
+        """(n, n) matrix applied to g."""
+        if callable(self._projector):
+            object.__setattr__(self, "_projector", self._projector())
+        return self._projector
+
+
 class FormulatedLaw:
     """Base class: validates the call, splits the command, guards the output.
 
     Subclasses implement :meth:`_parts`, returning the main and secondary velocities and
-    the projector applied to g.
+    a function computing the projector applied to g.
     """
 
     def __init__(self, name: str, formulation, params: dict):
@@ -63,7 +82,7 @@ class FormulatedLaw:
         qdot = main + secondary
         if not np.isfinite(qdot).all():
             raise QpvfsError(f"law {self.name!r} produced a non-finite command {qdot}")
-        return Command(qdot, secondary, projector)
+        return LazyCommand(qdot, secondary, projector)
 
     def __call__(self, J, e, h=None, g=None, *, context: Context | None = None) -> np.ndarray:
         return self.command(J, e, h, g, context=context).qdot
@@ -85,7 +104,11 @@ class TaskLaw(FormulatedLaw):
         terms = law_terms(self.law, J, e, h)
         solve, projector = self.formulation.solve, self.formulation.projector
         main = sum((t.main * solve(t.task, None) for t in terms if t.main), np.zeros(n))
-        P = sum((t.secondary * projector(t.task) for t in terms if t.secondary), np.zeros((n, n)))
+
+        def P():
+            return sum((t.secondary * projector(t.task) for t in terms if t.secondary),
+                       np.zeros((n, n)))
+
         if g is None:
             return main, np.zeros(n), P
         secondary = sum((t.secondary * solve(t.task.without_error(), g)
