@@ -242,7 +242,7 @@ class PointFeatures:
         eps_x, eps_y = camera.eps
         self._center = np.tile([(x_min + x_max) / 2, (y_min + y_max) / 2], p)
         self._half = np.tile([(x_max - x_min) / 2 - eps_x, (y_max - y_min) / 2 - eps_y], p)
-        self._offset = np.empty(2 * p)
+        self._offset, self._outside = np.empty(2 * p), np.empty(2 * p, dtype=bool)
 
     def observe(self, cMo) -> None:
         """Project the target at object pose ``cMo`` (``pinocchio.SE3``); update s, depth, behind, h."""
@@ -250,7 +250,8 @@ class PointFeatures:
         _project_into(self._Pc, self.s, self.depth, self.behind)
         np.subtract(self.s, self._center, out=self._offset)
         np.abs(self._offset, out=self._offset)
-        if self.behind.any() or (self._offset > self._half).any():
+        np.greater(self._offset, self._half, out=self._outside)
+        if np.count_nonzero(self.behind) or np.count_nonzero(self._outside):
             self.h[:] = self.camera.activation(self.s, self.behind)
         else:  # every point in the full-activation area: h = 1, no tanh to evaluate
             self.h.fill(1.0)

@@ -18,6 +18,12 @@ __all__ = ["add_run_parser", "add_scenarios_parser", "run_command", "scenarios_c
 PROGRESS_ITERATIONS = 5000
 
 
+def _positive_int(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1; got {text!r}")
+    return int(text)
+
+
 def add_run_parser(subparsers) -> argparse.ArgumentParser:
     """``qpvfs run SCENARIO [--law NAME ...] [--out DIR] [--iterations N]``."""
     parser = subparsers.add_parser("run", help="run a scenario's closed loops and write one .npz per law")
@@ -25,7 +31,7 @@ def add_run_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--law", action="append", metavar="NAME",
                         help="run only this label or registry law name (repeatable; default: every run)")
     parser.add_argument("--out", type=Path, help="output directory (default: out/<scenario>)")
-    parser.add_argument("--iterations", type=int, help="horizon (default: the scenario's control.iterations)")
+    parser.add_argument("--iterations", type=_positive_int, help="horizon (default: the scenario's control.iterations)")
     parser.set_defaults(func=run_command)
     return parser
 

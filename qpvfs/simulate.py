@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from math import sqrt
 from pathlib import Path
 from time import perf_counter
 from typing import Callable
@@ -141,7 +142,7 @@ class ClosedLoop:
         log["pose"][i, :3], log["pose"][i, 3:] = cMo.translation, pin.log3(cMo.rotation)
         if "q" in log:
             log["q"][i] = robot.q
-        log["error_norm"][i] = norm = float(np.sqrt(e @ e))
+        log["error_norm"][i] = norm = sqrt(e @ e)
         robot.step(cmd.qdot, self.scenario.dt)
         return norm
 

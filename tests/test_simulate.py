@@ -184,6 +184,8 @@ def test_run_and_scenarios_commands(tmp_path):
     assert [r.label for r in results] == ["classical", "classical_gain_norm"]  # by label or law name
     assert (tmp_path / "classical_gain_norm.npz").is_file()
     assert "max_iterations" in console.file.getvalue()
+    with pytest.raises(SystemExit):
+        parser.parse_args(["run", "seed003_case1", "--iterations", "0"])
     args = parser.parse_args(["scenarios"])
     names = [name for name, _ in args.func(args, console)]
     assert "seed000_exp1" in names and "seed003_case3_arm7" in names
