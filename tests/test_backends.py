@@ -1,5 +1,8 @@
 """QP backends: the registry, known solutions, persistence, and the failure paths."""
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -159,3 +162,9 @@ def test_solver_bench_rows_and_targets():
     checks = solver_targets(rows)
     assert checks[0]["target"].startswith("wls classical on proxsuite <= 2x")
     assert all(check["ratio"] > 0 and isinstance(check["met"], bool) for check in checks)
+
+
+def test_the_documented_example_runs():
+    docs = Path(__file__).resolve().parents[1] / "docs" / "backends.md"
+    for block in re.findall(r"```python\n(.*?)```", docs.read_text(), flags=re.S):
+        exec(block, {})

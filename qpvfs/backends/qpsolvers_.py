@@ -22,13 +22,10 @@ try:
 except ImportError:  # pragma: no cover - the registry reports it
     qpsolvers = None
 
-_DEFAULTS = {
-    "clarabel": {"tol_gap_abs": 1e-9, "tol_feas": 1e-9},
-    "daqp": {},
+_DEFAULTS = {  # the persistent backends' tolerances, for a like-for-like comparison
     "osqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
              "max_iter": 20_000, "sigma": 1e-12, "polishing": False},
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "rho": 1e-12},
-    "quadprog": {},
 }
 
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from qpvfs.activation import adaptive_gain, switching_weight
 from qpvfs.backends import QP
-from qpvfs.errors import BufferTooLargeError
+from qpvfs.errors import BufferTooLargeError, UnknownNameError
 from qpvfs.operators import _norm_direction
 
 __all__ = ["Hard", "Task", "Term", "law_terms"]
@@ -81,12 +81,9 @@ def _binary(h: np.ndarray) -> np.ndarray:
     return (h != 0.0).astype(float)
 
 
-def _weighted(J, e, jac_rows, err_rows, gain, damping=0.0) -> list[Term]:
-    return [Term(Task(jac_rows[:, None] * J, -gain * (err_rows * e), damping))]
-
-
-def _classical_task(J, e, h, gain) -> Task:
-    return Task(h[:, None] * J, -gain * (h * e))
+def _task(J, e, jac_rows, err_rows, gain, damping=0.0) -> Task:
+    """min ||diag(jac_rows) J qdot + gain diag(err_rows) e||^2."""
+    return Task(jac_rows[:, None] * J, -gain * (err_rows * e), damping)
 
 
 def _norm_task(J, e, h, gain) -> Task:
@@ -101,10 +98,10 @@ def _norm_task(J, e, h, gain) -> Task:
 def _switched(law, J, e, h, main_blend: bool) -> list[Term]:
     norm_e = float(np.linalg.norm(h * e))
     lam = switching_weight(norm_e, law.e0, law.e1)
-    gain = law.gain * (adaptive_gain(norm_e, law.e0, law.e1) if law.name.endswith("adaptive")
-                       else 1.0)
-    classical = _classical_task(J, e, h, gain)
-    terms = [Term(classical, 1.0 - lam if main_blend else 1.0, 1.0 - lam)]
+    gain = law.gain
+    if law.name == "large_projection_adaptive":
+        gain *= adaptive_gain(norm_e, law.e0, law.e1)
+    terms = [Term(_task(J, e, h, h, gain), 1.0 - lam if main_blend else 1.0, 1.0 - lam)]
     if lam > 0.0:
         terms.append(Term(_norm_task(J, e, h, law.gain), lam if main_blend else 0.0, lam))
     return terms
@@ -124,29 +121,24 @@ def _continuous(law, J, e, h) -> list[Term]:
         weight = float(np.prod(np.where(inside, h[buffer], 1.0 - h[buffer])))
         rows = (h >= 1.0).astype(float)
         rows[buffer] = inside
-        terms += [Term(t.task, weight, weight) for t in _weighted(J, e, rows, rows, law.gain)]
+        terms.append(Term(_task(J, e, rows, rows, law.gain), weight, weight))
     return terms
 
 
 def law_terms(law, J: np.ndarray, e: np.ndarray, h: np.ndarray) -> list[Term]:
     """The terms of the closed-form ``law`` (a :mod:`qpvfs.laws` instance) at (J, e, h)."""
-    name, gain = law.name, law.gain
-    if name == "full_approx":
-        return _weighted(J, e, _binary(h), _binary(h), gain)
-    if name == "no_approx":
-        return _weighted(J, e, h, h, gain)
-    if name == "dls":
-        return _weighted(J, e, h, h, gain, law.eta**2)
-    if name == "approx_jacobian":
-        return _weighted(J, e, _binary(h), h, gain)
-    if name == "approx_error":
-        return _weighted(J, e, h, _binary(h), gain)
+    name, gain, hb = law.name, law.gain, _binary(h)
     if name == "continuous":
         return _continuous(law, J, e, h)
-    if name == "classical":
-        if law.params["gain_schedule"] == "norm":
-            gain *= float(np.linalg.norm(h * e))
-        return [Term(_classical_task(J, e, h, gain))]
+    if name in ("norm_switched", "large_projection", "large_projection_adaptive"):
+        return _switched(law, J, e, h, main_blend=(name == "norm_switched"))
     if name == "norm":
         return [Term(_norm_task(J, e, h, gain))]
-    return _switched(law, J, e, h, main_blend=(name == "norm_switched"))
+    if name == "classical" and law.params["gain_schedule"] == "norm":
+        gain *= float(np.linalg.norm(h * e))
+    rows = {"full_approx": (hb, hb), "no_approx": (h, h), "dls": (h, h),
+            "approx_jacobian": (hb, h), "approx_error": (h, hb), "classical": (h, h)}
+    if name not in rows:
+        raise UnknownNameError(f"law {name!r} has no least-squares form in qpvfs.formulations")
+    jac_rows, err_rows = rows[name]
+    return [Term(_task(J, e, jac_rows, err_rows, gain, law.eta**2 if name == "dls" else 0.0))]
