@@ -67,6 +67,11 @@ class TestRegistry:
         with pytest.raises(BackendError, match=r"unknown setting\(s\) \['tolerance'\]"):
             get_backend("proxsuite", tolerance=1e-3)
 
+    @pytest.mark.parametrize("name", backend_params(["casadi:qpoases"]))
+    def test_unknown_plugin_option(self, name):
+        with pytest.raises(BackendError, match=r"rejected its settings.*Unknown option: tolerance"):
+            get_backend(name, tolerance=1e-3).solve(QP(np.eye(2), np.ones(2)))
+
 
 @pytest.mark.parametrize("name", backend_params())
 class TestEveryBackend:

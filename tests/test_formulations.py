@@ -143,7 +143,8 @@ class TestRegularisation:
         closed = get_law("no_approx")
         off = closed(self.J, self.e, self.base)
         jump = 0.5 * abs(self.e[5])  # gain |e_5|
-        assert np.linalg.norm(closed(self.J, self.e, self.activation(1e-9)) - off) == pytest.approx(jump)
+        at_once = closed(self.J, self.e, self.activation(1e-9))  # (18): the whole jump
+        assert np.linalg.norm(at_once - off) == pytest.approx(jump)
         for t, fraction in ((1e-5, 1e-4), (1e-3, 0.5), (1e-1, 1 - 1e-4)):
             moved = np.linalg.norm(wls(self.J, self.e, self.activation(t)) - off)
             assert moved == pytest.approx(fraction * jump, rel=1e-3)

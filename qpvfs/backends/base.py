@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import ClassVar, NoReturn
 
 import numpy as np
 
@@ -160,7 +160,7 @@ class Backend:
     def _solve(self, qp: QP) -> Solution:
         raise NotImplementedError
 
-    def fail(self, qp: QP, status: object) -> None:
+    def fail(self, qp: QP, status: object) -> NoReturn:
         """Raise the :class:`SolverError` of a failed solve of ``qp``."""
         raise SolverError(
             f"backend {self.name!r} failed on a QP with n={qp.n}, {qp.n_eq} equalities, "

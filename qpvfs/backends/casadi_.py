@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from qpvfs.backends.base import QP, Backend, Solution
+from qpvfs.errors import BackendError
 
 __all__ = ["CasadiBackend", "casadi_names"]
 
@@ -54,7 +55,9 @@ class CasadiBackend(Backend):
 
     def _solve(self, qp: QP) -> Solution:
         M, lba, uba = qp.stacked()
-        solver = self._objects.get(M.shape) or self._keep(M.shape, self._create(*M.shape))
+        solver = self._objects.get(M.shape)
+        if solver is None:
+            solver = self._keep(M.shape, self._create(*M.shape))
         start = time.perf_counter()
         out = solver(h=qp.P, g=qp.q, a=M, lba=lba, uba=uba)
         elapsed_us = (time.perf_counter() - start) * 1e6
@@ -67,7 +70,11 @@ class CasadiBackend(Backend):
 
     def _create(self, m: int, n: int):
         sparsity = {"h": casadi.Sparsity.dense(n, n), "a": casadi.Sparsity.dense(m, n)}
-        return casadi.conic("qp", self.plugin, sparsity, self._options)
+        try:
+            return casadi.conic("qp", self.plugin, sparsity, self._options)
+        except RuntimeError as err:  # casadi reports unknown options this way
+            raise BackendError(f"backend {self.name!r} rejected its settings "
+                               f"{self.settings}: {_first_line(err)}") from None
 
 
 def _options(plugin: str, quiet: dict, settings: dict) -> dict:
@@ -77,3 +84,9 @@ def _options(plugin: str, quiet: dict, settings: dict) -> dict:
     opts["error_on_fail"] = False
     return opts
 
+
+
+def _first_line(err: Exception) -> str:
+    """casadi's message without its source location: ``Unknown option: tolerance``."""
+    line = str(err).strip().splitlines()[0]
+    return line.split(": ", 1)[-1]
