@@ -197,19 +197,20 @@ class TestSecondaryFreedom:
         np.testing.assert_allclose(cmd.projector, ref.projector, atol=1e-7)  # the active row
 
 
+@pytest.mark.parametrize("backend", backend_params([b for b in ALL if b != "numpy"]))
 @pytest.mark.parametrize("formulation", ["wls", "hqp"])
 class TestHardConstraints:
-    def test_visibility_keeps_the_points_in_the_image(self, formulation, rng):
+    def test_visibility_keeps_the_points_in_the_image(self, formulation, backend, rng):
         J, e, _, g = problem(rng, 8)
         s = rng.uniform(-0.4, 0.4, 8)
-        law = make_law("visibility", formulation, "proxsuite", dt_s=0.5)
+        law = make_law("visibility", formulation, backend, dt_s=0.5)
         qdot = law(J, e, None, 10 * g, context=Context(s=s))
         assert np.all(np.abs(s + 0.5 * J @ qdot) <= 0.5 + 1e-7)
 
-    def test_joint_limits_bound_the_velocity(self, formulation, rng):
+    def test_joint_limits_bound_the_velocity(self, formulation, backend, rng):
         J, e, _, g = problem(rng, 8)
         limits = {"q_min": -np.ones(6), "q_max": np.ones(6), "qdot_max": np.full(6, 0.2)}
-        law = make_law("joint_limits", formulation, "osqp", dt_s=0.1, **limits)
+        law = make_law("joint_limits", formulation, backend, dt_s=0.1, **limits)
         q = np.array([0.0, 0.99, 0.0, -0.99, 0.0, 0.0])
         qdot = law(J, 5 * e, None, g, context=Context(q=q))
         assert np.all(np.abs(qdot) <= 0.2 + 1e-7)

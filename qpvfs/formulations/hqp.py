@@ -7,7 +7,9 @@ M with singular values above ``rtol`` sigma_max (M's row space, the directions l
 decides), to the backend's primal tolerance. Level 2 is min ||qdot - g||^2 and the last
 level min ||qdot||^2: level 2 is strictly convex, so the last level only acts without g,
 where it is level 2 with g = 0. The cascade thus returns the closed form exactly:
-M^+ r + (I - M^+ M) g, seed 003's (1)-(2) and (8) included.
+M^+ r + (I - M^+ M) g, seed 003's (1)-(2) and (8) included. Two solves are skipped
+because their answer is known: level 1 of a task with r = 0 and no hard constraints
+(qdot_1 = 0), and every later level once level 1 has rank n (nothing is left to them).
 
 ``ridge`` (default 1e-12, unit of M^T M) is added to level 1's Hessian M^T M so that solvers
 needing a positive-definite Hessian (quadprog, daqp) accept a rank-deficient task; it
@@ -52,7 +54,12 @@ class Hqp:
         last = Task(np.zeros((0, task.M.shape[1])), np.zeros(0))  # min ||qdot - g||^2
         if not Vr.shape[0]:
             return self.backend.solve(last.qp(1.0, g, hard)).x
-        first = self.backend.solve(task.qp(self.ridge, None, hard)).x
+        if hard is None and not task.r.any():  # min ||M qdot||^2: qdot_1 = 0 exactly
+            first = np.zeros(task.M.shape[1])
+        else:
+            first = self.backend.solve(task.qp(self.ridge, None, hard)).x
+        if Vr.shape[0] == task.M.shape[1]:  # level 1 fixes every direction: nothing left
+            return first
         return self.backend.solve(last.qp(1.0, g, hard, Vr, Vr @ first)).x
 
     def projector(self, task: Task) -> np.ndarray:
