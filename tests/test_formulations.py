@@ -76,6 +76,20 @@ def test_equal_to_closed_form_at_binary_activations(name, formulation, backend):
 
 
 @pytest.mark.parametrize("backend", backend_params(FAST))
+@pytest.mark.parametrize("name", list(LAWS))
+def test_hqp_equal_to_closed_form_in_the_buffer(name, backend, rng):
+    """Off binary activations too: each law's H and H^ land where the closed form puts them."""
+    J, e, _, g = problem(rng, 8)
+    h = np.array([1.0, 0.3, 1.0, 0.8, 1.0, 0.0, 1.0, 0.6])
+    params = law_params(name, J, e, h)
+    ref = get_law(name, **params).command(J, e, h, g)
+    cmd = make_law(name, "hqp", backend, **params).command(J, e, h, g)
+    tol = 1e-6 * (1.0 + np.linalg.norm(ref.qdot))
+    np.testing.assert_allclose(cmd.main, ref.main, atol=tol)
+    np.testing.assert_allclose(cmd.secondary, ref.secondary, atol=tol)
+
+
+@pytest.mark.parametrize("backend", backend_params(FAST))
 @pytest.mark.parametrize("formulation", ["wls", "hqp"])
 def test_continuous_blend_in_the_buffer(formulation, backend, rng):
     """(43) off binary activations: the blend of the 2^b subset problems is J^(+)H."""
