@@ -118,7 +118,9 @@ class Arm:
         if np.any((self._q0 < lo) | (self._q0 > hi)):
             i = int(np.argmax((self._q0 < lo) | (self._q0 > hi)))
             raise DomainError(f"q0[{i}] must lie in [{lo[i]}, {hi[i]}]; got {self._q0[i]}")
-        self._vmax = np.where(model.velocityLimit > 0, model.velocityLimit, np.inf)
+        # 1/vmax per joint (0: no limit) and the position limits, read once
+        self._inv_vmax = np.divide(1.0, model.velocityLimit, out=np.zeros(model.nv), where=model.velocityLimit > 0)
+        self._lower, self._upper = model.lowerPositionLimit, model.upperPositionLimit
         self.reset()
         self.wMo = self.data.oMf[self.frame] * cMo
 
@@ -159,9 +161,9 @@ class Arm:
 
     def step(self, qdot: np.ndarray, dt: float) -> None:
         """Integrate the joint velocity over ``dt`` s, within velocity and position limits."""
-        scale = min(1.0, float(np.min(self._vmax / np.maximum(np.abs(qdot), 1e-300))))
-        q = pin.integrate(self.model, self.q, scale * dt * qdot)
-        self.set_configuration(np.clip(q, self.model.lowerPositionLimit, self.model.upperPositionLimit))
+        ratio = float(np.max(np.abs(qdot) * self._inv_vmax))  # largest |qdot_i| / vmax_i
+        q = pin.integrate(self.model, self.q, (dt / max(1.0, ratio)) * qdot)
+        self.set_configuration(np.minimum(np.maximum(q, self._lower, out=q), self._upper, out=q))
 
     @classmethod
     def from_urdf(cls, path, camera_frame: str, q0, cMo: pin.SE3, camera_placement=None) -> Arm:
