@@ -117,10 +117,15 @@ def targets(rows: list[dict]) -> list[dict]:
 
 
 def _sections() -> list[tuple[str, Callable[[], list[dict]]]]:
+    from qpvfs.simulate import closed_loop_bench
+    from qpvfs.solver_bench import solver_bench
+
     return [
         ("operators", operator_bench),
         ("laws", law_bench),
         ("continuous inverse scaling", continuous_inverse_scaling),
+        ("solvers", solver_bench),
+        ("closed loop", closed_loop_bench),
     ]
 
 
@@ -163,7 +168,9 @@ def run(out: Path | None = Path("bench.json")) -> dict:
             progress.advance(task)
     for title, _ in sections:
         console.print(_table(title, [row for row in rows if row["section"] == title]))
-    checks = targets(rows)
+    from qpvfs.solver_bench import solver_targets
+
+    checks = targets(rows) + solver_targets(rows)
     for check in checks:
         mark = "[green]met[/green]" if check["met"] else "[red]missed[/red]"
         console.print(f"{check['target']}: ratio {check['ratio']:.1f} {mark}")

@@ -1,4 +1,4 @@
-"""The ``qpvfs`` command: ``qpvfs bench`` (more subcommands come with the simulator)."""
+"""The ``qpvfs`` command: ``bench``, ``run``, ``scenarios``."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from qpvfs import __version__
+from qpvfs.commands import add_run_parser, add_scenarios_parser
 from qpvfs.errors import QpvfsError
 
 __all__ = ["main"]
@@ -25,6 +26,8 @@ def _parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="time every operator and law; check the speed targets")
     bench.add_argument("--out", type=Path, default=Path("bench.json"), help="JSON file to write (default: %(default)s)")
     bench.set_defaults(func=_bench)
+    add_run_parser(commands)
+    add_scenarios_parser(commands)
     return parser
 
 

@@ -112,8 +112,12 @@ class Law:
         args = ", ".join(f"{k}={v!r}" for k, v in self.params.items())
         return f"{type(self).__name__}({args})"
 
-    def command(self, J, e, h=None, g=None) -> Command:
-        """The command for task Jacobian J (k, n), error e (k,), activation h, motion g (n,)."""
+    def command(self, J, e, h=None, g=None, *, context=None) -> Command:
+        """The command for task Jacobian J (k, n), error e (k,), activation h, motion g (n,).
+
+        ``context`` (a :class:`qpvfs.formulations.Context`: image points, joint positions)
+        is read by the inequality laws only; closed-form laws ignore it.
+        """
         J = as_matrix("J", J)
         k, n = J.shape
         e = as_vector("e", e, k)
@@ -125,7 +129,7 @@ class Law:
             raise QpvfsError(f"law {self.name!r} produced a non-finite command {qdot}")
         return Command(qdot, secondary, P)
 
-    def __call__(self, J, e, h=None, g=None) -> np.ndarray:
+    def __call__(self, J, e, h=None, g=None, *, context=None) -> np.ndarray:
         return self.command(J, e, h, g).qdot
 
     def _solve(self, J: np.ndarray, e: np.ndarray, h: np.ndarray):

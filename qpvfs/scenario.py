@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from qpvfs.camera import INTERACTION_MODES, Camera, PointFeatures
 from qpvfs.errors import QpvfsError, ScenarioError, UnknownNameError
-from qpvfs.laws import LAWS
+from qpvfs.laws import LAWS, get_law
 from qpvfs.robots import ARMS, Arm, FreeCamera, pose_to_se3
 
 if sys.version_info >= (3, 11):
@@ -36,8 +36,15 @@ __all__ = [
     "load_scenario",
 ]
 
-COMPARISONS_DIR = Path(__file__).resolve().parent.parent / "comparisons"
-"""The bundled scenarios: ``comparisons/`` at the top of the repository."""
+def _comparisons_dir() -> Path:
+    package = Path(__file__).resolve().parent
+    installed = package / "comparisons"  # a wheel installs comparisons/ there
+    return installed if installed.is_dir() else package.parent / "comparisons"
+
+
+COMPARISONS_DIR = _comparisons_dir()
+"""The bundled scenarios: ``comparisons/`` at the top of the repository (a checkout) or
+``qpvfs/comparisons`` (an installed wheel)."""
 
 _REQUIRED = object()
 _ROBOT_KINDS = ("free_camera", *ARMS, "urdf")
@@ -74,11 +81,18 @@ class SecondarySpec:
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One ``[[runs]]`` entry: output ``label``, registry ``law`` name and its ``params``."""
+    """One ``[[runs]]`` entry: output ``label``, registry ``law`` name and its ``params``,
+    solved by ``formulation`` ("closed_form", "wls", "hqp") on ``backend``."""
 
     label: str
     law: str
     params: dict
+    formulation: str = "closed_form"
+    backend: str | None = None
+
+    def build_law(self):
+        """A fresh law object (with its own solver objects for a QP formulation)."""
+        return get_law(self.law, formulation=self.formulation, backend=self.backend, **self.params)
 
 
 @dataclass(frozen=True)
@@ -263,23 +277,29 @@ def _secondary(table: _Table | None, robot: RobotSpec) -> SecondarySpec | None:
 
 
 def _runs(data: dict, source: str) -> tuple[RunSpec, ...]:
+    from qpvfs.backends import available_backends
+    from qpvfs.formulations import FORMULATIONS, law_names
+
     runs = data.get("runs")
     if not isinstance(runs, list) or not runs or not all(isinstance(r, dict) for r in runs):
         raise ScenarioError(f"{source}: key 'runs': expected a non-empty array of [[runs]] tables; found {runs!r}")
     specs = []
     for i, entry in enumerate(runs):
         table = _Table(entry, f"runs[{i}].", source)
-        table.check_keys({"label", "law", "params"})
-        law = table.string("law", tuple(LAWS))
+        table.check_keys({"label", "law", "params", "formulation", "backend"})
+        formulation = table.string("formulation", ("closed_form", *FORMULATIONS), default="closed_form")
+        closed = formulation == "closed_form"
+        law = table.string("law", tuple(LAWS) if closed else tuple(law_names()))
+        backend = None if closed else table.string("backend", tuple(available_backends()), default="proxsuite")
         params = dict(table.table("params", {}).data)
+        spec = RunSpec(table.string("label", default=law), law, params, formulation, backend)
         try:
-            LAWS[law](**params)
+            spec.build_law()
         except QpvfsError as err:
             raise table.fail("params", f"parameters of law {law!r} ({err})", params) from None
-        label = table.string("label", default=law)
-        if any(spec.label == label for spec in specs):
-            raise table.fail("label", "a label unique in the scenario", label)
-        specs.append(RunSpec(label, law, params))
+        if any(other.label == spec.label for other in specs):
+            raise table.fail("label", "a label unique in the scenario", spec.label)
+        specs.append(spec)
     return tuple(specs)
 
 

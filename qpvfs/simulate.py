@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpvfs.errors import QpvfsError, ScenarioError
-from qpvfs.laws import get_law
+from qpvfs.formulations import Context
 from qpvfs.robots import Arm, FreeCamera
 from qpvfs.scenario import RunSpec, Scenario, SecondarySpec
 
@@ -102,7 +102,8 @@ class ClosedLoop:
         self.scenario, self.run = scenario, run
         self.robot = scenario.build_robot()
         self.features = scenario.features()
-        self.law = get_law(run.law, **run.params)
+        self.law = run.build_law()
+        self._with_context = run.formulation != "closed_form"
         self.secondary_motion = _secondary_motion(scenario.secondary, self.robot)
         self.iterations = scenario.iterations if iterations is None else int(iterations)
         N, k, p, n = self.iterations, self.features.s.size, self.features.behind.size, self.robot.dof
@@ -129,7 +130,8 @@ class ClosedLoop:
         e = np.subtract(features.s, features.s_star, out=log["e"][i])
         g = None if self.secondary_motion is None else self.secondary_motion()
         start = perf_counter()
-        cmd = self.law.command(J, e, features.h, g)
+        context = Context(s=features.s, q=getattr(robot, "q", None)) if self._with_context else None
+        cmd = self.law.command(J, e, features.h, g, context=context)
         log["law_us"][i] = 1e6 * (perf_counter() - start)
         if g is not None:
             log["g"][i] = g

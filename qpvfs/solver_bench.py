@@ -105,11 +105,12 @@ def solver_bench(backends=None, laws=None) -> list[dict]:
 
 
 def qp_rows(sizes=(6, 12, 20)) -> list[dict]:
-    """One backend call on a cycle of 32 wls-like QPs with 2n bound rows (a few active),
-    for n in ``sizes``: the persistent proxsuite object against one-shot qpsolvers:proxqp."""
+    """One backend call along a servo-like sequence of wls QPs with 2n bound rows (a few
+    active), for n in ``sizes``: the persistent proxsuite object against one-shot
+    qpsolvers:proxqp on the same sequence."""
     rows = []
     for n in sizes:
-        qps = _bounded_qps(n)
+        qps = _servo_qps(n)
         for backend in ("proxsuite", "qpsolvers:proxqp"):
             if backend in available_backends():
                 solver, cycle = get_backend(backend), itertools.cycle(qps)
@@ -118,13 +119,14 @@ def qp_rows(sizes=(6, 12, 20)) -> list[dict]:
     return rows
 
 
-def _bounded_qps(n: int, count: int = 32) -> list[QP]:
+def _servo_qps(n: int, count: int = 200) -> list[QP]:
+    """QPs of a servo: the error decays by 2 % a call and drifts along a second direction."""
     rng = np.random.default_rng(n)
-    J, e = rng.standard_normal((n + 2, n)), rng.standard_normal(n + 2)
+    J, e, drift = rng.standard_normal((n + 2, n)), rng.standard_normal(n + 2), rng.standard_normal(n + 2)
     C = 0.1 * rng.standard_normal((2 * n, n))
     bounds = (C, np.full(2 * n, -0.05), np.full(2 * n, 0.05))
-    return [Task(J, -0.5 * (e + 0.05 * rng.standard_normal(n + 2))).qp(1e-6, None, bounds)
-            for _ in range(count)]
+    return [Task(J, -0.5 * np.exp(-0.02 * i) * (e + 0.2 * np.sin(0.05 * i) * drift)).qp(1e-6, None, bounds)
+            for i in range(count)]
 
 
 def _target_rows(J, errors, context) -> list[dict]:

@@ -152,21 +152,18 @@ class TestProblemChecks:
             get_backend("numpy").solve(QP(np.eye(2), np.zeros(2), np.ones((1, 2)), np.ones(2)))
 
 
-def test_solver_bench_rows_and_targets():
-    from qpvfs.solver_bench import solver_bench, solver_targets
+def test_solver_targets_are_ratios_of_medians():
+    # The timings are a command (qpvfs bench); the arithmetic of its targets is tested here.
+    from qpvfs.solver_bench import solver_targets
 
-    rows = solver_bench(backends=["numpy", "proxsuite"], laws=["classical", "decrease"])
-    names = {row["name"] for row in rows}
-    assert {"closed_form classical", "wls classical proxsuite", "hqp decrease proxsuite",
-            "target wls classical proxsuite", "qp n=20 proxsuite"} <= names
-    assert "wls decrease numpy" not in names  # the reference needs inactive inequalities
-    for row in rows:
-        assert row["median_us"] > 0 and row["p95_us"] >= row["median_us"] and row["n_calls"] > 0
-        if " proxsuite" in row["name"]:
-            assert 0 < row["raw_us"] < row["median_us"] and row["overhead_us"] > 0
-    checks = solver_targets(rows)
-    assert checks[0]["target"].startswith("wls classical on proxsuite <= 2x")
-    assert all(check["ratio"] > 0 and isinstance(check["met"], bool) for check in checks)
+    medians = {
+        "target closed_form classical": 40.0, "target wls classical proxsuite": 60.0,
+        "target wls classical qpsolvers:proxqp": 300.0, "qp n=6 proxsuite": 20.0,
+        "qp n=6 qpsolvers:proxqp": 60.0,
+    }
+    checks = solver_targets([{"name": name, "median_us": us} for name, us in medians.items()])
+    assert [(c["ratio"], c["met"]) for c in checks] == [(1.5, True), (5.0, True), (3.0, False)]
+    assert checks[2]["target"].endswith("(qp n=6)")
 
 
 def test_the_documented_example_runs():

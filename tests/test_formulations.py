@@ -115,8 +115,7 @@ def test_equal_to_closed_form_on_the_bundled_scenarios(backend):
             if backend != "numpy" and run.params.get("eta", 1.0) < 1e-3:
                 continue  # eps = eta^2 below what an iterative solver resolves (see docs)
             ref = simulate(scenario, run, iterations=5)
-            params = {**run.params, "formulation": "hqp", "backend": backend}
-            got = simulate(scenario, replace(run, params=params), iterations=5)
+            got = simulate(scenario, replace(run, formulation="hqp", backend=backend), iterations=5)
             assert got.status == ref.status, (name, run.label, got.message)
             qdot = ref.trajectory["qdot"]
             np.testing.assert_allclose(got.trajectory["qdot"], qdot,

@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-import qpvfs.simulate
 from qpvfs.commands import add_run_parser, add_scenarios_parser
 from qpvfs.errors import QpvfsError, ScenarioError
-from qpvfs.scenario import load_scenario
+from qpvfs.scenario import RunSpec, load_scenario
 from qpvfs.simulate import BENCH_CASES, closed_loop_bench, run_scenario, simulate
 
 # Thresholds of the claims, in one place.
@@ -155,19 +154,19 @@ def test_on_the_redundant_arm_the_classical_projector_keeps_one_direction():
 
 def test_a_law_error_stops_the_run_as_diverged(monkeypatch):
     scenario = load_scenario("seed003_case1")
-    real = qpvfs.simulate.get_law
+    real = RunSpec.build_law
 
     class Failing:
         def __init__(self, law):
             self.law, self.calls = law, 0
 
-        def command(self, *args):
+        def command(self, *args, **kwargs):
             self.calls += 1
             if self.calls > 5:
                 raise QpvfsError("non-finite command")
-            return self.law.command(*args)
+            return self.law.command(*args, **kwargs)
 
-    monkeypatch.setattr(qpvfs.simulate, "get_law", lambda name, **params: Failing(real(name, **params)))
+    monkeypatch.setattr(RunSpec, "build_law", lambda run: Failing(real(run)))
     result = simulate(scenario, scenario.run("classical"))
     assert result.status == "diverged" and result.iterations == 5 and "iteration 5: non-finite" in result.message
     assert result.trajectory["qdot"].shape == (5, 6) and np.all(np.isfinite(result.trajectory["qdot"]))

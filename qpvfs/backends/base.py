@@ -60,41 +60,48 @@ class QP:
         return blocks[0] if blocks else (np.zeros((0, self.n)), _EMPTY, _EMPTY)
 
     def check(self) -> QP:
-        """Raise :class:`ShapeError`/:class:`DomainError` on bad shapes, NaN or inf data."""
+        """Raise :class:`ShapeError`/:class:`DomainError` on bad shapes, NaN or inf data.
+
+        Fast path (one sum per array, a few µs): a NaN or inf anywhere makes the total
+        non-finite; only then is each array examined to name the culprit.
+        """
         n = self.n
-        _check("P", self.P, (n, n))
-        _check("q", self.q, (n,))
+        data = [("P", self.P, (n, n)), ("q", self.q, (n,))]
         if self.A is not None:
-            _check("A", self.A, (self.n_eq, n))
-            _check("b", self.b, (self.n_eq,))
+            data += [("A", self.A, (self.n_eq, n)), ("b", self.b, (self.n_eq,))]
         if self.C is not None:
-            _check("C", self.C, (self.n_in, n))
-            _check("l", self.l, (self.n_in,), bound=True)
-            _check("u", self.u, (self.n_in,), bound=True)
-            if np.any(self.l > self.u):
+            data.append(("C", self.C, (self.n_in, n)))
+        for name, a, shape in data:
+            if a is None or np.shape(a) != shape:
+                raise ShapeError(f"QP.{name} must have shape {shape}; got {np.shape(a)}")
+        if not math.isfinite(sum(a.sum() for _, a, _ in data)):
+            for name, a, shape in data:
+                _check(name, a, shape)
+        if self.C is not None:
+            for name, a in (("l", self.l), ("u", self.u)):
+                if a is None or np.shape(a) != (self.n_in,):
+                    raise ShapeError(f"QP.{name} must have shape {(self.n_in,)}; got {np.shape(a)}")
+            if math.isnan(self.l.sum()) or math.isnan(self.u.sum()):
+                _check("l", self.l, (self.n_in,), bound=True)
+                _check("u", self.u, (self.n_in,), bound=True)
+            if (self.l > self.u).any():
                 i = int(np.argmax(self.l > self.u))
                 raise DomainError(f"l must be <= u; row {i} has l={self.l[i]} > u={self.u[i]}")
         return self
 
 
+def _check(name: str, a, shape: tuple[int, ...], bound: bool = False) -> None:
+    """Name the first NaN (or, unless ``bound``, inf) entry of ``a``; shapes already checked."""
+    bad = np.isnan(a) if bound else ~np.isfinite(a)
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        want = "not NaN" if bound else "finite"
+        raise DomainError(f"QP.{name} must be {want}; found {a[where]} at index {where}")
+
+
 def _finite(a: np.ndarray) -> bool:
     """Whether every entry is finite; fast path: a NaN or an inf makes the sum non-finite."""
     return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
-
-
-def _nan_free(a: np.ndarray) -> bool:
-    """Whether no entry is NaN (infinite bounds are allowed)."""
-    return not math.isnan(a.sum()) or not np.isnan(a).any()
-
-
-def _check(name: str, a, shape: tuple[int, ...], bound: bool = False) -> None:
-    if a is None or np.shape(a) != shape:
-        raise ShapeError(f"QP.{name} must have shape {shape}; got {np.shape(a)}")
-    if _nan_free(a) if bound else _finite(a):
-        return
-    where = tuple(int(i) for i in np.argwhere(np.isnan(a) if bound else ~np.isfinite(a))[0])
-    want = "not NaN" if bound else "finite"
-    raise DomainError(f"QP.{name} must be {want}; found {a[where]} at index {where}")
 
 
 @dataclass(frozen=True)
