@@ -16,9 +16,10 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from scipy.linalg import lapack
 
 from qpvfs.activation import switching_weight
-from qpvfs.errors import BufferTooLargeError
+from qpvfs.errors import BufferTooLargeError, QpvfsError
 from qpvfs.validation import as_activation, as_matrix, as_vector, check_nonnegative
 
 __all__ = [
@@ -49,9 +50,24 @@ def _default_rtol(shape: tuple[int, ...]) -> float:
     return max(shape[-2:]) * _EPS
 
 
+def _svd(a: np.ndarray):
+    """Thin SVD of one matrix or of a stack (..., k, n).
+
+    One matrix goes straight to LAPACK's gesdd (half the call overhead of numpy's
+    wrapper at k = 8, n = 6), with gesvd as the fallback should gesdd not converge.
+    """
+    if a.ndim > 2 or a.size == 0:
+        return np.linalg.svd(a, full_matrices=False)
+    for driver in (lapack.dgesdd, lapack.dgesvd):
+        u, s, vt, info = driver(a, full_matrices=0)
+        if info == 0:
+            return u, s, vt
+    raise QpvfsError(f"the SVD of a {a.shape} matrix did not converge (LAPACK info {info})")
+
+
 def _inverse_factors(a: np.ndarray, rtol: float | None):
     """SVD of a matrix or stack (..., k, n) with 1/sigma where sigma is kept, 0 elsewhere."""
-    u, s, vt = np.linalg.svd(a, full_matrices=False)
+    u, s, vt = _svd(a)
     keep = s > (_default_rtol(a.shape) if rtol is None else rtol) * s[..., :1]
     return u, np.divide(1.0, s, out=np.zeros_like(s), where=keep), vt
 
@@ -84,7 +100,7 @@ def pinv(J, rtol: float | None = None) -> np.ndarray:
 
 
 def _damped_pinv(J: np.ndarray, eta: float) -> np.ndarray:
-    u, s, vt = np.linalg.svd(J, full_matrices=False)
+    u, s, vt = _svd(J)
     return vt.T @ ((s / (s * s + eta * eta))[:, None] * u.T)
 
 

@@ -54,9 +54,12 @@ def as_activation(name: str, value, size: int) -> np.ndarray:
     """Activation weights: a vector of ``size`` values in [0, 1]; ``None`` means all ones."""
     if value is None:
         return np.ones(size)
-    h = as_vector(name, value, size)
-    if h.size and (h.min() < 0.0 or h.max() > 1.0):
-        i = int(np.argmax((h < 0.0) | (h > 1.0)))
+    h = np.asarray(value, dtype=float)
+    if h.ndim != 1 or h.shape[0] != size:
+        as_vector(name, h, size)  # raises the shape error
+    if h.size and not (h.min() >= 0.0 and h.max() <= 1.0):  # also false for NaN
+        bad = ~((h >= 0.0) & (h <= 1.0))
+        i = int(np.argmax(bad))
         raise DomainError(f"{name} must lie in [0, 1]; found {h[i]} at index {i}")
     return h
 
