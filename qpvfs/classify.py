@@ -122,9 +122,14 @@ def verdict(rate: float, threshold: float = CONTINUITY_THRESHOLD) -> str:
 
 
 def classify(
-    laws: Mapping[str, dict] = TABLE_I_LAWS, seed: int = 0, n: int = 6
+    laws: Mapping[str, dict] = TABLE_I_LAWS,
+    seed: int = 0,
+    n: int = 6,
+    formulation: str = "closed_form",
+    backend: str | None = None,
 ) -> dict[str, dict[str, float]]:
-    """The measured rate of each law (name -> params) on each Jacobian class, seeded."""
+    """The measured rate of each law (name -> params) on each Jacobian class, seeded;
+    ``formulation`` and ``backend`` as in :func:`qpvfs.laws.get_law`."""
     rng = np.random.default_rng(seed)
     cases = {}
     for cls_name, make in JACOBIAN_CLASSES.items():
@@ -133,7 +138,10 @@ def classify(
         cases[cls_name] = (J, e / np.linalg.norm(e), row)
     return {
         law_name: {
-            cls_name: max_rate(SWEEP, activation_sweep(get_law(law_name, **params), J, e, row))
+            cls_name: max_rate(
+                SWEEP,
+                activation_sweep(get_law(law_name, formulation, backend, **params), J, e, row),
+            )
             for cls_name, (J, e, row) in cases.items()
         }
         for law_name, params in laws.items()

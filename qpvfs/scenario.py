@@ -19,6 +19,7 @@ from qpvfs.camera import INTERACTION_MODES, Camera, PointFeatures
 from qpvfs.errors import QpvfsError, ScenarioError, UnknownNameError
 from qpvfs.laws import LAWS, get_law
 from qpvfs.robots import ARMS, Arm, FreeCamera, pose_to_se3
+from qpvfs.toml_table import TomlTable, is_number
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -34,6 +35,7 @@ __all__ = [
     "bundled_scenarios",
     "find_scenario",
     "load_scenario",
+    "parse_runs",
 ]
 
 def _comparisons_dir() -> Path:
@@ -46,7 +48,6 @@ COMPARISONS_DIR = _comparisons_dir()
 """The bundled scenarios: ``comparisons/`` at the top of the repository (a checkout) or
 ``qpvfs/comparisons`` (an installed wheel)."""
 
-_REQUIRED = object()
 _ROBOT_KINDS = ("free_camera", *ARMS, "urdf")
 _SECONDARY_KINDS = ("twist", "joint", "posture")
 _ANGULAR_UNITS = ("deg", "rad")
@@ -137,58 +138,6 @@ class Scenario:
         raise UnknownNameError(f"scenario {self.name!r} has no run {label!r}; runs: {[r.label for r in self.runs]}")
 
 
-class _Table:
-    """A TOML table being read: typed look-ups whose errors name file and key."""
-
-    def __init__(self, data: dict, where: str, source: str):
-        self.data, self.where, self.source = data, where, source
-
-    def fail(self, key: str, expected: str, found) -> ScenarioError:
-        return ScenarioError(f"{self.source}: key '{self.where}{key}': expected {expected}; found {found!r}")
-
-    def check_keys(self, allowed) -> None:
-        for key in self.data:
-            if key not in allowed:
-                raise self.fail(key, f"one of the keys {sorted(allowed)}", key)
-
-    def get(self, key: str, expected: str, test, default=_REQUIRED):
-        if key not in self.data:
-            if default is _REQUIRED:
-                raise self.fail(key, expected, "nothing (missing key)")
-            return default
-        value = self.data[key]
-        if not test(value):
-            raise self.fail(key, expected, value)
-        return value
-
-    def number(self, key: str, default=_REQUIRED, minimum: float = -np.inf, strict: bool = False) -> float:
-        bound = f" > {minimum}" if strict else (f" >= {minimum}" if minimum > -np.inf else "")
-
-        def test(v):
-            return _is_number(v) and (v > minimum if strict else v >= minimum)
-
-        return float(self.get(key, f"a number{bound}", test, default))
-
-    def string(self, key: str, choices=None, default=_REQUIRED) -> str:
-        expected = f"one of {list(choices)}" if choices else "a string"
-        return self.get(key, expected, lambda v: isinstance(v, str) and (not choices or v in choices), default)
-
-    def vector(self, key: str, size: int | None = None, default=_REQUIRED):
-        def test(v):
-            return isinstance(v, list) and all(map(_is_number, v)) and (size is None or len(v) == size)
-
-        value = self.get(key, f"a list of {size or 'n'} numbers", test, default)
-        return None if value is None else tuple(float(x) for x in value)
-
-    def table(self, key: str, default=_REQUIRED) -> _Table:
-        value = self.get(key, "a table", lambda v: isinstance(v, dict), default)
-        return _Table(value, f"{self.where}{key}.", self.source)
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
-
-
 _REPLACED_WHOLE = ("secondary", "runs")
 
 
@@ -218,14 +167,14 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     return _merge(_read((path.parent / base).resolve(), (*seen, path)), data)
 
 
-def _pose(poses: _Table, key: str, unit: str) -> pin.SE3:
+def _pose(poses: TomlTable, key: str, unit: str) -> pin.SE3:
     pose = np.array(poses.vector(key, 6))
     if unit == "deg":
         pose[3:] = np.deg2rad(pose[3:])
     return pose_to_se3(pose)
 
 
-def _robot(table: _Table, base: Path | None) -> RobotSpec:
+def _robot(table: TomlTable, base: Path | None) -> RobotSpec:
     table.check_keys({"kind", "q0", "urdf", "camera_frame", "camera_placement"})
     kind = table.string("kind", _ROBOT_KINDS)
     urdf = table.string("urdf", default=None)
@@ -240,7 +189,7 @@ def _robot(table: _Table, base: Path | None) -> RobotSpec:
     )
 
 
-def _camera(table: _Table) -> Camera:
+def _camera(table: TomlTable) -> Camera:
     fields = ("px", "py", "u0", "v0", "width", "height", "buffer_px")
     table.check_keys(set(fields))
     defaults = Camera()
@@ -251,17 +200,17 @@ def _camera(table: _Table) -> Camera:
         raise ScenarioError(f"{table.source}: table 'camera': {err}") from None
 
 
-def _points(table: _Table) -> np.ndarray:
+def _points(table: TomlTable) -> np.ndarray:
     table.check_keys({"points"})
     points = table.get(
         "points", "a list of [X, Y, Z] points (m)",
         lambda v: isinstance(v, list) and len(v) > 0
-        and all(isinstance(p, list) and len(p) == 3 and all(map(_is_number, p)) for p in v),
+        and all(isinstance(p, list) and len(p) == 3 and all(map(is_number, p)) for p in v),
     )
     return np.array(points, dtype=float)
 
 
-def _secondary(table: _Table | None, robot: RobotSpec) -> SecondarySpec | None:
+def _secondary(table: TomlTable | None, robot: RobotSpec) -> SecondarySpec | None:
     if table is None:
         return None
     kind = table.string("kind", _SECONDARY_KINDS)
@@ -276,7 +225,8 @@ def _secondary(table: _Table | None, robot: RobotSpec) -> SecondarySpec | None:
     return SecondarySpec(kind, g=tuple(g))
 
 
-def _runs(data: dict, source: str) -> tuple[RunSpec, ...]:
+def parse_runs(data: dict, source: str) -> tuple[RunSpec, ...]:
+    """The ``[[runs]]`` array of ``data`` as run specs, each law built once to check it."""
     from qpvfs.backends import available_backends
     from qpvfs.formulations import FORMULATIONS, law_names
 
@@ -285,7 +235,7 @@ def _runs(data: dict, source: str) -> tuple[RunSpec, ...]:
         raise ScenarioError(f"{source}: key 'runs': expected a non-empty array of [[runs]] tables; found {runs!r}")
     specs = []
     for i, entry in enumerate(runs):
-        table = _Table(entry, f"runs[{i}].", source)
+        table = TomlTable(entry, f"runs[{i}].", source)
         table.check_keys({"label", "law", "params", "formulation", "backend"})
         formulation = table.string("formulation", ("closed_form", *FORMULATIONS), default="closed_form")
         closed = formulation == "closed_form"
@@ -304,7 +254,7 @@ def _runs(data: dict, source: str) -> tuple[RunSpec, ...]:
 
 
 def _scenario(data: dict, source: str, path: Path | None) -> Scenario:
-    top = _Table(data, "", source)
+    top = TomlTable(data, "", source)
     top.check_keys({"description", "robot", "camera", "target", "poses", "control", "secondary", "runs"})
     poses = top.table("poses")
     poses.check_keys({"rotation_unit", "initial", "desired"})
@@ -330,7 +280,7 @@ def _scenario(data: dict, source: str, path: Path | None) -> Scenario:
         tolerance=control.number("tolerance", 1e-4, 0.0),
         stop_at_tolerance=control.get("stop_at_tolerance", "a boolean", lambda v: isinstance(v, bool), True),
         secondary=_secondary(top.table("secondary", None) if "secondary" in data else None, robot),
-        runs=_runs(data, source),
+        runs=parse_runs(data, source),
     )
 
 

@@ -268,3 +268,15 @@ class TestErrors:
     def test_joint_limits_need_their_limits(self):
         with pytest.raises(DomainError, match=r"needs the parameter 'q_min'"):
             make_law("joint_limits", "hqp")
+
+
+def test_a_damping_the_backend_cannot_resolve_is_refused():
+    # With eps = eta^2 = 1e-12 and eps_abs = 1e-9, ProxQP accepts its warm start as optimal:
+    # after a row is switched off it returned the previous command unchanged.
+    with pytest.raises(DomainError, match=r"hqp law 'dls' damps by eta\^2 = 1e-12, below what backend 'proxsuite'"):
+        make_law("dls", "hqp", "proxsuite", eta=1e-6)
+    with pytest.raises(DomainError, match="wls law 'no_approx' damps by eps = 1e-09"):
+        make_law("no_approx", "wls", "osqp", eps=1e-9)
+    J, e = np.eye(2), np.array([1.0, -2.0])
+    exact = make_law("dls", "hqp", "numpy", eta=1e-6)  # an exact backend resolves it
+    np.testing.assert_allclose(exact(J, e, np.array([1.0, 0.0])), [-0.5, 0.0], atol=1e-9)

@@ -39,6 +39,29 @@ FORMULATIONS = {"hqp": Hqp, "wls": Wls}
 DEFAULT_BACKEND = "proxsuite"
 
 
+#: A damping eps below this multiple of an iterative backend's eps_abs is not resolved: the
+#: eps-weighted directions carry relative errors of about eps_abs / eps (docs/backends.md).
+RESOLUTION_FACTOR = 100.0
+
+
+def _check_damping(name: str, formulation: str, backend: Backend, own: dict, params: dict) -> None:
+    """Refuse a damping the backend cannot resolve (it would return its warm start)."""
+    if name == "dls":
+        damping, what = params.get("eta", LAWS["dls"].defaults["eta"]) ** 2, "eta^2"
+    elif formulation == "wls":
+        damping, what = own.get("eps", Wls.defaults["eps"]), "eps"
+    else:
+        return
+    floor = RESOLUTION_FACTOR * float(backend.settings.get("eps_abs", 0.0))
+    if damping < floor:
+        raise DomainError(
+            f"{formulation} law {name!r} damps by {what} = {damping:g}, below what backend "
+            f"{backend.name!r} resolves ({RESOLUTION_FACTOR:g} x eps_abs = {floor:g}): the solver "
+            f"would stop at its warm start. Raise {what}, lower the backend's eps_abs, or use an "
+            f"exact backend (numpy, qpsolvers:daqp, qpsolvers:quadprog)"
+        )
+
+
 def law_names() -> list[str]:
     """Every law name the formulations accept."""
     return [*LAWS, *INEQUALITY_LAWS]
@@ -63,6 +86,7 @@ def make_law(name: str, formulation: str, backend: str | Backend | None = None, 
         raise DomainError("law 'dls' sets eps = eta^2: pass eta, not eps")
     if not isinstance(backend, Backend):
         backend = get_backend(DEFAULT_BACKEND if backend is None else backend)
+    _check_damping(name, formulation, backend, own, params)
     solver = cls(backend, **own)
     if name in INEQUALITY_LAWS:
         return INEQUALITY_LAWS[name](solver, **params)

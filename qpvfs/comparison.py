@@ -1,0 +1,174 @@
+"""Comparison definitions: a scenario, the laws x formulations x backends to run on it,
+the figures wanted; and their metrics.
+
+A comparison file ``comparisons/reports/<name>.toml`` reads::
+
+    description = "one line: what the comparison shows"
+    scenario = "seed000_exp1"            # bundled scenario name, or a path relative to this file
+    figures = ["image", "velocity", "acceleration", "error", "activation", "secondary"]
+    iterations = 800                     # optional: horizon (default: the scenario's)
+    window = 5                           # optional: iterations around an activation event
+
+    [[variants]]                         # optional, repeatable: the scenario's runs re-solved
+    formulation = "wls"                  # "wls" or "hqp"
+    backends = ["proxsuite", "osqp"]     # any of qpvfs.backends.available_backends()
+    runs = ["no_approx", "continuous"]   # labels of scenario runs (default: all)
+    params = { eps = 1e-6 }              # formulation parameters (optional)
+
+    [[runs]]                             # optional: runs added to the scenario's (same format)
+    label = "clf"
+    law = "decrease"
+    formulation = "hqp"
+
+Every run of the scenario is kept in closed form; each variant adds one run per listed
+run and backend, labelled ``<label>.<formulation>.<backend>``.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from qpvfs.errors import QpvfsError, ScenarioError, UnknownNameError
+from qpvfs.metrics import cost, summarize
+from qpvfs.scenario import COMPARISONS_DIR, RunSpec, Scenario, find_scenario, load_scenario, parse_runs
+from qpvfs.simulate import RunResult, simulate
+from qpvfs.toml_table import TomlTable
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "DEFINITIONS_DIR",
+    "FIGURE_NAMES",
+    "Comparison",
+    "bundled_comparisons",
+    "find_comparison",
+    "load_comparison",
+    "run_comparison",
+    "run_metrics",
+]
+
+#: Where the bundled comparison definitions live.
+DEFINITIONS_DIR = COMPARISONS_DIR / "reports"
+FIGURE_NAMES = ("image", "velocity", "acceleration", "error", "activation", "secondary")
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """A loaded comparison: its scenario and the expanded list of runs."""
+
+    name: str
+    description: str
+    scenario: Scenario
+    runs: tuple[RunSpec, ...]
+    figures: tuple[str, ...]
+    iterations: int | None
+    window: int
+
+
+def find_comparison(name) -> Path:
+    """The path of a comparison file: ``name`` itself if it exists, else a bundled one."""
+    path = Path(name)
+    if path.is_file():
+        return path.resolve()
+    bundled = DEFINITIONS_DIR / f"{path.stem}.toml"
+    if bundled.is_file():
+        return bundled
+    names = ", ".join(stem for stem, _ in bundled_comparisons())
+    raise UnknownNameError(f"no comparison file {name!r}; bundled comparisons: {names or 'none found'}")
+
+
+def bundled_comparisons() -> list[tuple[str, str]]:
+    """(name, description) of every bundled comparison, sorted by name."""
+    return [
+        (path.stem, str(tomllib.loads(path.read_text()).get("description", "")))
+        for path in sorted(DEFINITIONS_DIR.glob("*.toml"))
+    ]
+
+
+def _variant_runs(table: TomlTable, scenario: Scenario) -> list[RunSpec]:
+    from qpvfs.backends import available_backends
+    from qpvfs.formulations import FORMULATIONS
+
+    table.check_keys({"formulation", "backends", "runs", "params"})
+    formulation = table.string("formulation", tuple(FORMULATIONS))
+    backends = table.get("backends", f"a list of backend names from {available_backends()}",
+                         lambda v: isinstance(v, list) and v and all(b in available_backends() for b in v))
+    labels = [run.label for run in scenario.runs]
+    chosen = table.get("runs", f"a list of run labels from {labels}",
+                       lambda v: isinstance(v, list) and all(label in labels for label in v), labels)
+    extra = dict(table.table("params", {}).data)
+    runs = []
+    for label in chosen:
+        base = scenario.run(label)
+        for backend in backends:
+            run = replace(base, label=f"{label}.{formulation}.{backend.replace(':', '-')}",
+                          params={**base.params, **extra}, formulation=formulation, backend=backend)
+            try:
+                run.build_law()
+            except QpvfsError as err:
+                raise table.fail("params", f"parameters valid for {formulation} {base.law!r} ({err})", extra) from None
+            runs.append(run)
+    return runs
+
+
+def load_comparison(source) -> Comparison:
+    """A comparison from a bundled name or a ``.toml`` path; errors name the key."""
+    path = find_comparison(source)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{path.name}: not valid TOML: {err}") from None
+    top = TomlTable(data, "", path.name)
+    top.check_keys({"description", "scenario", "figures", "iterations", "window", "variants", "runs"})
+    scenario_name = top.string("scenario")
+    local = path.parent / scenario_name
+    scenario = load_scenario(local if local.is_file() else find_scenario(scenario_name))
+    runs = list(scenario.runs)
+    if "runs" in data:
+        runs += parse_runs(data, path.name)
+    variants = top.get("variants", "an array of [[variants]] tables",
+                       lambda v: isinstance(v, list) and all(isinstance(x, dict) for x in v), [])
+    for i, variant in enumerate(variants):
+        runs += _variant_runs(TomlTable(variant, f"variants[{i}].", path.name), scenario)
+    figures = top.get("figures", f"a list of figure names from {list(FIGURE_NAMES)}",
+                      lambda v: isinstance(v, list) and all(f in FIGURE_NAMES for f in v), list(FIGURE_NAMES))
+    is_count = lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1  # noqa: E731
+    return Comparison(
+        name=path.stem,
+        description=top.string("description", default=""),
+        scenario=scenario,
+        runs=tuple(runs),
+        figures=tuple(figures),
+        iterations=top.get("iterations", "an integer >= 1", is_count, None),
+        window=top.get("window", "an integer >= 1", is_count, 5),
+    )
+
+
+def run_comparison(comparison: Comparison, on_run=None) -> list[RunResult]:
+    """Simulate every run of ``comparison``; ``on_run(label)`` is called before each."""
+    results = []
+    for run in comparison.runs:
+        if on_run is not None:
+            on_run(run.label)
+        results.append(simulate(comparison.scenario, run, comparison.iterations))
+    return results
+
+
+def run_metrics(comparison: Comparison, result: RunResult) -> dict:
+    """The metrics of one run, JSON-ready; ``cost`` (µs) is the only non-reproducible part."""
+    run = next(r for r in comparison.runs if r.label == result.label)
+    return {
+        "law": run.law,
+        "params": run.params,
+        "formulation": run.formulation,
+        "backend": run.backend or "",
+        "status": result.status,
+        "iterations": result.iterations,
+        **summarize(result.trajectory, comparison.scenario.tolerance, comparison.window),
+        "cost": cost(result.trajectory),
+    }

@@ -1,0 +1,65 @@
+"""Typed look-ups in a parsed TOML table, whose errors name the file, the key, the
+expected type and the value found (used by scenario and comparison files)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpvfs.errors import ScenarioError
+
+__all__ = ["TomlTable", "is_number"]
+
+_REQUIRED = object()
+
+
+class TomlTable:
+    """A TOML table being read: typed look-ups whose errors name file and key."""
+
+    def __init__(self, data: dict, where: str, source: str):
+        self.data, self.where, self.source = data, where, source
+
+    def fail(self, key: str, expected: str, found) -> ScenarioError:
+        return ScenarioError(f"{self.source}: key '{self.where}{key}': expected {expected}; found {found!r}")
+
+    def check_keys(self, allowed) -> None:
+        for key in self.data:
+            if key not in allowed:
+                raise self.fail(key, f"one of the keys {sorted(allowed)}", key)
+
+    def get(self, key: str, expected: str, test, default=_REQUIRED):
+        if key not in self.data:
+            if default is _REQUIRED:
+                raise self.fail(key, expected, "nothing (missing key)")
+            return default
+        value = self.data[key]
+        if not test(value):
+            raise self.fail(key, expected, value)
+        return value
+
+    def number(self, key: str, default=_REQUIRED, minimum: float = -np.inf, strict: bool = False) -> float:
+        bound = f" > {minimum}" if strict else (f" >= {minimum}" if minimum > -np.inf else "")
+
+        def test(v):
+            return is_number(v) and (v > minimum if strict else v >= minimum)
+
+        return float(self.get(key, f"a number{bound}", test, default))
+
+    def string(self, key: str, choices=None, default=_REQUIRED) -> str:
+        expected = f"one of {list(choices)}" if choices else "a string"
+        return self.get(key, expected, lambda v: isinstance(v, str) and (not choices or v in choices), default)
+
+    def vector(self, key: str, size: int | None = None, default=_REQUIRED):
+        def test(v):
+            return isinstance(v, list) and all(map(is_number, v)) and (size is None or len(v) == size)
+
+        value = self.get(key, f"a list of {size or 'n'} numbers", test, default)
+        return None if value is None else tuple(float(x) for x in value)
+
+    def table(self, key: str, default=_REQUIRED) -> TomlTable:
+        value = self.get(key, "a table", lambda v: isinstance(v, dict), default)
+        return TomlTable(value, f"{self.where}{key}.", self.source)
+
+
+def is_number(value) -> bool:
+    """A finite int or float (not a bool)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
