@@ -1,4 +1,4 @@
-"""The ``qpvfs`` command: ``bench``, ``run``, ``scenarios``."""
+"""The ``qpvfs`` command: ``report``, ``classify``, ``bench``, ``run``, ``scenarios``."""
 
 from __future__ import annotations
 
@@ -19,6 +19,35 @@ def _bench(args: argparse.Namespace) -> None:
     run(out=args.out)
 
 
+def _report(args: argparse.Namespace) -> None:
+    from qpvfs.report import report
+
+    report(args.comparisons, args.out)
+
+
+def _classify(args: argparse.Namespace) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from qpvfs.classify import JACOBIAN_CLASSES
+    from qpvfs.report import table1
+
+    console = Console()
+    for key, measured in table1().items():
+        table = Table(title=f"Table I measured, {key}: verdict (rate) / paper")
+        table.add_column("law")
+        for cls in JACOBIAN_CLASSES:
+            table.add_column(cls)
+        for law, row in measured.items():
+            if "error" in row:
+                table.add_row(law, *["not run"] * len(JACOBIAN_CLASSES))
+                continue
+            cells = [f"{'[red]' if c['verdict'] != c['paper'] else ''}{c['verdict'][:5]} ({c['rate']:.1e}) / "
+                     f"{c['paper'][:5]}" for c in row.values()]
+            table.add_row(law, *cells)
+        console.print(table)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="qpvfs", description=__doc__)
     parser.add_argument("--version", action="version", version=f"qpvfs {__version__}")
@@ -26,6 +55,14 @@ def _parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="time every operator and law; check the speed targets")
     bench.add_argument("--out", type=Path, default=Path("bench.json"), help="JSON file to write (default: %(default)s)")
     bench.set_defaults(func=_bench)
+    report = commands.add_parser("report", help="run comparisons and write their reports (default: all bundled)")
+    report.add_argument("comparisons", nargs="*", metavar="COMPARISON",
+                        help="bundled comparison names or .toml paths (default: every bundled one, "
+                             "plus the Table I and summary reports)")
+    report.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: %(default)s)")
+    report.set_defaults(func=_report)
+    classify = commands.add_parser("classify", help="measure Table I of seed 000 in every formulation")
+    classify.set_defaults(func=_classify)
     add_run_parser(commands)
     add_scenarios_parser(commands)
     return parser

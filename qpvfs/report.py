@@ -1,4 +1,4 @@
-"""``qpvfs report``: run comparisons and write Markdown reports with figures and metrics.
+"""``qpvfs report`` and ``qpvfs classify``: run comparisons and write Markdown reports.
 
 For each comparison, ``DIR/<name>/`` receives ``report.md`` (header, metrics table,
 figures), ``metrics.json``, ``metrics.csv`` and the PNG figures. ``DIR/table1/`` holds the
@@ -29,7 +29,19 @@ from qpvfs import __version__
 from qpvfs.comparison import Comparison, bundled_comparisons, load_comparison, run_comparison, run_metrics
 from qpvfs.simulate import RunResult
 
-__all__ = ["COLUMNS", "environment", "finding", "metrics_rows", "report", "write_comparison_report"]
+__all__ = [
+    "COLUMNS",
+    "TABLE_I_FORMULATIONS",
+    "environment",
+    "finding",
+    "metrics_rows",
+    "report",
+    "summary_rows",
+    "table1",
+    "write_comparison_report",
+    "write_summary_report",
+    "write_table1_report",
+]
 
 #: Columns of a comparison's metrics table: (header, path into a run's metrics).
 COLUMNS: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -136,13 +148,16 @@ def _csv(header: Sequence[str], rows: Sequence[Sequence]) -> str:
 
 
 def finding(runs: dict[str, dict]) -> str:
-    """One line: how many converged, the smoothest and roughest runs, the freest one."""
-    peak = {label: m["continuity"]["peak_acceleration"] for label, m in runs.items()}
+    """One line: how many converged; among those, the smoothest, roughest and freest runs."""
+    converged = {label: m for label, m in runs.items() if m["convergence"]["converged"]}
+    text = f"{len(converged)}/{len(runs)} runs converge"
+    if not converged:
+        return text
+    peak = {label: m["continuity"]["peak_acceleration"] for label, m in converged.items()}
     smooth, rough = min(peak, key=peak.get), max(peak, key=peak.get)
-    converged = sum(m["convergence"]["converged"] for m in runs.values())
-    text = (f"{converged}/{len(runs)} runs converge; smoothest {smooth} (peak accel {peak[smooth]:.3g}), "
-            f"roughest {rough} ({peak[rough]:.3g}, {peak[rough] / max(peak[smooth], 1e-300):.3g}x)")
-    realised = {label: m["freedom"]["iterations_realised"] for label, m in runs.items()}
+    text += (f"; of those, smoothest {smooth} (peak accel {peak[smooth]:.3g}), "
+             f"roughest {rough} ({peak[rough]:.3g}, {peak[rough] / max(peak[smooth], 1e-300):.3g}x)")
+    realised = {label: m["freedom"]["iterations_realised"] for label, m in converged.items()}
     freest = max(realised, key=realised.get)
     if realised[freest]:
         text += f"; g realised longest by {freest} ({realised[freest]} iterations)"
@@ -216,12 +231,164 @@ def _index(out: Path, entries: list[tuple[str, str, str]], env: dict) -> None:
     _write_atomic(out / "README.md", "\n".join(lines) + "\n")
 
 
+#: Formulations and backends of the measured Table I (closed form first).
+TABLE_I_FORMULATIONS = (("closed_form", None), ("wls", "numpy"), ("hqp", "numpy"), ("hqp", "proxsuite"))
+
+
+def table1(formulations=TABLE_I_FORMULATIONS) -> dict:
+    """Measured Table I: rate and verdict per (formulation, backend), law and Jacobian class."""
+    from qpvfs.classify import TABLE_I, TABLE_I_LAWS, classify, verdict
+    from qpvfs.errors import QpvfsError
+
+    measured = {}
+    for formulation, backend in formulations:
+        key = formulation if backend is None else f"{formulation}/{backend}"
+        table = {}
+        for law, params in TABLE_I_LAWS.items():
+            try:
+                rates = classify({law: params}, formulation=formulation, backend=backend)[law]
+            except QpvfsError as err:  # e.g. a damping the backend cannot resolve
+                table[law] = {"error": str(err)}
+                continue
+            table[law] = {cls: {"rate": rate, "verdict": verdict(rate), "paper": TABLE_I[law][cls]}
+                          for cls, rate in rates.items()}
+        measured[key] = table
+    return measured
+
+
+def _table1_markdown(measured: dict) -> list[str]:
+    from qpvfs.classify import JACOBIAN_CLASSES
+
+    classes = list(JACOBIAN_CLASSES)
+    lines = []
+    for key, table in measured.items():
+        lines += [f"### {key}", "", "| law | " + " | ".join(classes) + " |", "|---|" + "---|" * len(classes)]
+        for law, row in table.items():
+            if "error" in row:
+                lines.append(f"| {law} | " + " | ".join(["not run"] * len(classes)) + " |")
+                continue
+            cells = []
+            for cls in classes:
+                cell = row[cls]
+                mark = "" if cell["verdict"] == cell["paper"] else " **≠ paper**"
+                cells.append(f"{cell['verdict']} ({cell['rate']:.2g}){mark}")
+            lines.append(f"| {law} | " + " | ".join(cells) + " |")
+        notes = [f"- {law}: {row['error']}" for law, row in table.items() if "error" in row]
+        lines += [""] + notes + ([""] if notes else [])
+    return lines
+
+
+def write_table1_report(out: Path, env: dict) -> dict:
+    """``out/table1/``: the measured Table I next to the paper's, and the sweep figure (Fig. 1)."""
+    import matplotlib.pyplot as plt
+
+    from qpvfs.classify import CONTINUITY_THRESHOLD, TABLE_I, activation_sweep, non_redundant, redundant
+    from qpvfs.figures import sweep_figure
+    from qpvfs.laws import get_law
+
+    measured = table1()
+    agree = sum(cell["verdict"] == cell["paper"] for table in measured.values() for row in table.values()
+                if "error" not in row for cell in row.values())
+    total = sum(len(row) for table in measured.values() for row in table.values() if "error" not in row)
+    closed = measured["closed_form"]
+    closed_agree = all(cell["verdict"] == cell["paper"] for row in closed.values() for cell in row.values())
+    document = {"comparison": "table1", "description": "Seed 000 Table I measured on constructed Jacobians, every formulation",
+                "environment": env, "measured": measured,
+                "finding": (f"closed form reproduces Table I {'exactly' if closed_agree else 'with differences'}; "
+                            f"{agree}/{total} verdicts agree with the paper over all formulations")}
+    rng = np.random.default_rng(0)
+    with _staged(out / "table1") as folder:
+        for name, make in (("non_redundant", non_redundant), ("redundant", redundant)):
+            J, row = make(rng)
+            e = rng.standard_normal(J.shape[0])
+            sweeps = {}
+            for law, params in (("no_approx", {}), ("dls", {"eta": 1e-6}), ("continuous", {})):
+                hs = np.concatenate([np.logspace(0, -12, 400), [0.0]])
+                sweeps[f"{law} {params or ''}".strip()] = (hs, activation_sweep(get_law(law, **params), J, e, row, hs))
+            fig = sweep_figure(sweeps)
+            fig.suptitle(f"adding a {name.replace('_', '-')} feature", fontsize=9)
+            fig.savefig(folder / f"sweep_{name}.png", dpi=72)
+            plt.close(fig)
+        (folder / "metrics.json").write_text(json.dumps(document, indent=2) + "\n")
+        paper = ["| law | " + " | ".join(TABLE_I["no_approx"]) + " |", "|---|" + "---|" * 4]
+        paper += [f"| {law} | " + " | ".join(row.values()) + " |" for law, row in TABLE_I.items()]
+        lines = _header("Table I, measured", env) + [
+            "Each law is swept by moving one row's activation h from 1 to 0 (geometric grid to 1e-12, then 0) "
+            "with the other rows active, on unit-row Jacobians of each class (`qpvfs.classify`). The rate is the "
+            f"largest ‖Δq̇‖/Δh; a rate above {CONTINUITY_THRESHOLD:g} is called discontinuous. Cells give the "
+            "verdict and the rate; (19) uses eta = 1e-6 as in the paper.", "",
+            f"**Finding.** {document['finding']}.", "",
+            "## The paper's Table I (with (43) continuous everywhere, Theorem 5.1)", "", *paper, "",
+            "## Measured", "", *_table1_markdown(measured),
+            "## Fig. 1: the sweeps behind the verdicts", "",
+            "![non-redundant](sweep_non_redundant.png)", "", "![redundant](sweep_redundant.png)", "",
+        ]
+        (folder / "report.md").write_text("\n".join(lines))
+    return document
+
+
+def _law_key(m: dict) -> tuple[str, str, str, str]:
+    params = ", ".join(f"{k}={v}" for k, v in sorted(m["params"].items()))
+    return m["law"], params, m["formulation"], m["backend"]
+
+
+def summary_rows(documents: Sequence[dict]) -> tuple[list[str], list[list]]:
+    """The three axes for every law x formulation x backend, over every comparison run."""
+    groups: dict[tuple, list[tuple[str, dict]]] = {}
+    for document in documents:
+        for m in document.get("runs", {}).values():
+            groups.setdefault(_law_key(m), []).append((document["comparison"], m))
+    header = ["law", "params", "formulation", "backend", "comparisons", "converged",
+              "worst peak accel", "worst peak accel at events", "iters g realised (best)",
+              "median µs", "p95 µs (worst)"]
+    rows = []
+    for key, entries in sorted(groups.items()):
+        ms = [m for _, m in entries]
+        costs = [m["cost"] for m in ms if m.get("cost")]
+        rows.append([*key, len(ms), f"{sum(m['convergence']['converged'] for m in ms)}/{len(ms)}",
+                     max(m["continuity"]["peak_acceleration"] for m in ms),
+                     max(m["continuity"]["event_peak_acceleration"] for m in ms),
+                     max(m["freedom"]["iterations_realised"] for m in ms),
+                     float(np.median([c["median_us"] for c in costs])) if costs else None,
+                     max(c["p95_us"] for c in costs) if costs else None])
+    return header, rows
+
+
+def write_summary_report(documents: Sequence[dict], out: Path, env: dict) -> dict:
+    """``out/summary/``: continuity, secondary-task freedom and cost side by side."""
+    header, rows = summary_rows(documents)
+    reliable = [r for r in rows if r[5].split("/")[0] == r[5].split("/")[1]] or rows
+
+    def name(r):
+        return f"{r[0]} ({r[1]}) {r[2]}" + (f" on {r[3]}" if r[3] else "")
+
+    smooth, free = min(reliable, key=lambda r: r[6]), max(reliable, key=lambda r: r[8])
+    document = {"comparison": "summary", "description": "The three axes side by side, every law x formulation x backend",
+                "environment": env, "header": header, "rows": rows,
+                "finding": (f"of the laws converging in every run, lowest worst-case peak accel: {name(smooth)} "
+                            f"({smooth[6]:.3g}); longest secondary task: {name(free)} ({free[8]} iterations)")}
+    with _staged(out / "summary") as folder:
+        (folder / "metrics.json").write_text(json.dumps(document, indent=2, default=_json_default) + "\n")
+        (folder / "summary.csv").write_text(_csv(header, rows))
+        lines = _header("Summary: continuity, freedom, cost", env) + [
+            "Every run of every comparison in this folder, grouped by law, parameters, formulation and backend. "
+            "Worst peak accel is the largest max ‖Δq̇‖/dt over the comparisons the law ran in; iterations with "
+            "g realised count those with ‖Pg‖/‖g‖ > 0.5 (non-zero only in comparisons with a secondary task); "
+            "cost is the law's own µs per iteration (median of the per-run medians, worst p95).", "",
+            f"**Finding.** {document['finding']}.", "", _markdown_table(header, rows), "",
+            "Comparisons: " + ", ".join(f"[{d['comparison']}](../{d['comparison']}/report.md)" for d in documents) + ".",
+        ]
+        (folder / "report.md").write_text("\n".join(lines) + "\n")
+    return document
+
+
 def report(names: Sequence[str] | None = None, out: Path = Path("reports"), console=None) -> list[dict]:
     """Run the comparisons ``names`` (default: every bundled one) and write their reports."""
     from rich.console import Console
     from rich.progress import Progress
 
     console = console or Console()
+    every = not names
     names = list(names) if names else [name for name, _ in bundled_comparisons()]
     comparisons = [load_comparison(name) for name in names]
     env = environment()
@@ -236,6 +403,9 @@ def report(names: Sequence[str] | None = None, out: Path = Path("reports"), cons
             results = run_comparison(comparison, on_run)
             documents.append(write_comparison_report(comparison, results, out, env))
             console.print(f"{comparison.name}: {documents[-1]['finding']}")
+    if every:
+        documents.append(write_table1_report(out, env))
+        documents.append(write_summary_report([d for d in documents if "runs" in d], out, env))
     entries = _merge_index(out, [(d["comparison"], d["description"], d["finding"]) for d in documents])
     _index(out, entries, env)
     console.print(f"wrote {len(documents)} reports and {out / 'README.md'}")

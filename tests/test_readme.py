@@ -24,6 +24,6 @@ def test_usage_example_runs_and_means_what_it_says():
 def test_readme_opens_with_the_two_setup_commands():
     first_block = re.search(r"```bash\n(.*?)```", README.read_text(), flags=re.S).group(1).splitlines()
     assert len(first_block) == 2
-    assert first_block[0].endswith("qpvfs bench") and first_block[1].endswith("python -m pytest")
+    assert first_block[0].endswith("qpvfs report") and first_block[1].endswith("python -m pytest")
     ci = (README.parent / ".ci" / "run").read_text()
     assert first_block[1] in ci
