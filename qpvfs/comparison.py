@@ -26,20 +26,14 @@ run and backend, labelled ``<label>.<formulation>.<backend>``.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from qpvfs.errors import QpvfsError, ScenarioError, UnknownNameError
+from qpvfs.errors import QpvfsError, UnknownNameError
 from qpvfs.metrics import cost, summarize
 from qpvfs.scenario import COMPARISONS_DIR, RunSpec, Scenario, find_scenario, load_scenario, parse_runs
 from qpvfs.simulate import RunResult, simulate
-from qpvfs.toml_table import TomlTable
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from qpvfs.toml_table import TomlTable, read_toml
 
 __all__ = [
     "DEFINITIONS_DIR",
@@ -85,7 +79,7 @@ def find_comparison(name) -> Path:
 def bundled_comparisons() -> list[tuple[str, str]]:
     """(name, description) of every bundled comparison, sorted by name."""
     return [
-        (path.stem, str(tomllib.loads(path.read_text()).get("description", "")))
+        (path.stem, str(read_toml(path).get("description", "")))
         for path in sorted(DEFINITIONS_DIR.glob("*.toml"))
     ]
 
@@ -119,10 +113,7 @@ def _variant_runs(table: TomlTable, scenario: Scenario) -> list[RunSpec]:
 def load_comparison(source) -> Comparison:
     """A comparison from a bundled name or a ``.toml`` path; errors name the key."""
     path = find_comparison(source)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{path.name}: not valid TOML: {err}") from None
+    data = read_toml(path)
     top = TomlTable(data, "", path.name)
     top.check_keys({"description", "scenario", "figures", "iterations", "window", "variants", "runs"})
     scenario_name = top.string("scenario")

@@ -107,33 +107,39 @@ def velocity_figure(runs: Runs) -> Figure:
     return fig
 
 
-def acceleration_figure(runs: Runs) -> Figure:
-    """||delta qdot|| / dt per iteration, every run overlaid, log scale, until convergence."""
+def _overlay(runs: Runs, ylabel: str, series, log: bool = False) -> Figure:
+    """One curve per run of ``series(traj) -> (x, y)`` against the iteration."""
     fig, ax = plt.subplots(figsize=(8.5, 3.2))
-    span = _span(runs)
     for label, traj in runs.items():
-        qdot, t = np.asarray(traj["qdot"])[:span], np.asarray(traj["t"])[:span]
-        if len(t) > 1:
-            acc = np.linalg.norm(np.diff(qdot, axis=0), axis=1) / np.diff(t)
-            ax.semilogy(np.arange(1, len(t)), np.maximum(acc, 1e-12), lw=1.0, label=label)
+        x, y = series(traj)
+        (ax.semilogy if log else ax.plot)(x, y, lw=1.0, label=label)
     ax.set_xlabel("iteration")
-    ax.set_ylabel("||Δq̇|| / dt")
+    ax.set_ylabel(ylabel)
     _legend_outside(ax)
     fig.tight_layout()
     return fig
+
+
+def acceleration_figure(runs: Runs) -> Figure:
+    """||delta qdot|| / dt per iteration, every run overlaid, log scale, until convergence."""
+    span = _span(runs)
+
+    def series(traj):
+        qdot, t = np.asarray(traj["qdot"])[:span], np.asarray(traj["t"])[:span]
+        acc = np.linalg.norm(np.diff(qdot, axis=0), axis=1) / np.diff(t)
+        return np.arange(1, len(t)), np.maximum(acc, 1e-12)
+
+    return _overlay(runs, "||Δq̇|| / dt", series, log=True)
 
 
 def error_figure(runs: Runs) -> Figure:
     """||e|| per iteration, every run overlaid, log scale."""
-    fig, ax = plt.subplots(figsize=(8.5, 3.2))
-    for label, traj in runs.items():
+
+    def series(traj):
         norm = np.linalg.norm(np.asarray(traj["e"]), axis=1)
-        ax.semilogy(np.maximum(norm, 1e-12), lw=1.0, label=label)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("||e||")
-    _legend_outside(ax)
-    fig.tight_layout()
-    return fig
+        return np.arange(norm.size), np.maximum(norm, 1e-12)
+
+    return _overlay(runs, "||e||", series, log=True)
 
 
 def activation_figure(runs: Runs) -> Figure:
@@ -153,16 +159,14 @@ def activation_figure(runs: Runs) -> Figure:
 
 def secondary_figure(runs: Runs) -> Figure:
     """||part of qdot due to g|| / ||g|| per iteration, every run overlaid."""
-    fig, ax = plt.subplots(figsize=(8.5, 3.2))
-    for label, traj in runs.items():
+
+    def series(traj):
         sec = np.linalg.norm(np.asarray(traj["secondary"]), axis=1)
         g = np.linalg.norm(np.asarray(traj["g"]), axis=1) if "g" in traj else np.zeros_like(sec)
-        ax.plot(np.divide(sec, g, out=np.zeros_like(sec), where=g > 0), lw=1.0, label=label)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("||P g|| / ||g||")
-    ax.set_ylim(-0.05, 1.05)
-    _legend_outside(ax)
-    fig.tight_layout()
+        return np.arange(sec.size), np.divide(sec, g, out=np.zeros_like(sec), where=g > 0)
+
+    fig = _overlay(runs, "||P g|| / ||g||", series)
+    fig.axes[0].set_ylim(-0.05, 1.05)
     return fig
 
 

@@ -8,7 +8,6 @@ top of the repository and are found by name (``seed000_exp1``) or by path.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,12 +18,7 @@ from qpvfs.camera import INTERACTION_MODES, Camera, PointFeatures
 from qpvfs.errors import QpvfsError, ScenarioError, UnknownNameError
 from qpvfs.laws import LAWS, get_law
 from qpvfs.robots import ARMS, Arm, FreeCamera, pose_to_se3
-from qpvfs.toml_table import TomlTable, is_number
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from qpvfs.toml_table import TomlTable, is_number, read_toml
 
 __all__ = [
     "COMPARISONS_DIR",
@@ -155,10 +149,7 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     """The TOML data of ``path``, with its ``extends`` chain merged in."""
     if path in seen:
         raise ScenarioError(f"{path.name}: key 'extends': expected no cycle; found {[p.name for p in seen]}")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{path.name}: not valid TOML: {err}") from None
+    data = read_toml(path)
     base = data.pop("extends", None)
     if base is None:
         return data

@@ -3,11 +3,27 @@ expected type and the value found (used by scenario and comparison files)."""
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 
 from qpvfs.errors import ScenarioError
 
-__all__ = ["TomlTable", "is_number"]
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["TomlTable", "is_number", "read_toml"]
+
+
+def read_toml(path: Path) -> dict:
+    """The parsed TOML file ``path``; invalid TOML raises :class:`ScenarioError`."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{Path(path).name}: not valid TOML: {err}") from None
 
 _REQUIRED = object()
 
