@@ -25,6 +25,7 @@ K, N = 8, 6
 DEFAULT_BACKENDS = ("numpy", "proxsuite", "osqp", "qpsolvers:proxqp", "qpsolvers:daqp",
                     "casadi:qpoases", "casadi:proxqp")
 _PARAMS = {
+    "dls": {"eta": 1e-2},  # eps = eta^2 = 1e-4: resolved by the iterative backends too
     "visibility": {"dt_s": 0.04},
     "joint_limits": {"q_min": -np.ones(N), "q_max": np.ones(N), "qdot_max": np.full(N, 2.0)},
 }
@@ -75,7 +76,7 @@ def _row(name: str, command, raw: list[float] | None) -> dict:
 def _closed_form_rows(J, errors, h, g) -> list[dict]:
     rows = []
     for name in LAWS:
-        law = get_law(name)
+        law = get_law(name, **_PARAMS.get(name, {}))
         rows.append(_row(f"closed_form {name}", lambda law=law: law(J, next(errors), h, g), None))
     return rows
 

@@ -8,7 +8,10 @@ rows with ``lba = uba``. Settings are passed to the plugin's own options.
 
 from __future__ import annotations
 
+import os
+import sys
 import time
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -71,10 +74,26 @@ class CasadiBackend(Backend):
     def _create(self, m: int, n: int):
         sparsity = {"h": casadi.Sparsity.dense(n, n), "a": casadi.Sparsity.dense(m, n)}
         try:
-            return casadi.conic("qp", self.plugin, sparsity, self._options)
+            with _silenced_c_stdout():
+                return casadi.conic("qp", self.plugin, sparsity, self._options)
         except RuntimeError as err:  # casadi reports unknown options this way
             raise BackendError(f"backend {self.name!r} rejected its settings "
                                f"{self.settings}: {_first_line(err)}") from None
+
+
+@contextmanager
+def _silenced_c_stdout():
+    """Discard what C code writes on file descriptor 1: qpOASES prints its licence banner
+    when it is created, whatever its printLevel."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _options(plugin: str, quiet: dict, settings: dict) -> dict:
