@@ -158,11 +158,12 @@ def activation_figure(runs: Runs) -> Figure:
 
 
 def secondary_figure(runs: Runs) -> Figure:
-    """||part of qdot due to g|| / ||g|| per iteration, every run overlaid."""
+    """||part of qdot due to g|| / ||g|| per iteration, every run overlaid, until convergence."""
+    span = _span(runs)
 
     def series(traj):
-        sec = np.linalg.norm(np.asarray(traj["secondary"]), axis=1)
-        g = np.linalg.norm(np.asarray(traj["g"]), axis=1) if "g" in traj else np.zeros_like(sec)
+        sec = np.linalg.norm(np.asarray(traj["secondary"])[:span], axis=1)
+        g = np.linalg.norm(np.asarray(traj["g"])[:span], axis=1) if "g" in traj else np.zeros_like(sec)
         return np.arange(sec.size), np.divide(sec, g, out=np.zeros_like(sec), where=g > 0)
 
     fig = _overlay(runs, "||P g|| / ||g||", series)
