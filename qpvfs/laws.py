@@ -122,8 +122,16 @@ class Law:
         k, n = J.shape
         e = as_vector("e", e, k)
         h = as_activation("h", h, k)
+        return self.command_unchecked(J, e, h, None if g is None else as_vector("g", g, n))
+
+    def command_unchecked(self, J: np.ndarray, e: np.ndarray, h: np.ndarray, g) -> Command:
+        """:meth:`command` on inputs already known valid (the closed loop's hot path).
+
+        J (k, n), e (k,), h (k,) in [0, 1] and g (n,) or None must be finite float arrays;
+        the output is still guarded: a non-finite command raises :class:`QpvfsError`.
+        """
         main, P = self._solve(J, e, h)
-        secondary = np.zeros(n) if g is None else P @ as_vector("g", g, n)
+        secondary = np.zeros(J.shape[1]) if g is None else P @ g
         qdot = main + secondary
         if not np.isfinite(qdot).all():
             raise QpvfsError(f"law {self.name!r} produced a non-finite command {qdot}")

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from qpvfs.activation import switching_weight
-from qpvfs.errors import BufferTooLargeError, QpvfsError
+from qpvfs.errors import BufferTooLargeError, DomainError, QpvfsError
 from qpvfs.validation import as_activation, as_matrix, as_vector, check_nonnegative
 
 __all__ = [
@@ -234,9 +234,14 @@ NORM_RTOL = 1e-12
 
 def _norm_direction(J: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, float] | None:
     """w = J^T e and ||w||^2, or None where J_||e|| = e^T J / ||e|| vanishes (eq. (5))."""
-    w = J.T @ e
-    w2 = float(w @ w)
-    if w2 <= (NORM_RTOL * np.linalg.norm(J) * np.linalg.norm(e)) ** 2:
+    with np.errstate(over="ignore"):
+        w = J.T @ e
+        w2 = float(w @ w)
+        floor = (NORM_RTOL * np.linalg.norm(J) * np.linalg.norm(e)) ** 2
+    if not (np.isfinite(w2) and np.isfinite(floor)):
+        raise DomainError(f"e^T J J^T e overflows float64 (||J|| {np.abs(J).max():.3g}, ||e|| "
+                          f"{np.abs(e).max():.3g} entrywise): rescale the task")
+    if w2 <= floor:
         return None
     return w, w2
 

@@ -130,8 +130,10 @@ class ClosedLoop:
         e = np.subtract(features.s, features.s_star, out=log["e"][i])
         g = None if self.secondary_motion is None else self.secondary_motion()
         start = perf_counter()
-        context = Context(s=features.s, q=getattr(robot, "q", None)) if self._with_context else None
-        cmd = self.law.command(J, e, features.h, g, context=context)
+        if self._with_context:
+            cmd = self.law.command(J, e, features.h, g, context=Context(s=features.s, q=getattr(robot, "q", None)))
+        else:  # J, e, h, g come from validated scenario data and finite projections
+            cmd = self.law.command_unchecked(J, e, features.h, g)
         log["law_us"][i] = 1e6 * (perf_counter() - start)
         if g is not None:
             log["g"][i] = g

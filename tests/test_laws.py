@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from strategies import generators
 
 from qpvfs import norm_projector, projector
+from qpvfs import DomainError, QpvfsError
 from qpvfs.laws import LAWS, Command, get_law
 
 SEED_000 = ["full_approx", "no_approx", "dls", "approx_jacobian", "approx_error", "continuous"]
@@ -142,3 +143,27 @@ class TestSingularSet:
         assert isinstance(cmd, Command)
         with pytest.raises(AttributeError):
             cmd.qdot = None
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+def test_the_unchecked_path_gives_the_same_command(name, rng):
+    J, e, g = rng.standard_normal((8, 6)), rng.standard_normal(8), rng.standard_normal(6)
+    h = np.r_[np.ones(6), 0.4, 0.0]
+    law = get_law(name)
+    checked, unchecked = law.command(J, e, h, g), law.command_unchecked(J, e, h, g)
+    np.testing.assert_array_equal(checked.qdot, unchecked.qdot)
+    np.testing.assert_array_equal(checked.secondary, unchecked.secondary)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+def test_the_unchecked_path_still_guards_its_output():
+    J, e = np.eye(2, 6), np.array([1e10, 0.0])  # finite data whose command overflows
+    with pytest.raises(QpvfsError, match="produced a non-finite command"):
+        get_law("classical", gain=1e300).command_unchecked(J, e, np.ones(2), None)
+
+
+def test_an_overflowing_norm_task_is_an_error_not_a_zero_command():
+    # e^T J J^T e = inf must not pass for the singular set (where the command is 0).
+    J, e = np.full((2, 6), 1e200), np.array([1e200, 1e200])
+    with pytest.raises(DomainError, match="e\\^T J J\\^T e overflows float64"):
+        get_law("norm")(J, e)

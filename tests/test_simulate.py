@@ -160,11 +160,11 @@ def test_a_law_error_stops_the_run_as_diverged(monkeypatch):
         def __init__(self, law):
             self.law, self.calls = law, 0
 
-        def command(self, *args, **kwargs):
+        def command_unchecked(self, *args):
             self.calls += 1
             if self.calls > 5:
                 raise QpvfsError("non-finite command")
-            return self.law.command(*args, **kwargs)
+            return self.law.command_unchecked(*args)
 
     monkeypatch.setattr(RunSpec, "build_law", lambda run: Failing(real(run)))
     result = simulate(scenario, scenario.run("classical"))
