@@ -3,7 +3,8 @@
 :func:`solver_bench` times one control iteration (``law.command``) at k = 8, n = 6 with the
 error changing between calls (a cycle of 32 perturbed errors, so that warm starts do not
 see the same problem twice). ``overhead_us`` is the median minus the raw solver time per
-call (the solvers' update + solve, summed over the QPs of one command): qpvfs's own cost.
+call (the solvers' update + solve, summed over the QPs of one command, measured after the
+timing): qpvfs's own cost.
 :func:`solver_targets` turns the rows into the issue's two ratios.
 """
 
@@ -44,8 +45,8 @@ def _inputs(seed: int = 0, b: int = 2):
     return J, itertools.cycle(errors), h, g, context
 
 
-def _raw_timer(backend) -> list[float]:
-    """Make ``backend`` append the raw solver time of each solve to the returned list."""
+def _raw_us(command, backend, calls: int = 64) -> float:
+    """Mean raw solver time (update + solve, summed over the QPs) of ``calls`` commands."""
     times: list[float] = []
     solve = backend._solve
 
@@ -55,20 +56,23 @@ def _raw_timer(backend) -> list[float]:
         return sol
 
     backend._solve = timed
-    return times
+    try:
+        for _ in range(calls):
+            command()
+    finally:
+        del backend._solve
+    return float(np.sum(times) / calls)
 
 
-def _row(name: str, command, raw: list[float] | None) -> dict:
+def _row(name: str, command, backend=None) -> dict:
+    """Timing of ``command``; with its ``backend``, the raw solver time too (measured
+    after the timing, so that the medians do not pay for the instrumentation)."""
     from qpvfs.bench import time_call
 
     command()  # build the solver objects outside the timing
-    timing = time_call(command)
-    row = {"name": name, **timing}
-    if raw is not None:
-        raw.clear()
-        for _ in range(64):
-            command()
-        row["raw_us"] = float(np.sum(raw) / 64)
+    row = {"name": name, **time_call(command)}
+    if backend is not None:
+        row["raw_us"] = _raw_us(command, backend)
         row["overhead_us"] = row["median_us"] - row["raw_us"]
     return row
 
@@ -77,7 +81,7 @@ def _closed_form_rows(J, errors, h, g) -> list[dict]:
     rows = []
     for name in LAWS:
         law = get_law(name, **_PARAMS.get(name, {}))
-        rows.append(_row(f"closed_form {name}", lambda law=law: law(J, next(errors), h, g), None))
+        rows.append(_row(f"closed_form {name}", lambda law=law: law(J, next(errors), h, g)))
     return rows
 
 
@@ -96,27 +100,27 @@ def solver_bench(backends=None, laws=None) -> list[dict]:
         if name in INEQUALITY_LAWS and backend == "numpy":
             continue  # the numpy reference needs inactive inequalities
         law = make_law(name, formulation, backend, **_PARAMS.get(name, {}))
-        raw = _raw_timer(law.formulation.backend)
 
         def command(law=law):
             return law(J, next(errors), h, g, context=context)
 
-        rows.append(_row(f"{formulation} {name} {backend}", command, raw))
+        rows.append(_row(f"{formulation} {name} {backend}", command, law.formulation.backend))
     return rows + _target_rows(J, errors, context) + qp_rows()
 
 
 def qp_rows(sizes=(6, 12, 20)) -> list[dict]:
     """One backend call along a servo-like sequence of wls QPs with 2n bound rows (a few
     active), for n in ``sizes``: the persistent proxsuite object against one-shot
-    qpsolvers:proxqp on the same sequence."""
+    qpsolvers:proxqp on the same sequence (each from its start). The medians time
+    ``backend.solve`` alone; ``raw_us`` comes from further calls afterwards, with the
+    solver call instrumented (before, the instrumentation was inside the medians too)."""
     rows = []
     for n in sizes:
         qps = _servo_qps(n)
         for backend in ("proxsuite", "qpsolvers:proxqp"):
             if backend in available_backends():
                 solver, cycle = get_backend(backend), itertools.cycle(qps)
-                raw = _raw_timer(solver)
-                rows.append(_row(f"qp n={n} {backend}", lambda: solver.solve(next(cycle)), raw))
+                rows.append(_row(f"qp n={n} {backend}", lambda: solver.solve(next(cycle)), solver))
     return rows
 
 
@@ -133,15 +137,14 @@ def _servo_qps(n: int, count: int = 200) -> list[QP]:
 def _target_rows(J, errors, context) -> list[dict]:
     """The targets' rows (h = None, g = None): closed-form and wls classical, and wls
     classical and visibility (16 image-bound rows) on proxsuite and qpsolvers:proxqp."""
-    rows = [_row("target closed_form classical", lambda: get_law("classical")(J, next(errors)),
-                 None)]
+    rows = [_row("target closed_form classical", lambda: get_law("classical")(J, next(errors)))]
     for name, backend in itertools.product(("classical", "visibility"),
                                            ("proxsuite", "qpsolvers:proxqp")):
         if backend in available_backends():
             law = make_law(name, "wls", backend, **_PARAMS.get(name, {}))
-            raw = _raw_timer(law.formulation.backend)
             rows.append(_row(f"target wls {name} {backend}",
-                             lambda law=law: law(J, next(errors), context=context), raw))
+                             lambda law=law: law(J, next(errors), context=context),
+                             law.formulation.backend))
     return rows
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qpvfs.backends import QP, available_backends, get_backend
+from qpvfs.backends import QP, Solution, available_backends, get_backend
 from qpvfs.errors import BackendError, DomainError, ShapeError, SolverError, UnknownNameError
 
 #: every backend qpvfs can name; the ones not installed are skipped with their reason
@@ -150,6 +150,34 @@ class TestProblemChecks:
     def test_wrong_shape(self):
         with pytest.raises(ShapeError, match=r"QP.b must have shape \(1,\); got \(2,\)"):
             get_backend("numpy").solve(QP(np.eye(2), np.zeros(2), np.ones((1, 2)), np.ones(2)))
+
+    @pytest.mark.parametrize("field, value, error, message", [
+        ("C", np.array([[1.0, 0.0], [0.0, -np.inf]]), DomainError,
+         r"QP.C must be finite; found -inf at index \(1, 1\)"),
+        ("b", np.array([np.inf]), DomainError, r"QP.b must be finite; found inf at index \(0,\)"),
+        ("u", np.array([1.0, np.nan]), DomainError, r"QP.u must be not NaN"),
+        ("b", None, ShapeError, r"QP.b must have shape \(1,\); got \(\)"),
+        ("u", np.ones(3), ShapeError, r"QP.u must have shape \(2,\); got \(3,\)"),
+        ("q", np.zeros((2, 1)), ShapeError, r"QP.q must have shape \(2,\); got \(2, 1\)"),
+    ])
+    def test_each_field(self, field, value, error, message):
+        data = {"P": np.eye(2), "q": np.zeros(2), "A": np.ones((1, 2)), "b": np.ones(1),
+                "C": np.eye(2), "l": np.array([-np.inf, 0.0]), "u": np.array([np.inf, 1.0])}
+        QP(**data).check()  # infinite bounds are fine
+        with pytest.raises(error, match=message):
+            QP(**{**data, field: value}).check()
+
+    def test_overflowing_but_finite_data_pass(self):
+        big = np.full(2, 1.5e308)  # their sum overflows: a false alarm of the fast path
+        qp = QP(np.diag(big), big, C=np.eye(2), l=-big, u=big)
+        with np.errstate(over="ignore"):
+            assert qp.check() is qp
+
+    def test_non_finite_x_is_refused(self):
+        backend = get_backend("numpy")
+        backend._solve = lambda qp: Solution(np.array([0.0, np.inf]))
+        with pytest.raises(SolverError, match=r"status solved with a non-finite x"):
+            backend.solve(QP(np.eye(2), np.zeros(2)))
 
 
 def test_solver_targets_are_ratios_of_medians():

@@ -10,8 +10,9 @@ with n about 6 to 20. ``l`` and ``u`` may hold infinities; the rest must be fini
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import ClassVar, NoReturn
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import ClassVar, NamedTuple, NoReturn
 
 import numpy as np
 
@@ -49,6 +50,12 @@ class QP:
         """Number of two-sided inequality rows."""
         return 0 if self.C is None else self.C.shape[0]
 
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(n, n_eq, n_in)."""
+        A, C = self.A, self.C
+        return self.q.shape[0], 0 if A is None else A.shape[0], 0 if C is None else C.shape[0]
+
     def stacked(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One two-sided block ``[A; C] x`` in ``[[b; l], [b; u]]`` (equalities first)."""
         blocks = [(self.A, self.b, self.b)] if self.n_eq else []
@@ -62,9 +69,41 @@ class QP:
     def check(self) -> QP:
         """Raise :class:`ShapeError`/:class:`DomainError` on bad shapes, NaN or inf data.
 
-        Fast path (one sum per array, a few µs): a NaN or inf anywhere makes the total
-        non-finite; only then is each array examined to name the culprit.
+        One pass when the data are good (a few µs, :meth:`_passes`); only a failure looks
+        for the culprit (:meth:`_diagnose`).
         """
+        if not self._passes():
+            self._diagnose()
+        return self
+
+    def _passes(self) -> bool:
+        """Whether every check passes, tested at once: shapes as tuples, the sum of P, q, A,
+        b, C (a NaN or inf makes it non-finite) and the count of the rows with ``l <= u``
+        (false on a NaN bound). False may be a false alarm (an overflowing sum)."""
+        P, q, A, b, C, l, u = self.P, self.q, self.A, self.b, self.C, self.l, self.u
+        try:
+            n = q.shape[0]
+            if P.shape != (n, n) or q.shape != (n,):
+                return False
+            total = _sum(P) + _sum(q)
+            if A is not None:
+                m = A.shape[0]
+                if A.shape != (m, n) or b.shape != (m,):
+                    return False
+                total += _sum(A) + _sum(b)
+            if C is not None:
+                m = C.shape[0]
+                if C.shape != (m, n) or l.shape != (m,) or u.shape != (m,):
+                    return False
+                if np.count_nonzero(l <= u) != m:
+                    return False
+                total += _sum(C)
+        except (AttributeError, IndexError):  # None or not an array: diagnosed below
+            return False
+        return math.isfinite(total)
+
+    def _diagnose(self) -> None:
+        """Raise the error of the first failed check; return if none fails."""
         n = self.n
         data = [("P", self.P, (n, n)), ("q", self.q, (n,))]
         if self.A is not None:
@@ -72,25 +111,37 @@ class QP:
         if self.C is not None:
             data.append(("C", self.C, (self.n_in, n)))
         for name, a, shape in data:
-            if a is None or np.shape(a) != shape:
-                raise ShapeError(f"QP.{name} must have shape {shape}; got {np.shape(a)}")
-        if not math.isfinite(sum(a.sum() for _, a, _ in data)):
-            for name, a, shape in data:
-                _check(name, a, shape)
+            _check_shape(name, a, shape)
+        for name, a, _ in data:
+            _check(name, a)
         if self.C is not None:
             for name, a in (("l", self.l), ("u", self.u)):
-                if a is None or np.shape(a) != (self.n_in,):
-                    raise ShapeError(f"QP.{name} must have shape {(self.n_in,)}; got {np.shape(a)}")
-            if math.isnan(self.l.sum()) or math.isnan(self.u.sum()):
-                _check("l", self.l, (self.n_in,), bound=True)
-                _check("u", self.u, (self.n_in,), bound=True)
+                _check_shape(name, a, (self.n_in,))
+            _check("l", self.l, bound=True)
+            _check("u", self.u, bound=True)
             if (self.l > self.u).any():
                 i = int(np.argmax(self.l > self.u))
                 raise DomainError(f"l must be <= u; row {i} has l={self.l[i]} > u={self.u[i]}")
-        return self
 
 
-def _check(name: str, a, shape: tuple[int, ...], bound: bool = False) -> None:
+def _sum(a: np.ndarray):
+    """Sum of the entries of ``a``, as one dot product (faster than ``a.sum()``)."""
+    return a.ravel().dot(_ones(a.size))
+
+
+@lru_cache(maxsize=256)
+def _ones(size: int) -> np.ndarray:
+    ones = np.ones(size)
+    ones.flags.writeable = False
+    return ones
+
+
+def _check_shape(name: str, a, shape: tuple[int, ...]) -> None:
+    if a is None or np.shape(a) != shape:
+        raise ShapeError(f"QP.{name} must have shape {shape}; got {np.shape(a)}")
+
+
+def _check(name: str, a, bound: bool = False) -> None:
     """Name the first NaN (or, unless ``bound``, inf) entry of ``a``; shapes already checked."""
     bad = np.isnan(a) if bound else ~np.isfinite(a)
     if bad.any():
@@ -101,21 +152,21 @@ def _check(name: str, a, shape: tuple[int, ...], bound: bool = False) -> None:
 
 def _finite(a: np.ndarray) -> bool:
     """Whether every entry is finite; fast path: a NaN or an inf makes the sum non-finite."""
-    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
+    return math.isfinite(_sum(a)) or bool(np.isfinite(a).all())
 
 
-@dataclass(frozen=True)
-class Solution:
-    """What a backend returns: a found solution, never ``None``.
+class Solution(NamedTuple):
+    """What a backend returns: a found solution, never ``None``; immutable.
 
     ``y`` holds the equality duals, ``z`` the inequality duals (positive on an active
     upper bound, negative on an active lower bound), ``solve_time_us`` the wall time of
-    the raw solver call (update + solve, without qpvfs's checks) in microseconds.
+    the raw solver call (update + solve, without qpvfs's checks) in microseconds. A named
+    tuple rather than a frozen dataclass: built at every solve, in a third of the time.
     """
 
     x: np.ndarray
-    y: np.ndarray = field(default_factory=lambda: _EMPTY)
-    z: np.ndarray = field(default_factory=lambda: _EMPTY)
+    y: np.ndarray = _EMPTY
+    z: np.ndarray = _EMPTY
     status: str = "solved"
     iterations: int = 0
     solve_time_us: float = 0.0

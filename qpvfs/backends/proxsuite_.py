@@ -20,6 +20,8 @@ _EMPTY = np.zeros(0)
 
 try:
     from proxsuite import proxqp
+
+    _SOLVED = proxqp.QPSolverOutput.PROXQP_SOLVED  # looked up once: the lookup costs 1 µs
 except ImportError:  # pragma: no cover - the registry reports it
     proxqp = None
 
@@ -37,20 +39,23 @@ class ProxsuiteBackend(Backend):
         return self.settings["rho"]
 
     def _solve(self, qp: QP) -> Solution:
-        solver = self._objects.get((qp.n, qp.n_eq, qp.n_in))
+        shape = qp.shape
+        solver = self._objects.get(shape)
         start = time.perf_counter()
         if solver is None:
-            solver = self._keep((qp.n, qp.n_eq, qp.n_in), self._create(qp))
+            solver = self._keep(shape, self._create(qp))
         else:
             solver.update(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u)
         solver.solve()
         elapsed_us = (time.perf_counter() - start) * 1e6
-        info = solver.results.info
-        if info.status != proxqp.QPSolverOutput.PROXQP_SOLVED:
-            self.fail(qp, info.status.name)
         res = solver.results
-        y, z = (res.y.copy() if qp.n_eq else _EMPTY), (res.z.copy() if qp.n_in else _EMPTY)
-        return Solution(res.x.copy(), y, z, "solved", int(info.iter), elapsed_us, self.name)
+        info = res.info
+        if info.status != _SOLVED:
+            self.fail(qp, info.status.name)
+        # copies: the next solve overwrites the solver's result vectors
+        y = res.y.copy() if shape[1] else _EMPTY
+        z = res.z.copy() if shape[2] else _EMPTY
+        return Solution(res.x.copy(), y, z, "solved", info.iter, elapsed_us, self.name)
 
     def _create(self, qp: QP):
         solver = proxqp.dense.QP(qp.n, qp.n_eq, qp.n_in)

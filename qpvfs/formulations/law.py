@@ -103,14 +103,24 @@ class TaskLaw(FormulatedLaw):
         n = J.shape[1]
         terms = law_terms(self.law, J, e, h)
         solve, projector = self.formulation.solve, self.formulation.projector
-        main = sum((t.main * solve(t.task, None) for t in terms if t.main), np.zeros(n))
+        main = _weighted_sum(((t.main, solve(t.task, None)) for t in terms if t.main), n)
 
         def P():
-            return sum((t.secondary * projector(t.task) for t in terms if t.secondary),
-                       np.zeros((n, n)))
+            return _weighted_sum(((t.secondary, projector(t.task)) for t in terms if t.secondary),
+                                 (n, n))
 
         if g is None:
             return main, np.zeros(n), P
-        secondary = sum((t.secondary * solve(t.task.without_error(), g)
-                         for t in terms if t.secondary), np.zeros(n))
+        secondary = _weighted_sum(((t.secondary, solve(t.task.without_error(), g))
+                                   for t in terms if t.secondary), n)
         return main, secondary, P
+
+
+def _weighted_sum(pairs, shape) -> np.ndarray:
+    """The sum of w * a over the (w, a) pairs (zeros of ``shape`` if none); a weight of 1
+    costs no product. Each ``a`` is a fresh array: the sum may be one of them."""
+    total = None
+    for w, a in pairs:
+        a = a if w == 1.0 else w * a
+        total = a if total is None else total + a
+    return np.zeros(shape) if total is None else total

@@ -125,9 +125,14 @@ def _continuous(law, J, e, h) -> list[Term]:
     return terms
 
 
+#: the laws whose task takes the binary activation H^ (on J, on e or both)
+_BINARY = frozenset({"full_approx", "approx_jacobian", "approx_error"})
+
+
 def law_terms(law, J: np.ndarray, e: np.ndarray, h: np.ndarray) -> list[Term]:
     """The terms of the closed-form ``law`` (a :mod:`qpvfs.laws` instance) at (J, e, h)."""
-    name, gain, hb = law.name, law.gain, _binary(h)
+    name, gain = law.name, law.gain
+    hb = _binary(h) if name in _BINARY else h
     if name == "continuous":
         return _continuous(law, J, e, h)
     if name in ("norm_switched", "large_projection", "large_projection_adaptive"):
