@@ -9,6 +9,7 @@ from rich.console import Console
 
 from qpvfs.commands import add_run_parser, add_scenarios_parser
 from qpvfs.errors import QpvfsError, ScenarioError
+from qpvfs.metrics import continuity
 from qpvfs.scenario import RunSpec, load_scenario
 from qpvfs.simulate import BENCH_CASES, closed_loop_bench, run_scenario, simulate
 
@@ -16,6 +17,7 @@ from qpvfs.simulate import BENCH_CASES, closed_loop_bench, run_scenario, simulat
 CLAIM = {
     "jump_ratio": 10.0,  # Exp. 1: acceleration peak of (17), (18) over (43)
     "border_crossings": 10,  # Exp. 2: times (18) lets the point re-enter the image
+    "event_peak_ratio": 5.0,  # Exp. 3: event acceleration peak of (19), eta = 1e-6, over (43), and over eta = 1e-2
     "decay_band": (0.975, 0.985),  # Case 1: e_{k+1}/e_k of classical, 1 - gain dt = 0.98
     "realised": 0.5,  # Cases 2-3: ||P g|| / ||g|| counted as realised
     "realised_span": 30,  # ... over at least this many consecutive iterations
@@ -61,6 +63,25 @@ def test_exp2_no_approx_oscillates_at_the_border_and_continuous_converges():
     _, continuous = _run("seed000_exp2", "continuous")
     h = continuous.trajectory["h"][:, ::2].min(axis=1)
     assert continuous.converged and h.min() > 0.0 and h.min() < 0.5  # in the buffer, never out
+
+
+def test_exp3_small_eta_dls_peaks_at_the_rank_changes_and_the_continuous_law_does_not():
+    peaks, events = {}, {}
+    for label in ("dls_eta1e-6", "dls_eta1e-2", "continuous"):
+        scenario, result = _run("seed000_exp3", label, 900)  # every point is back in by ~800
+        traj = result.trajectory
+        in_view = (traj["h"][:, ::2] > 0.0).sum(axis=1)
+        assert in_view[0] == 8 and in_view[-1] == 8 and _longest_run(in_view == 2) >= 200  # the two-point span
+        events[label] = continuity(traj)["events"]
+        left = {e["row"] for e in events[label] if e["kind"] == "reaches 0"}
+        back = {e["row"] for e in events[label] if e["kind"] == "leaves 0"}
+        assert len(left) >= 6 and back == left  # six points leave and every one re-enters
+        peaks[label] = max(e["peak_acceleration"] for e in events[label])
+    top = max(events["dls_eta1e-6"], key=lambda e: e["peak_acceleration"])
+    assert top["kind"] == "leaves 0"  # the largest jump is at a re-entry (two points -> three)
+    assert peaks["dls_eta1e-6"] >= CLAIM["event_peak_ratio"] * peaks["continuous"]
+    assert peaks["dls_eta1e-6"] >= CLAIM["event_peak_ratio"] * peaks["dls_eta1e-2"]  # the damping cuts the peak
+    assert _run("seed000_exp3", "continuous")[1].converged
 
 
 def test_case1_classical_decreases_every_error_component_exponentially():
