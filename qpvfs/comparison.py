@@ -29,11 +29,11 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from qpvfs.errors import QpvfsError, UnknownNameError
+from qpvfs.errors import QpvfsError
 from qpvfs.metrics import cost, summarize
 from qpvfs.scenario import COMPARISONS_DIR, RunSpec, Scenario, find_scenario, load_scenario, parse_runs
 from qpvfs.simulate import RunResult, simulate
-from qpvfs.toml_table import TomlTable, read_toml
+from qpvfs.toml_table import TomlTable, find_toml, read_toml
 
 __all__ = [
     "DEFINITIONS_DIR",
@@ -66,14 +66,7 @@ class Comparison:
 
 def find_comparison(name) -> Path:
     """The path of a comparison file: ``name`` itself if it exists, else a bundled one."""
-    path = Path(name)
-    if path.is_file():
-        return path.resolve()
-    bundled = DEFINITIONS_DIR / f"{path.stem}.toml"
-    if bundled.is_file():
-        return bundled
-    names = ", ".join(stem for stem, _ in bundled_comparisons())
-    raise UnknownNameError(f"no comparison file {name!r}; bundled comparisons: {names or 'none found'}")
+    return find_toml(name, DEFINITIONS_DIR, "comparison")
 
 
 def bundled_comparisons() -> list[tuple[str, str]]:

@@ -18,7 +18,7 @@ from qpvfs.camera import INTERACTION_MODES, Camera, PointFeatures
 from qpvfs.errors import QpvfsError, ScenarioError, UnknownNameError
 from qpvfs.laws import LAWS, get_law
 from qpvfs.robots import ARMS, Arm, FreeCamera, pose_to_se3
-from qpvfs.toml_table import TomlTable, is_number, read_toml
+from qpvfs.toml_table import TomlTable, find_toml, is_number, read_toml
 
 __all__ = [
     "COMPARISONS_DIR",
@@ -285,14 +285,7 @@ def load_scenario(source) -> Scenario:
 
 def find_scenario(name) -> Path:
     """The path of a scenario file: ``name`` itself if it exists, else a bundled one."""
-    path = Path(name)
-    if path.is_file():
-        return path.resolve()
-    bundled = COMPARISONS_DIR / f"{path.stem}.toml"
-    if bundled.is_file():
-        return bundled
-    names = ", ".join(p.stem for p in sorted(COMPARISONS_DIR.glob("*.toml")))
-    raise UnknownNameError(f"no scenario file {name!r}; bundled scenarios: {names or 'none found'}")
+    return find_toml(name, COMPARISONS_DIR, "scenario")
 
 
 def bundled_scenarios() -> list[tuple[str, str]]:

@@ -8,14 +8,27 @@ from pathlib import Path
 
 import numpy as np
 
-from qpvfs.errors import ScenarioError
+from qpvfs.errors import ScenarioError, UnknownNameError
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["TomlTable", "is_number", "read_toml"]
+__all__ = ["TomlTable", "find_toml", "is_number", "read_toml"]
+
+
+def find_toml(name, folder: Path, kind: str) -> Path:
+    """``name`` itself if it is a file, else ``folder/<name>.toml``; the error lists the
+    bundled ``kind`` files (e.g. "scenario")."""
+    path = Path(name)
+    if path.is_file():
+        return path.resolve()
+    bundled = folder / f"{path.stem}.toml"
+    if bundled.is_file():
+        return bundled
+    names = ", ".join(p.stem for p in sorted(folder.glob("*.toml")))
+    raise UnknownNameError(f"no {kind} file {name!r}; bundled {kind}s: {names or 'none found'}")
 
 
 def read_toml(path: Path) -> dict:
