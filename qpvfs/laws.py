@@ -34,6 +34,7 @@ from qpvfs.operators import (
     _norm_direction,
     _norm_projector,
     _pinv,
+    _rank_factors,
 )
 from qpvfs.validation import (
     as_activation,
@@ -252,9 +253,10 @@ def _active_task(J: np.ndarray, e: np.ndarray, h: np.ndarray):
 
 
 def _classical(J: np.ndarray, e: np.ndarray, gain: float):
-    """qdot_e = -gain J^+ e (seed 003 eq. (2)) and P_e = I - J^+ J, from one pseudo-inverse."""
-    J_inv = _pinv(J, None)
-    return -gain * (J_inv @ e), np.eye(J.shape[1]) - J_inv @ J
+    """qdot_e = -gain J^+ e (seed 003 eq. (2)) and P_e = I - J^+ J = I - V_r V_r^T, from
+    one SVD J = U_r S_r V_r^T cut to the rank r."""
+    u, s, vt = _rank_factors(J, None)
+    return (-gain) * (vt.T @ ((e @ u) / s)), np.eye(J.shape[1]) - vt.T @ vt
 
 
 def _norm_velocity(J: np.ndarray, e: np.ndarray, gain: float) -> np.ndarray:

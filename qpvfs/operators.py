@@ -66,16 +66,24 @@ def _svd(a: np.ndarray):
 
 
 def _inverse_factors(a: np.ndarray, rtol: float | None):
-    """SVD of a matrix or stack (..., k, n) with 1/sigma where sigma is kept, 0 elsewhere."""
+    """SVD of a stack (m, k, n) with 1/sigma where sigma is kept, 0 elsewhere."""
     u, s, vt = _svd(a)
     keep = s > (_default_rtol(a.shape) if rtol is None else rtol) * s[..., :1]
     return u, np.divide(1.0, s, out=np.zeros_like(s), where=keep), vt
 
 
+def _rank_factors(a: np.ndarray, rtol: float | None):
+    """Thin SVD of one (k, n) matrix cut to its numerical rank r: (k, r), (r,), (r, n)."""
+    u, s, vt = _svd(a)
+    cutoff = (_default_rtol(a.shape) if rtol is None else rtol) * (s[0] if s.size else 0.0)
+    r = int(np.count_nonzero(s > cutoff))
+    return u[:, :r], s[:r], vt[:r]
+
+
 def _pinv(a: np.ndarray, rtol: float | None) -> np.ndarray:
     """Pseudo-inverse of one (k, n) matrix, no input checks."""
-    u, s_inv, vt = _inverse_factors(a, rtol)
-    return (vt.T * s_inv) @ u.T
+    u, s, vt = _rank_factors(a, rtol)
+    return (vt.T / s) @ u.T
 
 
 def _weighted_pinv_sum(stack: np.ndarray, weights: np.ndarray, rtol: float | None) -> np.ndarray:
