@@ -36,14 +36,7 @@ from qpvfs.operators import (
     _pinv,
     _rank_factors,
 )
-from qpvfs.validation import (
-    as_activation,
-    as_matrix,
-    as_vector,
-    check_nonnegative,
-    check_positive,
-    check_thresholds,
-)
+from qpvfs.validation import check_nonnegative, check_positive, check_task, check_thresholds
 
 __all__ = [
     "LAWS",
@@ -119,11 +112,7 @@ class Law:
         ``context`` (a :class:`qpvfs.formulations.Context`: image points, joint positions)
         is read by the inequality laws only; closed-form laws ignore it.
         """
-        J = as_matrix("J", J)
-        k, n = J.shape
-        e = as_vector("e", e, k)
-        h = as_activation("h", h, k)
-        return self.command_unchecked(J, e, h, None if g is None else as_vector("g", g, n))
+        return self.command_unchecked(*check_task(J, e, h, g))
 
     def command_unchecked(self, J: np.ndarray, e: np.ndarray, h: np.ndarray, g) -> Command:
         """:meth:`command` on inputs already known valid (the closed loop's hot path).

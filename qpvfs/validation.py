@@ -14,6 +14,7 @@ __all__ = [
     "as_activation",
     "as_matrix",
     "as_vector",
+    "check_task",
     "check_nonnegative",
     "check_positive",
     "check_thresholds",
@@ -62,6 +63,13 @@ def as_activation(name: str, value, size: int) -> np.ndarray:
         i = int(np.argmax(bad))
         raise DomainError(f"{name} must lie in [0, 1]; found {h[i]} at index {i}")
     return h
+
+
+def check_task(J, e, h, g):
+    """A law's inputs checked: J (k, n), e (k,), h (k,) in [0, 1] (None: ones), g (n,) or None."""
+    J = as_matrix("J", J)
+    k, n = J.shape
+    return J, as_vector("e", e, k), as_activation("h", h, k), None if g is None else as_vector("g", g, n)
 
 
 def _scalar(name: str, value) -> float:

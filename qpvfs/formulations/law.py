@@ -19,7 +19,7 @@ import numpy as np
 from qpvfs.errors import QpvfsError
 from qpvfs.formulations.tasks import law_terms
 from qpvfs.laws import Command
-from qpvfs.validation import as_activation, as_matrix, as_vector
+from qpvfs.validation import check_task
 
 __all__ = ["Context", "FormulatedLaw", "LazyCommand", "TaskLaw"]
 
@@ -73,11 +73,7 @@ class FormulatedLaw:
 
     def command(self, J, e, h=None, g=None, *, context: Context | None = None) -> Command:
         """The command for Jacobian J (k, n), error e (k,), activation h (k,), motion g (n,)."""
-        J = as_matrix("J", J)
-        k, n = J.shape
-        e = as_vector("e", e, k)
-        h = as_activation("h", h, k)
-        g = None if g is None else as_vector("g", g, n)
+        J, e, h, g = check_task(J, e, h, g)
         main, secondary, projector = self._parts(J, e, h, g, context)
         qdot = main + secondary
         if not np.isfinite(qdot).all():
