@@ -49,7 +49,10 @@ def _classify(args: argparse.Namespace) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="qpvfs", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="qpvfs",
+        description="Varying-feature-set control laws, their QP reformulations, and the reports comparing them.",
+    )
     parser.add_argument("--version", action="version", version=f"qpvfs {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     bench = commands.add_parser("bench", help="time every operator and law; check the speed targets")
