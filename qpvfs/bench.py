@@ -168,12 +168,14 @@ def run(out: Path | None = Path("bench.json")) -> dict:
             progress.advance(task)
     for title, _ in sections:
         console.print(_table(title, [row for row in rows if row["section"] == title]))
+    from qpvfs.simulate import closed_loop_targets
     from qpvfs.solver_bench import solver_targets
 
-    checks = targets(rows) + solver_targets(rows)
+    checks = targets(rows) + solver_targets(rows) + closed_loop_targets(rows)
     for check in checks:
         mark = "[green]met[/green]" if check["met"] else "[red]missed[/red]"
-        console.print(f"{check['target']}: ratio {check['ratio']:.1f} {mark}")
+        figure = f"ratio {check['ratio']:.1f}" if "ratio" in check else f"median {check['median_us']:.1f} µs"
+        console.print(f"{check['target']}: {figure} {mark}")
     result = {
         "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},
         "rows": rows,

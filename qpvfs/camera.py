@@ -106,11 +106,56 @@ class Camera:
         return h
 
 
-def _project_into(P: np.ndarray, s: np.ndarray, depth: np.ndarray, behind: np.ndarray) -> None:
-    """Kernel of :func:`project`: writes s (2p,), depth (p,) and behind (p,) in place."""
-    np.less_equal(P[:, 2], Z_MIN, out=behind)
-    np.maximum(P[:, 2], Z_MIN, out=depth)
-    np.divide(P[:, :2], depth[:, None], out=s.reshape(-1, 2))
+# L of one point is linear in the products a_i a_j of its factors a = (1, x, y, 1/Z): the
+# rows (L_x, L_y) flattened are vec(a a^T) @ _PRODUCTS_TO_L (16, 12).
+_PRODUCTS_TO_L = np.zeros((16, 12))
+for (_i, _j), _col, _value in [
+    ((0, 3), 0, -1), ((1, 3), 2, 1), ((1, 2), 3, 1), ((0, 0), 4, -1), ((1, 1), 4, -1), ((0, 2), 5, 1),  # L_x
+    ((0, 3), 7, -1), ((2, 3), 8, 1), ((0, 0), 9, 1), ((2, 2), 9, 1), ((1, 2), 10, -1), ((0, 1), 11, -1),  # L_y
+]:
+    _PRODUCTS_TO_L[4 * _i + _j, _col] = _value
+
+
+class _PointImage:
+    """Buffers and in-place kernels for the image of p points: no allocation per call.
+
+    Fill ``P`` (p, 3) with the points in the camera frame (m), call :meth:`project`, then
+    :meth:`interaction`. The views used by the kernels are made once, here.
+    """
+
+    def __init__(self, p: int):
+        self.P = np.empty((p, 3))
+        self.s, self.depth, self.behind = np.empty(2 * p), np.empty(p), np.empty(p, dtype=bool)
+        self.L = np.empty((2 * p, 6))
+        self._a = np.empty((p, 4))  # per point (1, x, y, 1/Z)
+        self._a[:, 0] = 1.0
+        self._products = np.empty((p, 4, 4))
+        self._Z, self._XY, self._xy = self.P[:, 2], self.P[:, :2], self.s.reshape(p, 2)
+        self._depth_col, self._a_xy, self._inv_depth = self.depth[:, None], self._a[:, 1:3], self._a[:, 3]
+        self._a_col, self._a_row = self._a[:, :, None], self._a[:, None, :]
+        self._products_flat, self._L_flat = self._products.reshape(p, 16), self.L.reshape(p, 12)
+
+    def project(self) -> None:
+        """s, depth (Z clamped to :data:`Z_MIN`) and behind from ``P``."""
+        np.less_equal(self._Z, Z_MIN, out=self.behind)
+        np.maximum(self._Z, Z_MIN, out=self.depth)
+        np.divide(self._XY, self._depth_col, out=self._xy)
+        self._factors()
+
+    def set_features(self, s: np.ndarray, depth: np.ndarray) -> None:
+        """s (2p,) and depth (p,) given directly, for :meth:`interaction`."""
+        self.s[:], self.depth[:] = s, depth
+        self._factors()
+
+    def _factors(self) -> None:
+        np.copyto(self._a_xy, self._xy)
+        np.divide(1.0, self.depth, out=self._inv_depth)
+
+    def interaction(self) -> np.ndarray:
+        """L (2p, 6) at the last projection, into the buffer ``L``."""
+        np.multiply(self._a_col, self._a_row, out=self._products)
+        np.matmul(self._products_flat, _PRODUCTS_TO_L, out=self._L_flat)
+        return self.L
 
 
 def project(points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -130,40 +175,10 @@ def project(points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     behind : array (p,) of bool
         True where Z <= Z_MIN.
     """
-    P = as_matrix("points", points, cols=3)
-    p = P.shape[0]
-    s, depth, behind = np.empty(2 * p), np.empty(p), np.empty(p, dtype=bool)
-    _project_into(P, s, depth, behind)
-    return s, depth, behind
-
-
-# L of one point as a linear map of its monomials w = (1, x, y, 1/Z, x/Z, y/Z, xy, x^2, y^2):
-# the rows (L_x, L_y) flattened are w @ _MONOMIALS_TO_L (9, 12).
-_MONOMIALS_TO_L = np.zeros((9, 12))
-for _row, _col, _value in [
-    (3, 0, -1), (4, 2, 1), (6, 3, 1), (0, 4, -1), (7, 4, -1), (2, 5, 1),  # L_x
-    (3, 7, -1), (5, 8, 1), (0, 9, 1), (8, 9, 1), (6, 10, -1), (1, 11, -1),  # L_y
-]:
-    _MONOMIALS_TO_L[_row, _col] = _value
-
-
-def _monomials(p: int) -> np.ndarray:
-    """A (p, 9) monomial buffer for :func:`_interaction_into`, its constant column set."""
-    w = np.empty((p, 9))
-    w[:, 0] = 1.0
-    return w
-
-
-def _interaction_into(s: np.ndarray, depth: np.ndarray, w: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """Kernel of :func:`point_interaction_matrix`: L (2p, 6) into ``out``, via monomials ``w``."""
-    xy = s.reshape(-1, 2)
-    w[:, 1:3] = xy
-    np.divide(1.0, depth, out=w[:, 3])
-    np.multiply(xy, w[:, 3:4], out=w[:, 4:6])
-    np.multiply(xy[:, 0], xy[:, 1], out=w[:, 6])
-    np.square(xy, out=w[:, 7:9])
-    np.matmul(w, _MONOMIALS_TO_L, out=out.reshape(-1, 12))
-    return out
+    image = _PointImage(as_matrix("points", points, cols=3).shape[0])
+    image.P[:] = points
+    image.project()
+    return image.s, image.depth, image.behind
 
 
 def point_interaction_matrix(s, depth) -> np.ndarray:
@@ -182,7 +197,9 @@ def point_interaction_matrix(s, depth) -> np.ndarray:
     depth = as_vector("depth", depth, s.size // 2)
     if np.any(depth <= 0.0):
         raise DomainError(f"every depth must be > 0; got {depth.min()}")
-    return _interaction_into(s, depth, _monomials(depth.size), np.empty((s.size, 6)))
+    image = _PointImage(depth.size)
+    image.set_features(s, depth)
+    return image.interaction()
 
 
 def interaction_matrix(s, depth, mode: str = "current", desired=None) -> np.ndarray:
@@ -227,16 +244,15 @@ class PointFeatures:
         self.points = as_matrix("points", points, cols=3)
         p = self.points.shape[0]
         self._Ph = np.hstack([self.points, np.ones((p, 1))])  # homogeneous coordinates
-        self._Pc = np.empty((p, 3))
-        self.s, self.depth, self.behind = np.empty(2 * p), np.empty(p), np.empty(p, dtype=bool)
+        self._image = _PointImage(p)
+        self.s, self.depth, self.behind = self._image.s, self._image.depth, self._image.behind
         self.h = np.ones(2 * p)
         self.s_star, depth_star, behind_star = project(self.points @ desired.rotation.T + desired.translation)
         if behind_star.any():
             raise DomainError(f"every target point must be in front of the camera at the desired pose; "
                               f"points {np.flatnonzero(behind_star).tolist()} are not")
-        self._w = _monomials(p)
-        self.L_star = _interaction_into(self.s_star, depth_star, self._w, np.empty((2 * p, 6)))
-        self._L = self.L_star.copy()
+        self.L_star = point_interaction_matrix(self.s_star, depth_star)
+        self._L_mean = np.empty_like(self.L_star)
         # full-activation area of eq. (48) as |s - center| <= half, row by row
         x_min, x_max, y_min, y_max = camera.bounds
         eps_x, eps_y = camera.eps
@@ -246,8 +262,8 @@ class PointFeatures:
 
     def observe(self, cMo) -> None:
         """Project the target at object pose ``cMo`` (``pinocchio.SE3``); update s, depth, behind, h."""
-        np.matmul(self._Ph, cMo.homogeneous[:3].T, out=self._Pc)
-        _project_into(self._Pc, self.s, self.depth, self.behind)
+        np.matmul(self._Ph, cMo.homogeneous[:3].T, out=self._image.P)
+        self._image.project()
         np.subtract(self.s, self._center, out=self._offset)
         np.abs(self._offset, out=self._offset)
         np.greater(self._offset, self._half, out=self._outside)
@@ -260,8 +276,9 @@ class PointFeatures:
         """L (2p, 6) of ``mode`` at the last observation (a buffer, overwritten next call)."""
         if self.mode == "desired":
             return self.L_star
-        _interaction_into(self.s, self.depth, self._w, self._L)
-        if self.mode == "mean":
-            self._L += self.L_star
-            self._L *= 0.5
-        return self._L
+        L = self._image.interaction()
+        if self.mode == "current":
+            return L
+        np.add(L, self.L_star, out=self._L_mean)
+        self._L_mean *= 0.5
+        return self._L_mean

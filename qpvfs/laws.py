@@ -31,6 +31,7 @@ from qpvfs.operators import (
     _blend_projectors,
     _continuous_inverse,
     _damped_pinv,
+    _identity,
     _norm_direction,
     _norm_projector,
     _pinv,
@@ -121,8 +122,11 @@ class Law:
         the output is still guarded: a non-finite command raises :class:`QpvfsError`.
         """
         main, P = self._solve(J, e, h)
-        secondary = np.zeros(J.shape[1]) if g is None else P @ g
-        qdot = main + secondary
+        if g is None:
+            qdot, secondary = main, np.zeros(J.shape[1])
+        else:
+            secondary = P @ g
+            qdot = main + secondary
         if not np.isfinite(qdot).all():
             raise QpvfsError(f"law {self.name!r} produced a non-finite command {qdot}")
         return Command(qdot, secondary, P)
@@ -143,7 +147,7 @@ class _InverseLaw(Law):
 
     def _solve(self, J, e, h):
         M, N = self._operators(J, h)
-        return -self.gain * (M @ e), np.eye(J.shape[1]) - N
+        return -self.gain * (M @ e), _identity(J.shape[1]) - N
 
     def _operators(self, J: np.ndarray, h: np.ndarray):
         raise NotImplementedError
@@ -245,7 +249,9 @@ def _classical(J: np.ndarray, e: np.ndarray, gain: float):
     """qdot_e = -gain J^+ e (seed 003 eq. (2)) and P_e = I - J^+ J = I - V_r V_r^T, from
     one SVD J = U_r S_r V_r^T cut to the rank r."""
     u, s, vt = _rank_factors(J, None)
-    return (-gain) * (vt.T @ ((e @ u) / s)), np.eye(J.shape[1]) - vt.T @ vt
+    main = ((e @ u) / s) @ vt
+    main *= -gain
+    return main, _identity(J.shape[1]) - vt.T @ vt
 
 
 def _norm_velocity(J: np.ndarray, e: np.ndarray, gain: float) -> np.ndarray:

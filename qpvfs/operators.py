@@ -50,6 +50,14 @@ def _default_rtol(shape: tuple[int, ...]) -> float:
     return max(shape[-2:]) * _EPS
 
 
+@lru_cache(maxsize=None)
+def _identity(n: int) -> np.ndarray:
+    """The read-only n x n identity, built once per n (the projectors' I)."""
+    eye = np.eye(n)
+    eye.flags.writeable = False
+    return eye
+
+
 def _svd(a: np.ndarray):
     """Thin SVD of one matrix or of a stack (..., k, n).
 
@@ -75,7 +83,11 @@ def _inverse_factors(a: np.ndarray, rtol: float | None):
 def _rank_factors(a: np.ndarray, rtol: float | None):
     """Thin SVD of one (k, n) matrix cut to its numerical rank r: (k, r), (r,), (r, n)."""
     u, s, vt = _svd(a)
-    cutoff = (_default_rtol(a.shape) if rtol is None else rtol) * (s[0] if s.size else 0.0)
+    if not s.size:
+        return u, s, vt
+    cutoff = (_default_rtol(a.shape) if rtol is None else rtol) * s[0]
+    if s[-1] > cutoff:  # full rank, the common case: no cut
+        return u, s, vt
     r = int(np.count_nonzero(s > cutoff))
     return u[:, :r], s[:r], vt[:r]
 
@@ -233,7 +245,7 @@ def projector(J, rtol=None) -> np.ndarray:
 
 
 def _projector(J: np.ndarray, rtol) -> np.ndarray:
-    return np.eye(J.shape[1]) - _pinv(J, rtol) @ J
+    return _identity(J.shape[1]) - _pinv(J, rtol) @ J
 
 
 #: ||J^T e|| / ||e|| at or below this fraction of ||J||_F counts as zero (see norm_projector).
@@ -255,12 +267,11 @@ def _norm_direction(J: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, float] | 
 
 
 def _norm_projector(J: np.ndarray, e: np.ndarray) -> np.ndarray:
-    P = np.eye(J.shape[1])
     direction = _norm_direction(J, e)
-    if direction is not None:
-        w, w2 = direction
-        P -= np.outer(w, w) / w2
-    return P
+    if direction is None:
+        return np.eye(J.shape[1])
+    w, w2 = direction
+    return _identity(J.shape[1]) - np.outer(w, w) / w2
 
 
 def norm_projector(J, e) -> np.ndarray:

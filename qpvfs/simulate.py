@@ -41,6 +41,7 @@ __all__ = [
     "ClosedLoop",
     "RunResult",
     "closed_loop_bench",
+    "closed_loop_targets",
     "run_scenario",
     "save_trajectory",
     "simulate",
@@ -110,13 +111,18 @@ class ClosedLoop:
         self.log = {
             "qdot": np.zeros((N, n)), "secondary": np.zeros((N, n)), "v": np.zeros((N, 6)),
             "e": np.zeros((N, k)), "s": np.zeros((N, k)), "h": np.zeros((N, k)),
-            "error_norm": np.zeros(N), "behind": np.zeros((N, p), dtype=bool), "pose": np.zeros((N, 6)),
+            "error_norm": np.zeros(N), "behind": np.zeros((N, p), dtype=bool),
             "g": np.zeros((N, n)), "law_us": np.zeros(N),
         }
-        self._projectors = np.zeros((N, n, n))  # ranks computed once, in :meth:`trajectory`
+        # derived once, in :meth:`trajectory`: ranks, theta-u, the free camera's twist (= qdot)
+        self._projectors = np.zeros((N, n, n))
         self._projector_known = True  # QP formulations may give no projector
-        if isinstance(self.robot, Arm):
+        self._cMo = np.zeros((N, 4, 4))
+        self._arm = isinstance(self.robot, Arm)
+        if self._arm:
             self.log["q"] = np.zeros((N, self.robot.model.nq))
+        else:
+            del self.log["v"]
 
     def step(self, i: int) -> float:
         """Iteration i: observe, command, log in row i, integrate; returns ||e||.
@@ -142,10 +148,12 @@ class ClosedLoop:
         else:
             self._projectors[i] = cmd.projector
         log["s"][i], log["h"][i], log["behind"][i] = features.s, features.h, features.behind
-        log["qdot"][i], log["secondary"][i], log["v"][i] = cmd.qdot, cmd.secondary, robot.camera_twist(cmd.qdot)
-        log["pose"][i, :3], log["pose"][i, 3:] = cMo.translation, pin.log3(cMo.rotation)
-        if "q" in log:
-            log["q"][i] = robot.q
+        log["qdot"][i] = cmd.qdot
+        if g is not None:
+            log["secondary"][i] = cmd.secondary
+        self._cMo[i] = cMo.homogeneous
+        if self._arm:
+            log["v"][i], log["q"][i] = robot.camera_twist(cmd.qdot), robot.q
         log["error_norm"][i] = norm = sqrt(e @ e)
         robot.step(cmd.qdot, self.scenario.dt)
         return norm
@@ -154,9 +162,17 @@ class ClosedLoop:
         """The first ``done`` rows of the log, with the time stamps ``t`` (s)."""
         out = {name: array[:done] for name, array in self.log.items()}
         out["t"] = self.scenario.dt * np.arange(done)
+        if not self._arm:
+            out["v"] = out["qdot"]
+        out["pose"] = np.hstack([self._cMo[:done, :3, 3], _theta_u(self._cMo[:done, :3, :3])])
         if self._projector_known:  # projectors: singular values in [0, 1], an absolute threshold
             out["projector_rank"] = np.linalg.matrix_rank(self._projectors[:done], tol=PROJECTOR_RANK_TOL)
         return out
+
+
+def _theta_u(R: np.ndarray) -> np.ndarray:
+    """theta-u vectors (N, 3) of rotation matrices (N, 3, 3), rad, as ``pinocchio.log3``."""
+    return np.array([pin.log3(r) for r in R]).reshape(-1, 3)
 
 
 def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on_step=None) -> RunResult:
@@ -230,10 +246,12 @@ BENCH_CASES = (
 
 def closed_loop_bench() -> list[dict]:
     """Median cost of one closed-loop iteration (features, activation, interaction matrix,
-    law, integration, log) and of the law alone on the same inputs, in µs.
+    law, integration, log) and of its law on the same inputs, in µs.
 
-    Rows ``{"name", "median_us", "p95_us", "n_calls"}``; the loop runs on along the servo
-    while it is timed.
+    Three rows per case of :data:`BENCH_CASES` ``{"name", "median_us", "p95_us", "n_calls"}``:
+    the iteration, the law as the loop calls it (``command_unchecked``) and the law through
+    its public ``command`` (with the input checks). The loop runs on along the servo while
+    it is timed.
     """
     from qpvfs.bench import time_call
     from qpvfs.scenario import load_scenario
@@ -243,9 +261,18 @@ def closed_loop_bench() -> list[dict]:
         scenario = load_scenario(name)
         loop = ClosedLoop(scenario, scenario.run(label), iterations=1)
         rows.append({"name": f"closed loop {label}, {what}", **time_call(lambda loop=loop: loop.step(0))})
-        loop.features.observe(loop.robot.cMo)
-        J = loop.robot.task_jacobian(loop.features.interaction()).copy()
-        e, h = loop.features.s - loop.features.s_star, loop.features.h.copy()
-        g = None if loop.secondary_motion is None else loop.secondary_motion()
-        rows.append({"name": f"law {label} alone, {what}", **time_call(lambda law=loop.law: law.command(J, e, h, g))})
+        features = loop.features
+        features.observe(loop.robot.cMo)
+        args = (loop.robot.task_jacobian(features.interaction()).copy(), features.s - features.s_star,
+                features.h.copy(), None if loop.secondary_motion is None else loop.secondary_motion())
+        for how, command in (("in the loop", loop.law.command_unchecked), ("with input checks", loop.law.command)):
+            rows.append({"name": f"law {label} {how}, {what}", **time_call(lambda c=command, a=args: c(*a))})
     return rows
+
+
+def closed_loop_targets(rows: list[dict]) -> list[dict]:
+    """Issue 3's target: one free-camera 4-point ``classical`` iteration under 40 µs (median)."""
+    what, _, label = BENCH_CASES[0]
+    median = {row["name"]: row["median_us"] for row in rows}[f"closed loop {label}, {what}"]
+    return [{"target": f"one closed-loop iteration, {what}, {label} < 40 µs",
+             "median_us": median, "met": median < 40.0}]
