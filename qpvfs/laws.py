@@ -19,7 +19,7 @@ Seed 003 laws (Marey & Chaumette 2010) use the activation as in (18): the task i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
@@ -55,28 +55,65 @@ __all__ = [
     "Norm",
     "NormSwitched",
     "get_law",
+    "guarded_command",
 ]
 
 
-@dataclass(frozen=True)
 class Command:
-    """One control output: ``qdot = main + secondary``.
+    """One control output, read-only: ``qdot = main + secondary``.
 
     Attributes
     ----------
     qdot : (n,) command (joint or camera velocity).
     secondary : (n,) part of qdot due to g: ``projector @ g`` (zeros when g is None).
-    projector : (n, n) matrix applied to g.
+    projector : (n, n) matrix applied to g. A law may give it as a function of no
+        argument, called on first access (the QP formulations: commanding the robot does
+        not need it).
     """
 
-    qdot: np.ndarray
-    secondary: np.ndarray
-    projector: np.ndarray
+    __slots__ = ("_projector", "_qdot", "_secondary")
+
+    def __init__(self, qdot: np.ndarray, secondary: np.ndarray,
+                 projector: np.ndarray | Callable[[], np.ndarray]):
+        self._qdot, self._secondary, self._projector = qdot, secondary, projector
+
+    def __repr__(self) -> str:
+        return f"Command(qdot={self._qdot!r}, secondary={self._secondary!r})"
+
+    @property
+    def qdot(self) -> np.ndarray:
+        """(n,) command."""
+        return self._qdot
+
+    @property
+    def secondary(self) -> np.ndarray:
+        """(n,) part of qdot due to g."""
+        return self._secondary
+
+    @property
+    def projector(self) -> np.ndarray:
+        """(n, n) matrix applied to g."""
+        if callable(self._projector):
+            self._projector = self._projector()
+        return self._projector
 
     @property
     def main(self) -> np.ndarray:
         """(n,) part of qdot due to the main task."""
         return self.qdot - self.secondary
+
+
+def guarded_command(law: str, main: np.ndarray, secondary: np.ndarray | None, projector) -> Command:
+    """``Command(main + secondary, secondary, projector)``; ``secondary`` None means no g
+    (zeros). A non-finite qdot raises :class:`QpvfsError` naming ``law``: never a NaN or
+    inf velocity."""
+    if secondary is None:
+        qdot, secondary = main, np.zeros(main.shape[0])
+    else:
+        qdot = main + secondary
+    if not np.isfinite(qdot).all():
+        raise QpvfsError(f"law {law!r} produced a non-finite command {qdot}")
+    return Command(qdot, secondary, projector)
 
 
 class Law:
@@ -122,14 +159,7 @@ class Law:
         the output is still guarded: a non-finite command raises :class:`QpvfsError`.
         """
         main, P = self._solve(J, e, h)
-        if g is None:
-            qdot, secondary = main, np.zeros(J.shape[1])
-        else:
-            secondary = P @ g
-            qdot = main + secondary
-        if not np.isfinite(qdot).all():
-            raise QpvfsError(f"law {self.name!r} produced a non-finite command {qdot}")
-        return Command(qdot, secondary, P)
+        return guarded_command(self.name, main, None if g is None else P @ g, P)
 
     def __call__(self, J, e, h=None, g=None, *, context=None) -> np.ndarray:
         return self.command(J, e, h, g).qdot

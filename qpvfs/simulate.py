@@ -116,7 +116,6 @@ class ClosedLoop:
         }
         # derived once, in :meth:`trajectory`: ranks, theta-u, the free camera's twist (= qdot)
         self._projectors = np.zeros((N, n, n))
-        self._projector_known = True  # QP formulations may give no projector
         self._cMo = np.zeros((N, 4, 4))
         self._arm = isinstance(self.robot, Arm)
         if self._arm:
@@ -143,10 +142,7 @@ class ClosedLoop:
         log["law_us"][i] = 1e6 * (perf_counter() - start)
         if g is not None:
             log["g"][i] = g
-        if cmd.projector is None:
-            self._projector_known = False
-        else:
-            self._projectors[i] = cmd.projector
+        self._projectors[i] = cmd.projector
         log["s"][i], log["h"][i], log["behind"][i] = features.s, features.h, features.behind
         log["qdot"][i] = cmd.qdot
         if g is not None:
@@ -165,8 +161,8 @@ class ClosedLoop:
         if not self._arm:
             out["v"] = out["qdot"]
         out["pose"] = np.hstack([self._cMo[:done, :3, 3], _theta_u(self._cMo[:done, :3, :3])])
-        if self._projector_known:  # projectors: singular values in [0, 1], an absolute threshold
-            out["projector_rank"] = np.linalg.matrix_rank(self._projectors[:done], tol=PROJECTOR_RANK_TOL)
+        # projectors: singular values in [0, 1], an absolute threshold
+        out["projector_rank"] = np.linalg.matrix_rank(self._projectors[:done], tol=PROJECTOR_RANK_TOL)
         return out
 
 

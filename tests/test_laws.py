@@ -10,7 +10,7 @@ from strategies import generators
 
 from qpvfs import norm_projector, projector
 from qpvfs import DomainError, QpvfsError
-from qpvfs.laws import LAWS, Command, get_law
+from qpvfs.laws import LAWS, Command, get_law, guarded_command
 
 SEED_000 = ["full_approx", "no_approx", "dls", "approx_jacobian", "approx_error", "continuous"]
 SEED_003 = ["classical", "norm", "norm_switched", "large_projection", "large_projection_adaptive"]
@@ -138,11 +138,25 @@ class TestSingularSet:
         np.testing.assert_array_equal(cmd.main, np.zeros(6))
         np.testing.assert_allclose(cmd.secondary, g)
 
-    def test_command_is_a_frozen_dataclass(self, rng):
+    def test_a_projector_given_as_a_function_is_computed_once_on_first_access(self):
+        calls = []
+        cmd = Command(np.ones(2), np.zeros(2), lambda: calls.append(1) or np.eye(2))
+        assert calls == []
+        np.testing.assert_array_equal(cmd.projector, np.eye(2))
+        assert cmd.projector is cmd.projector and calls == [1]
+
+    def test_a_non_finite_command_raises_naming_the_law(self):
+        with pytest.raises(QpvfsError, match="law 'mine' produced a non-finite command"):
+            guarded_command("mine", np.array([1.0, np.inf]), None, np.eye(2))
+        cmd = guarded_command("mine", np.array([1.0, 2.0]), None, np.eye(2))
+        np.testing.assert_array_equal(cmd.secondary, [0.0, 0.0])
+
+    def test_command_is_read_only(self, rng):
         cmd = get_law("classical").command(rng.standard_normal((2, 6)), np.ones(2))
         assert isinstance(cmd, Command)
-        with pytest.raises(AttributeError):
-            cmd.qdot = None
+        for name in ("qdot", "secondary", "projector"):
+            with pytest.raises(AttributeError):
+                setattr(cmd, name, None)
 
 
 @pytest.mark.parametrize("name", list(LAWS))

@@ -53,7 +53,7 @@ class _InequalityLaw(FormulatedLaw):
         task, hard = self._problem(h[:, None] * J, h * e, context)
         main = self.formulation.solve(task, None, hard)
         qdot = main if g is None else self.formulation.solve(task, g, hard)
-        return main, qdot - main, lambda: _active_projector(task.M, hard, qdot)
+        return main, None if g is None else qdot - main, lambda: _active_projector(task.M, hard, qdot)
 
     def _problem(self, J, e, context: Context | None) -> tuple[Task, Hard]:
         raise NotImplementedError

@@ -11,17 +11,15 @@ the other laws ignore it.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from qpvfs.errors import QpvfsError
 from qpvfs.formulations.tasks import law_terms
-from qpvfs.laws import Command
+from qpvfs.laws import Command, guarded_command
 from qpvfs.validation import check_task
 
-__all__ = ["Context", "FormulatedLaw", "LazyCommand", "TaskLaw"]
+__all__ = ["Context", "FormulatedLaw", "TaskLaw"]
 
 
 @dataclass(frozen=True)
@@ -39,28 +37,11 @@ class Context:
     q: np.ndarray | None = None
 
 
-class LazyCommand(Command):
-    """A :class:`~qpvfs.laws.Command` whose projector is computed on first access."""
-
-    def __init__(self, qdot: np.ndarray, secondary: np.ndarray,
-                 projector: Callable[[], np.ndarray]):
-        object.__setattr__(self, "qdot", qdot)
-        object.__setattr__(self, "secondary", secondary)
-        object.__setattr__(self, "_projector", projector)
-
-    @property
-    def projector(self) -> np.ndarray:
-        """(n, n) matrix applied to g."""
-        if callable(self._projector):
-            object.__setattr__(self, "_projector", self._projector())
-        return self._projector
-
-
 class FormulatedLaw:
     """Base class: validates the call, splits the command, guards the output.
 
-    Subclasses implement :meth:`_parts`, returning the main and secondary velocities and
-    a function computing the projector applied to g.
+    Subclasses implement :meth:`_parts`, returning the main and secondary velocities (None
+    without g) and a function computing the projector applied to g.
     """
 
     def __init__(self, name: str, formulation, params: dict):
@@ -74,11 +55,7 @@ class FormulatedLaw:
     def command(self, J, e, h=None, g=None, *, context: Context | None = None) -> Command:
         """The command for Jacobian J (k, n), error e (k,), activation h (k,), motion g (n,)."""
         J, e, h, g = check_task(J, e, h, g)
-        main, secondary, projector = self._parts(J, e, h, g, context)
-        qdot = main + secondary
-        if not np.isfinite(qdot).all():
-            raise QpvfsError(f"law {self.name!r} produced a non-finite command {qdot}")
-        return LazyCommand(qdot, secondary, projector)
+        return guarded_command(self.name, *self._parts(J, e, h, g, context))
 
     def __call__(self, J, e, h=None, g=None, *, context: Context | None = None) -> np.ndarray:
         return self.command(J, e, h, g, context=context).qdot
@@ -106,7 +83,7 @@ class TaskLaw(FormulatedLaw):
                                  (n, n))
 
         if g is None:
-            return main, np.zeros(n), P
+            return main, None, P
         secondary = _weighted_sum(((t.secondary, solve(t.task.without_error(), g))
                                    for t in terms if t.secondary), n)
         return main, secondary, P
