@@ -1,16 +1,18 @@
 """``qpvfs bench``: median cost of every operator and law, and the speed targets as ratios.
 
-Times are medians over repeated batches of calls in one process (the machines are shared
-and noisy: compare figures from one run only). Each row is a dict with ``name``,
-``median_us``, ``p95_us`` and ``n_calls``.
+Times are medians over repeated batches of calls in one process, pinned to one core where
+the OS allows it (the machines are shared and noisy: compare figures from one run only).
+Each row is a dict with ``name``, ``median_us``, ``p95_us`` and ``n_calls``.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import platform
 import timeit
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -152,6 +154,22 @@ def _table(title: str, rows: list[dict]):
     return table
 
 
+@contextmanager
+def one_core() -> Iterator[int | None]:
+    """Pin this process to one of its CPUs for the duration (Linux); yields the CPU, or
+    None where the OS has no affinity call. The previous affinity is restored."""
+    if not hasattr(os, "sched_setaffinity"):
+        yield None
+        return
+    allowed = os.sched_getaffinity(0)
+    cpu = min(allowed)
+    os.sched_setaffinity(0, {cpu})
+    try:
+        yield cpu
+    finally:
+        os.sched_setaffinity(0, allowed)
+
+
 def run(out: Path | None = Path("bench.json")) -> dict:
     """Run every section, print the tables and targets, and write them as JSON to ``out``."""
     from rich.console import Console
@@ -160,12 +178,13 @@ def run(out: Path | None = Path("bench.json")) -> dict:
     console = Console()
     sections = _sections()
     rows: list[dict] = []
-    with Progress(console=console, transient=True) as progress:
+    with one_core() as cpu, Progress(console=console, transient=True) as progress:
         task = progress.add_task("benchmarking", total=len(sections))
         for title, section in sections:
             progress.update(task, description=f"benchmarking {title}")
             rows += [{"section": title, **row} for row in section()]
             progress.advance(task)
+    console.print("pinned to CPU " + str(cpu) if cpu is not None else "not pinned: no CPU affinity on this OS")
     for title, _ in sections:
         console.print(_table(title, [row for row in rows if row["section"] == title]))
     from qpvfs.simulate import closed_loop_targets
@@ -177,7 +196,8 @@ def run(out: Path | None = Path("bench.json")) -> dict:
         figure = f"ratio {check['ratio']:.1f}" if "ratio" in check else f"median {check['median_us']:.1f} µs"
         console.print(f"{check['target']}: {figure} {mark}")
     result = {
-        "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},
+        "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine(),
+                    "pinned_cpu": cpu},
         "rows": rows,
         "targets": checks,
     }

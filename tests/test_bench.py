@@ -1,6 +1,10 @@
 """The benchmark's target arithmetic (the timings themselves are a command, not a test)."""
 
-from qpvfs.bench import targets, time_call
+import os
+
+import pytest
+
+from qpvfs.bench import one_core, targets, time_call
 
 
 def test_targets_are_ratios_of_medians():
@@ -19,3 +23,11 @@ def test_time_call_counts_calls():
     timing = time_call(lambda: calls.append(1), repeats=4)
     assert timing["n_calls"] == len(calls) - 3  # three calibration calls come first
     assert 0.0 < timing["median_us"] <= timing["p95_us"]
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this OS")
+def test_one_core_pins_then_restores_the_affinity():
+    before = os.sched_getaffinity(0)
+    with one_core() as cpu:
+        assert os.sched_getaffinity(0) == {cpu} and cpu in before
+    assert os.sched_getaffinity(0) == before
