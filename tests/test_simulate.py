@@ -18,6 +18,7 @@ CLAIM = {
     "jump_ratio": 10.0,  # Exp. 1: acceleration peak of (17), (18) over (43)
     "border_crossings": 10,  # Exp. 2: times (18) lets the point re-enter the image
     "event_peak_ratio": 5.0,  # Exp. 3: event acceleration peak of (19), eta = 1e-6, over (43), and over eta = 1e-2
+    "arm_peak_ratio": 3.0,  # Exp. 3 on the arms: joint acceleration peak of (19), eta = 1e-6, over (43)
     "decay_band": (0.975, 0.985),  # Case 1: e_{k+1}/e_k of classical, 1 - gain dt = 0.98
     "realised": 0.5,  # Cases 2-3: ||P g|| / ||g|| counted as realised
     "realised_span": 30,  # ... over at least this many consecutive iterations
@@ -82,6 +83,18 @@ def test_exp3_small_eta_dls_peaks_at_the_rank_changes_and_the_continuous_law_doe
     assert peaks["dls_eta1e-6"] >= CLAIM["event_peak_ratio"] * peaks["continuous"]
     assert peaks["dls_eta1e-6"] >= CLAIM["event_peak_ratio"] * peaks["dls_eta1e-2"]  # the damping cuts the peak
     assert _run("seed000_exp3", "continuous")[1].converged
+
+
+@pytest.mark.parametrize("name", ["seed000_exp3_arm6", "seed000_exp3_arm7"])
+def test_exp3_on_the_arms_keeps_the_joints_off_their_limits_and_the_continuous_law_smoother(name):
+    peaks = {}
+    for label in ("dls_eta1e-6", "continuous"):
+        scenario, result = _run(name, label)
+        model, q = scenario.build_robot().model, result.trajectory["q"]
+        assert np.all((q > model.lowerPositionLimit) & (q < model.upperPositionLimit))  # no clamp
+        assert result.converged and _longest_run((result.trajectory["h"][:, ::2] > 0).sum(axis=1) == 2) >= 400
+        peaks[label] = continuity(result.trajectory)["peak_acceleration"]
+    assert peaks["dls_eta1e-6"] >= CLAIM["arm_peak_ratio"] * peaks["continuous"]
 
 
 def test_case1_classical_decreases_every_error_component_exponentially():
