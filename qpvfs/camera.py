@@ -175,8 +175,9 @@ def project(points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     behind : array (p,) of bool
         True where Z <= Z_MIN.
     """
-    image = _PointImage(as_matrix("points", points, cols=3).shape[0])
-    image.P[:] = points
+    P = as_matrix("points", points, cols=3)
+    image = _PointImage(P.shape[0])
+    image.P[:] = P
     image.project()
     return image.s, image.depth, image.behind
 
