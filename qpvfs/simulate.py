@@ -109,7 +109,7 @@ class ClosedLoop:
         self.iterations = scenario.iterations if iterations is None else int(iterations)
         N, k, p, n = self.iterations, self.features.s.size, self.features.behind.size, self.robot.dof
         self.log = {
-            "qdot": np.zeros((N, n)), "secondary": np.zeros((N, n)), "v": np.zeros((N, 6)),
+            "qdot": np.zeros((N, n)), "secondary": np.zeros((N, n)),
             "e": np.zeros((N, k)), "s": np.zeros((N, k)), "h": np.zeros((N, k)),
             "error_norm": np.zeros(N), "behind": np.zeros((N, p), dtype=bool),
             "g": np.zeros((N, n)), "law_us": np.zeros(N),
@@ -119,9 +119,7 @@ class ClosedLoop:
         self._cMo = np.zeros((N, 4, 4))
         self._arm = isinstance(self.robot, Arm)
         if self._arm:
-            self.log["q"] = np.zeros((N, self.robot.model.nq))
-        else:
-            del self.log["v"]
+            self.log["v"], self.log["q"] = np.zeros((N, 6)), np.zeros((N, self.robot.model.nq))
 
     def step(self, i: int) -> float:
         """Iteration i: observe, command, log in row i, integrate; returns ||e||.
@@ -140,13 +138,10 @@ class ClosedLoop:
         else:  # J, e, h, g come from validated scenario data and finite projections
             cmd = self.law.command_unchecked(J, e, features.h, g)
         log["law_us"][i] = 1e6 * (perf_counter() - start)
-        if g is not None:
-            log["g"][i] = g
-        self._projectors[i] = cmd.projector
+        log["qdot"][i], self._projectors[i] = cmd.qdot, cmd.projector
+        if g is not None:  # else the rows stay zero
+            log["g"][i], log["secondary"][i] = g, cmd.secondary
         log["s"][i], log["h"][i], log["behind"][i] = features.s, features.h, features.behind
-        log["qdot"][i] = cmd.qdot
-        if g is not None:
-            log["secondary"][i] = cmd.secondary
         self._cMo[i] = cMo.homogeneous
         if self._arm:
             log["v"][i], log["q"][i] = robot.camera_twist(cmd.qdot), robot.q
