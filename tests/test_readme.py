@@ -21,6 +21,17 @@ def test_usage_example_runs_and_means_what_it_says():
     )
 
 
+def test_closed_loop_example_runs_and_means_what_it_says(capsys):
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    namespace: dict = {}
+    exec(blocks[1], namespace)
+    traj = namespace["traj"]
+    assert traj["qdot"].shape == (300, 6) and namespace["result"].iterations == 300
+    assert traj["error_norm"][-1] < 0.5 * traj["error_norm"][0]  # the servo is under way
+    assert np.linalg.norm(traj["secondary"], axis=1).max() > 0.0  # g is realised at some point
+    assert capsys.readouterr().out.startswith(namespace["result"].status)
+
+
 def test_readme_opens_with_the_two_setup_commands():
     first_block = re.search(r"```bash\n(.*?)```", README.read_text(), flags=re.S).group(1).splitlines()
     assert len(first_block) == 2
