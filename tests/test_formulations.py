@@ -220,6 +220,14 @@ class TestHardConstraints:
         qdot = law(J, e, None, 10 * g, context=Context(s=s))
         assert np.all(np.abs(s + 0.5 * J @ qdot) <= 0.5 + 1e-7)
 
+    def test_visibility_bounds_a_point_in_the_buffer_as_firmly(self, formulation, backend, rng):
+        J, e, _, g = problem(rng, 8)
+        s = np.r_[0.49, 0.49, rng.uniform(-0.3, 0.3, 6)]  # point 0 next to the corner
+        h = np.r_[0.02, 0.02, np.ones(6)]  # ... deep in the activation buffer
+        law = make_law("visibility", formulation, backend, dt_s=0.5)
+        qdot = law(J, e, h, 10 * g, context=Context(s=s))
+        assert np.all(np.abs(s + 0.5 * J @ qdot) <= 0.5 + 1e-7)
+
     def test_joint_limits_bound_the_velocity(self, formulation, backend, rng):
         J, e, _, g = problem(rng, 8)
         limits = {"q_min": -np.ones(6), "q_max": np.ones(6), "qdot_max": np.full(6, 0.2)}

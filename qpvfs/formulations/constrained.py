@@ -1,5 +1,8 @@
 """Inequality laws, beyond the papers: hard constraints instead of projections and buffers.
 
+Each task is the varying-feature-set task (HJ, He) of seed 000 (9); the hard rows are not
+weighted by h (a point in the activation buffer is bounded as firmly as any other).
+
 - ``decrease``: the norm task as a decrease inequality (a control-Lyapunov-function QP)
   e^T J qdot <= -gain ||e||^2 on (HJ, He), then min ||qdot - g||^2: g is realised exactly
   whenever it already decreases ||e|| at least at the rate gain; otherwise qdot is its
@@ -50,16 +53,17 @@ class _InequalityLaw(FormulatedLaw):
         """Validate and store the parameters beyond gain."""
 
     def _parts(self, J, e, h, g, context):
-        task, hard = self._problem(h[:, None] * J, h * e, context)
+        task, hard = self._problem(J, e, h, context)
         main = self.formulation.solve(task, None, hard)
         qdot = main if g is None else self.formulation.solve(task, g, hard)
         return main, None if g is None else qdot - main, lambda: _active_projector(task.M, hard, qdot)
 
-    def _problem(self, J, e, context: Context | None) -> tuple[Task, Hard]:
+    def _problem(self, J, e, h, context: Context | None) -> tuple[Task, Hard]:
         raise NotImplementedError
 
-    def _classical(self, J, e) -> Task:
-        return Task(J, -self.gain * e)
+    def _classical(self, J, e, h) -> Task:
+        """The classical task (2) on (HJ, He)."""
+        return Task(h[:, None] * J, -self.gain * (h * e))
 
     def _state(self, context: Context | None, field: str, size: int) -> np.ndarray:
         value = None if context is None else getattr(context, field)
@@ -73,7 +77,8 @@ class Decrease(_InequalityLaw):
 
     name = "decrease"
 
-    def _problem(self, J, e, context):
+    def _problem(self, J, e, h, context):
+        J, e = h[:, None] * J, h * e
         row = (J.T @ e)[None, :]
         bound = np.array([-self.gain * float(e @ e)])
         return Task(np.zeros((0, J.shape[1])), np.zeros(0)), (row, np.array([-np.inf]), bound)
@@ -92,14 +97,14 @@ class Visibility(_InequalityLaw):
                               f"got {tuple(self.bounds)}")
         self.dt_s = check_positive("dt_s", params["dt_s"])
 
-    def _problem(self, J, e, context):
+    def _problem(self, J, e, h, context):
         s = self._state(context, "s", J.shape[0])
         if s.size % 2:
             raise ShapeError(f"context.s must interleave (x, y) pairs; got length {s.size}")
         lo, hi = np.resize(self.bounds[[0, 2]], s.size), np.resize(self.bounds[[1, 3]], s.size)
         inside = np.repeat(((s > lo) & (s < hi)).reshape(-1, 2).all(axis=1), 2)
-        hard = (self.dt_s * J[inside], lo[inside] - s[inside], hi[inside] - s[inside])
-        return self._classical(J, e), hard
+        hard = (self.dt_s * J[inside], lo[inside] - s[inside], hi[inside] - s[inside])  # J itself, not HJ
+        return self._classical(J, e, h), hard
 
 
 class JointLimits(_InequalityLaw):
@@ -120,14 +125,14 @@ class JointLimits(_InequalityLaw):
             raise DomainError("joint limits need q_min < q_max and qdot_max > 0")
         self.dt_s = check_positive("dt_s", params["dt_s"])
 
-    def _problem(self, J, e, context):
+    def _problem(self, J, e, h, context):
         n = J.shape[1]
         if self.q_min.size != n:
             raise ShapeError(f"joint limits have {self.q_min.size} joints; J has n={n}")
         q = self._state(context, "q", n)
         lower = np.maximum(-self.qdot_max, (self.q_min - q) / self.dt_s)
         upper = np.minimum(self.qdot_max, (self.q_max - q) / self.dt_s)
-        return self._classical(J, e), (np.eye(n), lower, upper)
+        return self._classical(J, e, h), (np.eye(n), lower, upper)
 
 
 def _active_projector(M: np.ndarray, hard: Hard, qdot: np.ndarray, tol: float = 1e-7):
