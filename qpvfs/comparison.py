@@ -7,7 +7,7 @@ A comparison file ``comparisons/reports/<name>.toml`` reads::
     scenario = "seed000_exp1"            # bundled scenario name, or a path relative to this file
     figures = ["image", "velocity", "acceleration", "error", "activation", "secondary"]
     iterations = 800                     # optional: horizon (default: the scenario's)
-    window = 5                           # optional: iterations around an activation event
+    window = 5                           # optional: iterations added on each side of a buffer transit
 
     [[variants]]                         # optional, repeatable: the scenario's runs re-solved
     formulation = "wls"                  # "wls" or "hqp"

@@ -2,15 +2,18 @@
 
 Three axes, each a small function of the logged arrays:
 
-- continuity: :func:`continuity` (largest command jump, acceleration peak overall and
-  around each :func:`activation_events`), :func:`oscillation_count`;
+- continuity: :func:`continuity` (largest command jump, acceleration peak overall and over
+  each buffer transit bounded by :func:`activation_events`), :func:`oscillation_count`;
 - convergence: :func:`convergence`;
 - secondary-task freedom: :func:`secondary_freedom`;
+- the robot's limits: :func:`saturation` (iterations where the applied velocity is not the
+  command);
 - cost: :func:`cost`.
 
 :func:`summarize` gathers the scalar metrics of one trajectory into a JSON-ready dict.
-Arrays used: ``t`` (N,) s, ``qdot`` (N, n), ``e`` and ``h`` (N, k), ``secondary`` and ``g``
-(N, n), ``projector_rank`` (N,), ``law_us`` (N,) µs; a missing optional array skips its metric.
+Arrays used: ``t`` (N,) s, ``qdot`` and ``qdot_applied`` (N, n), ``e`` and ``h`` (N, k),
+``secondary`` and ``g`` (N, n), ``projector_rank`` (N,), ``law_us`` (N,) µs; a missing
+optional array skips its metric (a missing ``qdot_applied`` means the command was applied).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ __all__ = [
     "cost",
     "load_trajectory",
     "oscillation_count",
+    "saturation",
     "secondary_freedom",
     "summarize",
 ]
@@ -72,18 +76,41 @@ def activation_events(h: np.ndarray) -> list[dict]:
     return sorted(events, key=lambda event: (event["iteration"], event["row"]))
 
 
+def _transits(events: list[dict], last: int) -> list[tuple[int, int]]:
+    """For each event, the buffer transit it bounds: (first, last) iterations from its row's h
+    leaving 0 or 1 to its reaching 0 or 1 (the run's start or end where h starts or ends
+    in the buffer)."""
+    spans = [(0, last)] * len(events)
+    start: dict[int, tuple[int, int]] = {}  # row -> (index of its open "leaves" event, iteration)
+    for index, event in enumerate(events):
+        row, i = event["row"], event["iteration"]
+        if event["kind"].startswith("leaves"):
+            start[row] = (index, i)
+            spans[index] = (i, last)
+        else:
+            opened = start.pop(row, None)
+            first = 0 if opened is None else opened[1]
+            spans[index] = (first, i)
+            if opened is not None:
+                spans[opened[0]] = (first, i)
+    return spans
+
+
 def continuity(traj: Mapping[str, np.ndarray], window: int = 5) -> dict:
     """Largest ||delta qdot|| and acceleration peak ||delta qdot|| / dt, overall and per event.
 
-    An event's peak is the largest acceleration within ``window`` iterations of it.
+    An event's peak is the largest acceleration over the buffer transit it bounds (from a
+    row's h leaving 0 or 1 to its reaching 0 or 1), widened by ``window`` iterations on each
+    side: the rank change of a discontinuous law happens inside the transit, where h is
+    tiny but not 0, rather than at its ends.
     """
     qdot = np.asarray(traj["qdot"], dtype=float)
     jumps = np.linalg.norm(np.diff(qdot, axis=0), axis=1) if len(qdot) > 1 else np.zeros(1)
     accel = jumps / _dt(traj)
     events = activation_events(traj["h"]) if "h" in traj else []
-    for event in events:
-        i = event["iteration"]
-        lo, hi = max(0, i - window - 1), min(accel.size, i + window)
+    for event, (first, last) in zip(events, _transits(events, len(qdot) - 1)):
+        lo, hi = max(0, first - window - 1), min(accel.size, last + window)
+        event["transit"] = [first, last]
         event["peak_acceleration"] = float(accel[lo:hi].max()) if hi > lo else 0.0
     return {"max_jump": float(jumps.max()), "peak_acceleration": float(accel.max()), "events": events}
 
@@ -105,16 +132,19 @@ def oscillation_count(traj: Mapping[str, np.ndarray]) -> int:
 
 
 def convergence(traj: Mapping[str, np.ndarray], tol: float) -> dict:
-    """Converged or not, iterations to ||e|| < tol, final ||e||, every |e_i| non-increasing."""
+    """Converged (||e|| <= tol from some iteration to the end of the run), that first
+    iteration, the final ||e|| (None for an empty run), every |e_i| non-increasing."""
     e = np.asarray(traj["e"], dtype=float)
     norm = np.linalg.norm(e, axis=1)
-    below = np.flatnonzero(norm < tol)
+    above = np.flatnonzero(norm > tol)
+    settled = int(above[-1]) + 1 if above.size else 0
+    converged = settled < norm.size
     magnitude = np.abs(e)
     slack = 1e-12 + 1e-9 * magnitude[:-1]
     return {
-        "converged": bool(below.size),
-        "iterations_to_tol": int(below[0]) if below.size else None,
-        "final_error": float(norm[-1]),
+        "converged": converged,
+        "iterations_to_tol": settled if converged else None,
+        "final_error": float(norm[-1]) if norm.size else None,
         "components_decreasing": bool(np.all(np.diff(magnitude, axis=0) <= slack)),
     }
 
@@ -130,15 +160,24 @@ def secondary_freedom(traj: Mapping[str, np.ndarray], threshold: float = REALISE
         "iterations_realised": int((ratio > threshold).sum()),
         "threshold": threshold,
     }
-    if "projector_rank" in traj:
+    if "projector_rank" in traj and len(traj["projector_rank"]):
         rank = np.asarray(traj["projector_rank"])
         result["projector_rank_min"], result["projector_rank_max"] = int(rank.min()), int(rank.max())
     return result
 
 
+def saturation(traj: Mapping[str, np.ndarray]) -> dict:
+    """Iterations where the robot did not apply the command (``qdot_applied`` differs from
+    ``qdot`` by more than 1e-9 (1 + |qdot|) in some component: a velocity or position limit)."""
+    qdot = np.asarray(traj["qdot"], dtype=float)
+    applied = np.asarray(traj.get("qdot_applied", qdot), dtype=float)
+    limited = np.abs(applied - qdot) > 1e-9 * (1.0 + np.abs(qdot))
+    return {"iterations_saturated": int(limited.any(axis=1).sum())}
+
+
 def cost(traj: Mapping[str, np.ndarray]) -> dict | None:
     """Median and 95th percentile µs per law call, or None when the run logged no timing."""
-    if "law_us" not in traj:
+    if "law_us" not in traj or not len(traj["law_us"]):
         return None
     us = np.asarray(traj["law_us"], dtype=float)
     return {"median_us": float(np.median(us)), "p95_us": float(np.percentile(us, 95))}
@@ -157,4 +196,5 @@ def summarize(traj: Mapping[str, np.ndarray], tol: float, window: int = 5) -> di
         },
         "convergence": convergence(traj, tol),
         "freedom": secondary_freedom(traj),
+        "limits": saturation(traj),
     }

@@ -59,6 +59,7 @@ COLUMNS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("oscillations", ("continuity", "oscillations")),
     ("iters g realised", ("freedom", "iterations_realised")),
     ("max ‖Pg‖/‖g‖", ("freedom", "realised_ratio_max")),
+    ("iters saturated", ("limits", "iterations_saturated")),
     ("median µs", ("cost", "median_us")),
     ("p95 µs", ("cost", "p95_us")),
 )
@@ -204,10 +205,11 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             f"dt = {comparison.scenario.dt} s, tolerance ‖e‖ < {comparison.scenario.tolerance}.", "",
             f"**Finding.** {document['finding']}.", "",
             "## Metrics", "", _markdown_table(header, rows), "",
-            "Peak accel is max ‖Δq̇‖/dt; at events, within "
-            f"{comparison.window} iterations of a feature's h leaving or reaching 0 or 1. "
+            "Peak accel is max ‖Δq̇‖/dt; at events, over the buffer transits of the features "
+            f"(from h leaving 0 or 1 to h reaching 0 or 1), widened by {comparison.window} iterations. "
             "Oscillations count sign changes of q̇ components while a feature is in the buffer. "
-            "g counts as realised when ‖Pg‖/‖g‖ > 0.5. The cost columns are the law's own "
+            "g counts as realised when ‖Pg‖/‖g‖ > 0.5. Saturated: the robot applied less "
+            "than the command (velocity or position limits). The cost columns are the law's own "
             "time per iteration on this machine (not reproducible).", "",
             "## Figures", "",
         ] + [f"![{name}]({name}.png)\n" for name in figures]

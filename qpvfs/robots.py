@@ -81,9 +81,10 @@ class FreeCamera:
         """The twist itself."""
         return twist
 
-    def step(self, qdot: np.ndarray, dt: float) -> None:
-        """Apply the twist ``qdot`` (m/s, rad/s) for ``dt`` seconds."""
+    def step(self, qdot: np.ndarray, dt: float) -> np.ndarray:
+        """Apply the twist ``qdot`` (m/s, rad/s) for ``dt`` seconds; returns it (no limits)."""
         self.cMo = pin.exp6(-dt * qdot) * self.cMo
+        return qdot
 
 
 class Arm:
@@ -159,11 +160,14 @@ class Arm:
         singular configurations."""
         return damped_pinv(self.cJc, TWIST_DAMPING) @ twist
 
-    def step(self, qdot: np.ndarray, dt: float) -> None:
-        """Integrate the joint velocity over ``dt`` s, within velocity and position limits."""
+    def step(self, qdot: np.ndarray, dt: float) -> np.ndarray:
+        """Integrate the joint velocity over ``dt`` s, within velocity and position limits;
+        returns the joint velocity actually applied (rad/s): qdot scaled and clamped."""
         ratio = float(np.max(np.abs(qdot) * self._inv_vmax))  # largest |qdot_i| / vmax_i
-        q = pin.integrate(self.model, self.q, (dt / max(1.0, ratio)) * qdot)
+        q_before = self.q
+        q = pin.integrate(self.model, q_before, (dt / max(1.0, ratio)) * qdot)
         self.set_configuration(np.minimum(np.maximum(q, self._lower, out=q), self._upper, out=q))
+        return pin.difference(self.model, q_before, self.q) / dt
 
     @classmethod
     def from_urdf(cls, path, camera_frame: str, q0, cMo: pin.SE3, camera_placement=None) -> Arm:

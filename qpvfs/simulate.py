@@ -5,14 +5,16 @@ e = s - s*, h (eq. (48)), J = L cVe eJe, ask the law for qdot (with the secondar
 g), log, integrate qdot over dt. A trajectory file ``DIR/<label>.npz`` holds, one row per
 iteration:
 
-- ``t`` (N,) s; ``qdot`` (N, n) the command; ``secondary`` (N, n) its part due to g;
+- ``t`` (N,) s; ``qdot`` (N, n) the command; ``qdot_applied`` (N, n) the velocity the
+  robot applied (an arm scales qdot down to its velocity limits and stops at its position
+  limits; the free camera applies qdot); ``secondary`` (N, n) the command's part due to g;
   ``g`` (N, n) the secondary motion given to the law (zeros without one);
   ``projector_rank`` (N,) rank of the matrix applied to g (when the law gives that
   matrix); ``law_us`` (N,) the law's
   wall time, µs;
 - ``e``, ``s``, ``h`` (N, k); ``error_norm`` (N,); ``behind`` (N, p) bool, points at or
   behind the camera plane;
-- ``v`` (N, 6) camera twist in the camera frame (m/s, rad/s);
+- ``v`` (N, 6) camera twist of the command, in the camera frame (m/s, rad/s);
 - ``pose`` (N, 6) object pose in the camera frame (t m, theta-u rad); ``q`` (N, nq) joint
   positions (rad), arms only;
 - ``label``, ``law``, ``params`` (JSON), ``status``, ``dt``: the run's metadata.
@@ -30,7 +32,7 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from qpvfs.errors import QpvfsError, ScenarioError
+from qpvfs.errors import DomainError, QpvfsError, ScenarioError
 from qpvfs.formulations import Context
 from qpvfs.robots import Arm, FreeCamera
 from qpvfs.scenario import RunSpec, Scenario, SecondarySpec
@@ -106,6 +108,9 @@ class ClosedLoop:
         self.law = run.build_law()
         self._with_context = run.formulation != "closed_form"
         self.secondary_motion = _secondary_motion(scenario.secondary, self.robot)
+        if iterations is not None and (isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer))
+                                       or iterations < 1):
+            raise DomainError(f"iterations must be an integer >= 1; got {iterations!r}")
         self.iterations = scenario.iterations if iterations is None else int(iterations)
         N, k, p, n = self.iterations, self.features.s.size, self.features.behind.size, self.robot.dof
         self.log = {
@@ -120,6 +125,7 @@ class ClosedLoop:
         self._arm = isinstance(self.robot, Arm)
         if self._arm:
             self.log["v"], self.log["q"] = np.zeros((N, 6)), np.zeros((N, self.robot.model.nq))
+            self.log["qdot_applied"] = np.zeros((N, n))
 
     def step(self, i: int) -> float:
         """Iteration i: observe, command, log in row i, integrate; returns ||e||.
@@ -146,7 +152,9 @@ class ClosedLoop:
         if self._arm:
             log["v"][i], log["q"][i] = robot.camera_twist(cmd.qdot), robot.q
         log["error_norm"][i] = norm = sqrt(e @ e)
-        robot.step(cmd.qdot, self.scenario.dt)
+        applied = robot.step(cmd.qdot, self.scenario.dt)
+        if self._arm:
+            log["qdot_applied"][i] = applied
         return norm
 
     def trajectory(self, done: int) -> dict[str, np.ndarray]:
@@ -154,7 +162,7 @@ class ClosedLoop:
         out = {name: array[:done] for name, array in self.log.items()}
         out["t"] = self.scenario.dt * np.arange(done)
         if not self._arm:
-            out["v"] = out["qdot"]
+            out["v"] = out["qdot_applied"] = out["qdot"]
         out["pose"] = np.hstack([self._cMo[:done, :3, 3], _theta_u(self._cMo[:done, :3, :3])])
         # projectors: singular values in [0, 1], an absolute threshold
         out["projector_rank"] = np.linalg.matrix_rank(self._projectors[:done], tol=PROJECTOR_RANK_TOL)
@@ -190,7 +198,8 @@ def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on
         status = "converged" if norm <= scenario.tolerance else "max_iterations"
         if status == "converged" and scenario.stop_at_tolerance:
             break
-    final = float(loop.log["error_norm"][done - 1]) if done else float("nan")
+    last = loop.log["e"][max(done - 1, 0)]  # a law failing at iteration 0 has seen e_0
+    final = float(sqrt(last @ last))
     return RunResult(run.label, run.law, status, done, final, message, loop.trajectory(done))
 
 

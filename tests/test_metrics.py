@@ -7,6 +7,7 @@ from qpvfs.metrics import (
     activation_events,
     continuity,
     convergence,
+    cost,
     load_trajectory,
     oscillation_count,
     secondary_freedom,
@@ -29,9 +30,34 @@ def test_a_step_in_the_command_is_the_jump_and_the_acceleration_peak():
     result = continuity(traj, window=3)
     assert result["max_jump"] == pytest.approx(np.hypot(2.0, 0.001))
     assert result["peak_acceleration"] == pytest.approx(np.hypot(2.0, 0.001) / DT)
+    peak = pytest.approx(np.hypot(2.0, 0.001) / DT)
     assert result["events"] == [
-        {"iteration": 20, "row": 2, "kind": "leaves 0", "peak_acceleration": pytest.approx(np.hypot(2.0, 0.001) / DT)},
-        {"iteration": 20, "row": 2, "kind": "reaches 1", "peak_acceleration": pytest.approx(np.hypot(2.0, 0.001) / DT)},
+        {"iteration": 20, "row": 2, "kind": "leaves 0", "transit": [20, 20], "peak_acceleration": peak},
+        {"iteration": 20, "row": 2, "kind": "reaches 1", "transit": [20, 20], "peak_acceleration": peak},
+    ]
+
+
+def test_an_event_peak_covers_the_whole_buffer_transit():
+    traj = trajectory(N=100)
+    traj["h"][:10, 0] = 0.0
+    traj["h"][10:60, 0] = np.linspace(1e-9, 0.99, 50)  # in the buffer over iterations 10..59
+    traj["qdot"][35:, 1] = 1.0  # a rank-change jump mid-transit, 25 iterations from either end
+    traj["qdot"][90:, 2] = 3.0  # a bigger jump outside any transit
+    result = continuity(traj, window=3)
+    assert [(ev["kind"], ev["transit"]) for ev in result["events"]] == [("leaves 0", [10, 60]), ("reaches 1", [10, 60])]
+    assert all(ev["peak_acceleration"] == pytest.approx(1.0 / DT) for ev in result["events"])
+    assert result["peak_acceleration"] == pytest.approx(3.0 / DT)
+
+
+def test_a_transit_open_at_either_end_of_the_run():
+    traj = trajectory(N=30)
+    traj["h"][:, 0] = np.r_[np.full(10, 0.5), np.ones(10), np.linspace(0.9, 0.1, 10)]  # starts and ends in the buffer
+    traj["qdot"][5:, 0] = 1.0
+    traj["qdot"][25:, 1] = 2.0
+    events = continuity(traj, window=0)["events"]
+    assert [(ev["kind"], ev["transit"], ev["peak_acceleration"]) for ev in events] == [
+        ("reaches 1", [0, 10], pytest.approx(1.0 / DT)),
+        ("leaves 1", [20, 29], pytest.approx(2.0 / DT)),
     ]
 
 
@@ -91,3 +117,31 @@ def test_summary_round_trips_through_a_file(tmp_path):
     summary = summarize(load_trajectory(tmp_path / "run.npz"), tol=1e-3)
     assert summary["continuity"]["max_jump"] == 1.0
     assert summary["convergence"]["converged"] is False
+
+
+def test_an_empty_run_has_metrics_and_no_convergence():
+    traj = {**trajectory(N=0), "g": np.zeros((0, 6)), "projector_rank": np.zeros(0, int), "law_us": np.zeros(0)}
+    summary = summarize(traj, tol=1e-3)
+    assert summary["convergence"] == {"converged": False, "iterations_to_tol": None, "final_error": None,
+                                      "components_decreasing": True}
+    assert summary["continuity"]["events"] == 0 and "projector_rank_min" not in summary["freedom"]
+    assert cost(traj) is None
+
+
+def test_a_run_that_dips_below_the_tolerance_and_leaves_again_has_not_converged():
+    traj = trajectory(N=10)
+    traj["e"] = np.outer([1.0, 0.1, 1e-6, 0.5, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6], [1.0, 0, 0, 0])
+    assert convergence(traj, tol=1e-3)["iterations_to_tol"] == 4  # from iteration 4 on, not 2
+    traj["e"][-1, 0] = 0.5
+    assert not convergence(traj, tol=1e-3)["converged"]
+
+
+def test_saturation_counts_the_iterations_where_the_robot_did_not_apply_the_command():
+    traj = trajectory(N=6)
+    traj["qdot"][:, 0] = [0.5, 3.0, 3.0, 1.0, 1.0, 1.0]
+    traj["qdot_applied"] = traj["qdot"].copy()
+    traj["qdot_applied"][1:3, 0] = 2.0  # scaled down to a 2 rad/s limit
+    traj["qdot_applied"][4, 0] = 1.0 + 1e-12  # rounding is not a limit
+    assert summarize(traj, tol=1e-3)["limits"] == {"iterations_saturated": 2}
+    del traj["qdot_applied"]
+    assert summarize(traj, tol=1e-3)["limits"] == {"iterations_saturated": 0}

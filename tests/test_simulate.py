@@ -8,7 +8,7 @@ import pytest
 from rich.console import Console
 
 from qpvfs.commands import add_run_parser, add_scenarios_parser
-from qpvfs.errors import QpvfsError, ScenarioError
+from qpvfs.errors import DomainError, QpvfsError, ScenarioError
 from qpvfs.metrics import continuity
 from qpvfs.scenario import RunSpec, load_scenario
 from qpvfs.simulate import BENCH_CASES, closed_loop_bench, closed_loop_targets, run_scenario, simulate
@@ -93,6 +93,8 @@ def test_exp3_on_the_arms_keeps_the_joints_off_their_limits_and_the_continuous_l
         model, q = scenario.build_robot().model, result.trajectory["q"]
         assert np.all((q > model.lowerPositionLimit) & (q < model.upperPositionLimit))  # no clamp
         assert result.converged and _longest_run((result.trajectory["h"][:, ::2] > 0).sum(axis=1) == 2) >= 400
+        dq = np.diff(q, axis=0) / scenario.dt  # the velocity the arm applied, from its joint positions
+        np.testing.assert_allclose(result.trajectory["qdot_applied"][:-1], dq, atol=1e-9)
         peaks[label] = continuity(result.trajectory)["peak_acceleration"]
     assert peaks["dls_eta1e-6"] >= CLAIM["arm_peak_ratio"] * peaks["continuous"]
 
@@ -234,3 +236,19 @@ def test_closed_loop_bench_rows_and_target():
     assert check["median_us"] == 39.0 and check["met"]
     (check,) = closed_loop_targets([{**rows[0], "median_us": 40.0}])
     assert not check["met"]
+
+
+def test_a_horizon_below_one_iteration_is_refused():
+    scenario = load_scenario("seed003_case1")
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(DomainError, match=r"iterations must be an integer >= 1; got"):
+            simulate(scenario, scenario.run("classical"), bad)
+
+
+def test_a_law_failing_mid_run_ends_it_as_diverged_with_the_last_error():
+    scenario = load_scenario("seed000_exp1")  # a point enters through the buffer at ~125
+    run = RunSpec(label="capped", law="continuous", params={"max_buffer": 0})
+    result = simulate(scenario, run, 200)
+    assert result.status == "diverged" and "max_buffer=0" in result.message
+    assert 100 < result.iterations < 200 and result.message.startswith(f"iteration {result.iterations}:")
+    assert result.final_error == pytest.approx(result.trajectory["error_norm"][-1], rel=1e-12)
