@@ -11,7 +11,13 @@ from __future__ import annotations
 import numpy as np
 
 from qpvfs.errors import DomainError, ShapeError
-from qpvfs.validation import as_vector, check_nonnegative, check_positive, check_thresholds
+from qpvfs.validation import (
+    as_float_array,
+    as_vector,
+    check_nonnegative,
+    check_positive,
+    check_thresholds,
+)
 
 __all__ = ["adaptive_gain", "border_activation", "switching_weight", "transient"]
 
@@ -38,12 +44,16 @@ def transient(x, eps: float):
     Parameters
     ----------
     x : float or array
-        Depth into the buffer (same unit as ``eps``).
+        Depth into the buffer (same unit as ``eps``); not NaN (+-inf follow the extension).
     eps : float
         Buffer width, > 0.
     """
     eps = check_positive("eps", eps)
-    out = _transient(np.asarray(x, dtype=float), eps)
+    x = as_float_array("x", x)
+    if np.isnan(x).any():
+        where = "" if x.ndim == 0 else f" at index {tuple(int(i) for i in np.argwhere(np.isnan(x))[0])}"
+        raise DomainError(f"x must not be NaN; found nan{where}")
+    out = _transient(x, eps)
     return float(out) if out.ndim == 0 else out
 
 
@@ -76,7 +86,10 @@ def border_activation(s, bounds, eps) -> np.ndarray:
     if s.size % 2:
         raise ShapeError(f"s must interleave (x, y) pairs, so have even length; got {s.size}")
     bounds = as_vector("bounds", bounds, 4)
-    eps = np.broadcast_to(np.asarray(eps, dtype=float), (2,))
+    if not (bounds[0] < bounds[1] and bounds[2] < bounds[3]):
+        raise DomainError(f"bounds must satisfy x_min < x_max and y_min < y_max; got {tuple(bounds.tolist())}")
+    eps = as_float_array("eps", eps)
+    eps = as_vector("eps", np.full(2, eps) if eps.ndim == 0 else eps, 2)
     for name, width, half in zip(("eps_x", "eps_y"), eps, (bounds[1::2] - bounds[0::2]) / 2):
         check_positive(name, width)
         if width > half:
@@ -113,7 +126,8 @@ def adaptive_gain(norm_e: float, e0: float, e1: float) -> float:
     beta = ||e|| while the large projector is in use (||e|| >= e1) and 1 once the
     classical one has taken over (||e|| <= e0).
     """
-    return _adaptive_gain(float(norm_e), switching_weight(norm_e, e0, e1))
+    norm_e = check_nonnegative("norm_e", norm_e)
+    return _adaptive_gain(norm_e, switching_weight(norm_e, e0, e1))
 
 
 def _adaptive_gain(norm_e: float, lam: float) -> float:

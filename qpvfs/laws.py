@@ -37,7 +37,7 @@ from qpvfs.operators import (
     _pinv,
     _rank_factors,
 )
-from qpvfs.validation import check_nonnegative, check_positive, check_task, check_thresholds
+from qpvfs.validation import check_count, check_positive, check_task, check_thresholds
 
 __all__ = [
     "LAWS",
@@ -263,7 +263,7 @@ class Continuous(_InverseLaw):
 
     def _check_params(self):
         super()._check_params()
-        self.max_buffer = int(check_nonnegative("max_buffer", self.params["max_buffer"]))
+        self.max_buffer = check_count("max_buffer", self.params["max_buffer"])
 
     def _operators(self, J, h):
         M = _continuous_inverse(J, h, self.max_buffer, None)

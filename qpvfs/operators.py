@@ -20,7 +20,7 @@ from scipy.linalg import lapack
 
 from qpvfs.activation import switching_weight
 from qpvfs.errors import BufferTooLargeError, DomainError, QpvfsError
-from qpvfs.validation import as_activation, as_matrix, as_vector, check_nonnegative
+from qpvfs.validation import as_activation, as_matrix, as_vector, check_count, check_nonnegative
 
 __all__ = [
     "DEFAULT_MAX_BUFFER",
@@ -92,6 +92,11 @@ def _rank_factors(a: np.ndarray, rtol: float | None):
     return u[:, :r], s[:r], vt[:r]
 
 
+def _check_rtol(rtol) -> float | None:
+    """A public ``rtol``: None (the default threshold) or a finite number >= 0."""
+    return None if rtol is None else check_nonnegative("rtol", rtol)
+
+
 def _pinv(a: np.ndarray, rtol: float | None) -> np.ndarray:
     """Pseudo-inverse of one (k, n) matrix, no input checks."""
     u, s, vt = _rank_factors(a, rtol)
@@ -113,10 +118,7 @@ def pinv(J, rtol: float | None = None) -> np.ndarray:
     ``rtol = max(k, n) * machine epsilon`` (about 1.8e-15 for k = 8) is numpy's. A zero
     matrix has a zero pseudo-inverse.
     """
-    J = as_matrix("J", J)
-    if rtol is not None:
-        rtol = check_nonnegative("rtol", rtol)
-    return _pinv(J, rtol)
+    return _pinv(as_matrix("J", J), _check_rtol(rtol))
 
 
 def _damped_pinv(J: np.ndarray, eta: float) -> np.ndarray:
@@ -178,7 +180,8 @@ def continuous_inverse(J, h=None, *, max_buffer: int = DEFAULT_MAX_BUFFER, rtol=
     ----------
     J : (k, n) task Jacobian.
     h : (k,) activations in [0, 1]; default all ones (then J^(+)H = J^+).
-    max_buffer : cap on b; a larger b raises :class:`~qpvfs.errors.BufferTooLargeError`.
+    max_buffer : cap on b, an integer >= 0 (a float, even 3.0, is refused); a larger b
+        raises :class:`~qpvfs.errors.BufferTooLargeError`.
     rtol : singular-value threshold of each pseudo-inverse, as in :func:`pinv`.
 
     Returns
@@ -187,7 +190,7 @@ def continuous_inverse(J, h=None, *, max_buffer: int = DEFAULT_MAX_BUFFER, rtol=
     """
     J = as_matrix("J", J)
     h = as_activation("h", h, J.shape[0])
-    return _continuous_inverse(J, h, int(max_buffer), rtol)
+    return _continuous_inverse(J, h, check_count("max_buffer", max_buffer), _check_rtol(rtol))
 
 
 def coupling_matrices(J, rtol=None) -> list[np.ndarray]:
@@ -197,7 +200,7 @@ def coupling_matrices(J, rtol=None) -> list[np.ndarray]:
     indexed by the bit mask of P (bit i set when row i belongs to P), as the paper
     suggests; there are 2^k matrices of shape (n, k) and 3^k subtractions.
     """
-    J = as_matrix("J", J)
+    J, rtol = as_matrix("J", J), _check_rtol(rtol)
     k = J.shape[0]
     X = [np.zeros((J.shape[1], k))]
     for mask in range(1, 2**k):
@@ -222,7 +225,7 @@ def continuous_inverse_reference(
     J = as_matrix("J", J)
     k = J.shape[0]
     h = as_activation("h", h, k)
-    if k > max_rows:
+    if k > check_count("max_rows", max_rows):
         raise BufferTooLargeError(
             f"continuous_inverse_reference: J has k={k} rows, more than max_rows={max_rows}; "
             f"Algorithms 1-2 cost 3^k operations"
@@ -240,8 +243,7 @@ def continuous_inverse_reference(
 
 def projector(J, rtol=None) -> np.ndarray:
     """Classical null-space projector P_e = I - J^+ J, seed 003 eq. (2); rank n - rank J."""
-    J = as_matrix("J", J)
-    return _projector(J, rtol)
+    return _projector(as_matrix("J", J), _check_rtol(rtol))
 
 
 def _projector(J: np.ndarray, rtol) -> np.ndarray:
@@ -306,4 +308,4 @@ def switched_projector(J, e, e0: float, e1: float, rtol=None) -> np.ndarray:
     J = as_matrix("J", J)
     e = as_vector("e", e, J.shape[0])
     lam = switching_weight(float(np.linalg.norm(e)), e0, e1)
-    return _blend_projectors(J, e, _projector(J, rtol), lam)
+    return _blend_projectors(J, e, _projector(J, _check_rtol(rtol)), lam)

@@ -6,19 +6,31 @@ Each check returns a clean float64 array (or float) or raises a
 
 from __future__ import annotations
 
+import operator
+
 import numpy as np
 
 from qpvfs.errors import DomainError, ShapeError
 
 __all__ = [
     "as_activation",
+    "as_float_array",
     "as_matrix",
     "as_vector",
+    "check_count",
     "check_task",
     "check_nonnegative",
     "check_positive",
     "check_thresholds",
 ]
+
+
+def as_float_array(name: str, value) -> np.ndarray:
+    """``value`` as a float array of any shape (not checked finite)."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise DomainError(f"{name} must be a real number or an array of real numbers; got {value!r}") from None
 
 
 def _finite(name: str, a: np.ndarray) -> np.ndarray:
@@ -32,7 +44,7 @@ def _finite(name: str, a: np.ndarray) -> np.ndarray:
 
 def as_matrix(name: str, value, rows: int | None = None, cols: int | None = None) -> np.ndarray:
     """``value`` as a finite 2-D float array, optionally of shape ``(rows, cols)``."""
-    a = np.asarray(value, dtype=float)
+    a = as_float_array(name, value)
     if a.ndim != 2:
         raise ShapeError(f"{name} must be a 2-D matrix; got an array of shape {a.shape}")
     if (rows is not None and a.shape[0] != rows) or (cols is not None and a.shape[1] != cols):
@@ -43,7 +55,7 @@ def as_matrix(name: str, value, rows: int | None = None, cols: int | None = None
 
 def as_vector(name: str, value, size: int | None = None) -> np.ndarray:
     """``value`` as a finite 1-D float array, optionally of length ``size``."""
-    a = np.asarray(value, dtype=float)
+    a = as_float_array(name, value)
     if a.ndim != 1:
         raise ShapeError(f"{name} must be a 1-D vector; got an array of shape {a.shape}")
     if size is not None and a.shape[0] != size:
@@ -55,7 +67,7 @@ def as_activation(name: str, value, size: int) -> np.ndarray:
     """Activation weights: a vector of ``size`` values in [0, 1]; ``None`` means all ones."""
     if value is None:
         return np.ones(size)
-    h = np.asarray(value, dtype=float)
+    h = as_float_array(name, value)
     if h.ndim != 1 or h.shape[0] != size:
         as_vector(name, h, size)  # raises the shape error
     if h.size and not (h.min() >= 0.0 and h.max() <= 1.0):  # also false for NaN
@@ -96,6 +108,20 @@ def check_nonnegative(name: str, value) -> float:
     if x < 0.0:
         raise DomainError(f"{name} must be >= 0; got {x}")
     return x
+
+
+def check_count(name: str, value, minimum: int = 0) -> int:
+    """An integer >= ``minimum``: a Python or numpy int, not a bool, and not a float (3.0
+    is refused too: a count given as a float is most likely a mistake)."""
+    try:
+        n = operator.index(value)
+    except TypeError:
+        n = None
+    if n is None or isinstance(value, (bool, np.bool_)):
+        raise DomainError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    if n < minimum:
+        raise DomainError(f"{name} must be an integer >= {minimum}; got {n}")
+    return n
 
 
 def check_thresholds(e0, e1) -> tuple[float, float]:

@@ -37,6 +37,15 @@ class TestTransient:
         with pytest.raises(DomainError, match="eps must be > 0"):
             transient(0.1, 0.0)
 
+    def test_rejects_nan_and_non_numbers_but_follows_the_extension_at_infinity(self):
+        with pytest.raises(DomainError, match="x must not be NaN; found nan$"):
+            transient(np.nan, 1.0)
+        with pytest.raises(DomainError, match=r"x must not be NaN; found nan at index \(1,\)"):
+            transient(np.array([0.5, np.nan]), 1.0)
+        with pytest.raises(DomainError, match="x must be a real number or an array of real numbers; got 'a'"):
+            transient("a", 1.0)
+        np.testing.assert_array_equal(transient(np.array([-np.inf, np.inf]), 1.0), [1.0, 0.0])
+
 
 class TestBorderActivation:
     def test_inside_outside_and_both_rows_equal(self):
@@ -65,6 +74,19 @@ class TestBorderActivation:
             border_activation([0.0, 0.0], BOUNDS, (0.05, 0.5))
         with pytest.raises(ShapeError, match="bounds must have length 4"):
             border_activation([0.0, 0.0], (0, 1), 0.05)
+
+    def test_rejects_unordered_bounds_before_the_widths(self):
+        with pytest.raises(DomainError, match=r"bounds must satisfy x_min < x_max and y_min < y_max; "
+                                              r"got \(0\.4, -0\.4, -0\.3, 0\.3\)"):
+            border_activation([0.0, 0.0], (0.4, -0.4, -0.3, 0.3), 0.05)
+        with pytest.raises(DomainError, match="bounds must satisfy"):
+            border_activation([0.0, 0.0], (-0.4, 0.4, 0.3, 0.3), 0.05)
+
+    def test_eps_is_one_width_or_two(self):
+        with pytest.raises(ShapeError, match="eps must have length 2; got length 3"):
+            border_activation([0.0, 0.0], BOUNDS, (0.05, 0.05, 0.05))
+        with pytest.raises(DomainError, match="eps must be a real number or an array of real numbers; got 'a'"):
+            border_activation([0.0, 0.0], BOUNDS, "a")
 
 
 class TestSwitchingWeight:
@@ -97,3 +119,7 @@ class TestAdaptiveGain:
         assert adaptive_gain(0.05, 0.1, 0.5) == 1.0
         assert adaptive_gain(0.8, 0.1, 0.5) == 0.8
         assert adaptive_gain(0.3, 0.1, 0.5) == pytest.approx(1.0 - 0.5 + 0.3 * 0.5)
+
+    def test_rejects_a_norm_that_is_not_a_number(self):
+        with pytest.raises(DomainError, match="norm_e must be a real number; got 'x'"):
+            adaptive_gain("x", 0.1, 0.5)

@@ -31,6 +31,9 @@ E = np.array([0.1, -0.2])
         (lambda law: law(J, E, h=[0.5, 1.2]), DomainError, r"h must lie in \[0, 1\]; found 1.2 at index 1"),
         (lambda law: law(J, E, h=[-0.1, 1.0]), DomainError, r"h must lie in \[0, 1\]"),
         (lambda law: law(J, E, g=[0, 0, 0, 0, 0, np.nan]), DomainError, "g must be finite"),
+        (lambda law: law(J, ["a", "b"]), DomainError,
+         r"e must be a real number or an array of real numbers; got \['a', 'b'\]"),
+        (lambda law: law([[1.0, 2.0], [3.0]], E), DomainError, "J must be a real number or an array of real numbers"),
     ],
 )
 @pytest.mark.parametrize("name", list(LAWS))
@@ -51,6 +54,9 @@ def test_every_law_rejects_bad_calls(name, call, error, match):
         ("classical", {"gain_schedule": "fast"}, "gain_schedule must be 'constant' or 'norm'"),
         ("no_approx", {"eta": 1e-3}, r"law 'no_approx' has no parameter 'eta'; its parameters are \['gain'\]"),
         ("dls", {"gain": "high"}, "gain must be a real number; got 'high'"),
+        ("continuous", {"max_buffer": 2.7}, r"max_buffer must be an integer >= 0; got 2\.7"),
+        ("continuous", {"max_buffer": 3.0}, r"max_buffer must be an integer >= 0; got 3\.0"),
+        ("continuous", {"max_buffer": True}, "max_buffer must be an integer >= 0; got True"),
     ],
 )
 def test_bad_parameters(name, params, match):

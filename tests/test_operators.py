@@ -1,6 +1,7 @@
 """Pseudo-inverses, the continuous inverse (000 (40)) and the projectors (003 (9), (24))."""
 
 import itertools
+import re
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from strategies import activations, generators, jacobians
 
 from qpvfs import (
     BufferTooLargeError,
+    DomainError,
     continuous_inverse,
     continuous_inverse_reference,
     coupling_matrices,
@@ -154,3 +156,43 @@ class TestProjectors:
         lam = switching_weight(0.4, 0.1, 1.0)
         expected = lam * norm_projector(J, e_unit) + (1 - lam) * projector(J)
         np.testing.assert_allclose(switched_projector(J, 0.4 * e_unit, 0.1, 1.0), expected, atol=1e-12)
+
+
+RTOL_CALLS = {
+    "continuous_inverse": lambda J, rtol: continuous_inverse(J, rtol=rtol),
+    "continuous_inverse_reference": lambda J, rtol: continuous_inverse_reference(J, rtol=rtol),
+    "coupling_matrices": lambda J, rtol: coupling_matrices(J, rtol),
+    "projector": lambda J, rtol: projector(J, rtol),
+    "switched_projector": lambda J, rtol: switched_projector(J, np.ones(J.shape[0]), 0.1, 0.3, rtol),
+}
+
+
+class TestArguments:
+    @pytest.mark.parametrize("call", RTOL_CALLS.values(), ids=RTOL_CALLS)
+    @pytest.mark.parametrize(
+        ("rtol", "match"),
+        [(-1.0, r"rtol must be >= 0; got -1\.0"), ("a", "rtol must be a real number; got 'a'"),
+         (np.nan, "rtol must be finite; got nan")],
+    )
+    def test_every_public_rtol_is_checked_as_pinv_does(self, call, rtol, match, rng):
+        J = rng.standard_normal((3, 6))
+        with pytest.raises(DomainError, match=match):
+            call(J, rtol)
+        with pytest.raises(DomainError, match=match):
+            pinv(J, rtol)
+
+    @pytest.mark.parametrize("value", ["a", 2.7, 3.0, True, -1, None])
+    def test_max_buffer_is_an_integer_at_least_0(self, value, rng):
+        J = rng.standard_normal((3, 6))
+        with pytest.raises(DomainError, match=re.escape(f"max_buffer must be an integer >= 0; got {value!r}")):
+            continuous_inverse(J, [1.0, 0.5, 0.5], max_buffer=value)
+
+    def test_max_buffer_takes_numpy_integers_but_not_integral_floats(self, rng):
+        J, h = rng.standard_normal((3, 6)), np.array([1.0, 0.5, 0.5])
+        np.testing.assert_array_equal(continuous_inverse(J, h, max_buffer=np.int64(2)), continuous_inverse(J, h))
+        with pytest.raises(DomainError, match=r"max_buffer must be an integer >= 0; got 2\.0"):
+            continuous_inverse(J, h, max_buffer=2.0)
+
+    def test_max_rows_is_an_integer(self, rng):
+        with pytest.raises(DomainError, match="max_rows must be an integer >= 0; got 'a'"):
+            continuous_inverse_reference(rng.standard_normal((3, 6)), max_rows="a")
