@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -45,6 +46,11 @@ COMPARISONS_DIR = _comparisons_dir()
 _ROBOT_KINDS = ("free_camera", *ARMS, "urdf")
 _SECONDARY_KINDS = ("twist", "joint", "posture")
 _ANGULAR_UNITS = ("deg", "rad")
+_ROBOT_KEYS = {
+    "free_camera": (),
+    **{arm: ("q0",) for arm in ARMS},
+    "urdf": ("q0", "urdf", "camera_frame", "camera_placement"),
+}
 _SECONDARY_KEYS = {"twist": ("g", "angular_unit"), "joint": ("g",), "posture": ("gain", "q_ref")}
 
 
@@ -124,6 +130,27 @@ class Scenario:
         """The target's image features, with s* and L* at the desired pose."""
         return PointFeatures(self.camera, self.points, self.desired, self.interaction)
 
+    def secondary_motion(self, robot: FreeCamera | Arm) -> Callable[[], np.ndarray] | None:
+        """g as a function of ``robot``'s state, or None without a secondary task."""
+        spec = self.secondary
+        if spec is None:
+            return None
+        if spec.kind == "twist":
+            twist = np.array(spec.g)
+            return (lambda: twist) if isinstance(robot, FreeCamera) else (lambda: robot.twist_to_command(twist))
+        if not isinstance(robot, Arm):
+            raise ScenarioError(f"secondary.kind {spec.kind!r} needs an arm; the robot is a free camera")
+        if spec.kind == "joint":
+            g = np.array(spec.g)
+            if g.size != robot.dof:
+                raise ScenarioError(f"key 'secondary.g': expected {robot.dof} joint velocities; found {spec.g!r}")
+            return lambda: g
+        model = robot.model
+        q_ref = 0.5 * (model.lowerPositionLimit + model.upperPositionLimit) if spec.q_ref is None else np.array(spec.q_ref)
+        if q_ref.size != model.nq:
+            raise ScenarioError(f"key 'secondary.q_ref': expected {model.nq} joint positions; found {spec.q_ref!r}")
+        return lambda: -spec.gain * (robot.q - q_ref)
+
     def run(self, label: str) -> RunSpec:
         """The run entry labelled ``label``."""
         for run in self.runs:
@@ -166,15 +193,22 @@ def _pose(poses: TomlTable, key: str, unit: str) -> pin.SE3:
 
 
 def _robot(table: TomlTable, base: Path | None) -> RobotSpec:
-    table.check_keys({"kind", "q0", "urdf", "camera_frame", "camera_placement"})
+    table.check_keys({"kind", *_ROBOT_KEYS["urdf"]})
     kind = table.string("kind", _ROBOT_KINDS)
+    allowed = ["kind", *_ROBOT_KEYS[kind]]
+    extra = sorted(table.data.keys() - set(allowed))
+    if extra:
+        raise table.fail(extra[0], f"only keys that apply to robot.kind = {kind!r}, {allowed}", extra)
     urdf = table.string("urdf", default=None)
     if kind == "urdf" and urdf is None:
         raise table.fail("urdf", "a URDF path (robot.kind = 'urdf')", None)
+    urdf = None if urdf is None else (base / urdf if base else Path(urdf))
+    if urdf is not None and not urdf.is_file():
+        raise table.fail("urdf", "an existing URDF file", str(urdf))
     return RobotSpec(
         kind=kind,
         q0=table.vector("q0", default=None),
-        urdf=None if urdf is None else (base / urdf if base else Path(urdf)),
+        urdf=urdf,
         camera_frame=table.string("camera_frame", default="camera"),
         camera_placement=table.vector("camera_placement", 6, default=None),
     )
@@ -213,7 +247,7 @@ def _secondary(table: TomlTable | None, robot: RobotSpec) -> SecondarySpec | Non
     g = np.array(table.vector("g", 6 if kind == "twist" else None))
     if kind == "twist" and table.string("angular_unit", _ANGULAR_UNITS) == "deg":
         g[3:] = np.deg2rad(g[3:])
-    return SecondarySpec(kind, g=tuple(g))
+    return SecondarySpec(kind, g=tuple(g.tolist()))
 
 
 def parse_runs(data: dict, source: str) -> tuple[RunSpec, ...]:
@@ -256,7 +290,7 @@ def _scenario(data: dict, source: str, path: Path | None) -> Scenario:
     iterations = control.get(
         "iterations", "an integer >= 1", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1
     )
-    return Scenario(
+    scenario = Scenario(
         name=path.stem if path else "scenario",
         description=top.string("description", default=""),
         path=path,
@@ -273,6 +307,27 @@ def _scenario(data: dict, source: str, path: Path | None) -> Scenario:
         secondary=_secondary(top.table("secondary", None) if "secondary" in data else None, robot),
         runs=parse_runs(data, source),
     )
+    _check_build(scenario, source)
+    return scenario
+
+
+def _check_build(scenario: Scenario, source: str) -> None:
+    """Build the robot, the features and the secondary motion once (they are cheap), so
+    that values valid alone but not together (q0 and the arm, a URDF file and its frames,
+    a desired pose with a point behind the camera) fail at load time, naming the key."""
+    try:
+        robot = scenario.build_robot()
+    except (QpvfsError, ValueError) as err:  # pinocchio raises ValueError on a bad URDF
+        key = next((k for k in ("q0", "camera_frame") if str(err).startswith(k)), "urdf")
+        raise ScenarioError(f"{source}: key 'robot.{key}': {err}") from None
+    try:
+        scenario.features()
+    except (QpvfsError, ValueError) as err:
+        raise ScenarioError(f"{source}: key 'poses.desired': {err}") from None
+    try:
+        scenario.secondary_motion(robot)
+    except ScenarioError as err:
+        raise ScenarioError(f"{source}: {err}") from None
 
 
 def load_scenario(source) -> Scenario:

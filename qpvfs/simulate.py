@@ -27,15 +27,14 @@ from dataclasses import dataclass, field
 from math import sqrt
 from pathlib import Path
 from time import perf_counter
-from typing import Callable
 
 import numpy as np
 import pinocchio as pin
 
 from qpvfs.errors import DomainError, QpvfsError, ScenarioError
 from qpvfs.formulations import Context
-from qpvfs.robots import Arm, FreeCamera
-from qpvfs.scenario import RunSpec, Scenario, SecondarySpec
+from qpvfs.robots import Arm
+from qpvfs.scenario import RunSpec, Scenario
 
 __all__ = [
     "BENCH_CASES",
@@ -73,27 +72,6 @@ class RunResult:
         return self.status == "converged"
 
 
-def _secondary_motion(spec: SecondarySpec | None, robot) -> Callable[[], np.ndarray] | None:
-    """g as a function of the robot state, or None without a secondary task."""
-    if spec is None:
-        return None
-    if spec.kind == "twist":
-        twist = np.array(spec.g)
-        return (lambda: twist) if isinstance(robot, FreeCamera) else (lambda: robot.twist_to_command(twist))
-    if not isinstance(robot, Arm):
-        raise ScenarioError(f"secondary.kind {spec.kind!r} needs an arm; the robot is a free camera")
-    if spec.kind == "joint":
-        g = np.array(spec.g)
-        if g.size != robot.dof:
-            raise ScenarioError(f"key 'secondary.g': expected {robot.dof} joint velocities; found {spec.g!r}")
-        return lambda: g
-    model = robot.model
-    q_ref = 0.5 * (model.lowerPositionLimit + model.upperPositionLimit) if spec.q_ref is None else np.array(spec.q_ref)
-    if q_ref.size != model.nq:
-        raise ScenarioError(f"key 'secondary.q_ref': expected {model.nq} joint positions; found {spec.q_ref!r}")
-    return lambda: -spec.gain * (robot.q - q_ref)
-
-
 class ClosedLoop:
     """One run of a scenario: robot, features, law, secondary motion and the log buffers.
 
@@ -107,7 +85,7 @@ class ClosedLoop:
         self.features = scenario.features()
         self.law = run.build_law()
         self._with_context = run.formulation != "closed_form"
-        self.secondary_motion = _secondary_motion(scenario.secondary, self.robot)
+        self.secondary_motion = scenario.secondary_motion(self.robot)
         if iterations is not None and (isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer))
                                        or iterations < 1):
             raise DomainError(f"iterations must be an integer >= 1; got {iterations!r}")

@@ -141,3 +141,60 @@ def test_urdf_robot_path_is_relative_to_the_scenario_file(tmp_path):
     robot = sc.build_robot()
     assert sc.robot.urdf == tmp_path / "robots" / "pan_tilt.urdf" and robot.dof == 2
     np.testing.assert_allclose(robot.cMo.homogeneous, sc.initial.homogeneous, atol=1e-12)
+
+
+ARM6 = {"kind": "arm6"}
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "match"),
+    [
+        ("robot", {"kind": "arm6", "q0": [0.0, 0.1]}, r"key 'robot\.q0': q0 must have length 6; got length 2"),
+        ("robot", {"kind": "arm7", "q0": [9.0] * 7}, r"key 'robot\.q0': q0\[0\] must lie in \[-2\.9, 2\.9\]; got 9\.0"),
+        ("poses.desired", [0.0, 0.0, -1.0, 0.0, 0.0, 0.0],
+         r"key 'poses\.desired': every target point must be in front of the camera at the desired pose"),
+        ("robot", {"kind": "urdf", "urdf": "no/such/robot.urdf"},
+         r"key 'robot\.urdf': expected an existing URDF file; found 'no/such/robot\.urdf'"),
+        ("robot", {"kind": "arm6", "camera_frame": "tool"},
+         r"key 'robot\.camera_frame': expected only keys that apply to robot\.kind = 'arm6', \['kind', 'q0'\]; "
+         r"found \['camera_frame'\]"),
+        ("robot", {"kind": "arm7", "urdf": "a.urdf", "camera_placement": [0.0] * 6},
+         r"key 'robot\.camera_placement': expected only keys that apply to robot\.kind = 'arm7', .*"
+         r"found \['camera_placement', 'urdf'\]"),
+        ("robot", {"kind": "free_camera", "q0": [0.0] * 6},
+         r"key 'robot\.q0': expected only keys that apply to robot\.kind = 'free_camera', \['kind'\]"),
+    ],
+)
+def test_values_valid_alone_but_not_together_fail_at_load_time(path, value, match):
+    with pytest.raises(ScenarioError, match=r"^<dict>: " + match):
+        load_scenario(_with(path, value))
+
+
+@pytest.mark.parametrize(
+    ("secondary", "match"),
+    [
+        ({"kind": "joint", "g": [0.1]}, r"<dict>: key 'secondary\.g': expected 6 joint velocities; found \(0\.1,\)"),
+        ({"kind": "posture", "q_ref": [0.1]}, r"<dict>: key 'secondary\.q_ref': expected 6 joint positions"),
+    ],
+)
+def test_a_secondary_motion_of_the_wrong_size_fails_at_load_time(secondary, match):
+    with pytest.raises(ScenarioError, match=match):
+        load_scenario(_with("robot", ARM6) | {"secondary": secondary})
+
+
+def test_urdf_errors_name_the_file_and_the_key(tmp_path):
+    from test_robots import URDF
+
+    (tmp_path / "bad.urdf").write_text("not xml")
+    (tmp_path / "pan_tilt.urdf").write_text(URDF)
+    scenario = tmp_path / "urdf.toml"
+    base = f'extends = "{find_scenario("seed003_case1")}"\n[robot]\nkind = "urdf"\n'
+    scenario.write_text(base + 'urdf = "bad.urdf"\n')
+    with pytest.raises(ScenarioError, match=r"^urdf\.toml: key 'robot\.urdf': The file .*bad\.urdf does not contain a valid URDF"):
+        load_scenario(scenario)
+    scenario.write_text(base + 'urdf = "pan_tilt.urdf"\ncamera_frame = "lens"\n')
+    with pytest.raises(ScenarioError, match=r"^urdf\.toml: key 'robot\.camera_frame': camera_frame 'lens' is not a frame"):
+        load_scenario(scenario)
+    scenario.write_text(base + 'urdf = "pan_tilt.urdf"\ncamera_frame = "tool"\nq0 = [0.0, 0.0, 0.0]\n')
+    with pytest.raises(ScenarioError, match=r"^urdf\.toml: key 'robot\.q0': q0 must have length 2; got length 3"):
+        load_scenario(scenario)
