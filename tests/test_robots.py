@@ -45,6 +45,21 @@ def test_free_camera_screw_motion_follows_the_closed_form_helix():
     np.testing.assert_allclose(cam.cMo.homogeneous, START.homogeneous, atol=TOL["exact"])
 
 
+def test_free_camera_sideways_motion_while_turning_follows_the_closed_form_circle():
+    """v orthogonal to omega couples rotation and translation: the camera, moving along its
+    own x axis while turning about its z axis, runs on a circle of radius vx / omega
+    (an integrator handling R and t apart replaces each step's arc by its chord, 3 mm off
+    here)."""
+    vx, omega, dt, steps = 0.2, 0.8, 0.02, 150
+    cam = FreeCamera(START)
+    for _ in range(steps):
+        cam.step(np.array([vx, 0.0, 0.0, 0.0, 0.0, omega]), dt)
+    a, r = omega * dt * steps, vx / omega
+    c0Mc = pin.SE3(_rz(a), np.array([r * np.sin(a), r * (1.0 - np.cos(a)), 0.0]))
+    oMc = START.inverse() * c0Mc
+    np.testing.assert_allclose(cam.cMo.homogeneous, oMc.inverse().homogeneous, atol=TOL["exact"])
+
+
 @pytest.fixture(params=sorted(ARMS))
 def arm(request):
     model, home = ARMS[request.param]()
