@@ -101,6 +101,22 @@ def test_point_features_match_the_reference_functions(mode, rng):
         np.testing.assert_allclose(features.interaction(), expected_L, atol=TOL["exact"])
 
 
+def test_s_star_and_l_star_are_those_of_the_desired_pose(rng):
+    """s* and L* against the projection at the desired pose and finite differences of it
+    (independent of the features' own computation)."""
+    desired = pin.SE3(pin.exp3(np.array([0.1, -0.2, 0.3])), np.array([0.05, -0.02, 0.6]))
+    features = PointFeatures(Camera(), SQUARE, desired, "desired")
+    features.observe(pin.SE3(np.eye(3), np.array([0.1, 0.0, 1.2])))  # elsewhere
+    points = np.array([desired.act(P) for P in np.array(SQUARE)])
+    np.testing.assert_allclose(features.s_star, _features(points)[0], atol=TOL["exact"])
+    step = 1e-6
+    for _ in range(3):
+        v = rng.normal(size=6)
+        plus, minus = ([pin.exp6(-sign * step * v).act(P) for P in points] for sign in (1.0, -1.0))
+        derivative = (_features(np.array(plus))[0] - _features(np.array(minus))[0]) / (2 * step)
+        np.testing.assert_allclose(features.interaction() @ v, derivative, atol=TOL["finite_difference"])
+
+
 def test_point_features_refuse_a_target_behind_the_desired_camera():
     with pytest.raises(DomainError, match="in front of the camera at the desired pose"):
         PointFeatures(Camera(), SQUARE, pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.5])))
