@@ -9,6 +9,7 @@ from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
+from qpvfs.metrics import convergence
 from qpvfs.scenario import bundled_scenarios, load_scenario
 from qpvfs.simulate import run_scenario
 
@@ -49,26 +50,28 @@ def run_command(args: argparse.Namespace, console: Console | None = None) -> lis
     scenario = load_scenario(args.scenario)
     out = args.out or Path("out") / scenario.name
     labels = args.law
-    n_runs = sum(1 for r in scenario.runs if labels is None or r.label in labels or r.law in labels)
+    n_runs = len(scenario.select(labels))
     horizon = args.iterations or scenario.iterations
     with Progress(console=console, transient=True, disable=n_runs * horizon <= PROGRESS_ITERATIONS) as progress:
         tasks = {}
 
-        def on_step(label, i):
+        def on_step(label, done):
             if label not in tasks:
                 tasks[label] = progress.add_task(label, total=horizon)
-            progress.update(tasks[label], completed=i)
+            progress.update(tasks[label], completed=done)
 
         results = run_scenario(scenario, out, labels, args.iterations, on_step)
     table = Table(title=scenario.name, title_justify="left")
-    table.add_column("run (law)", no_wrap=True)
+    table.add_column("run (law)", overflow="fold")
     table.add_column("status", no_wrap=True)
-    table.add_column("iterations", justify="right")
-    table.add_column("final ||e||", justify="right")
+    for column in ("iterations", "iters to tol", "final ||e||"):
+        table.add_column(column, justify="right", no_wrap=True)
     for r in results:
         style = {"converged": "green", "diverged": "red"}.get(r.status, "yellow")
         name = r.label if r.label == r.law else f"{r.label} ({r.law})"
-        table.add_row(name, f"[{style}]{r.status}[/]", str(r.iterations), f"{r.final_error:.2e}")
+        settled = convergence(r.trajectory, scenario.tolerance)["iterations_to_tol"]
+        table.add_row(name, f"[{style}]{r.status}[/]", str(r.iterations), "–" if settled is None else str(settled),
+                      f"{r.final_error:.2e}")
     console.print(table)
     for r in results:
         if r.message:

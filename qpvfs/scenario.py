@@ -71,7 +71,7 @@ class SecondarySpec:
 
     ``twist``: a constant camera twist ``g`` (m/s, rad/s after unit conversion), mapped to
     joints by cJc^+ on an arm; ``joint``: a constant joint velocity ``g`` (rad/s, arms);
-    ``posture``: g = -gain (q - q_ref) (rad/s, arms).
+    ``posture``: g = -gain (q - q_ref) (rad/s, arms; ``pinocchio.difference`` for q - q_ref).
     """
 
     kind: str
@@ -146,10 +146,24 @@ class Scenario:
                 raise ScenarioError(f"key 'secondary.g': expected {robot.dof} joint velocities; found {spec.g!r}")
             return lambda: g
         model = robot.model
+        if spec.q_ref is None and model.nq != model.nv:
+            raise ScenarioError(f"key 'secondary.q_ref': expected {model.nq} joint positions (the arm has joints "
+                                f"without a middle, nq = {model.nq} > nv = {model.nv}); found None")
         q_ref = 0.5 * (model.lowerPositionLimit + model.upperPositionLimit) if spec.q_ref is None else np.array(spec.q_ref)
         if q_ref.size != model.nq:
             raise ScenarioError(f"key 'secondary.q_ref': expected {model.nq} joint positions; found {spec.q_ref!r}")
-        return lambda: -spec.gain * (robot.q - q_ref)
+        return lambda: -spec.gain * pin.difference(model, q_ref, robot.q)
+
+    def select(self, names=None) -> tuple[RunSpec, ...]:
+        """The runs whose label or law is in ``names`` (every run for None); a name that
+        matches no run is a :class:`ScenarioError`, even if others match."""
+        if names is None:
+            return self.runs
+        unknown = [n for n in names if not any(n in (r.label, r.law) for r in self.runs)]
+        if unknown:
+            raise ScenarioError(f"scenario {self.name!r} has no run named {unknown} (by label or law); "
+                                f"runs: {[r.label for r in self.runs]}")
+        return tuple(r for r in self.runs if r.label in names or r.law in names)
 
     def run(self, label: str) -> RunSpec:
         """The run entry labelled ``label``."""
@@ -265,6 +279,8 @@ def parse_runs(data: dict, source: str) -> tuple[RunSpec, ...]:
         formulation = table.string("formulation", ("closed_form", *FORMULATIONS), default="closed_form")
         closed = formulation == "closed_form"
         law = table.string("law", tuple(LAWS) if closed else tuple(law_names()))
+        if closed and "backend" in table.data:
+            raise table.fail("backend", "no backend with formulation 'closed_form' (it solves no QP)", table.data["backend"])
         backend = None if closed else table.string("backend", tuple(available_backends()), default="proxsuite")
         params = dict(table.table("params", {}).data)
         spec = RunSpec(table.string("label", default=law), law, params, formulation, backend)

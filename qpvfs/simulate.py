@@ -31,7 +31,7 @@ from time import perf_counter
 import numpy as np
 import pinocchio as pin
 
-from qpvfs.errors import DomainError, QpvfsError, ScenarioError
+from qpvfs.errors import DomainError, QpvfsError
 from qpvfs.formulations import Context
 from qpvfs.robots import Arm
 from qpvfs.scenario import RunSpec, Scenario
@@ -51,6 +51,8 @@ __all__ = [
 
 PROJECTOR_RANK_TOL = 1e-8
 """Singular values of the matrix applied to g above this count in ``projector_rank``."""
+LOG_CHUNK = 4096
+"""Rows the log starts with; it doubles when full, up to the horizon."""
 
 
 @dataclass
@@ -90,7 +92,8 @@ class ClosedLoop:
                                        or iterations < 1):
             raise DomainError(f"iterations must be an integer >= 1; got {iterations!r}")
         self.iterations = scenario.iterations if iterations is None else int(iterations)
-        N, k, p, n = self.iterations, self.features.s.size, self.features.behind.size, self.robot.dof
+        N = self._capacity = min(self.iterations, LOG_CHUNK)  # grown on demand (:meth:`_grow`)
+        k, p, n = self.features.s.size, self.features.behind.size, self.robot.dof
         self.log = {
             "qdot": np.zeros((N, n)), "secondary": np.zeros((N, n)),
             "e": np.zeros((N, k)), "s": np.zeros((N, k)), "h": np.zeros((N, k)),
@@ -110,6 +113,8 @@ class ClosedLoop:
 
         Raises the law's :class:`~qpvfs.errors.QpvfsError` (e.g. a non-finite command).
         """
+        if i == self._capacity:
+            self._grow()
         robot, features, log = self.robot, self.features, self.log
         cMo = robot.cMo
         features.observe(cMo)
@@ -135,6 +140,17 @@ class ClosedLoop:
             log["qdot_applied"][i] = applied
         return norm
 
+    def _grow(self) -> None:
+        """Double the log's rows (up to the horizon): a run stopping at its tolerance, or a
+        generous horizon, holds memory only for the iterations it ran."""
+        rows = min(2 * self._capacity, self.iterations) - self._capacity
+
+        def grown(a):
+            return np.concatenate([a, np.zeros((rows, *a.shape[1:]), dtype=a.dtype)])
+        self.log = {name: grown(a) for name, a in self.log.items()}
+        self._projectors, self._cMo = grown(self._projectors), grown(self._cMo)
+        self._capacity += rows
+
     def trajectory(self, done: int) -> dict[str, np.ndarray]:
         """The first ``done`` rows of the log, with the time stamps ``t`` (s)."""
         out = {name: array[:done] for name, array in self.log.items()}
@@ -159,8 +175,8 @@ def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on
     ----------
     iterations : int, optional
         Horizon; default the scenario's ``control.iterations``.
-    on_step : callable(i), optional
-        Called every 100 iterations with the iteration index (progress display).
+    on_step : callable(done), optional
+        Called every 100 iterations and at the end with the iterations done (progress).
     """
     loop = ClosedLoop(scenario, run, iterations)
     status, message, done = "max_iterations", "", 0
@@ -171,11 +187,13 @@ def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on
             status, message = "diverged", f"iteration {i}: {err}"
             break
         done = i + 1
-        if on_step is not None and i % 100 == 0:
-            on_step(i)
+        if on_step is not None and done % 100 == 0:
+            on_step(done)
         status = "converged" if norm <= scenario.tolerance else "max_iterations"
         if status == "converged" and scenario.stop_at_tolerance:
             break
+    if on_step is not None:
+        on_step(done)
     last = loop.log["e"][max(done - 1, 0)]  # a law failing at iteration 0 has seen e_0
     final = float(sqrt(last @ last))
     return RunResult(run.label, run.law, status, done, final, message, loop.trajectory(done))
@@ -198,15 +216,11 @@ def run_scenario(scenario: Scenario, out_dir=None, labels=None, iterations=None,
     """Every run of ``scenario`` (or those whose label or law is in ``labels``).
 
     Trajectories go to ``out_dir/<label>.npz`` when ``out_dir`` is given. ``on_step(label,
-    i)`` reports progress.
+    done)`` reports progress.
     """
-    runs = [r for r in scenario.runs if labels is None or r.label in labels or r.law in labels]
-    if labels is not None and not runs:
-        raise ScenarioError(f"scenario {scenario.name!r} has no run named {list(labels)}; "
-                            f"runs: {[r.label for r in scenario.runs]}")
     results = []
-    for run in runs:
-        step = None if on_step is None else (lambda i, label=run.label: on_step(label, i))
+    for run in scenario.select(labels):
+        step = None if on_step is None else (lambda done, label=run.label: on_step(label, done))
         result = simulate(scenario, run, iterations, step)
         if out_dir is not None:
             save_trajectory(result, run, scenario.dt, out_dir)

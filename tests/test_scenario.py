@@ -69,6 +69,7 @@ def test_twist_secondary_task_converts_deg_per_second():
         ("runs.0.law", "pid", r"key 'runs\[0\]\.law': expected one of \[.*'continuous'.*\]; found 'pid'"),
         ("runs.0.params", {"gain": -1.0}, r"key 'runs\[0\]\.params': expected parameters of law 'continuous' \(gain must be > 0"),
         ("runs.0.params", {"eta": 1.0}, r"law 'continuous' has no parameter 'eta'"),
+        ("runs.0.backend", "osqp", r"key 'runs\[0\]\.backend': expected no backend with formulation 'closed_form'"),
         ("runs", [], r"key 'runs': expected a non-empty array of \[\[runs\]\] tables; found \[\]"),
         ("secondary", {"kind": "posture"}, r"key 'secondary\.kind': expected 'twist' on a free camera; found 'posture'"),
         ("secondary", {"kind": "twist", "g": [1, 2]}, r"key 'secondary\.g': expected a list of 6 numbers; found \[1, 2\]"),
@@ -198,3 +199,24 @@ def test_urdf_errors_name_the_file_and_the_key(tmp_path):
     scenario.write_text(base + 'urdf = "pan_tilt.urdf"\ncamera_frame = "tool"\nq0 = [0.0, 0.0, 0.0]\n')
     with pytest.raises(ScenarioError, match=r"^urdf\.toml: key 'robot\.q0': q0 must have length 2; got length 3"):
         load_scenario(scenario)
+
+
+def test_posture_on_a_continuous_joint_takes_the_angle_difference(tmp_path):
+    """A continuous joint has nq = 2 (cos, sin) for nv = 1: q - q_ref is pinocchio.difference
+    (an angle), and q_ref has no default (such a joint has no middle)."""
+    from test_robots import URDF
+
+    pan = '<joint name="pan" type="continuous">'
+    urdf = URDF.replace('<joint name="pan" type="revolute">', pan).replace('lower="-3" upper="3" ', "")
+    (tmp_path / "pan_tilt.urdf").write_text(urdf)
+    scenario = tmp_path / "pan_tilt.toml"
+    base = (f'extends = "{find_scenario("seed003_case1")}"\n[robot]\nkind = "urdf"\nurdf = "pan_tilt.urdf"\n'
+            'camera_frame = "tool"\nq0 = [0.0, 1.0, 0.2]\n[secondary]\nkind = "posture"\ngain = 2.0\n')
+    scenario.write_text(base)
+    with pytest.raises(ScenarioError, match=r"key 'secondary\.q_ref': expected 3 joint positions .*; found None"):
+        load_scenario(scenario)
+    a = 0.3  # q_ref: pan at angle a, tilt at 0.5; q0: pan at pi/2, tilt at 0.2
+    scenario.write_text(base + f"q_ref = [{np.cos(a)}, {np.sin(a)}, 0.5]\n")
+    sc = load_scenario(scenario)
+    g = sc.secondary_motion(sc.build_robot())()
+    np.testing.assert_allclose(g, -2.0 * np.array([np.pi / 2 - a, 0.2 - 0.5]), atol=1e-12)

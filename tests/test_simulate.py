@@ -151,8 +151,10 @@ def test_run_scenario_writes_one_trajectory_per_label(tmp_path):
     assert np.all(data["projector_rank"] == 6)  # damping: I - A^dagger A is never singular
     assert np.all(np.load(tmp_path / "dls_eta1e-9.npz")["projector_rank"] == 4)  # one point: 6 - 2
     np.testing.assert_allclose(data["pose"][0], [0.0, 0.21, 1.0, 0.0, 0.0, np.deg2rad(39.0)], atol=1e-12)
-    with pytest.raises(ScenarioError, match="has no run named"):
+    with pytest.raises(ScenarioError, match=r"has no run named \['pid'\]"):
         run_scenario(scenario, labels=["pid"])
+    with pytest.raises(ScenarioError, match=r"has no run named \['pid'\] \(by label or law\)"):
+        run_scenario(scenario, labels=["dls", "pid"])  # a typo is not hidden by a match
 
 
 def test_a_point_behind_the_camera_is_flagged_and_the_command_stays_finite():
@@ -219,6 +221,12 @@ def test_run_and_scenarios_commands(tmp_path):
     assert [r.label for r in results] == ["classical", "classical_gain_norm"]  # by label or law name
     assert (tmp_path / "classical_gain_norm.npz").is_file()
     assert "max_iterations" in console.file.getvalue()
+    args = parser.parse_args(["run", "seed003_case1", "--law", "classical", "--out", str(tmp_path)])
+    args.func(args, console)  # the full horizon: classical gets under tol and stays there
+    norm = np.load(tmp_path / "classical.npz")["error_norm"]
+    settled = np.flatnonzero(norm > 1e-5)[-1] + 1  # the scenario's tolerance
+    row = next(line for line in console.file.getvalue().splitlines()[::-1] if line.startswith("│ classical "))
+    assert settled < norm.size and row.split("│")[3:5] == [f" {norm.size:>10} ", f" {settled:>12} "]
     with pytest.raises(SystemExit):
         parser.parse_args(["run", "seed003_case1", "--iterations", "0"])
     args = parser.parse_args(["scenarios"])
@@ -252,3 +260,27 @@ def test_a_law_failing_mid_run_ends_it_as_diverged_with_the_last_error():
     assert result.status == "diverged" and "max_buffer=0" in result.message
     assert 100 < result.iterations < 200 and result.message.startswith(f"iteration {result.iterations}:")
     assert result.final_error == pytest.approx(result.trajectory["error_norm"][-1], rel=1e-12)
+
+
+def test_the_log_grows_with_the_run_and_holds_the_same_rows(monkeypatch):
+    from qpvfs import simulate as module
+
+    scenario = load_scenario("seed003_case2_arm7_posture")  # an arm: every log array
+    run = scenario.run("classical")
+    whole = simulate(scenario, run, 50).trajectory
+    monkeypatch.setattr(module, "LOG_CHUNK", 8)  # 8 -> 16 -> 32 -> 50 rows
+    grown = simulate(scenario, run, 50).trajectory
+    assert grown.keys() == whole.keys()
+    for name in whole:
+        assert grown[name].shape[0] == 50
+        if name != "law_us":  # wall time
+            np.testing.assert_array_equal(grown[name], whole[name], err_msg=name)
+    loop = module.ClosedLoop(scenario, run, 10**11)  # a generous cap allocates one chunk
+    assert loop.log["qdot"].shape[0] == 8 and loop._projectors.shape[0] == 8
+
+
+def test_progress_is_reported_every_100_iterations_and_at_the_end():
+    scenario = load_scenario("seed003_case1")
+    calls = []
+    simulate(scenario, scenario.run("classical"), 250, on_step=calls.append)
+    assert calls == [100, 200, 250]
