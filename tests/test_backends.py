@@ -73,6 +73,63 @@ class TestRegistry:
             get_backend(name, tolerance=1e-3).solve(QP(np.eye(2), np.ones(2)))
 
 
+class TestSettings:
+    """Setting values are checked by kind when a backend is made; a pass-through solver's
+    refusal at its first solve is a BackendError naming the settings."""
+
+    @pytest.mark.parametrize("name, settings, message", [
+        ("proxsuite", {"eps_abs": -1e-9}, r"'eps_abs' must be a finite number >= 0; got -1e-09"),
+        ("proxsuite", {"max_iter": 0}, r"'max_iter' must be an int > 0; got 0"),
+        ("proxsuite", {"max_iter": 100.0}, r"'max_iter' must be an int > 0; got 100.0"),
+        ("proxsuite", {"rho": "1e-6"}, r"'rho' must be a finite number >= 0; got '1e-6'"),
+        ("proxsuite", {"warm_start": 1}, r"'warm_start' must be a bool; got 1"),
+        ("osqp", {"eps_rel": np.nan}, r"'eps_rel' must be a finite number >= 0; got nan"),
+        ("osqp", {"sigma": 0.0}, r"'sigma' must be a finite number > 0; got 0.0"),
+        ("osqp", {"eps_prim_inf": 0.0}, r"'eps_prim_inf' must be a finite number > 0; got 0.0"),
+        ("osqp", {"scaling": True}, r"'scaling' must be an int >= 0; got True"),
+        ("osqp", {"polishing": "no"}, r"'polishing' must be a bool; got 'no'"),
+        ("osqp", {"max_iter": np.float64(100.0)}, r"'max_iter' must be an int > 0; got np.float64"),
+        ("numpy", {"rtol": -1e-12}, r"'rtol' must be a finite number >= 0; got -1e-12"),
+        ("numpy", {"feas_tol": np.inf}, r"'feas_tol' must be a finite number >= 0; got inf"),
+        ("numpy", {"residual_rtol": None}, r"'residual_rtol' must be a finite number >= 0; got None"),
+        ("numpy", {"residual_rtol": False}, r"'residual_rtol' must be a finite number >= 0; got False"),
+    ])
+    def test_bad_value_names_the_setting(self, name, settings, message):
+        with pytest.raises(BackendError, match=rf"backend '{name}': setting {message}"):
+            get_backend(name, **settings)
+
+    def test_numpy_scalars_are_good_values(self, rng):
+        backend = get_backend("osqp", max_iter=np.int64(20_000), eps_abs=np.float64(1e-9),
+                              polishing=np.bool_(False))
+        qp, x, _, _ = known_qp(rng)
+        np.testing.assert_allclose(backend.solve(qp).x, x, atol=1e-7)
+        with pytest.raises(BackendError, match=r"setting 'max_iter' must be an int > 0; got np.int64\(-1\)"):
+            get_backend("osqp", max_iter=np.int64(-1))
+
+    def test_osqp_needs_a_tolerance(self):
+        with pytest.raises(BackendError, match=r"backend 'osqp': eps_abs or eps_rel must be > 0; "
+                                               r"got eps_abs=0.0, eps_rel=0.0"):
+            get_backend("osqp", eps_abs=0.0)  # eps_rel is 0 by default
+        assert get_backend("osqp", eps_abs=0.0, eps_rel=1e-9).settings["eps_rel"] == 1e-9
+
+    @pytest.mark.parametrize("name, match", [
+        ("qpsolvers:proxqp", r"raised TypeError on its first use with the settings \{.*'tolerance': 0.001\}: "
+                             r"solve\(\): incompatible function arguments"),
+        ("qpsolvers:osqp", r"raised ValueError on its first use .*: Unrecognized settings \['tolerance'\]"),
+        ("casadi:highs", r"raised RuntimeError on its first use .*Error getting option type for 'tolerance'"),
+        ("casadi:osqp", r"rejected its settings .*'tolerance': 0.001\}: Error calling OsqpInterface::init "
+                        r"for 'qp': Not recognised"),
+    ])
+    def test_a_pass_through_solver_refusing_a_setting(self, name, match):
+        if name not in available_backends():
+            pytest.skip(f"backend {name!r} not installed")
+        backend = get_backend(name, tolerance=1e-3)  # unchecked: the solver decides
+        for _ in range(2):  # at the first solve, and again while none has succeeded
+            with pytest.raises(BackendError, match=rf"backend '{name}' {match}") as info:
+                backend.solve(QP(np.eye(2), np.ones(2)))
+            assert info.value.__cause__ is not None  # the solver's own exception
+
+
 @pytest.mark.parametrize("name", backend_params())
 class TestEveryBackend:
     def test_equality_qp(self, name, rng):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from numbers import Integral, Real
 from typing import ClassVar, NamedTuple, NoReturn
 
 import numpy as np
@@ -183,18 +184,53 @@ class Backend:
 
     name: ClassVar[str] = ""
     defaults: ClassVar[dict] = {}
+    #: numeric settings that must be > 0 (the others must be >= 0)
+    positive: ClassVar[frozenset] = frozenset({"max_iter"})
+    #: whether settings go unchecked to a third-party solver (qpsolvers:, casadi:)
+    passthrough: ClassVar[bool] = False
     #: most solver objects a persistent backend keeps, one per problem shape
     max_objects: ClassVar[int] = 32
 
     def __init__(self, **settings):
-        unknown = set(settings) - set(self.defaults)
-        if unknown:
-            raise BackendError(
-                f"unknown setting(s) {sorted(unknown)} for backend {self.name!r}; "
-                f"known: {sorted(self.defaults)}"
-            )
+        if not self.passthrough:
+            unknown = set(settings) - set(self.defaults)
+            if unknown:
+                raise BackendError(
+                    f"unknown setting(s) {sorted(unknown)} for backend {self.name!r}; "
+                    f"known: {sorted(self.defaults)}"
+                )
+            for key, value in settings.items():
+                self._check_setting(key, value)
         self.settings = {**self.defaults, **settings}
         self._objects: dict[tuple, object] = {}
+
+    def _check_setting(self, key: str, value) -> None:
+        """Refuse a value of the wrong kind for ``key``: a bool where the default is one,
+        else an int (a count) or a finite number (a tolerance), >= 0 or > 0 (``positive``);
+        None too where None is the default."""
+        default, low = self.defaults[key], "> 0" if key in self.positive else ">= 0"
+        if isinstance(default, bool):
+            ok, want = isinstance(value, (bool, np.bool_)), "a bool"
+        elif default is None and value is None:
+            return
+        else:
+            count = isinstance(default, Integral)
+            kind = Integral if count else Real
+            ok = isinstance(value, kind) and not isinstance(value, (bool, np.bool_))
+            ok = ok and math.isfinite(value) and (value > 0 if key in self.positive else value >= 0)
+            want = f"{'an int' if count else 'a finite number'} {low}"
+            want += " or None" if default is None else ""
+        if not ok:
+            raise BackendError(f"backend {self.name!r}: setting {key!r} must be {want}; "
+                               f"got {value!r}")
+
+    def settings_error(self, err: Exception) -> BackendError:
+        """The :class:`BackendError` of a pass-through solver that raised ``err`` on its
+        first use: the settings are the likely culprit (raise it ``from err``)."""
+        lines = str(err).strip().splitlines() or [""]
+        text = lines[0] if len(lines) == 1 else f"{lines[0]} ... {lines[-1]}"
+        return BackendError(f"backend {self.name!r} raised {type(err).__name__} on its first "
+                            f"use with the settings {self.settings}: {text}")
 
     def _keep(self, shape: tuple, solver):
         """Remember ``solver`` for problems of ``shape`` (forgetting the oldest if full)."""

@@ -3,7 +3,9 @@
 A ``casadi.conic`` function is created per (n, n_eq + n_in) dense sparsity pattern on
 first use and called with new values afterwards: the conic function and its plugin
 instance are reused instead of being rebuilt at every control iteration. Equalities are
-rows with ``lba = uba``. Settings are passed to the plugin's own options.
+rows with ``lba = uba``. Settings are passed to the plugin's own options; casadi's error
+on an unknown or ill-typed one (at creation, or at the first call for highs) becomes a
+:class:`BackendError` naming the settings.
 """
 
 from __future__ import annotations
@@ -48,13 +50,15 @@ def casadi_names() -> list[str]:
 class CasadiBackend(Backend):
     """``casadi.conic(plugin)``; settings go to the plugin's options."""
 
+    passthrough = True
+
     def __init__(self, plugin: str, **settings):
         self.name = f"casadi:{plugin}"
         self.plugin = plugin
-        quiet, tolerances = _PLUGINS.get(plugin, ({}, {}))
-        self.settings = {**tolerances, **settings}
+        quiet, self.defaults = _PLUGINS.get(plugin, ({}, {}))
+        super().__init__(**settings)
         self._options = _options(plugin, quiet, self.settings)
-        self._objects = {}
+        self._used = False  # until a first call returns, an exception blames the settings
 
     def _solve(self, qp: QP) -> Solution:
         M, lba, uba = qp.stacked()
@@ -62,8 +66,14 @@ class CasadiBackend(Backend):
         if solver is None:
             solver = self._keep(M.shape, self._create(*M.shape))
         start = time.perf_counter()
-        out = solver(h=qp.P, g=qp.q, a=M, lba=lba, uba=uba)
+        try:
+            out = solver(h=qp.P, g=qp.q, a=M, lba=lba, uba=uba)
+        except RuntimeError as err:  # some plugins (highs) read their options only here
+            if self._used:
+                raise
+            raise self.settings_error(err) from err
         elapsed_us = (time.perf_counter() - start) * 1e6
+        self._used = True
         stats = solver.stats()
         if not stats.get("success", False):
             self.fail(qp, stats.get("return_status", "failed"))
@@ -78,7 +88,7 @@ class CasadiBackend(Backend):
                 return casadi.conic("qp", self.plugin, sparsity, self._options)
         except RuntimeError as err:  # casadi reports unknown options this way
             raise BackendError(f"backend {self.name!r} rejected its settings "
-                               f"{self.settings}: {_first_line(err)}") from None
+                               f"{self.settings}: {_reason(err)}") from err
 
 
 @contextmanager
@@ -104,8 +114,8 @@ def _options(plugin: str, quiet: dict, settings: dict) -> dict:
     return opts
 
 
-
-def _first_line(err: Exception) -> str:
-    """casadi's message without its source location: ``Unknown option: tolerance``."""
-    line = str(err).strip().splitlines()[0]
-    return line.split(": ", 1)[-1]
+def _reason(err: Exception) -> str:
+    """casadi's message without source locations: its first line (``Unknown option:
+    tolerance``), and its last when the first only announces it (``... init for 'qp':``)."""
+    lines = [line.split(": ", 1)[-1] for line in str(err).strip().splitlines()] or [""]
+    return f"{lines[0]} {lines[-1]}" if lines[0].endswith(":") else lines[0]

@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from qpvfs.backends.base import QP, Backend, Solution
+from qpvfs.errors import BackendError
 
 __all__ = ["OsqpBackend"]
 
@@ -30,6 +31,14 @@ class OsqpBackend(Backend):
     defaults = {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
                 "max_iter": 20_000, "sigma": 1e-12, "rho": 0.1, "adaptive_rho": True,
                 "scaling": 0, "warm_starting": True, "polishing": False}
+    positive = frozenset({"max_iter", "rho", "sigma", "eps_prim_inf", "eps_dual_inf"})
+
+    def __init__(self, **settings):
+        super().__init__(**settings)
+        eps_abs, eps_rel = self.settings["eps_abs"], self.settings["eps_rel"]
+        if not eps_abs + eps_rel > 0:  # OSQP's own check would print and raise OSQPException
+            raise BackendError(f"backend 'osqp': eps_abs or eps_rel must be > 0; got "
+                               f"eps_abs={eps_abs}, eps_rel={eps_rel}")
 
     @property
     def regularization(self) -> float:

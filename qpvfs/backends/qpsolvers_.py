@@ -2,7 +2,9 @@
 
 qpsolvers builds the problem and calls the solver from scratch at every solve: this is
 the reference point of the persistent backends. Two-sided rows ``l <= C x <= u`` become
-``G x <= h`` rows for their finite bounds. Settings are passed to the solver unchanged.
+``G x <= h`` rows for their finite bounds. Settings are passed to the solver unchanged;
+an exception the solver raises at the first solve becomes a :class:`BackendError`
+naming the settings.
 """
 
 from __future__ import annotations
@@ -37,10 +39,14 @@ def qpsolvers_names() -> list[str]:
 class QpsolversBackend(Backend):
     """``qpsolvers.solve_problem`` with the solver ``solver``; settings go to the solver."""
 
+    passthrough = True
+
     def __init__(self, solver: str, **settings):
         self.name = f"qpsolvers:{solver}"
         self.solver = solver
-        self.settings = {**_DEFAULTS.get(solver, {}), **settings}
+        self.defaults = _DEFAULTS.get(solver, {})
+        super().__init__(**settings)
+        self._used = False  # until a first solve returns, an exception blames the settings
 
     def _solve(self, qp: QP) -> Solution:
         G, h, rows, signs = _one_sided(qp)
@@ -51,8 +57,16 @@ class QpsolversBackend(Backend):
             warnings.simplefilter("ignore")
             start = time.perf_counter()
             problem = qpsolvers.Problem(P, qp.q, G, h, A, qp.b)
-            sol = qpsolvers.solve_problem(problem, self.solver, **self.settings)
+            try:
+                sol = qpsolvers.solve_problem(problem, self.solver, **self.settings)
+            except qpsolvers.ProblemError:  # the problem's fault (e.g. P not definite)
+                raise
+            except Exception as err:  # an unknown or ill-typed setting
+                if self._used:
+                    raise
+                raise self.settings_error(err) from err
             elapsed_us = (time.perf_counter() - start) * 1e6
+        self._used = True
         if not sol.found or sol.x is None:
             self.fail(qp, "not found")
         z = np.zeros(qp.n_in)
