@@ -224,6 +224,19 @@ class TestProblemChecks:
         with pytest.raises(error, match=message):
             QP(**{**data, field: value}).check()
 
+    def test_non_symmetric_P(self, rng):
+        M, w = rng.standard_normal((8, 6)), rng.random(8)
+        P = (M.T * w) @ M  # M^T W M in floats: symmetric to rounding only
+        assert not np.array_equal(P, P.T)
+        get_backend("proxsuite").solve(QP(P, np.ones(6)))
+        P[0, 1] += 1e-9 * np.linalg.norm(P)  # 14 times SYMMETRY_RTOL
+        with pytest.raises(DomainError, match=r"QP.P must be symmetric \(\|\|P - P\^T\|\| <= 1e-10 "
+                                              r"\|\|P\|\|\); found P\[0, 1\]=.* and P\[1, 0\]="):
+            get_backend("proxsuite").solve(QP(P, np.ones(6)))
+        big = np.array([[1.0, 1e300], [0.0, 1.0]])  # its squared norms overflow
+        with np.errstate(over="ignore"), pytest.raises(DomainError, match=r"found P\[0, 1\]=1e\+300"):
+            QP(big, np.zeros(2)).check()
+
     def test_overflowing_but_finite_data_pass(self):
         big = np.full(2, 1.5e308)  # their sum overflows: a false alarm of the fast path
         qp = QP(np.diag(big), big, C=np.eye(2), l=-big, u=big)

@@ -4,7 +4,9 @@ A backend solves::
 
     min_x  1/2 x^T P x + q^T x   s.t.   A x = b,   l <= C x <= u
 
-with n about 6 to 20. ``l`` and ``u`` may hold infinities; the rest must be finite.
+with n about 6 to 20. ``l`` and ``u`` may hold infinities; the rest must be finite. P must
+be symmetric (to :data:`SYMMETRY_RTOL`) and positive semidefinite; only symmetry is
+checked (on a non-convex P the ``numpy`` backend returns a stationary point).
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from qpvfs.errors import BackendError, DomainError, ShapeError, SolverError
 __all__ = ["QP", "Backend", "Solution"]
 
 _EMPTY = np.zeros(0)
+#: largest ||P - P^T||_F / ||P||_F accepted: far above the rounding of a product M^T W M
+SYMMETRY_RTOL = 1e-10
 
 
 @dataclass(frozen=True)
@@ -68,7 +72,8 @@ class QP:
         return blocks[0] if blocks else (np.zeros((0, self.n)), _EMPTY, _EMPTY)
 
     def check(self) -> QP:
-        """Raise :class:`ShapeError`/:class:`DomainError` on bad shapes, NaN or inf data.
+        """Raise :class:`ShapeError`/:class:`DomainError` on bad shapes, NaN or inf data or
+        a non-symmetric P.
 
         One pass when the data are good (a few µs, :meth:`_passes`); only a failure looks
         for the culprit (:meth:`_diagnose`).
@@ -79,12 +84,15 @@ class QP:
 
     def _passes(self) -> bool:
         """Whether every check passes, tested at once: shapes as tuples, the sum of P, q, A,
-        b, C (a NaN or inf makes it non-finite) and the count of the rows with ``l <= u``
-        (false on a NaN bound). False may be a false alarm (an overflowing sum)."""
+        b, C (a NaN or inf makes it non-finite), P's bytes against those of P^T (equal for
+        a product M^T M; else :func:`_nearly_symmetric`) and the count of the rows with
+        ``l <= u`` (false on a NaN bound). False may be a false alarm (an overflow)."""
         P, q, A, b, C, l, u = self.P, self.q, self.A, self.b, self.C, self.l, self.u
         try:
             n = q.shape[0]
             if P.shape != (n, n) or q.shape != (n,):
+                return False
+            if P.tobytes() != P.tobytes("F") and not _nearly_symmetric(P):  # < 1 µs if equal
                 return False
             total = _sum(P) + _sum(q)
             if A is not None:
@@ -115,6 +123,7 @@ class QP:
             _check_shape(name, a, shape)
         for name, a, _ in data:
             _check(name, a)
+        _check_symmetric(self.P)
         if self.C is not None:
             for name, a in (("l", self.l), ("u", self.u)):
                 _check_shape(name, a, (self.n_in,))
@@ -149,6 +158,21 @@ def _check(name: str, a, bound: bool = False) -> None:
         where = tuple(int(i) for i in np.argwhere(bad)[0])
         want = "not NaN" if bound else "finite"
         raise DomainError(f"QP.{name} must be {want}; found {a[where]} at index {where}")
+
+
+def _nearly_symmetric(P: np.ndarray) -> bool:
+    """||P - P^T||_F <= SYMMETRY_RTOL ||P||_F, unscaled: false on an overflow or a NaN."""
+    p, d = P.ravel(), (P - P.T).ravel()
+    return bool(d.dot(d) <= SYMMETRY_RTOL**2 * p.dot(p) < math.inf)
+
+
+def _check_symmetric(P: np.ndarray) -> None:
+    """Refuse ||P - P^T||_F > SYMMETRY_RTOL ||P||_F (scaled: no false alarm on overflow)."""
+    scale = np.abs(P).max(initial=0.0)
+    if scale > 0.0 and np.linalg.norm((P - P.T) / scale) > SYMMETRY_RTOL * np.linalg.norm(P / scale):
+        i, j = np.unravel_index(np.argmax(np.abs(P - P.T)), P.shape)
+        raise DomainError(f"QP.P must be symmetric (||P - P^T|| <= {SYMMETRY_RTOL:g} ||P||); "
+                          f"found P[{i}, {j}]={P[i, j]} and P[{j}, {i}]={P[j, i]}")
 
 
 def _finite(a: np.ndarray) -> bool:
