@@ -8,6 +8,7 @@ import pytest
 
 from qpvfs.backends import QP, Solution, available_backends, get_backend
 from qpvfs.errors import BackendError, DomainError, ShapeError, SolverError, UnknownNameError
+from qpvfs.operators import damped_pinv
 
 #: every backend qpvfs can name; the ones not installed are skipped with their reason
 ALL = [
@@ -167,6 +168,22 @@ def test_semidefinite_least_squares(name, rng):
     np.testing.assert_allclose(M @ sol.x, r, atol=1e-6)
     if name == "numpy":
         np.testing.assert_allclose(sol.x, np.linalg.pinv(M) @ r, atol=1e-12)
+
+
+@pytest.mark.parametrize("sigma", [1e-7, 1e-6])
+def test_numpy_keeps_a_tiny_damping(sigma, rng):
+    """P = J^T J + eta^2 I, eta = 1e-6, J (3, 6) with a singular value sigma near eta: the
+    solution is the damped law -J^dagger e (least squares at rcond 1e-12 dropped eta^2 and
+    that direction with it); to cond(P) eps, the forward error of a backward-stable solve."""
+    eta = 1e-6
+    U, V = np.linalg.qr(rng.standard_normal((3, 3)))[0], np.linalg.qr(rng.standard_normal((6, 3)))[0]
+    J = U @ np.diag([2.0, 1.0, sigma]) @ V.T
+    e = rng.standard_normal(3)
+    P = J.T @ J + eta**2 * np.eye(6)
+    ref = -damped_pinv(J, eta) @ e
+    x = get_backend("numpy").solve(QP(P, J.T @ e)).x
+    np.testing.assert_allclose(x, ref, rtol=0,
+                               atol=np.linalg.cond(P) * np.finfo(float).eps * np.linalg.norm(ref))
 
 
 @pytest.mark.parametrize("name", backend_params(["proxsuite", "osqp", "casadi:qpoases"]))

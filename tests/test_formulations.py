@@ -7,6 +7,7 @@ import pytest
 from test_backends import ALL, backend_params
 
 from qpvfs.backends import get_backend
+from qpvfs.classify import non_redundant
 from qpvfs.errors import DomainError, SolverError, UnknownNameError
 from qpvfs.formulations import Context, make_law
 from qpvfs.laws import LAWS, get_law
@@ -119,8 +120,17 @@ def test_equal_to_closed_form_on_the_bundled_scenarios(backend):
             assert got.status == ref.status, (name, run.label, got.message)
             qdot = ref.trajectory["qdot"]
             np.testing.assert_allclose(got.trajectory["qdot"], qdot,
-                                       atol=1e-6 * (1.0 + np.abs(qdot).max()),
+                                       atol=_qp_rounding(run, qdot.shape[1]) * (1.0 + np.abs(qdot).max()),
                                        err_msg=f"{name}: {run.label}")
+
+
+def _qp_rounding(run, n: int) -> float:
+    """1e-6, plus for (19) on a redundant arm (n > 6) the rounding of its QP: J^T J + eta^2 I
+    has the eigenvalue eta^2 along the self-motion, where q is rounding (eps ||J|| ||r||), so
+    any exact solver moves by ~eps ||J||^2 / eta^2 relative (numpy, daqp, quadprog: 2e-4 to
+    8e-4 at eta = 1e-6 on the 7-DOF arm, whose ||J||^2 is about 30)."""
+    eta = run.params.get("eta")
+    return 1e-6 if eta is None or n <= 6 else 1e-6 + 30.0 * np.finfo(float).eps / eta**2
 
 
 class TestRegularisation:
@@ -176,6 +186,20 @@ class TestRegularisation:
             np.testing.assert_allclose(exact(self.J, self.e, h), ref, atol=1e-5)  # cond t^-2
             share = np.linalg.norm(hqp(self.J, self.e, h) - off) / np.linalg.norm(ref - off)
             assert share == pytest.approx(1.0, abs=1e-2) if kept else share < 0.5
+
+
+@pytest.mark.parametrize("t", [6e-7, 1e-6])
+@pytest.mark.parametrize("formulation", ["wls", "hqp"])
+def test_dls_with_the_papers_eta_on_numpy(formulation, t, rng):
+    """(19) with eta = 1e-6 is its own QP on numpy as a row enters (singular value ~ t ~ eta),
+    to the QP's rounding cond(P) eps <= ||J||^2 eps / eta^2 (Table I's non-redundant case)."""
+    J, row = non_redundant(rng)
+    e, h = rng.standard_normal(4), np.ones(4)
+    h[row] = t
+    ref = get_law("dls", eta=1e-6)(J, e, h)
+    got = make_law("dls", formulation, "numpy", eta=1e-6)(J, e, h)
+    tol = np.linalg.norm(J, 2) ** 2 * np.finfo(float).eps / 1e-12
+    np.testing.assert_allclose(got, ref, rtol=0, atol=tol * np.linalg.norm(ref))
 
 
 class TestSecondaryFreedom:

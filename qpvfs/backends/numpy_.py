@@ -1,10 +1,12 @@
 """The ``numpy`` reference backend: exact null-space solution, no iterative solver.
 
 Among all minimisers it returns the one of minimum norm, as a pseudo-inverse does; so a
-cascade of least-squares levels on it is exact lexicographic least squares. Inequality
-rows with ``l == u`` are equalities; the other inequalities must be inactive at the
-equality-constrained optimum (a reference, not an active-set solver): if one is violated
-the solve fails with status ``"inequality active"``.
+cascade of least-squares levels on it is exact lexicographic least squares. A reduced
+Hessian that is numerically positive definite is solved by Cholesky, so that a ridge or a
+damping of any size is kept (the QP of the damped law with eta^2 = 1e-12 is that law); a
+singular one by least squares. Inequality rows with ``l == u`` are equalities; the other
+inequalities must be inactive at the equality-constrained optimum (a reference, not an
+active-set solver): if one is violated the solve fails with status ``"inequality active"``.
 """
 
 from __future__ import annotations
@@ -12,10 +14,18 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg.lapack import dpocon
 
 from qpvfs.backends.base import QP, Backend, Solution
 
 __all__ = ["NumpyBackend"]
+
+#: a Hessian counts as positive definite when LAPACK's estimate of its reciprocal condition
+#: number exceeds PD_FACTOR n eps. Measured: a rounded product M^T M of rank < n stays below
+#: 0.35 n eps; M^T M + 1e-12 I stays above for ||M|| <= 10 at n = 6 (<= 3 at n = 20)
+PD_FACTOR = 2.0
+_EPS = float(np.finfo(float).eps)
 
 
 class NumpyBackend(Backend):
@@ -53,8 +63,9 @@ def _equalities(qp: QP) -> tuple[np.ndarray, np.ndarray]:
 def _null_space(P, q, A, b, rtol: float, residual_rtol: float):
     """Minimum-norm minimiser of 1/2 x'Px + q'x on {Ax = b}, its duals and a status.
 
-    Singular values at or below ``rtol`` times the largest count as zero; a residual
-    above ``residual_rtol`` (relative) means an infeasible or unbounded problem.
+    Singular values of A, and of a singular reduced Hessian, at or below ``rtol`` times the
+    largest count as zero; a residual above ``residual_rtol`` (relative) means an
+    infeasible or unbounded problem.
     """
     n = q.shape[0]
     if A.shape[0]:
@@ -67,12 +78,27 @@ def _null_space(P, q, A, b, rtol: float, residual_rtol: float):
     else:
         xp, N = np.zeros(n), np.eye(n)
     H, g = N.T @ P @ N, N.T @ (P @ xp + q)
-    z = -np.linalg.lstsq(H, g, rcond=rtol)[0]
+    z = _minimiser(H, g, rtol)
     if _large(H @ z + g, np.linalg.norm(H) * np.linalg.norm(z) + np.linalg.norm(g), residual_rtol):
         return xp, np.zeros(A.shape[0]), "dual infeasible (unbounded)"
     x = xp + N @ z
     y = np.linalg.lstsq(A.T, -(P @ x + q), rcond=None)[0] if A.shape[0] else np.zeros(0)
     return x, y, "solved"
+
+
+def _minimiser(H: np.ndarray, g: np.ndarray, rtol: float) -> np.ndarray:
+    """Minimum-norm minimiser of 1/2 z'Hz + g'z: -H^-1 g by Cholesky when H is positive
+    definite (see :data:`PD_FACTOR`), else least squares at relative tolerance ``rtol``
+    (which would drop a ridge below ``rtol`` ||H||)."""
+    try:
+        factor = cho_factor(H, check_finite=False)
+    except LinAlgError:  # not positive definite
+        factor = None
+    if factor is not None and g.size:
+        rcond, _ = dpocon(factor[0], np.abs(H).sum(axis=0).max())
+        if rcond > PD_FACTOR * g.size * _EPS:
+            return -cho_solve(factor, g, check_finite=False)
+    return -np.linalg.lstsq(H, g, rcond=rtol)[0]
 
 
 def _large(residual: np.ndarray, scale: float, rtol: float) -> bool:
