@@ -202,6 +202,21 @@ def test_dls_with_the_papers_eta_on_numpy(formulation, t, rng):
     np.testing.assert_allclose(got, ref, rtol=0, atol=tol * np.linalg.norm(ref))
 
 
+@pytest.mark.parametrize("t", [6e-7, 1e-6])
+def test_hqp_ridge_acts_as_eta_at_a_rank_change(t, rng):
+    """hqp (18) with the default ridge 1e-12 on numpy is (19) with eta = sqrt(ridge) = 1e-6
+    as a row enters, not the closed form (18), to the rounding of level 1's QP."""
+    J, row = non_redundant(rng)
+    e, h = rng.standard_normal(4), np.ones(4)
+    h[row] = t
+    hqp = make_law("no_approx", "hqp", "numpy")
+    assert hqp.formulation.effective_eta == pytest.approx(1e-6)
+    ref = get_law("dls", eta=1e-6)(J, e, h)
+    tol = np.linalg.norm(J, 2) ** 2 * np.finfo(float).eps / 1e-12
+    np.testing.assert_allclose(hqp(J, e, h), ref, rtol=0, atol=tol * np.linalg.norm(ref))
+    assert np.linalg.norm(get_law("no_approx")(J, e, h) - ref) > 0.1 * np.linalg.norm(ref)
+
+
 class TestSecondaryFreedom:
     """8 features, rank 6, all active: what each law lets through of g."""
 

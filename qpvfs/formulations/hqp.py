@@ -6,14 +6,19 @@ fixed: every later level keeps V_r^T qdot = V_r^T qdot_1, V_r the right singular
 M with singular values above ``rtol`` sigma_max (M's row space, the directions level 1
 decides), to the backend's primal tolerance. Level 2 is min ||qdot - g||^2 and the last
 level min ||qdot||^2: level 2 is strictly convex, so the last level only acts without g,
-where it is level 2 with g = 0. The cascade thus returns the closed form exactly:
-M^+ r + (I - M^+ M) g, seed 003's (1)-(2) and (8) included. Two solves are skipped
-because their answer is known: level 1 of a task with r = 0 and no hard constraints
-(qdot_1 = 0), and every later level once level 1 has rank n (nothing is left to them).
+where it is level 2 with g = 0. The cascade thus returns the closed form
+M^+ r + (I - M^+ M) g, seed 003's (1)-(2) and (8) included, up to level 1's ridge (below).
+Two solves are skipped because their answer is known: level 1 of a task with r = 0 and no
+hard constraints (qdot_1 = 0), and every later level once level 1 has rank n (nothing is
+left to them).
 
 ``ridge`` (default 1e-12, unit of M^T M) is added to level 1's Hessian M^T M so that solvers
-needing a positive-definite Hessian (quadprog, daqp) accept a rank-deficient task; it
-perturbs V_r^T qdot_1 by about ridge / sigma_r^2 relative. A task with damping (law (19))
+needing a positive-definite Hessian (quadprog, daqp) accept a rank-deficient task. Level 1
+is then the damped least-squares problem: a direction of M with singular value sigma gets
+sigma / (sigma^2 + ridge) instead of 1 / sigma, a relative bias of about ridge / sigma^2
+where sigma^2 >> ridge; at a rank change (a sigma rising from 0) the cascade is not the
+closed form but the damped law (19) with eta = sqrt(ridge), 1e-6 at the default ridge
+(``effective_eta`` adds the solver's own regularisation). A task with damping (law (19))
 is one strictly convex level: it is solved as its single damped QP, like ``wls``.
 """
 
