@@ -4,7 +4,9 @@ A backend solves::
 
     min_x  1/2 x^T P x + q^T x   s.t.   A x = b,   l <= C x <= u
 
-with n about 6 to 20. ``l`` and ``u`` may hold infinities; the rest must be finite.
+with n about 6 to 20. ``l`` and ``u`` may hold infinities; the rest must be finite. P must
+be symmetric (to :data:`SYMMETRY_RTOL`) and positive semidefinite; only symmetry is
+checked (on a non-convex P the ``numpy`` backend returns a stationary point).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from numbers import Integral, Real
 from typing import ClassVar, NamedTuple, NoReturn
 
 import numpy as np
@@ -21,6 +24,8 @@ from qpvfs.errors import BackendError, DomainError, ShapeError, SolverError
 __all__ = ["QP", "Backend", "Solution"]
 
 _EMPTY = np.zeros(0)
+#: largest ||P - P^T||_F / ||P||_F accepted: far above the rounding of a product M^T W M
+SYMMETRY_RTOL = 1e-10
 
 
 @dataclass(frozen=True)
@@ -67,7 +72,8 @@ class QP:
         return blocks[0] if blocks else (np.zeros((0, self.n)), _EMPTY, _EMPTY)
 
     def check(self) -> QP:
-        """Raise :class:`ShapeError`/:class:`DomainError` on bad shapes, NaN or inf data.
+        """Raise :class:`ShapeError`/:class:`DomainError` on bad shapes, NaN or inf data or
+        a non-symmetric P.
 
         One pass when the data are good (a few µs, :meth:`_passes`); only a failure looks
         for the culprit (:meth:`_diagnose`).
@@ -78,12 +84,15 @@ class QP:
 
     def _passes(self) -> bool:
         """Whether every check passes, tested at once: shapes as tuples, the sum of P, q, A,
-        b, C (a NaN or inf makes it non-finite) and the count of the rows with ``l <= u``
-        (false on a NaN bound). False may be a false alarm (an overflowing sum)."""
+        b, C (a NaN or inf makes it non-finite), P's bytes against those of P^T (equal for
+        a product M^T M; else :func:`_nearly_symmetric`) and the count of the rows with
+        ``l <= u`` (false on a NaN bound). False may be a false alarm (an overflow)."""
         P, q, A, b, C, l, u = self.P, self.q, self.A, self.b, self.C, self.l, self.u
         try:
             n = q.shape[0]
             if P.shape != (n, n) or q.shape != (n,):
+                return False
+            if P.tobytes() != P.tobytes("F") and not _nearly_symmetric(P):  # < 1 µs if equal
                 return False
             total = _sum(P) + _sum(q)
             if A is not None:
@@ -114,6 +123,7 @@ class QP:
             _check_shape(name, a, shape)
         for name, a, _ in data:
             _check(name, a)
+        _check_symmetric(self.P)
         if self.C is not None:
             for name, a in (("l", self.l), ("u", self.u)):
                 _check_shape(name, a, (self.n_in,))
@@ -150,6 +160,21 @@ def _check(name: str, a, bound: bool = False) -> None:
         raise DomainError(f"QP.{name} must be {want}; found {a[where]} at index {where}")
 
 
+def _nearly_symmetric(P: np.ndarray) -> bool:
+    """||P - P^T||_F <= SYMMETRY_RTOL ||P||_F, unscaled: false on an overflow or a NaN."""
+    p, d = P.ravel(), (P - P.T).ravel()
+    return bool(d.dot(d) <= SYMMETRY_RTOL**2 * p.dot(p) < math.inf)
+
+
+def _check_symmetric(P: np.ndarray) -> None:
+    """Refuse ||P - P^T||_F > SYMMETRY_RTOL ||P||_F (scaled: no false alarm on overflow)."""
+    scale = np.abs(P).max(initial=0.0)
+    if scale > 0.0 and np.linalg.norm((P - P.T) / scale) > SYMMETRY_RTOL * np.linalg.norm(P / scale):
+        i, j = np.unravel_index(np.argmax(np.abs(P - P.T)), P.shape)
+        raise DomainError(f"QP.P must be symmetric (||P - P^T|| <= {SYMMETRY_RTOL:g} ||P||); "
+                          f"found P[{i}, {j}]={P[i, j]} and P[{j}, {i}]={P[j, i]}")
+
+
 def _finite(a: np.ndarray) -> bool:
     """Whether every entry is finite; fast path: a NaN or an inf makes the sum non-finite."""
     return math.isfinite(_sum(a)) or bool(np.isfinite(a).all())
@@ -183,18 +208,53 @@ class Backend:
 
     name: ClassVar[str] = ""
     defaults: ClassVar[dict] = {}
+    #: numeric settings that must be > 0 (the others must be >= 0)
+    positive: ClassVar[frozenset] = frozenset({"max_iter"})
+    #: whether settings go unchecked to a third-party solver (qpsolvers:, casadi:)
+    passthrough: ClassVar[bool] = False
     #: most solver objects a persistent backend keeps, one per problem shape
     max_objects: ClassVar[int] = 32
 
     def __init__(self, **settings):
-        unknown = set(settings) - set(self.defaults)
-        if unknown:
-            raise BackendError(
-                f"unknown setting(s) {sorted(unknown)} for backend {self.name!r}; "
-                f"known: {sorted(self.defaults)}"
-            )
+        if not self.passthrough:
+            unknown = set(settings) - set(self.defaults)
+            if unknown:
+                raise BackendError(
+                    f"unknown setting(s) {sorted(unknown)} for backend {self.name!r}; "
+                    f"known: {sorted(self.defaults)}"
+                )
+            for key, value in settings.items():
+                self._check_setting(key, value)
         self.settings = {**self.defaults, **settings}
         self._objects: dict[tuple, object] = {}
+
+    def _check_setting(self, key: str, value) -> None:
+        """Refuse a value of the wrong kind for ``key``: a bool where the default is one,
+        else an int (a count) or a finite number (a tolerance), >= 0 or > 0 (``positive``);
+        None too where None is the default."""
+        default, low = self.defaults[key], "> 0" if key in self.positive else ">= 0"
+        if isinstance(default, bool):
+            ok, want = isinstance(value, (bool, np.bool_)), "a bool"
+        elif default is None and value is None:
+            return
+        else:
+            count = isinstance(default, Integral)
+            kind = Integral if count else Real
+            ok = isinstance(value, kind) and not isinstance(value, (bool, np.bool_))
+            ok = ok and math.isfinite(value) and (value > 0 if key in self.positive else value >= 0)
+            want = f"{'an int' if count else 'a finite number'} {low}"
+            want += " or None" if default is None else ""
+        if not ok:
+            raise BackendError(f"backend {self.name!r}: setting {key!r} must be {want}; "
+                               f"got {value!r}")
+
+    def settings_error(self, err: Exception) -> BackendError:
+        """The :class:`BackendError` of a pass-through solver that raised ``err`` on its
+        first use: the settings are the likely culprit (raise it ``from err``)."""
+        lines = str(err).strip().splitlines() or [""]
+        text = lines[0] if len(lines) == 1 else f"{lines[0]} ... {lines[-1]}"
+        return BackendError(f"backend {self.name!r} raised {type(err).__name__} on its first "
+                            f"use with the settings {self.settings}: {text}")
 
     def _keep(self, shape: tuple, solver):
         """Remember ``solver`` for problems of ``shape`` (forgetting the oldest if full)."""
