@@ -11,6 +11,7 @@ from qpvfs.classify import non_redundant
 from qpvfs.errors import DomainError, SolverError, UnknownNameError
 from qpvfs.formulations import Context, make_law
 from qpvfs.laws import LAWS, get_law
+from qpvfs.operators import pinv
 from qpvfs.scenario import bundled_scenarios, load_scenario
 from qpvfs.simulate import simulate
 
@@ -200,6 +201,21 @@ def test_dls_with_the_papers_eta_on_numpy(formulation, t, rng):
     got = make_law("dls", formulation, "numpy", eta=1e-6)(J, e, h)
     tol = np.linalg.norm(J, 2) ** 2 * np.finfo(float).eps / 1e-12
     np.testing.assert_allclose(got, ref, rtol=0, atol=tol * np.linalg.norm(ref))
+
+
+def test_numpy_keeps_the_damping_down_to_the_rounding_of_p(rng):
+    """The QP of (19) with eta = 1e-6 is (19) while eta^2 > 2 n eps ||J||^2 (||J|| < ~19
+    at n = 6); past it eta^2 is rounding in J^T J and the QP is undamped least squares at
+    the backend's rtol = 1e-12 on J^T J: -gain J^+ e with J's singular values below
+    sqrt(rtol) ||J|| cut."""
+    U, V = (np.linalg.qr(rng.standard_normal((m, m)))[0] for m in (8, 6))
+    e = rng.standard_normal(8)
+    wls = make_law("dls", "wls", "numpy", gain=0.5, eta=1e-6)
+    damped = get_law("dls", gain=0.5, eta=1e-6)
+    for top, law in ((10.0, damped), (40.0, lambda J, e: -0.5 * pinv(J, rtol=1e-6) @ e)):
+        J = U[:, :6] @ np.diag([top, 2.0, 1.0, 0.5, 0.2, 1e-6]) @ V.T
+        ref = law(J, e)
+        np.testing.assert_allclose(wls(J, e), ref, rtol=0, atol=1e-2 * np.linalg.norm(ref), err_msg=str(top))
 
 
 @pytest.mark.parametrize("t", [6e-7, 1e-6])

@@ -2,9 +2,11 @@
 
 Among all minimisers it returns the one of minimum norm, as a pseudo-inverse does; so a
 cascade of least-squares levels on it is exact lexicographic least squares. A reduced
-Hessian that is numerically positive definite is solved by Cholesky, so that a ridge or a
-damping of any size is kept (the QP of the damped law with eta^2 = 1e-12 is that law); a
-singular one by least squares. Inequality rows with ``l == u`` are equalities; the other
+Hessian that is numerically positive definite (see :data:`PD_FACTOR`) is solved by
+Cholesky, so that a small ridge or damping is kept; a singular one by least squares, which
+treats a ridge below its rounding as zero. The limit is the QP form itself: the damping
+eta^2 of law (19) is kept while eta^2 > PD_FACTOR n eps ||J||^2 (||J|| up to ~19 at
+eta = 1e-6, n = 6); past it the QP returns the undamped minimum-norm solution. Inequality rows with ``l == u`` are equalities; the other
 inequalities must be inactive at the equality-constrained optimum (a reference, not an
 active-set solver): if one is violated the solve fails with status ``"inequality active"``.
 """
