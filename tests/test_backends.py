@@ -83,12 +83,12 @@ class TestSettings:
         ("proxsuite", {"max_iter": 0}, r"'max_iter' must be an int > 0; got 0"),
         ("proxsuite", {"max_iter": 100.0}, r"'max_iter' must be an int > 0; got 100.0"),
         ("proxsuite", {"rho": "1e-6"}, r"'rho' must be a finite number >= 0; got '1e-6'"),
-        ("proxsuite", {"warm_start": 1}, r"'warm_start' must be a bool; got 1"),
+        ("proxsuite", {"warm_start": -1}, r"'warm_start' must be a bool or an int mode >= 0; got -1"),
         ("osqp", {"eps_rel": np.nan}, r"'eps_rel' must be a finite number >= 0; got nan"),
         ("osqp", {"sigma": 0.0}, r"'sigma' must be a finite number > 0; got 0.0"),
         ("osqp", {"eps_prim_inf": 0.0}, r"'eps_prim_inf' must be a finite number > 0; got 0.0"),
         ("osqp", {"scaling": True}, r"'scaling' must be an int >= 0; got True"),
-        ("osqp", {"polishing": "no"}, r"'polishing' must be a bool; got 'no'"),
+        ("osqp", {"polishing": "no"}, r"'polishing' must be a bool or an int mode >= 0; got 'no'"),
         ("osqp", {"max_iter": np.float64(100.0)}, r"'max_iter' must be an int > 0; got np.float64"),
         ("numpy", {"rtol": -1e-12}, r"'rtol' must be a finite number >= 0; got -1e-12"),
         ("numpy", {"feas_tol": np.inf}, r"'feas_tol' must be a finite number >= 0; got inf"),
@@ -106,6 +106,15 @@ class TestSettings:
         np.testing.assert_allclose(backend.solve(qp).x, x, atol=1e-7)
         with pytest.raises(BackendError, match=r"setting 'max_iter' must be an int > 0; got np.int64\(-1\)"):
             get_backend("osqp", max_iter=np.int64(-1))
+
+    @pytest.mark.parametrize("name, settings", [
+        ("osqp", {"adaptive_rho": 2}),  # OSQP 1.x's time-based adaptive rho, a mode
+        ("osqp", {"polishing": 1, "eps_abs": np.array(1e-9)}),
+        ("proxsuite", {"warm_start": 0, "eps_abs": np.array(1e-9)}),
+    ])
+    def test_values_the_solver_takes_are_accepted(self, name, settings, rng):
+        qp, x, _, _ = known_qp(rng)
+        np.testing.assert_allclose(get_backend(name, **settings).solve(qp).x, x, atol=1e-7)
 
     def test_osqp_needs_a_tolerance(self):
         with pytest.raises(BackendError, match=r"backend 'osqp': eps_abs or eps_rel must be > 0; "

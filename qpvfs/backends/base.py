@@ -229,12 +229,16 @@ class Backend:
         self._objects: dict[tuple, object] = {}
 
     def _check_setting(self, key: str, value) -> None:
-        """Refuse a value of the wrong kind for ``key``: a bool where the default is one,
-        else an int (a count) or a finite number (a tolerance), >= 0 or > 0 (``positive``);
-        None too where None is the default."""
+        """Refuse a value of the wrong kind for ``key``: where the default is a bool, a bool
+        or an int >= 0 (a flag, or a mode such as osqp's adaptive_rho 0-3); else an int (a
+        count) or a finite number (a tolerance), >= 0 or > 0 (``positive``); None too where
+        None is the default. 0-d arrays count as their scalar."""
         default, low = self.defaults[key], "> 0" if key in self.positive else ">= 0"
+        if isinstance(value, np.ndarray) and value.ndim == 0:
+            value = value.item()
         if isinstance(default, bool):
-            ok, want = isinstance(value, (bool, np.bool_)), "a bool"
+            ok = isinstance(value, (bool, np.bool_)) or (isinstance(value, Integral) and value >= 0)
+            want = "a bool or an int mode >= 0"
         elif default is None and value is None:
             return
         else:
