@@ -89,7 +89,7 @@ def border_activation(s, bounds, eps) -> np.ndarray:
     if not (bounds[0] < bounds[1] and bounds[2] < bounds[3]):
         raise DomainError(f"bounds must satisfy x_min < x_max and y_min < y_max; got {tuple(bounds.tolist())}")
     eps = as_float_array("eps", eps)
-    eps = as_vector("eps", np.full(2, eps) if eps.ndim == 0 else eps, 2)
+    eps = as_vector("eps", np.full(2, eps.item()) if eps.size == 1 else eps, 2)
     for name, width, half in zip(("eps_x", "eps_y"), eps, (bounds[1::2] - bounds[0::2]) / 2):
         check_positive(name, width)
         if width > half:

@@ -136,7 +136,7 @@ def convergence(traj: Mapping[str, np.ndarray], tol: float) -> dict:
     iteration, the final ||e|| (None for an empty run), every |e_i| non-increasing."""
     e = np.asarray(traj["e"], dtype=float)
     norm = np.linalg.norm(e, axis=1)
-    above = np.flatnonzero(norm > tol)
+    above = np.flatnonzero(~(norm <= tol))  # a NaN is not within tol
     settled = int(above[-1]) + 1 if above.size else 0
     converged = settled < norm.size
     magnitude = np.abs(e)

@@ -159,6 +159,7 @@ class Scenario:
         matches no run is a :class:`ScenarioError`, even if others match."""
         if names is None:
             return self.runs
+        names = (names,) if isinstance(names, str) else tuple(names)
         unknown = [n for n in names if not any(n in (r.label, r.law) for r in self.runs)]
         if unknown:
             raise ScenarioError(f"scenario {self.name!r} has no run named {unknown} (by label or law); "
@@ -177,11 +178,14 @@ _REPLACED_WHOLE = ("secondary", "runs")
 
 
 def _merge(base: dict, override: dict) -> dict:
-    """``override`` on top of ``base``, key by key in tables; ``[secondary]`` and the
-    ``[[runs]]`` list are replaced whole."""
+    """``override`` on top of ``base``, key by key in tables; ``[secondary]``, the
+    ``[[runs]]`` list and a ``[robot]`` that changes the robot kind are replaced whole
+    (the base's keys of another kind, q0 of an arm, say, do not apply)."""
     out = dict(base)
     for key, value in override.items():
         nested = isinstance(value, dict) and isinstance(out.get(key), dict) and key not in _REPLACED_WHOLE
+        if nested and key == "robot" and value.get("kind", out[key].get("kind")) != out[key].get("kind"):
+            nested = False
         out[key] = _merge(out[key], value) if nested else value
     return out
 

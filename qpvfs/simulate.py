@@ -78,7 +78,7 @@ class ClosedLoop:
     """One run of a scenario: robot, features, law, secondary motion and the log buffers.
 
     :meth:`step` is one control iteration, written for speed: validation happens here in
-    the constructor, the buffers are allocated once.
+    the constructor; the log buffers are allocated in chunks that double when full.
     """
 
     def __init__(self, scenario: Scenario, run: RunSpec, iterations: int | None = None):

@@ -83,6 +83,8 @@ class TestBorderActivation:
             border_activation([0.0, 0.0], (-0.4, 0.4, 0.3, 0.3), 0.05)
 
     def test_eps_is_one_width_or_two(self):
+        np.testing.assert_array_equal(border_activation([0.39, 0.0], BOUNDS, [0.05]),
+                                      border_activation([0.39, 0.0], BOUNDS, 0.05))
         with pytest.raises(ShapeError, match="eps must have length 2; got length 3"):
             border_activation([0.0, 0.0], BOUNDS, (0.05, 0.05, 0.05))
         with pytest.raises(DomainError, match="eps must be a real number or an array of real numbers; got 'a'"):

@@ -134,6 +134,8 @@ def test_a_run_that_dips_below_the_tolerance_and_leaves_again_has_not_converged(
     assert convergence(traj, tol=1e-3)["iterations_to_tol"] == 4  # from iteration 4 on, not 2
     traj["e"][-1, 0] = 0.5
     assert not convergence(traj, tol=1e-3)["converged"]
+    traj["e"][-1, 0] = np.nan  # a run ending in NaN is not within any tolerance
+    assert not convergence(traj, tol=1e-3)["converged"]
 
 
 def test_saturation_counts_the_iterations_where_the_robot_did_not_apply_the_command():

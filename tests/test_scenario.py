@@ -220,3 +220,15 @@ def test_posture_on_a_continuous_joint_takes_the_angle_difference(tmp_path):
     sc = load_scenario(scenario)
     g = sc.secondary_motion(sc.build_robot())()
     np.testing.assert_allclose(g, -2.0 * np.array([np.pi / 2 - a, 0.2 - 0.5]), atol=1e-12)
+
+
+def test_extending_with_another_robot_kind_replaces_the_robot_table(tmp_path):
+    arm = tmp_path / "arm.toml"
+    arm.write_text(f'extends = "{find_scenario("seed003_case1")}"\n[robot]\nkind = "arm6"\n'
+                   "q0 = [0.0, -0.5, 1.0, 0.0, 0.6, 0.0]\n")
+    free = tmp_path / "free.toml"
+    free.write_text('extends = "arm.toml"\n[robot]\nkind = "free_camera"\n')
+    assert load_scenario(free).robot.kind == "free_camera" and load_scenario(free).robot.q0 is None
+    same = tmp_path / "same.toml"
+    same.write_text('extends = "arm.toml"\n[robot]\nkind = "arm6"\n')  # same kind: merged
+    assert load_scenario(same).robot.q0 == (0.0, -0.5, 1.0, 0.0, 0.6, 0.0)

@@ -155,6 +155,7 @@ def test_run_scenario_writes_one_trajectory_per_label(tmp_path):
         run_scenario(scenario, labels=["pid"])
     with pytest.raises(ScenarioError, match=r"has no run named \['pid'\] \(by label or law\)"):
         run_scenario(scenario, labels=["dls", "pid"])  # a typo is not hidden by a match
+    assert scenario.select("dls") == scenario.select(["dls"])  # one name as a bare string
 
 
 def test_a_point_behind_the_camera_is_flagged_and_the_command_stays_finite():
