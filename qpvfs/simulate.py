@@ -31,10 +31,11 @@ from time import perf_counter
 import numpy as np
 import pinocchio as pin
 
-from qpvfs.errors import DomainError, QpvfsError
+from qpvfs.errors import QpvfsError
 from qpvfs.formulations import Context
 from qpvfs.robots import Arm
 from qpvfs.scenario import RunSpec, Scenario
+from qpvfs.validation import check_count
 
 __all__ = [
     "BENCH_CASES",
@@ -88,10 +89,7 @@ class ClosedLoop:
         self.law = run.build_law()
         self._with_context = run.formulation != "closed_form"
         self.secondary_motion = scenario.secondary_motion(self.robot)
-        if iterations is not None and (isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer))
-                                       or iterations < 1):
-            raise DomainError(f"iterations must be an integer >= 1; got {iterations!r}")
-        self.iterations = scenario.iterations if iterations is None else int(iterations)
+        self.iterations = scenario.iterations if iterations is None else check_count("iterations", iterations, 1)
         N = self._capacity = min(self.iterations, LOG_CHUNK)  # grown on demand (:meth:`_grow`)
         k, p, n = self.features.s.size, self.features.behind.size, self.robot.dof
         self.log = {

@@ -6,9 +6,10 @@ Hessian that is numerically positive definite (see :data:`PD_FACTOR`) is solved 
 Cholesky, so that a small ridge or damping is kept; a singular one by least squares, which
 treats a ridge below its rounding as zero. The limit is the QP form itself: the damping
 eta^2 of law (19) is kept while eta^2 > PD_FACTOR n eps ||J||^2 (||J|| up to ~19 at
-eta = 1e-6, n = 6); past it the QP returns the undamped minimum-norm solution. Inequality rows with ``l == u`` are equalities; the other
-inequalities must be inactive at the equality-constrained optimum (a reference, not an
-active-set solver): if one is violated the solve fails with status ``"inequality active"``.
+eta = 1e-6, n = 6); past it the QP returns the undamped minimum-norm solution. Inequality
+rows with ``l == u`` are equalities; the other inequalities must be inactive at the
+equality-constrained optimum (a reference, not an active-set solver): if one is violated
+the solve fails with status ``"inequality active"``.
 """
 
 from __future__ import annotations
