@@ -1,7 +1,20 @@
 """Hypothesis strategies for Jacobians, errors and activations (seeded by the profile)."""
 
+import os
+
 import numpy as np
+from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
+
+#: ``QPVFS_FUZZ=long`` selects the long profile of the bad-input (fuzz) suites
+FUZZ_LONG = os.environ.get("QPVFS_FUZZ", "") == "long"
+FUZZ_EXAMPLES = 2000 if FUZZ_LONG else 40
+FUZZ_TIMEOUT_S = 1800 if FUZZ_LONG else 30
+
+#: the settings of every fuzz test: ``@fuzz_settings`` above ``@given``
+fuzz_settings = settings(derandomize=True, deadline=None, max_examples=FUZZ_EXAMPLES,
+                         suppress_health_check=[HealthCheck.too_slow,
+                                                HealthCheck.function_scoped_fixture])
 
 
 @st.composite
