@@ -1,28 +1,68 @@
-"""The ``qpvfs`` command: ``report``, ``classify``, ``bench``, ``run``, ``scenarios``."""
+"""The ``qpvfs`` command: ``report``, ``classify``, ``bench``, ``run``, ``scenarios``.
+
+Conventions (also in ``qpvfs --help``): exit status 0 on success, 1 when a run failed (a
+closed loop ended "diverged", a solver failed) or on an internal error, 2 on a usage or
+input error, 130 when interrupted (Ctrl-C); every error is one line on stderr, without a
+traceback unless ``--traceback`` or ``QPVFS_TRACEBACK=1`` asks for it. Every file is
+written to a temporary name and renamed into place, so an interrupted command leaves no
+partial output file.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
+import traceback
 from pathlib import Path
 
 from qpvfs import __version__
 from qpvfs.commands import add_run_parser, add_scenarios_parser
-from qpvfs.errors import QpvfsError
+from qpvfs.errors import DomainError, QpvfsError, SolverError
 
-__all__ = ["main"]
+__all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_USAGE", "main"]
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+"""Exit statuses: success; a run failed (or an internal error); a usage or input error; Ctrl-C."""
+TRACEBACK_ENV = "QPVFS_TRACEBACK"
+
+EPILOG = f"""\
+exit status: {EXIT_OK} success; {EXIT_FAILED} a run failed (a closed loop diverged, a solver failed) or an
+internal error; {EXIT_USAGE} a usage or input error (an option, a scenario or comparison file, an --out
+that is not a writable folder); {EXIT_INTERRUPTED} interrupted (Ctrl-C). Files are written to a temporary
+name and renamed into place: an interrupted command leaves no partial output file.
+Every error is one line on stderr; --traceback (or {TRACEBACK_ENV}=1) also prints the Python
+traceback, for bug reports."""
+
+
+class _UsageError(Exception):
+    """A command line argparse refused (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors raised (one line, printed by :func:`main`), not printed
+    with the usage and exited."""
+
+    def error(self, message):
+        raise _UsageError(f"{self.prog}: error: {message} (see '{self.prog} --help')")
 
 
 def _bench(args: argparse.Namespace) -> None:
     from qpvfs.bench import run
+    from qpvfs.output import out_folder, write_atomic
 
-    run(out=args.out)
+    if args.out.is_dir():
+        raise DomainError(f"out {str(args.out)!r}: expected a file name; found a folder")
+    out_folder(args.out.parent)
+    write_atomic(args.out, json.dumps(run(out=None), indent=2))
+    print(f"wrote {args.out}")
 
 
-def _report(args: argparse.Namespace) -> None:
+def _report(args: argparse.Namespace) -> list[dict]:
     from qpvfs.report import report
 
-    report(args.comparisons, args.out)
+    return report(args.comparisons, args.out)
 
 
 def _classify(args: argparse.Namespace) -> None:
@@ -49,37 +89,80 @@ def _classify(args: argparse.Namespace) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="qpvfs",
+    common = _Parser(add_help=False)
+    common.add_argument("--traceback", action="store_true", default=argparse.SUPPRESS,
+                        help=f"print the Python traceback of an error (or set {TRACEBACK_ENV}=1)")
+    parser = _Parser(
+        prog="qpvfs", parents=[common], epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Varying-feature-set control laws, their QP reformulations, and the reports comparing them.",
     )
     parser.add_argument("--version", action="version", version=f"qpvfs {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
-    bench = commands.add_parser("bench", help="time every operator and law; check the speed targets")
+
+    def add(name, **kwargs):
+        return commands.add_parser(name, parents=[common], epilog=EPILOG,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter, **kwargs)
+
+    bench = add("bench", help="time every operator and law; check the speed targets")
     bench.add_argument("--out", type=Path, default=Path("bench.json"), help="JSON file to write (default: %(default)s)")
     bench.set_defaults(func=_bench)
-    report = commands.add_parser("report", help="run comparisons and write their reports (default: all bundled)")
+    report = add("report", help="run comparisons and write their reports (default: all bundled)")
     report.add_argument("comparisons", nargs="*", metavar="COMPARISON",
                         help="bundled comparison names or .toml paths (default: every bundled one, "
                              "plus the Table I and summary reports)")
     report.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: %(default)s)")
     report.set_defaults(func=_report)
-    classify = commands.add_parser("classify", help="measure Table I of seed 000 in every formulation")
+    classify = add("classify", help="measure Table I of seed 000 in every formulation")
     classify.set_defaults(func=_classify)
-    add_run_parser(commands)
-    add_scenarios_parser(commands)
+    add_run_parser(commands, parents=[common], epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_scenarios_parser(commands, parents=[common])
     return parser
 
 
+def _failed(outcome) -> bool:
+    """True if a closed loop ended "diverged": ``run`` returns its results, ``report`` its
+    documents (whose runs hold their status)."""
+    if not isinstance(outcome, list):
+        return False
+    statuses = [getattr(item, "status", None) for item in outcome]
+    statuses += [m.get("status") for d in outcome if isinstance(d, dict) for m in d.get("runs", {}).values()]
+    return "diverged" in statuses
+
+
+def _one_line(error: BaseException) -> str:
+    return " ".join(str(error).split()) or type(error).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit status (2 on a qpvfs error, with its message)."""
-    args = _parser().parse_args(argv)
+    """Entry point; returns the exit status (:data:`EXIT_OK`, :data:`EXIT_FAILED`,
+    :data:`EXIT_USAGE`, :data:`EXIT_INTERRUPTED`), printing any error as one line on stderr."""
+    show = os.environ.get(TRACEBACK_ENV, "") not in ("", "0")
     try:
-        args.func(args)
-    except QpvfsError as error:
-        print(f"qpvfs: error: {error}", file=sys.stderr)
-        return 2
-    return 0
+        args = _parser().parse_args(argv)
+        show = show or getattr(args, "traceback", False)
+        return EXIT_FAILED if _failed(args.func(args)) else EXIT_OK
+    except SystemExit as done:  # --help, --version
+        return done.code if isinstance(done.code, int) else EXIT_OK
+    except (KeyboardInterrupt, Exception) as error:  # every error ends here, as one line
+        status, line = _status(error)
+        if show:
+            traceback.print_exception(error)
+        print(line, file=sys.stderr)
+        return status
+
+
+def _status(error: BaseException) -> tuple[int, str]:
+    """The exit status and the one-line message of ``error``."""
+    if isinstance(error, KeyboardInterrupt):
+        return EXIT_INTERRUPTED, "qpvfs: interrupted (Ctrl-C)"
+    if isinstance(error, _UsageError):
+        return EXIT_USAGE, _one_line(error)
+    if isinstance(error, QpvfsError) and not isinstance(error, SolverError):
+        return EXIT_USAGE, f"qpvfs: error: {_one_line(error)}"
+    if isinstance(error, (SolverError, OSError)):  # a solve failed; the disk filled up...
+        return EXIT_FAILED, f"qpvfs: error: {_one_line(error)}"
+    return EXIT_FAILED, (f"qpvfs: internal error: {type(error).__name__}: {_one_line(error)} "
+                         "(please report it with the output of --traceback)")
 
 
 if __name__ == "__main__":

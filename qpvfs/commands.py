@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import Progress
 from rich.table import Table
 
@@ -25,9 +26,10 @@ def _positive_int(text: str) -> int:
     return int(text)
 
 
-def add_run_parser(subparsers) -> argparse.ArgumentParser:
-    """``qpvfs run SCENARIO [--law NAME ...] [--out DIR] [--iterations N]``."""
-    parser = subparsers.add_parser("run", help="run a scenario's closed loops and write one .npz per law")
+def add_run_parser(subparsers, **kwargs) -> argparse.ArgumentParser:
+    """``qpvfs run SCENARIO [--law NAME ...] [--out DIR] [--iterations N]`` (``kwargs`` go
+    to ``add_parser``)."""
+    parser = subparsers.add_parser("run", help="run a scenario's closed loops and write one .npz per law", **kwargs)
     parser.add_argument("scenario", help="a bundled scenario name (see `qpvfs scenarios`) or a .toml path")
     parser.add_argument("--law", action="append", metavar="NAME",
                         help="run only this label or registry law name (repeatable; default: every run)")
@@ -37,15 +39,16 @@ def add_run_parser(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-def add_scenarios_parser(subparsers) -> argparse.ArgumentParser:
-    """``qpvfs scenarios``."""
-    parser = subparsers.add_parser("scenarios", help="list the bundled scenarios")
+def add_scenarios_parser(subparsers, **kwargs) -> argparse.ArgumentParser:
+    """``qpvfs scenarios`` (``kwargs`` go to ``add_parser``)."""
+    parser = subparsers.add_parser("scenarios", help="list the bundled scenarios", **kwargs)
     parser.set_defaults(func=scenarios_command)
     return parser
 
 
 def run_command(args: argparse.Namespace, console: Console | None = None) -> list:
-    """Run the scenario, write ``OUT/<label>.npz`` and print one summary line per law."""
+    """Run the scenario, write ``OUT/<label>.npz`` and print one summary line per law;
+    ``OUT`` is checked writable before the first run."""
     console = console or Console()
     scenario = load_scenario(args.scenario)
     out = args.out or Path("out") / scenario.name
@@ -61,7 +64,7 @@ def run_command(args: argparse.Namespace, console: Console | None = None) -> lis
             progress.update(tasks[label], completed=done)
 
         results = run_scenario(scenario, out, labels, args.iterations, on_step)
-    table = Table(title=scenario.name, title_justify="left")
+    table = Table(title=escape(scenario.name), title_justify="left")
     table.add_column("run (law)", overflow="fold")
     table.add_column("status", no_wrap=True)
     for column in ("iterations", "iters to tol", "final ||e||"):
@@ -75,8 +78,8 @@ def run_command(args: argparse.Namespace, console: Console | None = None) -> lis
     console.print(table)
     for r in results:
         if r.message:
-            console.print(f"[red]{r.label}[/]: {r.message}")
-    console.print(f"trajectories: {out}/<run>.npz")
+            console.print(f"[red]{r.label}[/]: {escape(r.message)}")
+    console.print(escape(f"trajectories: {out}/<run>.npz"))
     return results
 
 
@@ -88,6 +91,6 @@ def scenarios_command(args: argparse.Namespace, console: Console | None = None) 
     table.add_column("name")
     table.add_column("description")
     for name, description in rows:
-        table.add_row(name, description)
+        table.add_row(escape(name), escape(description))
     console.print(table)
     return rows

@@ -33,7 +33,7 @@ from qpvfs.errors import QpvfsError
 from qpvfs.metrics import cost, summarize
 from qpvfs.scenario import COMPARISONS_DIR, RunSpec, Scenario, find_scenario, load_scenario, parse_runs
 from qpvfs.simulate import RunResult, simulate
-from qpvfs.toml_table import TomlTable, find_toml, read_toml
+from qpvfs.toml_table import TomlTable, find_toml, is_file, read_toml
 
 __all__ = [
     "DEFINITIONS_DIR",
@@ -111,7 +111,7 @@ def load_comparison(source) -> Comparison:
     top.check_keys({"description", "scenario", "figures", "iterations", "window", "variants", "runs"})
     scenario_name = top.string("scenario")
     local = path.parent / scenario_name
-    scenario = load_scenario(local if local.is_file() else find_scenario(scenario_name))
+    scenario = load_scenario(local if is_file(local) else find_scenario(scenario_name))
     runs = list(scenario.runs)
     if "runs" in data:
         runs += parse_runs(data, path.name)
@@ -155,4 +155,5 @@ def run_metrics(comparison: Comparison, result: RunResult) -> dict:
         "iterations": result.iterations,
         **summarize(result.trajectory, comparison.scenario.tolerance, comparison.window),
         "cost": cost(result.trajectory),
+        **({"message": result.message} if result.message else {}),
     }

@@ -13,17 +13,23 @@ Both expose the same small interface to the closed loop of :mod:`qpvfs.simulate`
 
 from __future__ import annotations
 
+from os import PathLike
+
 import numpy as np
 import pinocchio as pin
 
+from qpvfs.c_output import captured_fd
 from qpvfs.errors import DomainError, UnknownNameError
 from qpvfs.operators import damped_pinv
 from qpvfs.validation import as_vector, check_positive
 
 __all__ = [
     "ARMS",
+    "POSE_MAX_ANGLE",
+    "POSE_MAX_TRANSLATION",
     "TWIST_DAMPING",
     "Arm",
+    "check_se3",
     "FreeCamera",
     "pose_to_se3",
     "se3_to_pose",
@@ -36,10 +42,38 @@ TWIST_DAMPING = 0.05
 """Damping eta (unit of the singular values of cJc) of :meth:`Arm.twist_to_command`."""
 
 
-def pose_to_se3(pose) -> pin.SE3:
-    """(tx, ty, tz, theta-u x, y, z) in metres and radians -> ``pinocchio.SE3``."""
-    p = as_vector("pose", pose, 6)
+POSE_MAX_TRANSLATION = 1e3
+"""Largest accepted norm of a pose's translation, m (a camera 1 km from its target)."""
+POSE_MAX_ANGLE = 2 * np.pi
+"""Largest accepted rotation angle ||theta-u|| of a pose, rad (one full turn; more is most
+likely degrees given as radians)."""
+_ROTATION_ATOL = 1e-9  # |R^T R - I| and |det R - 1| of an SE3's rotation
+
+
+def pose_to_se3(pose, name: str = "pose") -> pin.SE3:
+    """(tx, ty, tz, theta-u x, y, z) in metres and radians -> ``pinocchio.SE3``; the
+    translation norm is at most :data:`POSE_MAX_TRANSLATION`, the angle ||theta-u|| at most
+    :data:`POSE_MAX_ANGLE` (:class:`DomainError` naming ``name`` otherwise)."""
+    p = as_vector(name, pose, 6)
+    t, angle = np.hypot.reduce(p[:3]), np.hypot.reduce(p[3:])  # no overflow
+    if not t <= POSE_MAX_TRANSLATION:
+        raise DomainError(f"{name} translation must have norm <= {POSE_MAX_TRANSLATION:g} m; got {t:g}")
+    if not angle <= POSE_MAX_ANGLE:
+        raise DomainError(f"{name} rotation theta-u must have norm <= 2 pi rad (one turn); got {angle:g}")
     return pin.SE3(pin.exp3(p[3:]), p[:3])
+
+
+def check_se3(name: str, value) -> pin.SE3:
+    """A copy of ``value``, a ``pinocchio.SE3`` with a finite translation of norm at most
+    :data:`POSE_MAX_TRANSLATION` and a rotation matrix (orthonormal, det 1)."""
+    if not isinstance(value, pin.SE3):
+        raise DomainError(f"{name} must be a pinocchio.SE3; got {value!r}")
+    R, t = value.rotation, value.translation
+    if not np.hypot.reduce(t) <= POSE_MAX_TRANSLATION:  # also false for NaN
+        raise DomainError(f"{name} translation must be finite with norm <= {POSE_MAX_TRANSLATION:g} m; got {t}")
+    if not (np.abs(R.T @ R - np.eye(3)).max() <= _ROTATION_ATOL and abs(np.linalg.det(R) - 1) <= _ROTATION_ATOL):
+        raise DomainError(f"{name} rotation must be a rotation matrix (R^T R = I, det R = 1); got {R.tolist()}")
+    return pin.SE3(value)
 
 
 def se3_to_pose(M: pin.SE3) -> np.ndarray:
@@ -62,7 +96,7 @@ class FreeCamera:
     dof = 6
 
     def __init__(self, cMo: pin.SE3):
-        self._initial = pin.SE3(cMo)
+        self._initial = check_se3("cMo", cMo)
         self.reset()
 
     def reset(self) -> None:
@@ -109,7 +143,11 @@ class Arm:
     """
 
     def __init__(self, model: pin.Model, camera_frame: str, q0, cMo: pin.SE3):
+        if not isinstance(model, pin.Model):
+            raise DomainError(f"model must be a pinocchio.Model; got {model!r}")
+        cMo = check_se3("cMo", cMo)
         q0 = pin.neutral(model) if q0 is None else q0
+        _check_frame_name(camera_frame)
         if not model.existFrame(camera_frame):
             raise UnknownNameError(f"camera_frame {camera_frame!r} is not a frame of model {model.name!r}")
         self.model, self.data = model, model.createData()
@@ -173,15 +211,36 @@ class Arm:
     def from_urdf(cls, path, camera_frame: str, q0, cMo: pin.SE3, camera_placement=None) -> Arm:
         """An arm from a URDF file; ``camera_placement`` (t m, theta-u rad), if given, adds a
         frame named ``"camera"`` at that pose relative to the frame ``camera_frame``."""
-        model = pin.buildModelFromUrdf(str(path))
+        model = _urdf_model(path)
         if camera_placement is not None:
-            if not model.existFrame(camera_frame):
+            if not model.existFrame(_check_frame_name(camera_frame)):
                 raise UnknownNameError(f"camera_frame {camera_frame!r} is not a frame of {path}")
             parent = model.frames[model.getFrameId(camera_frame)]
-            placement = parent.placement * pose_to_se3(camera_placement)
+            placement = parent.placement * pose_to_se3(camera_placement, "camera_placement")
             model.addFrame(pin.Frame("camera", parent.parentJoint, placement, pin.FrameType.OP_FRAME))
             camera_frame = "camera"
         return cls(model, camera_frame, q0, cMo)
+
+
+def _check_frame_name(name) -> str:
+    if not isinstance(name, str):
+        raise DomainError(f"camera_frame must be a frame name (a string); got {name!r}")
+    return name
+
+
+def _urdf_model(path) -> pin.Model:
+    """The model of the URDF file ``path``; urdfdom's diagnostics (it prints them on file
+    descriptor 2) are kept off the terminal and their gist put in the error."""
+    if not isinstance(path, (str, PathLike)):
+        raise DomainError(f"urdf must be the path of a URDF file; got {path!r}")
+    try:
+        with captured_fd(2) as said:
+            return pin.buildModelFromUrdf(str(path))
+    except (ValueError, RuntimeError) as err:  # pinocchio: "does not contain a valid URDF model"
+        lines = [line.strip().removeprefix("Error:").strip() for line in said.text.splitlines()]
+        gist = "; ".join(line for line in lines if line and not line.startswith("at line"))
+        raise DomainError(f"urdf {str(path)!r}: not a valid URDF file "
+                          f"({f'urdfdom: {gist}' if gist else err})") from None
 
 
 _AXES = {"x": pin.JointModelRX, "y": pin.JointModelRY, "z": pin.JointModelRZ}

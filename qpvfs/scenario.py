@@ -16,10 +16,11 @@ import numpy as np
 import pinocchio as pin
 
 from qpvfs.camera import INTERACTION_MODES, Camera, PointFeatures
-from qpvfs.errors import QpvfsError, ScenarioError, UnknownNameError
+from qpvfs.errors import DomainError, QpvfsError, ScenarioError, UnknownNameError
 from qpvfs.laws import LAWS, get_law
+from qpvfs.output import LABEL_RULE, is_label
 from qpvfs.robots import ARMS, Arm, FreeCamera, pose_to_se3
-from qpvfs.toml_table import TomlTable, find_toml, is_number, read_toml
+from qpvfs.toml_table import TomlTable, find_toml, is_file, is_number, read_toml
 
 __all__ = [
     "COMPARISONS_DIR",
@@ -82,14 +83,19 @@ class SecondarySpec:
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One ``[[runs]]`` entry: output ``label``, registry ``law`` name and its ``params``,
-    solved by ``formulation`` ("closed_form", "wls", "hqp") on ``backend``."""
+    """One ``[[runs]]`` entry: output ``label`` (a file name, see
+    :data:`qpvfs.output.LABEL_PATTERN`), registry ``law`` name and its ``params``, solved
+    by ``formulation`` ("closed_form", "wls", "hqp") on ``backend``."""
 
     label: str
     law: str
     params: dict
     formulation: str = "closed_form"
     backend: str | None = None
+
+    def __post_init__(self):
+        if not is_label(self.label):
+            raise DomainError(f"label must be {LABEL_RULE}; got {self.label!r}")
 
     def build_law(self):
         """A fresh law object (with its own solver objects for a QP formulation)."""
@@ -198,16 +204,24 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     base = data.pop("extends", None)
     if base is None:
         return data
-    if not isinstance(base, str):
-        raise ScenarioError(f"{path.name}: key 'extends': expected a path string; found {base!r}")
+    if not isinstance(base, str) or not is_file(path.parent / base):
+        raise ScenarioError(f"{path.name}: key 'extends': expected the path of a scenario file "
+                            f"(relative to {path.parent}); found {base!r}")
     return _merge(_read((path.parent / base).resolve(), (*seen, path)), data)
 
 
-def _pose(poses: TomlTable, key: str, unit: str) -> pin.SE3:
-    pose = np.array(poses.vector(key, 6))
+def _pose(table: TomlTable, key: str, unit: str = "rad", required: bool = True) -> pin.SE3 | None:
+    """The pose ``key`` (t m, theta-u in ``unit``) within the range of :func:`pose_to_se3`."""
+    value = table.vector(key, 6) if required else table.vector(key, 6, None)
+    if value is None:
+        return None
+    pose = np.array(value)
     if unit == "deg":
         pose[3:] = np.deg2rad(pose[3:])
-    return pose_to_se3(pose)
+    try:
+        return pose_to_se3(pose)
+    except DomainError as err:
+        raise table.fail(key, f"a pose in range ({err})", list(value)) from None
 
 
 def _robot(table: TomlTable, base: Path | None) -> RobotSpec:
@@ -221,8 +235,9 @@ def _robot(table: TomlTable, base: Path | None) -> RobotSpec:
     if kind == "urdf" and urdf is None:
         raise table.fail("urdf", "a URDF path (robot.kind = 'urdf')", None)
     urdf = None if urdf is None else (base / urdf if base else Path(urdf))
-    if urdf is not None and not urdf.is_file():
+    if urdf is not None and not is_file(urdf):
         raise table.fail("urdf", "an existing URDF file", str(urdf))
+    _pose(table, "camera_placement", required=False)  # checks its range
     return RobotSpec(
         kind=kind,
         q0=table.vector("q0", default=None),
@@ -287,7 +302,8 @@ def parse_runs(data: dict, source: str) -> tuple[RunSpec, ...]:
             raise table.fail("backend", "no backend with formulation 'closed_form' (it solves no QP)", table.data["backend"])
         backend = None if closed else table.string("backend", tuple(available_backends()), default="proxsuite")
         params = dict(table.table("params", {}).data)
-        spec = RunSpec(table.string("label", default=law), law, params, formulation, backend)
+        label = table.get("label", LABEL_RULE, is_label, law)
+        spec = RunSpec(label, law, params, formulation, backend)
         try:
             spec.build_law()
         except QpvfsError as err:
@@ -354,6 +370,8 @@ def load_scenario(source) -> Scenario:
     """A scenario from a bundled name, a ``.toml`` path, or an already parsed dict."""
     if isinstance(source, dict):
         return _scenario(source, "<dict>", None)
+    if not isinstance(source, (str, Path)):
+        raise ScenarioError(f"scenario must be a bundled name, a .toml path or a dict; got {source!r}")
     path = find_scenario(source)
     return _scenario(_read(path), path.name, path)
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from math import sqrt
+from math import isfinite, sqrt
 from pathlib import Path
 from time import perf_counter
 
@@ -33,6 +33,7 @@ import pinocchio as pin
 
 from qpvfs.errors import QpvfsError
 from qpvfs.formulations import Context
+from qpvfs.output import inside, out_folder, write_atomic
 from qpvfs.robots import Arm
 from qpvfs.scenario import RunSpec, Scenario
 from qpvfs.validation import check_count
@@ -169,6 +170,11 @@ def _theta_u(R: np.ndarray) -> np.ndarray:
 def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on_step=None) -> RunResult:
     """Run the closed loop of ``scenario`` with the law of ``run``.
 
+    A run that fails mid-way (a :class:`~qpvfs.errors.QpvfsError` from the law or its
+    solver, or a non-finite error) ends with status "diverged" and the reason in
+    ``message``; the trajectory holds the iterations done. Invalid ``scenario``, ``run`` or
+    ``iterations`` raise before the first iteration.
+
     Parameters
     ----------
     iterations : int, optional
@@ -181,10 +187,13 @@ def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on
     for i in range(loop.iterations):
         try:
             norm = loop.step(i)
-        except QpvfsError as err:
+        except QpvfsError as err:  # the law or its solver failed (SolverError, a non-finite command...)
             status, message = "diverged", f"iteration {i}: {err}"
             break
         done = i + 1
+        if not isfinite(norm):
+            status, message = "diverged", f"iteration {i}: the task error is not finite (||e|| = {norm})"
+            break
         if on_step is not None and done % 100 == 0:
             on_step(done)
         status = "converged" if norm <= scenario.tolerance else "max_iterations"
@@ -201,23 +210,29 @@ def save_trajectory(result: RunResult, run: RunSpec, dt: float, out_dir) -> Path
     """Write ``out_dir/<label>.npz`` (arrays and metadata) and return its path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{result.label}.npz"
-    np.savez(
-        path, **result.trajectory, label=result.label, law=result.law, params=json.dumps(run.params),
-        status=result.status, dt=dt,
-    )
+    metadata = {"label": result.label, "law": result.law, "params": json.dumps(run.params, default=_jsonable),
+                "status": result.status, "dt": dt}
+    path = write_atomic(inside(out, f"{result.label}.npz"),
+                        lambda file: np.savez(file, **result.trajectory, **metadata))
     result.path = path
     return path
+
+
+def _jsonable(value):
+    return value.tolist() if isinstance(value, (np.ndarray, np.generic)) else repr(value)
 
 
 def run_scenario(scenario: Scenario, out_dir=None, labels=None, iterations=None, on_step=None) -> list[RunResult]:
     """Every run of ``scenario`` (or those whose label or law is in ``labels``).
 
-    Trajectories go to ``out_dir/<label>.npz`` when ``out_dir`` is given. ``on_step(label,
-    done)`` reports progress.
+    Trajectories go to ``out_dir/<label>.npz`` when ``out_dir`` is given (checked writable
+    before the first run). ``on_step(label, done)`` reports progress.
     """
+    runs = scenario.select(labels)
+    if out_dir is not None:
+        out_dir = out_folder(out_dir)
     results = []
-    for run in scenario.select(labels):
+    for run in runs:
         step = None if on_step is None else (lambda done, label=run.label: on_step(label, done))
         result = simulate(scenario, run, iterations, step)
         if out_dir is not None:

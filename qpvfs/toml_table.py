@@ -15,28 +15,45 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["TomlTable", "find_toml", "is_number", "read_toml"]
+__all__ = ["TomlTable", "find_toml", "is_file", "is_number", "read_toml"]
+
+
+def is_file(path) -> bool:
+    """True if ``path`` names an existing regular file; False for a folder, a missing file
+    or a name no file can have (a NUL byte, too long)."""
+    try:
+        return Path(path).is_file()
+    except (OSError, ValueError):
+        return False
 
 
 def find_toml(name, folder: Path, kind: str) -> Path:
     """``name`` itself if it is a file, else ``folder/<name>.toml``; the error lists the
     bundled ``kind`` files (e.g. "scenario")."""
+    if not isinstance(name, (str, Path)):
+        raise ScenarioError(f"{kind} must be a bundled {kind} name or a .toml path; got {name!r}")
     path = Path(name)
-    if path.is_file():
+    if is_file(path):
         return path.resolve()
     bundled = folder / f"{path.stem}.toml"
-    if bundled.is_file():
+    if is_file(bundled):
         return bundled
     names = ", ".join(p.stem for p in sorted(folder.glob("*.toml")))
     raise UnknownNameError(f"no {kind} file {name!r}; bundled {kind}s: {names or 'none found'}")
 
 
 def read_toml(path: Path) -> dict:
-    """The parsed TOML file ``path``; invalid TOML raises :class:`ScenarioError`."""
+    """The parsed TOML file ``path``; a file that cannot be read, is not UTF-8 or is not
+    valid TOML raises :class:`ScenarioError` naming it."""
+    path = Path(path)
     try:
-        return tomllib.loads(Path(path).read_text())
+        return tomllib.loads(path.read_bytes().decode("utf-8"))
+    except OSError as err:
+        raise ScenarioError(f"{path}: cannot read this file ({err.strerror or err})") from None
+    except UnicodeDecodeError as err:
+        raise ScenarioError(f"{path.name}: not a UTF-8 text file (byte {err.start}: {err.reason})") from None
     except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{Path(path).name}: not valid TOML: {err}") from None
+        raise ScenarioError(f"{path.name}: not valid TOML: {err}") from None
 
 _REQUIRED = object()
 

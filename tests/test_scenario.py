@@ -191,7 +191,8 @@ def test_urdf_errors_name_the_file_and_the_key(tmp_path):
     scenario = tmp_path / "urdf.toml"
     base = f'extends = "{find_scenario("seed003_case1")}"\n[robot]\nkind = "urdf"\n'
     scenario.write_text(base + 'urdf = "bad.urdf"\n')
-    with pytest.raises(ScenarioError, match=r"^urdf\.toml: key 'robot\.urdf': The file .*bad\.urdf does not contain a valid URDF"):
+    with pytest.raises(ScenarioError, match=r"^urdf\.toml: key 'robot\.urdf': urdf '.*bad\.urdf': not a valid URDF file "
+                       r"\(urdfdom: Error=XML_ERROR_PARSING_TEXT"):
         load_scenario(scenario)
     scenario.write_text(base + 'urdf = "pan_tilt.urdf"\ncamera_frame = "lens"\n')
     with pytest.raises(ScenarioError, match=r"^urdf\.toml: key 'robot\.camera_frame': camera_frame 'lens' is not a frame"):
