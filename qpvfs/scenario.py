@@ -231,13 +231,13 @@ def _robot(table: TomlTable, base: Path | None) -> RobotSpec:
     extra = sorted(table.data.keys() - set(allowed))
     if extra:
         raise table.fail(extra[0], f"only keys that apply to robot.kind = {kind!r}, {allowed}", extra)
+    _pose(table, "camera_placement", required=False)  # checks its range
     urdf = table.string("urdf", default=None)
     if kind == "urdf" and urdf is None:
         raise table.fail("urdf", "a URDF path (robot.kind = 'urdf')", None)
     urdf = None if urdf is None else (base / urdf if base else Path(urdf))
     if urdf is not None and not is_file(urdf):
         raise table.fail("urdf", "an existing URDF file", str(urdf))
-    _pose(table, "camera_placement", required=False)  # checks its range
     return RobotSpec(
         kind=kind,
         q0=table.vector("q0", default=None),

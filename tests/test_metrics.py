@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from qpvfs.errors import DomainError
 from qpvfs.metrics import (
     activation_events,
     continuity,
@@ -147,3 +148,22 @@ def test_saturation_counts_the_iterations_where_the_robot_did_not_apply_the_comm
     assert summarize(traj, tol=1e-3)["limits"] == {"iterations_saturated": 2}
     del traj["qdot_applied"]
     assert summarize(traj, tol=1e-3)["limits"] == {"iterations_saturated": 0}
+
+
+def test_load_trajectory_names_a_missing_or_garbage_file(tmp_path):
+    np.save(tmp_path / "one.npy", np.ones(3))
+    np.savez(tmp_path / "objects.npz", a=np.array([{}], dtype=object))
+    (tmp_path / "garbage.npz").write_bytes(b"garbage")
+    cases = {
+        "none.npz": r"no such file \(missing, or a folder\)",
+        ".": r"no such file \(missing, or a folder\)",
+        "garbage.npz": r"not an \.npz \(zip\) archive",
+        "one.npy": r"not an \.npz \(zip\) archive",
+        "objects.npz": r"Object arrays cannot be loaded when allow_pickle=False",
+    }
+    for name, reason in cases.items():
+        path = tmp_path / name
+        with pytest.raises(DomainError, match=rf"^'{path}': not a readable trajectory \(\.npz\) file \({reason}\)$"):
+            load_trajectory(path)
+    with pytest.raises(DomainError, match=r"^path must be the path of a trajectory \(\.npz\) file; got 3$"):
+        load_trajectory(3)

@@ -1,12 +1,14 @@
 """Report writing: the files a report holds, and an interrupted run leaving the old one intact."""
 
+import dataclasses
 import json
 
 import pytest
 
 import qpvfs.figures
 from qpvfs.comparison import load_comparison, run_comparison
-from qpvfs.report import environment, finding, write_comparison_report
+from qpvfs.errors import DomainError, ScenarioError
+from qpvfs.report import environment, finding, report, write_comparison_report
 
 
 @pytest.fixture(scope="module")
@@ -51,3 +53,46 @@ def test_finding_names_the_smoothest_converged_run():
     runs = {"a": run(0.01, False), "b": run(0.5, True, 30), "c": run(5.0, True)}
     assert finding(runs) == ("2/3 runs converge; of those, smoothest b (peak accel 0.5), roughest c (5, 10x); "
                              "g realised longest by b (30 iterations)")
+
+
+def test_a_failed_run_is_reported_with_its_message(case1, tmp_path):
+    comparison, results = case1
+    failed = dataclasses.replace(results[0], status="diverged", message="iteration 3: SolverError [status 2]")
+    document = write_comparison_report(comparison, [failed, *results[1:]], tmp_path, environment())
+    label = results[0].label
+    assert document["runs"][label]["message"] == "iteration 3: SolverError [status 2]"
+    assert all("message" not in m for other, m in document["runs"].items() if other != label)
+    text = (tmp_path / "seed003_case1" / "report.md").read_text()
+    assert f"## Failed runs\n\n- {label}: iteration 3: SolverError [status 2]\n" in text
+
+
+def test_report_checks_its_folder_and_names_before_running(tmp_path, monkeypatch):
+    import qpvfs.report as module
+
+    monkeypatch.setattr(module, "run_comparison", lambda *args: pytest.fail("ran before the checks"))
+    (tmp_path / "file").write_text("keep")
+    with pytest.raises(DomainError, match=r"^out '.*file': expected a folder; found a file$"):
+        report(["seed003_case1"], tmp_path / "file")
+    dots = tmp_path / "...toml"  # a comparison named ".."
+    dots.write_text('scenario = "seed003_case1"\n')
+    with pytest.raises(DomainError, match=r"^file name '\.\.' in .*out: expected one file name"):
+        report([str(dots)], tmp_path / "out")
+    assert (tmp_path / "file").read_text() == "keep" and list((tmp_path / "out").iterdir()) == []
+
+
+def test_the_index_skips_what_is_not_a_report(tmp_path):
+    from qpvfs.report import _merge_index
+
+    for name, text in (("garbage", "{not json"), ("list", "[1, 2]"), ("ok", '{"comparison": "ok", "finding": "f"}')):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.json").write_text(text)
+    (tmp_path / "latin1").mkdir()
+    (tmp_path / "latin1" / "metrics.json").write_bytes(b'{"comparison": "\xe9"}')
+    assert _merge_index(tmp_path, []) == [("ok", "", "f")]
+
+
+def test_a_comparison_file_that_is_not_utf8_is_named(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_bytes(b'description = "\xe9"\nscenario = "seed003_case1"\n')
+    with pytest.raises(ScenarioError, match=r"^c\.toml: not a UTF-8 text file \(byte 15: invalid continuation byte\)$"):
+        load_comparison(path)

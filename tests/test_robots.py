@@ -137,3 +137,68 @@ def test_arm_from_urdf_with_a_camera_placement(tmp_path):
     np.testing.assert_allclose(arm.cMo.homogeneous, START.homogeneous, atol=TOL["exact"])
     with pytest.raises(UnknownNameError, match="camera_frame 'flange'"):
         Arm.from_urdf(path, "flange", [0.0, 0.0], START, camera_placement=[0.0] * 6)
+
+
+def test_a_pose_is_accepted_up_to_its_documented_range():
+    from qpvfs.robots import POSE_MAX_ANGLE, POSE_MAX_TRANSLATION
+
+    turn = pose_to_se3([0.0, 0.0, POSE_MAX_TRANSLATION, 0.0, 0.0, POSE_MAX_ANGLE])  # one full turn: R = I
+    np.testing.assert_allclose(turn.rotation, np.eye(3), atol=1e-12)
+    assert turn.translation[2] == POSE_MAX_TRANSLATION
+
+
+@pytest.mark.parametrize(
+    ("pose", "match"),
+    [
+        ([0, 0, 1, 1e160, 0, 0], r"^pose rotation theta-u must have norm <= 2 pi rad \(one turn\); got 1e\+160$"),
+        ([0, 0, 1, 0, 0, 2 * np.pi + 1e-9], r"^pose rotation theta-u must have norm <= 2 pi rad"),
+        ([0, 0, 1e300, 1e300, 0, 0], r"^pose translation must have norm <= 1000 m; got 1e\+300$"),
+        ([600.0, 0, 900.0, 0, 0, 0], r"^pose translation must have norm <= 1000 m; got 1081\.67"),
+        ([0, 0, 1, np.nan, 0, 0], r"^pose must be finite; found nan at index \(3,\)$"),
+    ],
+)
+def test_a_pose_out_of_range_is_refused_without_a_nan_rotation_or_a_warning(pose, match):
+    """Issue 9: pose_to_se3([0, 0, 1, 1e160, 0, 0]) returned a NaN rotation."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # np.linalg.norm of 1e160 warned of an overflow
+        with pytest.raises(DomainError, match=match):
+            pose_to_se3(pose)
+
+
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [
+        (lambda model, home: FreeCamera(None), r"^cMo must be a pinocchio\.SE3; got None$"),
+        (lambda model, home: FreeCamera(np.eye(4)), r"^cMo must be a pinocchio\.SE3; got array"),
+        (lambda model, home: FreeCamera(pin.SE3(2 * np.eye(3), np.zeros(3))),
+         r"^cMo rotation must be a rotation matrix \(R\^T R = I, det R = 1\); got \[\[2\.0"),
+        (lambda model, home: FreeCamera(pin.SE3(np.diag([1.0, 1.0, -1.0]), np.zeros(3))), r"^cMo rotation must be"),
+        (lambda model, home: FreeCamera(pin.SE3(np.eye(3), np.array([0, 0, np.nan]))),
+         r"^cMo translation must be finite with norm <= 1000 m; got \[ 0\. +0\. nan\]$"),
+        (lambda model, home: Arm(model, None, home, START), r"^camera_frame must be a frame name \(a string\); got None$"),
+        (lambda model, home: Arm(model, "camera", home, None), r"^cMo must be a pinocchio\.SE3; got None$"),
+        (lambda model, home: Arm(None, "camera", home, START), r"^model must be a pinocchio\.Model; got None$"),
+    ],
+)
+def test_robots_refuse_a_wrong_type_naming_the_argument(make, match):
+    with pytest.raises(DomainError, match=match):
+        make(*ARMS["arm6"]())
+
+
+def test_arm_from_urdf_refuses_a_bad_path_or_frame_and_keeps_urdfdom_quiet(tmp_path, capfd):
+    good = tmp_path / "pan_tilt.urdf"
+    good.write_text(URDF)
+    with pytest.raises(DomainError, match=r"^camera_frame must be a frame name \(a string\); got None$"):
+        Arm.from_urdf(good, None, [0.0, 0.0], START, camera_placement=[0.0] * 6)
+    with pytest.raises(DomainError, match=r"^camera_frame must be a frame name \(a string\); got 3$"):
+        Arm.from_urdf(good, 3, [0.0, 0.0], START)
+    with pytest.raises(DomainError, match=r"^urdf must be the path of a URDF file; got None$"):
+        Arm.from_urdf(None, "tool", [0.0, 0.0], START)
+    (tmp_path / "bad.urdf").write_text("<robot><link>")
+    with pytest.raises(DomainError, match=r"^urdf '.*bad\.urdf': not a valid URDF file \(urdfdom: Error=XML_ERROR"):
+        Arm.from_urdf(tmp_path / "bad.urdf", "tool", None, START)
+    with pytest.raises(DomainError, match=r"^urdf '.*none\.urdf': not a valid URDF file \(urdfdom: File .* does not exist"):
+        Arm.from_urdf(tmp_path / "none.urdf", "tool", None, START)
+    assert capfd.readouterr() == ("", "")  # urdfdom's C++ diagnostics did not reach the terminal

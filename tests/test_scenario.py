@@ -233,3 +233,80 @@ def test_extending_with_another_robot_kind_replaces_the_robot_table(tmp_path):
     same = tmp_path / "same.toml"
     same.write_text('extends = "arm.toml"\n[robot]\nkind = "arm6"\n')  # same kind: merged
     assert load_scenario(same).robot.q0 == (0.0, -0.5, 1.0, 0.0, 0.6, 0.0)
+
+
+@pytest.mark.parametrize("label", ["/abs/x", "../x", "a/b", "a\0b", "..", ".hidden", "", "x" * 101, 3, None])
+def test_a_label_is_a_safe_file_name_checked_at_load_time(label):
+    """Issue 9: a label is the trajectory's file name; "/abs/x" or "../x" wrote outside --out."""
+    data = _with("runs", [{"law": "continuous", "label": label}])
+    with pytest.raises(ScenarioError, match=r"^<dict>: key 'runs\[0\]\.label': expected a run label of 1 to 100 "
+                                            r"characters among letters, digits and _ \. \+ = - .*; found "):
+        load_scenario(data)
+
+
+def test_a_run_spec_refuses_a_label_that_is_not_a_file_name():
+    from qpvfs.errors import DomainError
+    from qpvfs.scenario import RunSpec
+
+    with pytest.raises(DomainError, match=r"^label must be a run label .*; got '\.\./x'$"):
+        RunSpec(label="../x", law="continuous", params={})
+
+
+def test_extends_to_a_missing_file_a_folder_or_a_non_string_names_the_key(tmp_path):
+    scenario = tmp_path / "s.toml"
+    (tmp_path / "folder.toml").mkdir()
+    for base in ('"missing.toml"', '"folder.toml"', "3", '"bad\\u0000name"'):
+        scenario.write_text(f"extends = {base}\n")
+        with pytest.raises(ScenarioError, match=r"^s\.toml: key 'extends': expected the path of a scenario file "
+                                                r"\(relative to .*\); found "):
+            load_scenario(scenario)
+
+
+def test_unreadable_scenario_files_and_sources_are_named_errors(tmp_path):
+    latin1 = tmp_path / "latin1.toml"
+    latin1.write_bytes('description = "caméra"\n'.encode("latin-1"))
+    with pytest.raises(ScenarioError, match=r"^latin1\.toml: not a UTF-8 text file \(byte 18: invalid continuation byte\)$"):
+        load_scenario(latin1)
+    base = tmp_path / "base.toml"
+    base.write_bytes(b"\xff\xfe")
+    (tmp_path / "child.toml").write_text('extends = "base.toml"\n')
+    with pytest.raises(ScenarioError, match=r"^base\.toml: not a UTF-8 text file"):
+        load_scenario(tmp_path / "child.toml")
+    for source in (123, None, 1.5, ["seed003_case1"]):
+        with pytest.raises(ScenarioError, match=r"^scenario must be a bundled name, a \.toml path or a dict; got "):
+            load_scenario(source)
+    for name in ("a\0b", "x" * 5000, str(tmp_path)):  # a NUL byte, a name too long, a folder
+        with pytest.raises(UnknownNameError, match=r"^no scenario file .*; bundled scenarios: seed000_exp1"):
+            load_scenario(name)
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "match"),
+    [
+        ("poses.initial", [0.0, 0.0, 1.0, 1e160, 0.0, 0.0],
+         r"key 'poses\.initial': expected a pose in range \(pose rotation theta-u must have norm <= 2 pi rad"),
+        ("poses.initial", [0.0, 0.0, 1.0, 0.0, 0.0, 361.0], r"key 'poses\.initial': expected a pose in range"),
+        ("poses.desired", [0.0, 0.0, 1001.0, 0.0, 0.0, 0.0],
+         r"key 'poses\.desired': expected a pose in range \(pose translation must have norm <= 1000 m; got 1001\)"),
+        ("robot", {"kind": "urdf", "urdf": "x.urdf", "camera_placement": [0, 0, 0, 7.0, 0, 0]},
+         r"key 'robot\.camera_placement': expected a pose in range \(pose rotation"),
+    ],
+)
+def test_poses_out_of_range_fail_at_load_time(path, value, match):
+    """Issue 9: [0, 0, 1, 1e160, 0, 0] loaded as a NaN rotation and the run diverged."""
+    with pytest.raises(ScenarioError, match=r"^<dict>: " + match):
+        load_scenario(_with(path, value))
+
+
+def test_a_pose_at_the_range_limits_loads():
+    sc = load_scenario(_with("poses.initial", [0.0, 0.0, 1.0, 0.0, 0.0, 360.0]))
+    np.testing.assert_allclose(sc.initial.rotation, np.eye(3), atol=1e-12)
+
+
+def test_a_garbage_urdf_says_nothing_on_the_terminal(tmp_path, capfd):
+    (tmp_path / "bad.urdf").write_text("<robot")
+    scenario = tmp_path / "urdf.toml"
+    scenario.write_text(f'extends = "{find_scenario("seed003_case1")}"\n[robot]\nkind = "urdf"\nurdf = "bad.urdf"\n')
+    with pytest.raises(ScenarioError, match=r"key 'robot\.urdf': .* \(urdfdom: Error=XML_ERROR"):
+        load_scenario(scenario)
+    assert capfd.readouterr() == ("", "")

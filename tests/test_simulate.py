@@ -4,6 +4,7 @@ import argparse
 import io
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from rich.console import Console
 
@@ -285,3 +286,77 @@ def test_progress_is_reported_every_100_iterations_and_at_the_end():
     calls = []
     simulate(scenario, scenario.run("classical"), 250, on_step=calls.append)
     assert calls == [100, 200, 250]
+
+
+def test_a_solver_failure_at_the_first_iteration_is_a_diverged_run(monkeypatch):
+    """Issue 9: any QpvfsError of the law or its solver ends the run as diverged, never a traceback."""
+    from qpvfs.errors import SolverError
+
+    scenario = load_scenario("seed003_case1")
+
+    class Infeasible:
+        def command_unchecked(self, *args):
+            raise SolverError("proxsuite: primal infeasible", status="PRIMAL_INFEASIBLE")
+
+    monkeypatch.setattr(RunSpec, "build_law", lambda run: Infeasible())
+    result = simulate(scenario, scenario.run("classical"), 10)
+    assert (result.status, result.iterations, result.message) == ("diverged", 0, "iteration 0: proxsuite: primal infeasible")
+    features = scenario.features()
+    features.observe(scenario.initial)
+    assert result.final_error == pytest.approx(np.linalg.norm(features.s - features.s_star), rel=1e-12)
+    assert result.trajectory["qdot"].shape == (0, 6)
+
+
+def test_a_non_finite_state_ends_the_run_as_diverged_with_no_nan_logged(monkeypatch):
+    from qpvfs.robots import FreeCamera
+
+    scenario = load_scenario("seed003_case1")
+    real = FreeCamera.step
+    calls = []
+
+    def broken(self, qdot, dt):
+        calls.append(1)
+        out = real(self, qdot, dt)
+        if len(calls) == 3:
+            self.cMo = pin.SE3(self.cMo.rotation, np.array([np.nan, 0.0, 1.0]))
+        return out
+
+    monkeypatch.setattr(FreeCamera, "step", broken)
+    result = simulate(scenario, scenario.run("classical"), 10)
+    assert result.status == "diverged" and result.message.startswith("iteration 3: ")
+    assert result.iterations in (3, 4) and np.isfinite(result.trajectory["qdot"][:3]).all()
+
+
+def test_save_trajectory_writes_only_inside_its_folder_and_atomically(tmp_path, monkeypatch):
+    from qpvfs import simulate as module
+    from qpvfs.simulate import RunResult, save_trajectory
+
+    scenario = load_scenario("seed003_case1")
+    run = scenario.run("classical")
+    result = simulate(scenario, run, 3)
+    out = tmp_path / "out"
+    for label in ("../x", "/abs/x", "a/b", "a\0b"):  # ".." is "...npz", a file inside
+        bad = RunResult(label, "classical", "max_iterations", 3, 0.0, trajectory=result.trajectory)
+        with pytest.raises(DomainError, match=r"^file name .* expected one file name"):
+            save_trajectory(bad, run, scenario.dt, out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"] and list(out.iterdir()) == []
+    path = save_trajectory(result, run, scenario.dt, out)
+    before = path.read_bytes()
+
+    def interrupted(file, **arrays):
+        file.write(b"partial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(module.np, "savez", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        save_trajectory(result, run, scenario.dt, out)
+    assert path.read_bytes() == before and [p.name for p in out.iterdir()] == ["classical.npz"]
+
+
+def test_run_scenario_checks_its_folder_before_the_first_run(tmp_path, monkeypatch):
+    from qpvfs import simulate as module
+
+    monkeypatch.setattr(module, "simulate", lambda *args: pytest.fail("ran before checking the folder"))
+    (tmp_path / "file").write_text("")
+    with pytest.raises(DomainError, match=r"^out '.*file': expected a folder; found a file$"):
+        run_scenario(load_scenario("seed003_case1"), tmp_path / "file")

@@ -1,0 +1,200 @@
+"""The ``qpvfs`` command's conventions: exit statuses, one-line errors, Ctrl-C, --traceback."""
+
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qpvfs import __version__
+from qpvfs.cli import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, main
+from qpvfs.errors import SolverError
+from qpvfs.scenario import RunSpec, find_scenario
+
+CASE1 = str(find_scenario("seed003_case1"))
+
+
+def _run(capsys, *argv):
+    status = main(list(argv))
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def _one_error_line(err: str) -> str:
+    lines = err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    ("argv", "line"),
+    [
+        ([], r"^qpvfs: error: the following arguments are required: command \(see 'qpvfs --help'\)$"),
+        (["fly"], r"^qpvfs: error: argument command: invalid choice: 'fly'"),
+        (["run"], r"^qpvfs run: error: the following arguments are required: scenario \(see 'qpvfs run --help'\)$"),
+        (["run", "seed003_case1", "--iterations", "0"], r"^qpvfs run: error: argument --iterations: expected an integer >= 1"),
+        (["run", "seed003_case1", "--bogus"], r"^qpvfs: error: unrecognized arguments: --bogus"),
+        (["run", "nope"], r"^qpvfs: error: no scenario file 'nope'; bundled scenarios: seed000_exp1"),
+        (["run", "seed003_case1", "--law", "pid"], r"^qpvfs: error: scenario 'seed003_case1' has no run named \['pid'\]"),
+        (["report", "nope"], r"^qpvfs: error: no comparison file 'nope'; bundled comparisons: "),
+    ],
+)
+def test_a_usage_or_input_error_is_one_line_and_exit_status_2(capsys, argv, line):
+    status, out, err = _run(capsys, *argv)
+    assert status == EXIT_USAGE and out == ""
+    assert re.search(line, _one_error_line(err))
+
+
+def test_out_pointing_at_a_file_is_refused_before_any_run(capsys, tmp_path, monkeypatch):
+    from qpvfs import simulate as module
+
+    monkeypatch.setattr(module, "simulate", lambda *args: pytest.fail("ran before checking --out"))
+    (tmp_path / "file").write_text("keep")
+    for command in (["run", "seed003_case1"], ["report", "seed003_case1"]):
+        status, _, err = _run(capsys, *command, "--out", str(tmp_path / "file"))
+        assert status == EXIT_USAGE
+        assert _one_error_line(err) == f"qpvfs: error: out '{tmp_path / 'file'}': expected a folder; found a file"
+    status, _, err = _run(capsys, "run", "seed003_case1", "--out", str(tmp_path / "file" / "sub"))
+    assert status == EXIT_USAGE and "cannot create or write to this folder (Not a directory)" in _one_error_line(err)
+    status, _, err = _run(capsys, "bench", "--out", str(tmp_path))
+    assert status == EXIT_USAGE and _one_error_line(err).endswith("expected a file name; found a folder")
+    assert (tmp_path / "file").read_text() == "keep"
+
+
+def test_a_label_escaping_the_output_folder_is_refused_and_nothing_is_written(capsys, tmp_path):
+    """Issue 9: a label "../x" or "/abs/x" made `qpvfs run --out D` write outside D."""
+    victim = tmp_path / "x.npz"
+    victim.write_text("keep")
+    for label in ("../x", str(tmp_path / "x"), "a/b"):
+        scenario = tmp_path / "s.toml"
+        scenario.write_text(f'extends = "{CASE1}"\n[[runs]]\nlabel = "{label}"\nlaw = "classical"\n')
+        status, _, err = _run(capsys, "run", str(scenario), "--out", str(tmp_path / "out"), "--iterations", "3")
+        assert status == EXIT_USAGE
+        assert _one_error_line(err).startswith("qpvfs: error: s.toml: key 'runs[0].label': expected a run label")
+    assert victim.read_text() == "keep" and sorted(p.name for p in tmp_path.iterdir()) == ["s.toml", "x.npz"]
+
+
+def test_a_run_that_fails_exits_1_and_says_why(capsys, tmp_path, monkeypatch):
+    class Infeasible:
+        def command_unchecked(self, *args):
+            raise SolverError("the QP is infeasible")
+
+    monkeypatch.setattr(RunSpec, "build_law", lambda run: Infeasible())
+    status, out, err = _run(capsys, "run", "seed003_case1", "--law", "norm", "--out", str(tmp_path))
+    assert status == EXIT_FAILED and err == ""
+    assert "diverged" in out and "norm: iteration 0: the QP is infeasible" in out
+    assert np.load(tmp_path / "norm.npz")["status"] == "diverged"
+
+
+def test_success_exits_0(capsys, tmp_path):
+    status, out, err = _run(capsys, "run", "seed003_case1", "--law", "norm", "--iterations", "3", "--out", str(tmp_path))
+    assert (status, err) == (EXIT_OK, "") and [p.name for p in tmp_path.iterdir()] == ["norm.npz"]
+    assert _run(capsys, "--version")[:2] == (EXIT_OK, f"qpvfs {__version__}\n")
+
+
+def test_help_documents_the_conventions(capsys):
+    status, out, _ = _run(capsys, "--help")
+    assert status == EXIT_OK
+    text = " ".join(out.split())
+    assert ("exit status: 0 success; 1 a run failed (a closed loop diverged, a solver failed) or an internal error; "
+            "2 a usage or input error") in text
+    assert "130 interrupted (Ctrl-C)" in text and "--traceback (or QPVFS_TRACEBACK=1)" in text
+    assert "exit status: 0 success" in _run(capsys, "run", "--help")[1]
+
+
+def test_ctrl_c_exits_130_with_one_line_and_no_partial_file(capsys, tmp_path, monkeypatch):
+    from qpvfs import simulate as module
+
+    real, runs = module.simulate, []
+
+    def interrupted_in_the_second_run(*args, **kwargs):
+        runs.append(1)
+        if len(runs) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, "simulate", interrupted_in_the_second_run)
+    status, _, err = _run(capsys, "run", "seed003_case1", "--iterations", "3", "--out", str(tmp_path))
+    assert status == EXIT_INTERRUPTED and _one_error_line(err) == "qpvfs: interrupted (Ctrl-C)"
+    assert [p.name for p in tmp_path.iterdir()] == ["norm.npz"]  # the first run's, complete
+    assert np.load(tmp_path / "norm.npz")["qdot"].shape == (3, 6)
+
+
+def test_a_bug_is_one_line_exit_1_and_traceback_on_request(capsys, monkeypatch):
+    from qpvfs import commands
+
+    def bug(*args):
+        raise TypeError("unsupported operand")
+
+    monkeypatch.setattr(commands, "load_scenario", bug)
+    status, _, err = _run(capsys, "run", "seed003_case1")
+    assert status == EXIT_FAILED and _one_error_line(err) == (
+        "qpvfs: internal error: TypeError: unsupported operand (please report it with the output of --traceback)")
+    for argv, env in ((["--traceback", "run", "seed003_case1"], "0"), (["run", "seed003_case1", "--traceback"], ""),
+                      (["run", "seed003_case1"], "1")):
+        monkeypatch.setenv("QPVFS_TRACEBACK", env)
+        status, _, err = _run(capsys, *argv)
+        assert status == EXIT_FAILED and err.startswith("Traceback (most recent call last):\n")
+        assert 'in bug\n    raise TypeError("unsupported operand")' in err
+        assert err.endswith("qpvfs: internal error: TypeError: unsupported operand "
+                            "(please report it with the output of --traceback)\n")
+
+
+def test_a_multi_line_message_is_printed_on_one_line(capsys, monkeypatch):
+    from qpvfs import commands
+    from qpvfs.errors import ScenarioError
+
+    monkeypatch.setattr(commands, "load_scenario", lambda name: (_ for _ in ()).throw(ScenarioError("a\n  b\tc")))
+    assert _run(capsys, "run", "x")[::2] == (EXIT_USAGE, "qpvfs: error: a b c\n")
+
+
+# ---- real processes ---------------------------------------------------------------------
+
+def _qpvfs(*argv, cwd, **kwargs):
+    return subprocess.run([sys.executable, "-m", "qpvfs", *argv], cwd=cwd, capture_output=True, text=True,
+                          timeout=120, **kwargs)
+
+
+def test_a_process_with_bad_input_exits_2_with_one_line(tmp_path):
+    done = _qpvfs("run", "nope", cwd=tmp_path)
+    assert done.returncode == EXIT_USAGE and done.stdout == ""
+    assert _one_error_line(done.stderr).startswith("qpvfs: error: no scenario file 'nope'")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_process_given_a_garbage_urdf_prints_one_line_and_no_cpp_diagnostics(tmp_path):
+    (tmp_path / "bad.urdf").write_text("<robot")
+    (tmp_path / "s.toml").write_text(f'extends = "{CASE1}"\n[robot]\nkind = "urdf"\nurdf = "bad.urdf"\n')
+    done = _qpvfs("run", "s.toml", "--out", "out", cwd=tmp_path)
+    assert done.returncode == EXIT_USAGE
+    line = _one_error_line(done.stderr)
+    assert line.startswith("qpvfs: error: s.toml: key 'robot.urdf': urdf ") and "(urdfdom: Error=XML_ERROR" in line
+    assert "model.cpp" not in done.stderr and sorted(p.name for p in tmp_path.iterdir()) == ["bad.urdf", "s.toml"]
+
+
+def test_the_installed_script_runs_a_scenario(tmp_path):
+    script = Path(sys.executable).with_name("qpvfs")
+    if not script.is_file():
+        pytest.skip("no qpvfs script next to this Python")
+    done = subprocess.run([str(script), "run", "seed003_case1", "--law", "classical", "--iterations", "3",
+                           "--out", "out"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert (done.returncode, done.stderr) == (EXIT_OK, "")
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["classical.npz", "classical_gain_norm.npz"]
+
+
+def test_sigint_stops_a_process_with_130_and_no_partial_file(tmp_path):
+    process = subprocess.Popen([sys.executable, "-m", "qpvfs", "run", "seed003_case2", "--law", "norm",
+                                "--iterations", "1000000", "--out", "out"],
+                               cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not (tmp_path / "out").is_dir() and time.monotonic() < deadline:  # --out is made before the run
+        time.sleep(0.05)
+    time.sleep(0.3)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == EXIT_INTERRUPTED and _one_error_line(err) == "qpvfs: interrupted (Ctrl-C)"
+    assert list((tmp_path / "out").iterdir()) == []
