@@ -19,11 +19,12 @@ from qpvfs.camera import INTERACTION_MODES, Camera, PointFeatures
 from qpvfs.errors import DomainError, QpvfsError, ScenarioError, UnknownNameError
 from qpvfs.laws import LAWS, get_law
 from qpvfs.output import LABEL_RULE, is_label
-from qpvfs.robots import ARMS, Arm, FreeCamera, pose_to_se3
+from qpvfs.robots import ARMS, POSE_MAX_TRANSLATION, Arm, FreeCamera, pose_to_se3
 from qpvfs.toml_table import TomlTable, find_toml, is_file, is_number, read_toml
 
 __all__ = [
     "COMPARISONS_DIR",
+    "MAX_DT",
     "RobotSpec",
     "RunSpec",
     "Scenario",
@@ -43,6 +44,9 @@ def _comparisons_dir() -> Path:
 COMPARISONS_DIR = _comparisons_dir()
 """The bundled scenarios: ``comparisons/`` at the top of the repository (a checkout) or
 ``qpvfs/comparisons`` (an installed wheel)."""
+
+MAX_DT = 10.0
+"""Longest accepted control period ``control.dt``, s."""
 
 _ROBOT_KINDS = ("free_camera", *ARMS, "urdf")
 _SECONDARY_KINDS = ("twist", "joint", "posture")
@@ -261,9 +265,10 @@ def _camera(table: TomlTable) -> Camera:
 def _points(table: TomlTable) -> np.ndarray:
     table.check_keys({"points"})
     points = table.get(
-        "points", "a list of [X, Y, Z] points (m)",
+        "points", f"a list of [X, Y, Z] points (m), each within {POSE_MAX_TRANSLATION:g} m of the origin",
         lambda v: isinstance(v, list) and len(v) > 0
-        and all(isinstance(p, list) and len(p) == 3 and all(map(is_number, p)) for p in v),
+        and all(isinstance(p, list) and len(p) == 3 and all(map(is_number, p))
+                and np.hypot.reduce(np.asarray(p, dtype=float)) <= POSE_MAX_TRANSLATION for p in v),
     )
     return np.array(points, dtype=float)
 
@@ -336,7 +341,7 @@ def _scenario(data: dict, source: str, path: Path | None) -> Scenario:
         initial=_pose(poses, "initial", unit),
         desired=_pose(poses, "desired", unit),
         interaction=control.string("interaction", INTERACTION_MODES, "current"),
-        dt=control.number("dt", minimum=0.0, strict=True),
+        dt=control.number("dt", minimum=0.0, strict=True, maximum=MAX_DT),
         iterations=iterations,
         tolerance=control.number("tolerance", 1e-4, 0.0),
         stop_at_tolerance=control.get("stop_at_tolerance", "a boolean", lambda v: isinstance(v, bool), True),

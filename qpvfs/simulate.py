@@ -202,7 +202,7 @@ def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on
     if on_step is not None:
         on_step(done)
     last = loop.log["e"][max(done - 1, 0)]  # a law failing at iteration 0 has seen e_0
-    final = float(sqrt(last @ last))
+    final = float(np.hypot.reduce(last))  # no overflow at huge errors
     return RunResult(run.label, run.law, status, done, final, message, loop.trajectory(done))
 
 

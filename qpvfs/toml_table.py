@@ -3,6 +3,7 @@ expected type and the value found (used by scenario and comparison files)."""
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -82,11 +83,14 @@ class TomlTable:
             raise self.fail(key, expected, value)
         return value
 
-    def number(self, key: str, default=_REQUIRED, minimum: float = -np.inf, strict: bool = False) -> float:
+    def number(self, key: str, default=_REQUIRED, minimum: float = -np.inf, strict: bool = False,
+               maximum: float = np.inf) -> float:
+        """A finite number >= ``minimum`` (> with ``strict``) and <= ``maximum``."""
         bound = f" > {minimum}" if strict else (f" >= {minimum}" if minimum > -np.inf else "")
+        bound += f" and <= {maximum:g}" if maximum < np.inf else ""
 
         def test(v):
-            return is_number(v) and (v > minimum if strict else v >= minimum)
+            return is_number(v) and (v > minimum if strict else v >= minimum) and v <= maximum
 
         return float(self.get(key, f"a number{bound}", test, default))
 
@@ -107,5 +111,10 @@ class TomlTable:
 
 
 def is_number(value) -> bool:
-    """A finite int or float (not a bool)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    """A finite int or float (not a bool) that a float holds: an int beyond ~1.8e308 is not."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int too large for a float
+        return False

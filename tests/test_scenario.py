@@ -54,9 +54,9 @@ def test_twist_secondary_task_converts_deg_per_second():
 @pytest.mark.parametrize(
     ("path", "value", "match"),
     [
-        ("control.dt", None, r"key 'control\.dt': expected a number > 0\.0; found 'nothing \(missing key\)'"),
-        ("control.dt", "fast", r"key 'control\.dt': expected a number > 0\.0; found 'fast'"),
-        ("control.dt", -0.1, r"key 'control\.dt': expected a number > 0\.0; found -0\.1"),
+        ("control.dt", None, r"key 'control\.dt': expected a number > 0\.0 and <= 10; found 'nothing \(missing key\)'"),
+        ("control.dt", "fast", r"key 'control\.dt': expected a number > 0\.0 and <= 10; found 'fast'"),
+        ("control.dt", -0.1, r"key 'control\.dt': expected a number > 0\.0 and <= 10; found -0\.1"),
         ("control.iterations", 2.5, r"key 'control\.iterations': expected an integer >= 1; found 2\.5"),
         ("control.interaction", "exact", r"key 'control\.interaction': expected one of \['current', 'desired', 'mean'\]"),
         ("control.gain", 1.0, r"key 'control\.gain': expected one of the keys"),
@@ -310,3 +310,21 @@ def test_a_garbage_urdf_says_nothing_on_the_terminal(tmp_path, capfd):
     with pytest.raises(ScenarioError, match=r"key 'robot\.urdf': .* \(urdfdom: Error=XML_ERROR"):
         load_scenario(scenario)
     assert capfd.readouterr() == ("", "")
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "match"),
+    [
+        ("control.dt", 10**400, r"key 'control\.dt': expected a number > 0\.0 and <= 10; found 1000000"),
+        ("control.dt", 10.5, r"key 'control\.dt': expected a number > 0\.0 and <= 10; found 10\.5$"),
+        ("camera.px", -(10**400), r"key 'camera\.px': expected a number; found -1000000"),
+        ("target.points", [[1e300, 0.0, 0.0]],
+         r"key 'target\.points': expected a list of \[X, Y, Z\] points \(m\), each within 1000 m of the origin"),
+        ("target.points", [[0.0, 0.0, 2**70]], r"key 'target\.points': expected a list of \[X, Y, Z\] points"),
+    ],
+)
+def test_huge_numbers_are_refused_at_load_time_naming_the_key(path, value, match):
+    """An int beyond a float's range raised TypeError from np.isfinite; dt = 1e300 and target
+    points at 1e300 m loaded, then produced NaN."""
+    with pytest.raises(ScenarioError, match=r"^<dict>: " + match):
+        load_scenario(_with(path, value))
