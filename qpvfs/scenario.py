@@ -9,6 +9,7 @@ top of the repository and are found by name (``seed000_exp1``) or by path.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from os import PathLike
 from pathlib import Path
 from typing import Callable
 
@@ -375,7 +376,7 @@ def load_scenario(source) -> Scenario:
     """A scenario from a bundled name, a ``.toml`` path, or an already parsed dict."""
     if isinstance(source, dict):
         return _scenario(source, "<dict>", None)
-    if not isinstance(source, (str, Path)):
+    if not isinstance(source, (str, PathLike)):
         raise ScenarioError(f"scenario must be a bundled name, a .toml path or a dict; got {source!r}")
     path = find_scenario(source)
     return _scenario(_read(path), path.name, path)

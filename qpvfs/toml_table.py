@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import sys
+from os import PathLike
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +32,7 @@ def is_file(path) -> bool:
 def find_toml(name, folder: Path, kind: str) -> Path:
     """``name`` itself if it is a file, else ``folder/<name>.toml``; the error lists the
     bundled ``kind`` files (e.g. "scenario")."""
-    if not isinstance(name, (str, Path)):
+    if not isinstance(name, (str, PathLike)):
         raise ScenarioError(f"{kind} must be a bundled {kind} name or a .toml path; got {name!r}")
     path = Path(name)
     if is_file(path):
