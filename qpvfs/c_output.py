@@ -32,7 +32,8 @@ class Captured:
 def captured_fd(fd: int = 2) -> Iterator[Captured]:
     """Redirect file descriptor ``fd`` (1: stdout, 2: stderr) to a temporary file inside
     the block; yields a :class:`Captured` whose ``text`` holds what was written, even if
-    the block raises. Python's and C's buffers are flushed on both sides."""
+    the block raises. Python's and C's buffers are flushed on both sides. The redirection
+    is process-wide: what other threads write on ``fd`` meanwhile is captured too."""
     captured = Captured()
     stream = {1: sys.stdout, 2: sys.stderr}.get(fd)
     if stream is not None:
