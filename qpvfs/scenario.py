@@ -9,6 +9,7 @@ top of the repository and are found by name (``seed000_exp1``) or by path.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from os import PathLike
 from pathlib import Path
 from typing import Callable
 
@@ -16,13 +17,15 @@ import numpy as np
 import pinocchio as pin
 
 from qpvfs.camera import INTERACTION_MODES, Camera, PointFeatures
-from qpvfs.errors import QpvfsError, ScenarioError, UnknownNameError
+from qpvfs.errors import DomainError, QpvfsError, ScenarioError, UnknownNameError
 from qpvfs.laws import LAWS, get_law
-from qpvfs.robots import ARMS, Arm, FreeCamera, pose_to_se3
-from qpvfs.toml_table import TomlTable, find_toml, is_number, read_toml
+from qpvfs.output import LABEL_RULE, is_label
+from qpvfs.robots import ARMS, POSE_MAX_TRANSLATION, Arm, FreeCamera, pose_to_se3
+from qpvfs.toml_table import TomlTable, find_toml, is_file, is_number, read_toml
 
 __all__ = [
     "COMPARISONS_DIR",
+    "MAX_DT",
     "RobotSpec",
     "RunSpec",
     "Scenario",
@@ -42,6 +45,9 @@ def _comparisons_dir() -> Path:
 COMPARISONS_DIR = _comparisons_dir()
 """The bundled scenarios: ``comparisons/`` at the top of the repository (a checkout) or
 ``qpvfs/comparisons`` (an installed wheel)."""
+
+MAX_DT = 10.0
+"""Longest accepted control period ``control.dt``, s."""
 
 _ROBOT_KINDS = ("free_camera", *ARMS, "urdf")
 _SECONDARY_KINDS = ("twist", "joint", "posture")
@@ -82,14 +88,19 @@ class SecondarySpec:
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One ``[[runs]]`` entry: output ``label``, registry ``law`` name and its ``params``,
-    solved by ``formulation`` ("closed_form", "wls", "hqp") on ``backend``."""
+    """One ``[[runs]]`` entry: output ``label`` (a file name, see
+    :data:`qpvfs.output.LABEL_PATTERN`), registry ``law`` name and its ``params``, solved
+    by ``formulation`` ("closed_form", "wls", "hqp") on ``backend``."""
 
     label: str
     law: str
     params: dict
     formulation: str = "closed_form"
     backend: str | None = None
+
+    def __post_init__(self):
+        if not is_label(self.label):
+            raise DomainError(f"label must be {LABEL_RULE}; got {self.label!r}")
 
     def build_law(self):
         """A fresh law object (with its own solver objects for a QP formulation)."""
@@ -198,16 +209,24 @@ def _read(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     base = data.pop("extends", None)
     if base is None:
         return data
-    if not isinstance(base, str):
-        raise ScenarioError(f"{path.name}: key 'extends': expected a path string; found {base!r}")
+    if not isinstance(base, str) or not is_file(path.parent / base):
+        raise ScenarioError(f"{path.name}: key 'extends': expected the path of a scenario file "
+                            f"(relative to {path.parent}); found {base!r}")
     return _merge(_read((path.parent / base).resolve(), (*seen, path)), data)
 
 
-def _pose(poses: TomlTable, key: str, unit: str) -> pin.SE3:
-    pose = np.array(poses.vector(key, 6))
+def _pose(table: TomlTable, key: str, unit: str = "rad", required: bool = True) -> pin.SE3 | None:
+    """The pose ``key`` (t m, theta-u in ``unit``) within the range of :func:`pose_to_se3`."""
+    value = table.vector(key, 6) if required else table.vector(key, 6, None)
+    if value is None:
+        return None
+    pose = np.array(value)
     if unit == "deg":
         pose[3:] = np.deg2rad(pose[3:])
-    return pose_to_se3(pose)
+    try:
+        return pose_to_se3(pose)
+    except DomainError as err:
+        raise table.fail(key, f"a pose in range ({err})", list(value)) from None
 
 
 def _robot(table: TomlTable, base: Path | None) -> RobotSpec:
@@ -217,11 +236,12 @@ def _robot(table: TomlTable, base: Path | None) -> RobotSpec:
     extra = sorted(table.data.keys() - set(allowed))
     if extra:
         raise table.fail(extra[0], f"only keys that apply to robot.kind = {kind!r}, {allowed}", extra)
+    _pose(table, "camera_placement", required=False)  # checks its range
     urdf = table.string("urdf", default=None)
     if kind == "urdf" and urdf is None:
         raise table.fail("urdf", "a URDF path (robot.kind = 'urdf')", None)
     urdf = None if urdf is None else (base / urdf if base else Path(urdf))
-    if urdf is not None and not urdf.is_file():
+    if urdf is not None and not is_file(urdf):
         raise table.fail("urdf", "an existing URDF file", str(urdf))
     return RobotSpec(
         kind=kind,
@@ -246,9 +266,10 @@ def _camera(table: TomlTable) -> Camera:
 def _points(table: TomlTable) -> np.ndarray:
     table.check_keys({"points"})
     points = table.get(
-        "points", "a list of [X, Y, Z] points (m)",
+        "points", f"a list of [X, Y, Z] points (m), each within {POSE_MAX_TRANSLATION:g} m of the origin",
         lambda v: isinstance(v, list) and len(v) > 0
-        and all(isinstance(p, list) and len(p) == 3 and all(map(is_number, p)) for p in v),
+        and all(isinstance(p, list) and len(p) == 3 and all(map(is_number, p))
+                and np.hypot.reduce(np.asarray(p, dtype=float)) <= POSE_MAX_TRANSLATION for p in v),
     )
     return np.array(points, dtype=float)
 
@@ -287,7 +308,8 @@ def parse_runs(data: dict, source: str) -> tuple[RunSpec, ...]:
             raise table.fail("backend", "no backend with formulation 'closed_form' (it solves no QP)", table.data["backend"])
         backend = None if closed else table.string("backend", tuple(available_backends()), default="proxsuite")
         params = dict(table.table("params", {}).data)
-        spec = RunSpec(table.string("label", default=law), law, params, formulation, backend)
+        label = table.get("label", LABEL_RULE, is_label, law)
+        spec = RunSpec(label, law, params, formulation, backend)
         try:
             spec.build_law()
         except QpvfsError as err:
@@ -320,7 +342,7 @@ def _scenario(data: dict, source: str, path: Path | None) -> Scenario:
         initial=_pose(poses, "initial", unit),
         desired=_pose(poses, "desired", unit),
         interaction=control.string("interaction", INTERACTION_MODES, "current"),
-        dt=control.number("dt", minimum=0.0, strict=True),
+        dt=control.number("dt", minimum=0.0, strict=True, maximum=MAX_DT),
         iterations=iterations,
         tolerance=control.number("tolerance", 1e-4, 0.0),
         stop_at_tolerance=control.get("stop_at_tolerance", "a boolean", lambda v: isinstance(v, bool), True),
@@ -354,6 +376,8 @@ def load_scenario(source) -> Scenario:
     """A scenario from a bundled name, a ``.toml`` path, or an already parsed dict."""
     if isinstance(source, dict):
         return _scenario(source, "<dict>", None)
+    if not isinstance(source, (str, PathLike)):
+        raise ScenarioError(f"scenario must be a bundled name, a .toml path or a dict; got {source!r}")
     path = find_scenario(source)
     return _scenario(_read(path), path.name, path)
 

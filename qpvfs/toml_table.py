@@ -3,7 +3,9 @@ expected type and the value found (used by scenario and comparison files)."""
 
 from __future__ import annotations
 
+import math
 import sys
+from os import PathLike
 from pathlib import Path
 
 import numpy as np
@@ -15,28 +17,45 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["TomlTable", "find_toml", "is_number", "read_toml"]
+__all__ = ["TomlTable", "find_toml", "is_file", "is_number", "read_toml"]
+
+
+def is_file(path) -> bool:
+    """True if ``path`` names an existing regular file; False for a folder, a missing file
+    or a name no file can have (a NUL byte, too long)."""
+    try:
+        return Path(path).is_file()
+    except (OSError, ValueError):
+        return False
 
 
 def find_toml(name, folder: Path, kind: str) -> Path:
     """``name`` itself if it is a file, else ``folder/<name>.toml``; the error lists the
     bundled ``kind`` files (e.g. "scenario")."""
+    if not isinstance(name, (str, PathLike)):
+        raise ScenarioError(f"{kind} must be a bundled {kind} name or a .toml path; got {name!r}")
     path = Path(name)
-    if path.is_file():
+    if is_file(path):
         return path.resolve()
     bundled = folder / f"{path.stem}.toml"
-    if bundled.is_file():
+    if is_file(bundled):
         return bundled
     names = ", ".join(p.stem for p in sorted(folder.glob("*.toml")))
     raise UnknownNameError(f"no {kind} file {name!r}; bundled {kind}s: {names or 'none found'}")
 
 
 def read_toml(path: Path) -> dict:
-    """The parsed TOML file ``path``; invalid TOML raises :class:`ScenarioError`."""
+    """The parsed TOML file ``path``; a file that cannot be read, is not UTF-8 or is not
+    valid TOML raises :class:`ScenarioError` naming it."""
+    path = Path(path)
     try:
-        return tomllib.loads(Path(path).read_text())
+        return tomllib.loads(path.read_bytes().decode("utf-8"))
+    except OSError as err:
+        raise ScenarioError(f"{path}: cannot read this file ({err.strerror or err})") from None
+    except UnicodeDecodeError as err:
+        raise ScenarioError(f"{path.name}: not a UTF-8 text file (byte {err.start}: {err.reason})") from None
     except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{Path(path).name}: not valid TOML: {err}") from None
+        raise ScenarioError(f"{path.name}: not valid TOML: {err}") from None
 
 _REQUIRED = object()
 
@@ -65,11 +84,14 @@ class TomlTable:
             raise self.fail(key, expected, value)
         return value
 
-    def number(self, key: str, default=_REQUIRED, minimum: float = -np.inf, strict: bool = False) -> float:
+    def number(self, key: str, default=_REQUIRED, minimum: float = -np.inf, strict: bool = False,
+               maximum: float = np.inf) -> float:
+        """A finite number >= ``minimum`` (> with ``strict``) and <= ``maximum``."""
         bound = f" > {minimum}" if strict else (f" >= {minimum}" if minimum > -np.inf else "")
+        bound += f" and <= {maximum:g}" if maximum < np.inf else ""
 
         def test(v):
-            return is_number(v) and (v > minimum if strict else v >= minimum)
+            return is_number(v) and (v > minimum if strict else v >= minimum) and v <= maximum
 
         return float(self.get(key, f"a number{bound}", test, default))
 
@@ -90,5 +112,10 @@ class TomlTable:
 
 
 def is_number(value) -> bool:
-    """A finite int or float (not a bool)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    """A finite int or float (not a bool) that a float holds: an int beyond ~1.8e308 is not."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int too large for a float
+        return False

@@ -54,9 +54,9 @@ def test_twist_secondary_task_converts_deg_per_second():
 @pytest.mark.parametrize(
     ("path", "value", "match"),
     [
-        ("control.dt", None, r"key 'control\.dt': expected a number > 0\.0; found 'nothing \(missing key\)'"),
-        ("control.dt", "fast", r"key 'control\.dt': expected a number > 0\.0; found 'fast'"),
-        ("control.dt", -0.1, r"key 'control\.dt': expected a number > 0\.0; found -0\.1"),
+        ("control.dt", None, r"key 'control\.dt': expected a number > 0\.0 and <= 10; found 'nothing \(missing key\)'"),
+        ("control.dt", "fast", r"key 'control\.dt': expected a number > 0\.0 and <= 10; found 'fast'"),
+        ("control.dt", -0.1, r"key 'control\.dt': expected a number > 0\.0 and <= 10; found -0\.1"),
         ("control.iterations", 2.5, r"key 'control\.iterations': expected an integer >= 1; found 2\.5"),
         ("control.interaction", "exact", r"key 'control\.interaction': expected one of \['current', 'desired', 'mean'\]"),
         ("control.gain", 1.0, r"key 'control\.gain': expected one of the keys"),
@@ -191,7 +191,8 @@ def test_urdf_errors_name_the_file_and_the_key(tmp_path):
     scenario = tmp_path / "urdf.toml"
     base = f'extends = "{find_scenario("seed003_case1")}"\n[robot]\nkind = "urdf"\n'
     scenario.write_text(base + 'urdf = "bad.urdf"\n')
-    with pytest.raises(ScenarioError, match=r"^urdf\.toml: key 'robot\.urdf': The file .*bad\.urdf does not contain a valid URDF"):
+    with pytest.raises(ScenarioError, match=r"^urdf\.toml: key 'robot\.urdf': urdf '.*bad\.urdf': not a valid URDF file "
+                       r"\(urdfdom: Error=XML_ERROR_PARSING_TEXT"):
         load_scenario(scenario)
     scenario.write_text(base + 'urdf = "pan_tilt.urdf"\ncamera_frame = "lens"\n')
     with pytest.raises(ScenarioError, match=r"^urdf\.toml: key 'robot\.camera_frame': camera_frame 'lens' is not a frame"):
@@ -232,3 +233,98 @@ def test_extending_with_another_robot_kind_replaces_the_robot_table(tmp_path):
     same = tmp_path / "same.toml"
     same.write_text('extends = "arm.toml"\n[robot]\nkind = "arm6"\n')  # same kind: merged
     assert load_scenario(same).robot.q0 == (0.0, -0.5, 1.0, 0.0, 0.6, 0.0)
+
+
+@pytest.mark.parametrize("label", ["/abs/x", "../x", "a/b", "a\0b", "..", ".hidden", "", "x" * 101, 3, None])
+def test_a_label_is_a_safe_file_name_checked_at_load_time(label):
+    """Issue 9: a label is the trajectory's file name; "/abs/x" or "../x" wrote outside --out."""
+    data = _with("runs", [{"law": "continuous", "label": label}])
+    with pytest.raises(ScenarioError, match=r"^<dict>: key 'runs\[0\]\.label': expected a run label of 1 to 100 "
+                                            r"characters among letters, digits and _ \. \+ = - .*; found "):
+        load_scenario(data)
+
+
+def test_a_run_spec_refuses_a_label_that_is_not_a_file_name():
+    from qpvfs.errors import DomainError
+    from qpvfs.scenario import RunSpec
+
+    with pytest.raises(DomainError, match=r"^label must be a run label .*; got '\.\./x'$"):
+        RunSpec(label="../x", law="continuous", params={})
+
+
+def test_extends_to_a_missing_file_a_folder_or_a_non_string_names_the_key(tmp_path):
+    scenario = tmp_path / "s.toml"
+    (tmp_path / "folder.toml").mkdir()
+    for base in ('"missing.toml"', '"folder.toml"', "3", '"bad\\u0000name"'):
+        scenario.write_text(f"extends = {base}\n")
+        with pytest.raises(ScenarioError, match=r"^s\.toml: key 'extends': expected the path of a scenario file "
+                                                r"\(relative to .*\); found "):
+            load_scenario(scenario)
+
+
+def test_unreadable_scenario_files_and_sources_are_named_errors(tmp_path):
+    latin1 = tmp_path / "latin1.toml"
+    latin1.write_bytes('description = "caméra"\n'.encode("latin-1"))
+    with pytest.raises(ScenarioError, match=r"^latin1\.toml: not a UTF-8 text file \(byte 18: invalid continuation byte\)$"):
+        load_scenario(latin1)
+    base = tmp_path / "base.toml"
+    base.write_bytes(b"\xff\xfe")
+    (tmp_path / "child.toml").write_text('extends = "base.toml"\n')
+    with pytest.raises(ScenarioError, match=r"^base\.toml: not a UTF-8 text file"):
+        load_scenario(tmp_path / "child.toml")
+    for source in (123, None, 1.5, ["seed003_case1"]):
+        with pytest.raises(ScenarioError, match=r"^scenario must be a bundled name, a \.toml path or a dict; got "):
+            load_scenario(source)
+    for name in ("a\0b", "x" * 5000, str(tmp_path)):  # a NUL byte, a name too long, a folder
+        with pytest.raises(UnknownNameError, match=r"^no scenario file .*; bundled scenarios: seed000_exp1"):
+            load_scenario(name)
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "match"),
+    [
+        ("poses.initial", [0.0, 0.0, 1.0, 1e160, 0.0, 0.0],
+         r"key 'poses\.initial': expected a pose in range \(pose rotation theta-u must have norm <= 2 pi rad"),
+        ("poses.initial", [0.0, 0.0, 1.0, 0.0, 0.0, 361.0], r"key 'poses\.initial': expected a pose in range"),
+        ("poses.desired", [0.0, 0.0, 1001.0, 0.0, 0.0, 0.0],
+         r"key 'poses\.desired': expected a pose in range \(pose translation must have norm <= 1000 m; got 1001\)"),
+        ("robot", {"kind": "urdf", "urdf": "x.urdf", "camera_placement": [0, 0, 0, 7.0, 0, 0]},
+         r"key 'robot\.camera_placement': expected a pose in range \(pose rotation"),
+    ],
+)
+def test_poses_out_of_range_fail_at_load_time(path, value, match):
+    """Issue 9: [0, 0, 1, 1e160, 0, 0] loaded as a NaN rotation and the run diverged."""
+    with pytest.raises(ScenarioError, match=r"^<dict>: " + match):
+        load_scenario(_with(path, value))
+
+
+def test_a_pose_at_the_range_limits_loads():
+    sc = load_scenario(_with("poses.initial", [0.0, 0.0, 1.0, 0.0, 0.0, 360.0]))
+    np.testing.assert_allclose(sc.initial.rotation, np.eye(3), atol=1e-12)
+
+
+def test_a_garbage_urdf_says_nothing_on_the_terminal(tmp_path, capfd):
+    (tmp_path / "bad.urdf").write_text("<robot")
+    scenario = tmp_path / "urdf.toml"
+    scenario.write_text(f'extends = "{find_scenario("seed003_case1")}"\n[robot]\nkind = "urdf"\nurdf = "bad.urdf"\n')
+    with pytest.raises(ScenarioError, match=r"key 'robot\.urdf': .* \(urdfdom: Error=XML_ERROR"):
+        load_scenario(scenario)
+    assert capfd.readouterr() == ("", "")
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "match"),
+    [
+        ("control.dt", 10**400, r"key 'control\.dt': expected a number > 0\.0 and <= 10; found 1000000"),
+        ("control.dt", 10.5, r"key 'control\.dt': expected a number > 0\.0 and <= 10; found 10\.5$"),
+        ("camera.px", -(10**400), r"key 'camera\.px': expected a number; found -1000000"),
+        ("target.points", [[1e300, 0.0, 0.0]],
+         r"key 'target\.points': expected a list of \[X, Y, Z\] points \(m\), each within 1000 m of the origin"),
+        ("target.points", [[0.0, 0.0, 2**70]], r"key 'target\.points': expected a list of \[X, Y, Z\] points"),
+    ],
+)
+def test_huge_numbers_are_refused_at_load_time_naming_the_key(path, value, match):
+    """An int beyond a float's range raised TypeError from np.isfinite; dt = 1e300 and target
+    points at 1e300 m loaded, then produced NaN."""
+    with pytest.raises(ScenarioError, match=r"^<dict>: " + match):
+        load_scenario(_with(path, value))
