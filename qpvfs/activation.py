@@ -110,8 +110,11 @@ def switching_weight(norm_e: float, e0: float, e1: float) -> float:
     1 at e1: continuous everywhere, unlike the unnormalised sigmoid (which jumps by
     1/(1 + e^6), about 0.25 %, at each threshold).
     """
-    norm_e = check_nonnegative("norm_e", norm_e)
-    e0, e1 = check_thresholds(e0, e1)
+    return _switching_weight(check_nonnegative("norm_e", norm_e), *check_thresholds(e0, e1))
+
+
+def _switching_weight(norm_e: float, e0: float, e1: float) -> float:
+    """lambda-bar of eq. (25), no input checks (see :func:`switching_weight`)."""
     if norm_e <= e0:
         return 0.0
     if norm_e >= e1:

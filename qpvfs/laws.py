@@ -24,7 +24,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from qpvfs.activation import _adaptive_gain, switching_weight
+from qpvfs.activation import _adaptive_gain, _switching_weight
 from qpvfs.errors import DomainError, QpvfsError, UnknownNameError
 from qpvfs.operators import (
     DEFAULT_MAX_BUFFER,
@@ -32,12 +32,13 @@ from qpvfs.operators import (
     _continuous_inverse,
     _damped_pinv,
     _identity,
+    _norm,
     _norm_direction,
     _norm_projector,
     _pinv,
     _rank_factors,
 )
-from qpvfs.validation import check_count, check_positive, check_task, check_thresholds
+from qpvfs.validation import check_count, check_damping, check_positive, check_task, check_thresholds
 
 __all__ = [
     "LAWS",
@@ -216,8 +217,8 @@ class NoApprox(_InverseLaw):
 class DampedLeastSquares(_InverseLaw):
     """Damped least squares, seed 000 eq. (19): qdot = -gain (HJ)^dagger H e, eqs. (31)-(32).
 
-    ``eta`` (> 0, unit of the singular values of HJ) is the damping; the paper's Table I
-    uses eta = 1e-6.
+    ``eta`` (in [MIN_SCALE, MAX_MAGNITUDE] of qpvfs.validation, unit of the singular values
+    of HJ) is the damping; the paper's Table I uses eta = 1e-6.
     """
 
     name, equation = "dls", "000 (19)"
@@ -225,7 +226,7 @@ class DampedLeastSquares(_InverseLaw):
 
     def _check_params(self):
         super()._check_params()
-        self.eta = check_positive("eta", self.params["eta"])
+        self.eta = check_damping("eta", self.params["eta"])
 
     def _operators(self, J, h):
         A = h[:, None] * J
@@ -289,8 +290,8 @@ def _norm_velocity(J: np.ndarray, e: np.ndarray, gain: float) -> np.ndarray:
     direction = _norm_direction(J, e)
     if direction is None:
         return np.zeros(J.shape[1])
-    w, w2 = direction
-    return (-gain * float(e @ e) / w2) * w
+    w, w2, e2, shift = direction  # J^T e = 2^(a + b) w, ||e||^2 = 2^(2 b) e2
+    return np.ldexp((-gain * e2 / w2) * w, shift)
 
 
 class Classical(Law):
@@ -305,7 +306,8 @@ class Classical(Law):
 
     def _check_params(self):
         super()._check_params()
-        if self.params["gain_schedule"] not in ("constant", "norm"):
+        if not (isinstance(self.params["gain_schedule"], str)
+                and self.params["gain_schedule"] in ("constant", "norm")):
             raise DomainError(
                 f"gain_schedule must be 'constant' or 'norm'; got {self.params['gain_schedule']!r}"
             )
@@ -341,8 +343,8 @@ class _SwitchedLaw(Law):
 
     def _solve(self, J, e, h):
         J, e = _active_task(J, e, h)
-        norm_e = float(np.linalg.norm(e))
-        lam = switching_weight(norm_e, self.e0, self.e1)
+        norm_e = _norm(e)
+        lam = _switching_weight(norm_e, self.e0, self.e1)
         qdot_e, P_e = _classical(J, e, self.gain)
         return self._main(J, e, norm_e, lam, qdot_e), _blend_projectors(J, e, P_e, lam)
 
@@ -411,11 +413,11 @@ def get_law(name: str, formulation: str = "closed_form", backend=None, **params)
     formulation ("wls", "hqp", ...) and its ``backend`` are resolved by
     :mod:`qpvfs.formulations`.
     """
-    if formulation != "closed_form":
+    if not (isinstance(formulation, str) and formulation == "closed_form"):
         from qpvfs.formulations import make_law
 
         return make_law(name, formulation, backend, **params)
-    if name not in LAWS:
+    if not (isinstance(name, str) and name in LAWS):
         raise UnknownNameError(f"unknown law {name!r}; available laws: {', '.join(LAWS)}")
     if backend is not None:
         raise DomainError(f"the closed_form formulation takes no backend; got backend={backend!r}")

@@ -13,14 +13,22 @@ are (n, k) and the projectors (n, n).
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import lapack
 
 from qpvfs.activation import switching_weight
-from qpvfs.errors import BufferTooLargeError, DomainError, QpvfsError
-from qpvfs.validation import as_activation, as_matrix, as_vector, check_count, check_nonnegative
+from qpvfs.errors import BufferTooLargeError, QpvfsError
+from qpvfs.validation import (
+    as_activation,
+    as_jacobian,
+    as_vector,
+    check_count,
+    check_damping,
+    check_nonnegative,
+)
 
 __all__ = [
     "DEFAULT_MAX_BUFFER",
@@ -118,7 +126,16 @@ def pinv(J, rtol: float | None = None) -> np.ndarray:
     ``rtol = max(k, n) * machine epsilon`` (about 1.8e-15 for k = 8) is numpy's. A zero
     matrix has a zero pseudo-inverse.
     """
-    return _pinv(as_matrix("J", J), _check_rtol(rtol))
+    rtol = _check_rtol(rtol)
+    return _finite_result("pinv(J)", _pinv(as_jacobian("J", J), rtol), rtol)
+
+
+def _finite_result(what: str, out: np.ndarray, rtol: float | None) -> np.ndarray:
+    """``out`` if finite: a kept singular value below ~1e-308 (rtol near 0) overflows its inverse."""
+    if not np.isfinite(out).all():
+        raise QpvfsError(f"{what} is not finite in float64: J has a singular value kept by "
+                         f"rtol={rtol} whose inverse overflows; raise rtol")
+    return out
 
 
 def _damped_pinv(J: np.ndarray, eta: float) -> np.ndarray:
@@ -130,10 +147,11 @@ def damped_pinv(J, eta: float) -> np.ndarray:
     """Damped least-squares inverse J^dagger = V Sigma^dagger U^T, seed 000 eqs. (31)-(32).
 
     sigma_i^dagger = sigma_i / (sigma_i^2 + eta^2). ``eta`` >= 0 is in the unit of the
-    singular values of J; eta = 0 gives :func:`pinv`.
+    singular values of J, 0 or in [MIN_SCALE, MAX_MAGNITUDE] (qpvfs.validation); eta = 0
+    gives :func:`pinv`.
     """
-    J = as_matrix("J", J)
-    eta = check_nonnegative("eta", eta)
+    J = as_jacobian("J", J)
+    eta = check_damping("eta", eta, zero=True)
     return _pinv(J, None) if eta == 0.0 else _damped_pinv(J, eta)
 
 
@@ -188,9 +206,10 @@ def continuous_inverse(J, h=None, *, max_buffer: int = DEFAULT_MAX_BUFFER, rtol=
     -------
     (n, k) matrix; the law (43) is qdot = -gain J^(+)H e.
     """
-    J = as_matrix("J", J)
+    J = as_jacobian("J", J)
     h = as_activation("h", h, J.shape[0])
-    return _continuous_inverse(J, h, check_count("max_buffer", max_buffer), _check_rtol(rtol))
+    max_buffer, rtol = check_count("max_buffer", max_buffer), _check_rtol(rtol)
+    return _finite_result("continuous_inverse(J, h)", _continuous_inverse(J, h, max_buffer, rtol), rtol)
 
 
 def coupling_matrices(J, rtol=None) -> list[np.ndarray]:
@@ -200,7 +219,7 @@ def coupling_matrices(J, rtol=None) -> list[np.ndarray]:
     indexed by the bit mask of P (bit i set when row i belongs to P), as the paper
     suggests; there are 2^k matrices of shape (n, k) and 3^k subtractions.
     """
-    J, rtol = as_matrix("J", J), _check_rtol(rtol)
+    J, rtol = as_jacobian("J", J), _check_rtol(rtol)
     k = J.shape[0]
     X = [np.zeros((J.shape[1], k))]
     for mask in range(1, 2**k):
@@ -222,7 +241,7 @@ def continuous_inverse_reference(
     Kept as the reference of :func:`continuous_inverse` in tests and benchmarks; its cost
     grows as 3^k, so ``k > max_rows`` raises :class:`~qpvfs.errors.BufferTooLargeError`.
     """
-    J = as_matrix("J", J)
+    J = as_jacobian("J", J)
     k = J.shape[0]
     h = as_activation("h", h, k)
     if k > check_count("max_rows", max_rows):
@@ -238,12 +257,13 @@ def continuous_inverse_reference(
             if (mask >> i) & 1:
                 prod *= h[i]
         R += prod * x
-    return R
+    return _finite_result("continuous_inverse_reference(J, h)", R, rtol)
 
 
 def projector(J, rtol=None) -> np.ndarray:
     """Classical null-space projector P_e = I - J^+ J, seed 003 eq. (2); rank n - rank J."""
-    return _projector(as_matrix("J", J), _check_rtol(rtol))
+    rtol = _check_rtol(rtol)
+    return _finite_result("projector(J)", _projector(as_jacobian("J", J), rtol), rtol)
 
 
 def _projector(J: np.ndarray, rtol) -> np.ndarray:
@@ -254,25 +274,39 @@ def _projector(J: np.ndarray, rtol) -> np.ndarray:
 NORM_RTOL = 1e-12
 
 
-def _norm_direction(J: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, float] | None:
-    """w = J^T e and ||w||^2, or None where J_||e|| = e^T J / ||e|| vanishes (eq. (5))."""
-    with np.errstate(over="ignore"):
-        w = J.T @ e
-        w2 = float(w @ w)
-        floor = (NORM_RTOL * np.linalg.norm(J) * np.linalg.norm(e)) ** 2
-    if not (np.isfinite(w2) and np.isfinite(floor)):
-        raise DomainError(f"e^T J J^T e overflows float64 (||J|| {np.abs(J).max():.3g}, ||e|| "
-                          f"{np.abs(e).max():.3g} entrywise): rescale the task")
-    if w2 <= floor:
+def _exponent(a: np.ndarray) -> int:
+    """x such that max |a| 2^-x lies in [0.5, 1) (0 for a zero or empty array)."""
+    return math.frexp(float(np.abs(a).max(initial=0.0)))[1]
+
+
+def _norm(e: np.ndarray) -> float:
+    """||e||, computed on 2^-b e (exact) so that e^T e neither underflows nor overflows."""
+    b = _exponent(e)
+    return math.ldexp(float(np.linalg.norm(np.ldexp(e, -b))), b)
+
+
+def _norm_direction(J: np.ndarray, e: np.ndarray):
+    """The norm task J_||e|| = e^T J / ||e|| (eq. (5)) on data rescaled to unit magnitude.
+
+    J and e are scaled by powers of two, 2^-a J and 2^-b e (exact in floating point), so that
+    nothing squared can underflow or overflow. Returns w = (2^-a J)^T (2^-b e), ||w||^2,
+    ||2^-b e||^2 and the shift b - a, or None where J_||e|| vanishes: the test
+    ||J^T e|| <= NORM_RTOL ||J||_F ||e|| is scale-invariant, and so is its evaluation.
+    """
+    a, b = _exponent(J), _exponent(e)
+    J, e = np.ldexp(J, -a), np.ldexp(e, -b)
+    w = J.T @ e
+    w2 = float(w @ w)
+    if w2 <= (NORM_RTOL * np.linalg.norm(J) * np.linalg.norm(e)) ** 2:
         return None
-    return w, w2
+    return w, w2, float(e @ e), b - a
 
 
 def _norm_projector(J: np.ndarray, e: np.ndarray) -> np.ndarray:
     direction = _norm_direction(J, e)
     if direction is None:
         return np.eye(J.shape[1])
-    w, w2 = direction
+    w, w2, _, _ = direction
     return _identity(J.shape[1]) - np.outer(w, w) / w2
 
 
@@ -286,7 +320,7 @@ def norm_projector(J, e) -> np.ndarray:
     J_||e|| is the zero row, whose Moore-Penrose inverse is zero, so P_||e|| = I (and the
     norm-task velocity (10) is zero). "Zero" means ||J^T e|| <= NORM_RTOL ||J||_F ||e||.
     """
-    J = as_matrix("J", J)
+    J = as_jacobian("J", J)
     e = as_vector("e", e, J.shape[0])
     return _norm_projector(J, e)
 
@@ -305,7 +339,8 @@ def switched_projector(J, e, e0: float, e1: float, rtol=None) -> np.ndarray:
     lambda-bar = :func:`~qpvfs.activation.switching_weight` (||e||, e0, e1): the large
     projector above e1, the classical one below e0, a convex blend in between.
     """
-    J = as_matrix("J", J)
+    J = as_jacobian("J", J)
     e = as_vector("e", e, J.shape[0])
-    lam = switching_weight(float(np.linalg.norm(e)), e0, e1)
-    return _blend_projectors(J, e, _projector(J, _check_rtol(rtol)), lam)
+    lam = switching_weight(_norm(e), e0, e1)
+    rtol = _check_rtol(rtol)
+    return _finite_result("switched_projector(J, e)", _blend_projectors(J, e, _projector(J, rtol), lam), rtol)

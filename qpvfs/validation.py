@@ -2,10 +2,16 @@
 
 Each check returns a clean float64 array (or float) or raises a
 :mod:`qpvfs.errors` exception naming the argument, what was expected and what came.
+
+Accepted data (every public function inherits it through these checks): real numbers
+(ints or floats; not bools, strings or complex numbers), finite, of magnitude at most
+:data:`MAX_MAGNITUDE`; a matrix is zero or its largest entry is at least
+:data:`MIN_SCALE` in magnitude (its own entries may be smaller, down to 0).
 """
 
 from __future__ import annotations
 
+import numbers
 import operator
 
 import numpy as np
@@ -13,32 +19,65 @@ import numpy as np
 from qpvfs.errors import DomainError, ShapeError
 
 __all__ = [
+    "MAX_MAGNITUDE",
+    "MIN_SCALE",
     "as_activation",
     "as_float_array",
+    "as_jacobian",
     "as_matrix",
     "as_vector",
     "check_count",
+    "check_damping",
     "check_task",
     "check_nonnegative",
     "check_positive",
+    "check_real",
     "check_thresholds",
 ]
 
+#: Largest accepted magnitude of any array entry or scalar argument. Degree-4 products of
+#: the data (the norm task's Hessian J^T e e^T J, eta^2 ||J||^2) then stay below 1e200 k^2 n,
+#: far from the float64 maximum 1.8e308.
+MAX_MAGNITUDE = 1e50
+#: Smallest accepted largest |entry| of a nonzero matrix, and smallest nonzero damping eta:
+#: a pseudo-inverse, at most 1 / (rtol sigma_max), and a damped one, at most 1 / (2 eta),
+#: then stay finite (a subnormal J gives inf or NaN).
+MIN_SCALE = 1e-50
+
+_REAL_KINDS = frozenset("iuf")  # numpy dtype kinds of real numbers (not bool, complex, str)
+
+
+def _is_real(x) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+
 
 def as_float_array(name: str, value) -> np.ndarray:
-    """``value`` as a float array of any shape (not checked finite)."""
+    """``value`` as a float array of any shape (not checked finite): real numbers only; a
+    complex, bool or string entry is refused, never truncated or parsed."""
     try:
-        return np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise DomainError(f"{name} must be a real number or an array of real numbers; got {value!r}") from None
+        a = np.asarray(value)
+        if a.dtype.kind == "O" and all(map(_is_real, a.flat)):
+            a = a.astype(float)
+    except (TypeError, ValueError, OverflowError):  # ragged nesting, an int beyond float64
+        a = None
+    if a is None or a.dtype.kind not in _REAL_KINDS:
+        raise DomainError(f"{name} must be a real number or an array of real numbers; got {value!r}")
+    return a.astype(float, copy=False)
+
+
+def _index(a: np.ndarray, flat: int) -> str:
+    return str(tuple(int(i) for i in np.unravel_index(flat, a.shape)))
 
 
 def _finite(name: str, a: np.ndarray) -> np.ndarray:
-    if not np.isfinite(a).all():
-        bad = np.argwhere(~np.isfinite(a))[0]
-        raise DomainError(
-            f"{name} must be finite; found {a[tuple(bad)]} at index {tuple(int(i) for i in bad)}"
-        )
+    """``a`` if every entry is finite and at most MAX_MAGNITUDE in magnitude."""
+    if a.size and not np.abs(a).max() <= MAX_MAGNITUDE:  # also true for NaN
+        bad = int(np.argmax(~(np.abs(a) <= MAX_MAGNITUDE)))
+        x = a.flat[bad]
+        if not np.isfinite(x):
+            raise DomainError(f"{name} must be finite; found {x} at index {_index(a, bad)}")
+        raise DomainError(f"{name} must have entries of magnitude at most {MAX_MAGNITUDE:g} "
+                          f"(MAX_MAGNITUDE); found {x:g} at index {_index(a, bad)}")
     return a
 
 
@@ -50,7 +89,21 @@ def as_matrix(name: str, value, rows: int | None = None, cols: int | None = None
     if (rows is not None and a.shape[0] != rows) or (cols is not None and a.shape[1] != cols):
         want = f"({'k' if rows is None else rows}, {'n' if cols is None else cols})"
         raise ShapeError(f"{name} must have shape {want}; got {a.shape}")
-    return _finite(name, a)
+    _finite(name, a)
+    if a.size and 0.0 < (top := np.abs(a).max()) < MIN_SCALE:
+        raise DomainError(f"{name} must be zero or have its largest entry at least {MIN_SCALE:g} "
+                          f"in magnitude (MIN_SCALE); its largest is {top:g}")
+    return a
+
+
+def as_jacobian(name: str, value) -> np.ndarray:
+    """A task Jacobian: :func:`as_matrix` of shape (k, n) with n >= 1 (k = 0 rows is a task
+    with no feature, whose command is the projected g = g)."""
+    J = as_matrix(name, value)
+    if not J.shape[1]:
+        raise ShapeError(f"{name} must have at least one column (n >= 1 degrees of freedom); "
+                         f"got shape {J.shape}")
+    return J
 
 
 def as_vector(name: str, value, size: int | None = None) -> np.ndarray:
@@ -79,24 +132,27 @@ def as_activation(name: str, value, size: int) -> np.ndarray:
 
 def check_task(J, e, h, g):
     """A law's inputs checked: J (k, n), e (k,), h (k,) in [0, 1] (None: ones), g (n,) or None."""
-    J = as_matrix("J", J)
+    J = as_jacobian("J", J)
     k, n = J.shape
     return J, as_vector("e", e, k), as_activation("h", h, k), None if g is None else as_vector("g", g, n)
 
 
-def _scalar(name: str, value) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise DomainError(f"{name} must be a real number; got {value!r}") from None
+def check_real(name: str, value) -> float:
+    """A real scalar (int or float, not bool), finite, of magnitude at most MAX_MAGNITUDE."""
+    a = as_float_array(name, value) if _is_real(value) or isinstance(value, np.ndarray) else None
+    if a is None or a.ndim:
+        raise DomainError(f"{name} must be a real number; got {value!r}")
+    x = float(a)
     if not np.isfinite(x):
         raise DomainError(f"{name} must be finite; got {x}")
+    if abs(x) > MAX_MAGNITUDE:
+        raise DomainError(f"{name} must be of magnitude at most {MAX_MAGNITUDE:g} (MAX_MAGNITUDE); got {x:g}")
     return x
 
 
 def check_positive(name: str, value) -> float:
     """A finite scalar > 0."""
-    x = _scalar(name, value)
+    x = check_real(name, value)
     if x <= 0.0:
         raise DomainError(f"{name} must be > 0; got {x}")
     return x
@@ -104,9 +160,17 @@ def check_positive(name: str, value) -> float:
 
 def check_nonnegative(name: str, value) -> float:
     """A finite scalar >= 0."""
-    x = _scalar(name, value)
+    x = check_real(name, value)
     if x < 0.0:
         raise DomainError(f"{name} must be >= 0; got {x}")
+    return x
+
+
+def check_damping(name: str, value, zero: bool = False) -> float:
+    """A damping (unit of singular values) in [MIN_SCALE, MAX_MAGNITUDE], or 0 if ``zero``."""
+    x = check_nonnegative(name, value) if zero else check_positive(name, value)
+    if 0.0 < x < MIN_SCALE:
+        raise DomainError(f"{name} must be {'0 or ' if zero else ''}at least {MIN_SCALE:g} (MIN_SCALE); got {x:g}")
     return x
 
 

@@ -169,15 +169,48 @@ def test_the_unchecked_path_gives_the_same_command(name, rng):
     np.testing.assert_array_equal(checked.secondary, unchecked.secondary)
 
 
-@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning",
+                            "ignore:invalid value encountered:RuntimeWarning")
 def test_the_unchecked_path_still_guards_its_output():
-    J, e = np.eye(2, 6), np.array([1e10, 0.0])  # finite data whose command overflows
+    J, e = 1e-300 * np.eye(2, 6), np.array([1e10, 0.0])  # finite data whose command overflows
     with pytest.raises(QpvfsError, match="produced a non-finite command"):
-        get_law("classical", gain=1e300).command_unchecked(J, e, np.ones(2), None)
+        get_law("classical").command_unchecked(J, e, np.ones(2), None)
 
 
-def test_an_overflowing_norm_task_is_an_error_not_a_zero_command():
-    # e^T J J^T e = inf must not pass for the singular set (where the command is 0).
+NORM_LAWS = ["norm", "norm_switched", "large_projection", "large_projection_adaptive"]
+
+
+@pytest.mark.parametrize("name", NORM_LAWS[:-1])  # (31) scales with ||e||: not invariant
+@pytest.mark.parametrize("scale", [2.0**-600, 2.0**600])
+def test_the_norm_direction_is_scale_invariant_in_fact(name, scale, rng):
+    # qdot_||e|| and P_||e|| are invariant under (J, e) -> (c J, c e); a power of two is
+    # exact in floating point, so the unchecked path gives the same bits at 2^-600 and
+    # 2^600, where e^T J J^T e underflows to 0 or overflows (it returned P = I or raised).
+    J, e, g = rng.standard_normal((8, 6)), rng.standard_normal(8), rng.standard_normal(6)
+    law = get_law(name, e0=0.0, e1=1e-300) if name != "norm" else get_law(name)
+    reference = law.command(J, e, g=g)
+    scaled = law.command_unchecked(scale * J, scale * e, np.ones(8), g)
+    if name == "large_projection":  # -gain J^+ e: LAPACK rescales J its own way
+        np.testing.assert_allclose(scaled.qdot, reference.qdot, rtol=1e-13)
+    else:
+        np.testing.assert_array_equal(scaled.qdot, reference.qdot)
+    np.testing.assert_array_equal(scaled.projector, reference.projector)
+    assert np.linalg.matrix_rank(reference.projector) == 5
+
+
+@pytest.mark.parametrize("name", NORM_LAWS)
+def test_a_tiny_error_keeps_the_norm_direction(name, rng):
+    # e = 1e-200 e1: ||J^T e||^2 underflowed to 0 and the law took e for the singular set.
+    J, e = rng.standard_normal((8, 6)), rng.standard_normal(8)
+    law = get_law("norm") if name == "norm" else get_law(name, e0=0.0, e1=1e-300)
+    P = law.command(J, 1e-200 * e, g=np.zeros(6)).projector
+    np.testing.assert_allclose(P, norm_projector(J, e), atol=1e-15)
+    if name != "large_projection_adaptive":  # (31) is quadratic in e above e1: it underflows
+        np.testing.assert_allclose(law(J, 1e-200 * e), 1e-200 * law(J, e), rtol=1e-13)
+
+
+def test_data_beyond_max_magnitude_is_refused_naming_the_constant():
     J, e = np.full((2, 6), 1e200), np.array([1e200, 1e200])
-    with pytest.raises(DomainError, match="e\\^T J J\\^T e overflows float64"):
+    with pytest.raises(DomainError, match=r"J must have entries of magnitude at most 1e\+50 \(MAX_MAGNITUDE\); "
+                                          r"found 1e\+200 at index \(0, 0\)"):
         get_law("norm")(J, e)

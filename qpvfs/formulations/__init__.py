@@ -75,19 +75,24 @@ def make_law(name: str, formulation: str, backend: str | Backend | None = None, 
     the law's (gain, eta, e0, e1, ...) and the formulation's (``eps`` for wls; ``ridge``,
     ``rtol`` for hqp).
     """
-    if formulation not in FORMULATIONS:
+    if not (isinstance(formulation, str) and formulation in FORMULATIONS):
         raise UnknownNameError(f"unknown formulation {formulation!r}; available: "
                                f"closed_form, {', '.join(FORMULATIONS)}")
-    if name not in LAWS and name not in INEQUALITY_LAWS:
+    if not (isinstance(name, str) and (name in LAWS or name in INEQUALITY_LAWS)):
         raise UnknownNameError(f"unknown law {name!r}; available laws: {', '.join(law_names())}")
+    if not (backend is None or isinstance(backend, (str, Backend))):
+        raise DomainError(f"backend must be a backend name or a qpvfs.backends.Backend; got {backend!r}")
     cls = FORMULATIONS[formulation]
-    own = {key: params.pop(key) for key in cls.defaults if key in params}
-    if name == "dls" and "eps" in own:
+    given = {key: params.pop(key) for key in cls.defaults if key in params}
+    if name == "dls" and "eps" in given:
         raise DomainError("law 'dls' sets eps = eta^2: pass eta, not eps")
+    own = cls.check_params(**given)  # every parameter is checked before the backend is built
+    law = LAWS[name](**params) if name in LAWS else None
+    checked = INEQUALITY_LAWS[name].check_params(params) if law is None else law.params
     if not isinstance(backend, Backend):
         backend = get_backend(DEFAULT_BACKEND if backend is None else backend)
-    _check_damping(name, formulation, backend, own, params)
+    _check_damping(name, formulation, backend, own, checked)
     solver = cls(backend, **own)
-    if name in INEQUALITY_LAWS:
+    if law is None:
         return INEQUALITY_LAWS[name](solver, **params)
-    return TaskLaw(LAWS[name](**params), solver)
+    return TaskLaw(law, solver)

@@ -40,17 +40,23 @@ class _InequalityLaw(FormulatedLaw):
     defaults: ClassVar[dict] = {"gain": 0.5}
 
     def __init__(self, formulation, **params):
-        unknown = sorted(set(params) - set(self.defaults))
-        if unknown:
-            raise DomainError(f"law {self.name!r} has no parameter {unknown[0]!r}; "
-                              f"its parameters are {sorted(self.defaults)}")
-        params = {**self.defaults, **params}
-        self.gain = check_positive("gain", params["gain"])
-        self._check_params(params)
-        super().__init__(self.name, formulation, params)
+        vars(self).update(self.check_params(params))
+        super().__init__(self.name, formulation, {**self.defaults, **params})
 
-    def _check_params(self, params: dict) -> None:
-        """Validate and store the parameters beyond gain."""
+    @classmethod
+    def check_params(cls, params: dict) -> dict:
+        """The law's parameters checked (before any backend is built): name -> checked value."""
+        unknown = sorted(set(params) - set(cls.defaults))
+        if unknown:
+            raise DomainError(f"law {cls.name!r} has no parameter {unknown[0]!r}; "
+                              f"its parameters are {sorted(cls.defaults)}")
+        params = {**cls.defaults, **params}
+        return {"gain": check_positive("gain", params["gain"]), **cls._check_params(params)}
+
+    @classmethod
+    def _check_params(cls, params: dict) -> dict:
+        """The parameters beyond gain, checked."""
+        return {}
 
     def _parts(self, J, e, h, g, context):
         task, hard = self._problem(J, e, h, context)
@@ -90,12 +96,13 @@ class Visibility(_InequalityLaw):
     name = "visibility"
     defaults = {"gain": 0.5, "bounds": (-0.5, 0.5, -0.5, 0.5), "dt_s": 0.04}
 
-    def _check_params(self, params):
-        self.bounds = as_vector("bounds", params["bounds"], 4)
-        if self.bounds[0] >= self.bounds[1] or self.bounds[2] >= self.bounds[3]:
+    @classmethod
+    def _check_params(cls, params):
+        bounds = as_vector("bounds", params["bounds"], 4)
+        if bounds[0] >= bounds[1] or bounds[2] >= bounds[3]:
             raise DomainError(f"bounds must be (x_min, x_max, y_min, y_max) with min < max; "
-                              f"got {tuple(self.bounds)}")
-        self.dt_s = check_positive("dt_s", params["dt_s"])
+                              f"got {tuple(bounds)}")
+        return {"bounds": bounds, "dt_s": check_positive("dt_s", params["dt_s"])}
 
     def _problem(self, J, e, h, context):
         s = self._state(context, "s", J.shape[0])
@@ -113,17 +120,20 @@ class JointLimits(_InequalityLaw):
     name = "joint_limits"
     defaults = {"gain": 0.5, "q_min": None, "q_max": None, "qdot_max": None, "dt_s": 0.04}
 
-    def _check_params(self, params):
+    @classmethod
+    def _check_params(cls, params):
+        limits = {}
         for key in ("q_min", "q_max", "qdot_max"):
             if params[key] is None:
-                raise DomainError(f"law {self.name!r} needs the parameter {key!r} (n values)")
-            setattr(self, key, as_vector(key, params[key]))
-        if not self.q_min.shape == self.q_max.shape == self.qdot_max.shape:
+                raise DomainError(f"law {cls.name!r} needs the parameter {key!r} (n values)")
+            limits[key] = as_vector(key, params[key])
+        q_min, q_max, qdot_max = limits.values()
+        if not q_min.shape == q_max.shape == qdot_max.shape:
             raise ShapeError("q_min, q_max and qdot_max must have the same length; got "
-                             f"{self.q_min.size}, {self.q_max.size}, {self.qdot_max.size}")
-        if np.any(self.q_min >= self.q_max) or np.any(self.qdot_max <= 0.0):
+                             f"{q_min.size}, {q_max.size}, {qdot_max.size}")
+        if np.any(q_min >= q_max) or np.any(qdot_max <= 0.0):
             raise DomainError("joint limits need q_min < q_max and qdot_max > 0")
-        self.dt_s = check_positive("dt_s", params["dt_s"])
+        return {**limits, "dt_s": check_positive("dt_s", params["dt_s"])}
 
     def _problem(self, J, e, h, context):
         n = J.shape[1]

@@ -43,9 +43,14 @@ class Hqp:
 
     def __init__(self, backend: Backend, ridge: float = 1e-12, rtol: float | None = None):
         self.backend = backend
-        self.ridge = check_nonnegative("ridge", ridge)
-        self.rtol = None if rtol is None else check_nonnegative("rtol", rtol)
-        self.params = {"ridge": self.ridge, "rtol": self.rtol}
+        self.params = self.check_params(ridge=ridge, rtol=rtol)
+        self.ridge, self.rtol = self.params["ridge"], self.params["rtol"]
+
+    @staticmethod
+    def check_params(ridge: float = 1e-12, rtol: float | None = None) -> dict:
+        """The formulation's parameters, checked (before any backend is built)."""
+        return {"ridge": check_nonnegative("ridge", ridge),
+                "rtol": None if rtol is None else check_nonnegative("rtol", rtol)}
 
     @property
     def effective_eta(self) -> float:

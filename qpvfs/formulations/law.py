@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qpvfs.errors import DomainError
 from qpvfs.formulations.tasks import law_terms
 from qpvfs.laws import Command, guarded_command
 from qpvfs.validation import check_task
@@ -55,6 +56,8 @@ class FormulatedLaw:
     def command(self, J, e, h=None, g=None, *, context: Context | None = None) -> Command:
         """The command for Jacobian J (k, n), error e (k,), activation h (k,), motion g (n,)."""
         J, e, h, g = check_task(J, e, h, g)
+        if not (context is None or isinstance(context, Context)):
+            raise DomainError(f"context must be a qpvfs.formulations.Context or None; got {context!r}")
         return guarded_command(self.name, *self._parts(J, e, h, g, context))
 
     def __call__(self, J, e, h=None, g=None, *, context: Context | None = None) -> np.ndarray:

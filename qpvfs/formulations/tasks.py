@@ -25,10 +25,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from qpvfs.activation import adaptive_gain, switching_weight
+from qpvfs.activation import _adaptive_gain, _switching_weight
 from qpvfs.backends import QP
 from qpvfs.errors import BufferTooLargeError, UnknownNameError
-from qpvfs.operators import _norm_direction
+from qpvfs.operators import _norm, _norm_direction
 
 __all__ = ["Hard", "Task", "Term", "law_terms"]
 
@@ -89,18 +89,17 @@ def _task(J, e, jac_rows, err_rows, gain, damping=0.0) -> Task:
 def _norm_task(J, e, h, gain) -> Task:
     """e^T J qdot = -gain ||e||^2 on (HJ, He); no row where J^T e vanishes (P_||e|| = I)."""
     J, e = h[:, None] * J, h * e
-    direction = _norm_direction(J, e)
-    if direction is None:
+    if _norm_direction(J, e) is None:
         return Task(np.zeros((0, J.shape[1])), np.zeros(0))
-    return Task(direction[0][None, :], np.array([-gain * float(e @ e)]))
+    return Task((J.T @ e)[None, :], np.array([-gain * float(e @ e)]))
 
 
 def _switched(law, J, e, h, main_blend: bool) -> list[Term]:
-    norm_e = float(np.linalg.norm(h * e))
-    lam = switching_weight(norm_e, law.e0, law.e1)
+    norm_e = _norm(h * e)
+    lam = _switching_weight(norm_e, law.e0, law.e1)
     gain = law.gain
     if law.name == "large_projection_adaptive":
-        gain *= adaptive_gain(norm_e, law.e0, law.e1)
+        gain *= _adaptive_gain(norm_e, lam)
     terms = [Term(_task(J, e, h, h, gain), 1.0 - lam if main_blend else 1.0, 1.0 - lam)]
     if lam > 0.0:
         terms.append(Term(_norm_task(J, e, h, law.gain), lam if main_blend else 0.0, lam))

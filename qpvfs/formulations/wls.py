@@ -30,8 +30,13 @@ class Wls:
 
     def __init__(self, backend: Backend, eps: float = 1e-6):
         self.backend = backend
-        self.eps = check_positive("eps", eps)
-        self.params = {"eps": self.eps}
+        self.params = self.check_params(eps=eps)
+        self.eps = self.params["eps"]
+
+    @staticmethod
+    def check_params(eps: float = 1e-6) -> dict:
+        """The formulation's parameters, checked (before any backend is built)."""
+        return {"eps": check_positive("eps", eps)}
 
     @property
     def effective_eta(self) -> float:
