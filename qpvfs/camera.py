@@ -21,7 +21,7 @@ import numpy as np
 
 from qpvfs.activation import border_activation
 from qpvfs.errors import DomainError, ShapeError, UnknownNameError
-from qpvfs.validation import as_matrix, as_vector, check_positive
+from qpvfs.validation import as_matrix, as_vector, check_positive, check_real
 
 __all__ = [
     "INTERACTION_MODES",
@@ -68,9 +68,7 @@ class Camera:
         for name in ("px", "py", "width", "height", "buffer_px"):
             object.__setattr__(self, name, check_positive(name, getattr(self, name)))
         for name in ("u0", "v0"):
-            value = float(getattr(self, name))
-            if not np.isfinite(value):
-                raise DomainError(f"{name} must be finite; got {value}")
+            object.__setattr__(self, name, check_real(name, getattr(self, name)))
         if 2 * self.buffer_px > min(self.width, self.height):
             raise DomainError(
                 f"buffer_px must be at most half the image size ({min(self.width, self.height) / 2}); "
@@ -94,15 +92,19 @@ class Camera:
 
     def to_pixels(self, s) -> np.ndarray:
         """Interleaved normalised (x, y) -> interleaved pixel (u, v)."""
-        uv = np.array(s, dtype=float)
+        uv = as_vector("s", s).copy()
         uv[0::2] = self.u0 + self.px * uv[0::2]
         uv[1::2] = self.v0 + self.py * uv[1::2]
         return uv
 
     def activation(self, s, behind) -> np.ndarray:
-        """Activation h (2p,) of eq. (48) from the image border, 0 for points behind."""
+        """Activation h (2p,) of eq. (48) from the image border, 0 where ``behind`` (p,) bool."""
         h = border_activation(s, self.bounds, self.eps)
-        h[np.repeat(np.asarray(behind, dtype=bool), 2)] = 0.0
+        behind = np.asarray(behind)
+        if behind.dtype != bool or behind.shape != (h.size // 2,):
+            raise ShapeError(f"behind must be a bool array of shape ({h.size // 2},), one per point of s; "
+                             f"got {behind.dtype} of shape {behind.shape}")
+        h[np.repeat(behind, 2)] = 0.0
         return h
 
 
@@ -169,7 +171,8 @@ def project(points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     Returns
     -------
     s : array (2p,)
-        Interleaved (x_i, y_i), with Z clamped to :data:`Z_MIN` (always finite).
+        Interleaved (x_i, y_i), with Z clamped to :data:`Z_MIN`: finite, at most
+        MAX_MAGNITUDE / Z_MIN in magnitude (|X|, |Y|, |Z| <= MAX_MAGNITUDE, qpvfs.validation).
     depth : array (p,)
         The clamped depths max(Z, Z_MIN), metres.
     behind : array (p,) of bool
@@ -190,14 +193,16 @@ def point_interaction_matrix(s, depth) -> np.ndarray:
     s : array (2p,)
         Interleaved normalised coordinates.
     depth : array (p,)
-        Depths Z > 0 of the points in the camera frame, metres.
+        Depths Z >= :data:`Z_MIN` of the points in the camera frame, metres (as
+        :func:`project` returns them); with |s|, Z <= MAX_MAGNITUDE every entry is finite.
     """
     s = as_vector("s", s)
     if s.size % 2:
         raise ShapeError(f"s must interleave (x, y) pairs, so have even length; got {s.size}")
     depth = as_vector("depth", depth, s.size // 2)
-    if np.any(depth <= 0.0):
-        raise DomainError(f"every depth must be > 0; got {depth.min()}")
+    if np.any(depth < Z_MIN):
+        raise DomainError(f"every depth must be >= Z_MIN = {Z_MIN} m (the nearest visible point); "
+                          f"got {depth.min()}")
     image = _PointImage(depth.size)
     image.set_features(s, depth)
     return image.interaction()
@@ -209,11 +214,11 @@ def interaction_matrix(s, depth, mode: str = "current", desired=None) -> np.ndar
     ``current``: L(s, Z); ``desired``: the constant L* (``desired``, computed once at the
     desired pose); ``mean``: (L(s, Z) + L*) / 2. Shapes (2p, 6).
     """
-    if mode not in INTERACTION_MODES:
+    if not (isinstance(mode, str) and mode in INTERACTION_MODES):
         raise UnknownNameError(f"interaction mode must be one of {INTERACTION_MODES}; got {mode!r}")
     if mode == "current":
         return point_interaction_matrix(s, depth)
-    L_star = as_matrix("desired", desired, len(s), 6)
+    L_star = as_matrix("desired", desired, as_vector("s", s).size, 6)
     if mode == "desired":
         return L_star
     return 0.5 * (point_interaction_matrix(s, depth) + L_star)
@@ -239,8 +244,10 @@ class PointFeatures:
     """
 
     def __init__(self, camera: Camera, points, desired, mode: str = "current"):
-        if mode not in INTERACTION_MODES:
+        if not (isinstance(mode, str) and mode in INTERACTION_MODES):
             raise UnknownNameError(f"interaction mode must be one of {INTERACTION_MODES}; got {mode!r}")
+        if not isinstance(camera, Camera):
+            raise DomainError(f"camera must be a qpvfs.camera.Camera; got {camera!r}")
         self.camera, self.mode = camera, mode
         self.points = as_matrix("points", points, cols=3)
         p = self.points.shape[0]
@@ -248,7 +255,12 @@ class PointFeatures:
         self._image = _PointImage(p)
         self.s, self.depth, self.behind = self._image.s, self._image.depth, self._image.behind
         self.h = np.ones(2 * p)
-        self.s_star, depth_star, behind_star = project(self.points @ desired.rotation.T + desired.translation)
+        try:
+            rotation, translation = desired.rotation, desired.translation
+        except AttributeError:
+            raise DomainError(f"desired must be a pinocchio.SE3 (the desired object pose); got {desired!r}") from None
+        rotation, translation = as_matrix("desired.rotation", rotation, 3, 3), as_vector("desired.translation", translation, 3)
+        self.s_star, depth_star, behind_star = project(self.points @ rotation.T + translation)
         if behind_star.any():
             raise DomainError(f"every target point must be in front of the camera at the desired pose; "
                               f"points {np.flatnonzero(behind_star).tolist()} are not")

@@ -125,3 +125,20 @@ class TestAdaptiveGain:
     def test_rejects_a_norm_that_is_not_a_number(self):
         with pytest.raises(DomainError, match="norm_e must be a real number; got 'x'"):
             adaptive_gain("x", 0.1, 0.5)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: transient(0.5j, 1.0), "x must be a real number or an array of real numbers; got 0.5j"),
+    (lambda: transient([0.1, 0.2 + 0j], 1.0), "x must be a real number or an array of real numbers"),
+    (lambda: transient(0.5, 1 + 0j), "eps must be a real number"),
+    (lambda: border_activation([0.1j, 0.0], (-1, 1, -1, 1), 0.1), "s must be a real number"),
+    (lambda: border_activation([0.1, 0.0], (-1j, 1, -1, 1), 0.1), "bounds must be a real number"),
+    (lambda: border_activation([0.1, 0.0], (-1, 1, -1, 1), [0.1j]), "eps must be a real number"),
+    (lambda: switching_weight(0.2 + 0j, 0.1, 0.3), "norm_e must be a real number"),
+    (lambda: switching_weight(True, 0.1, 0.3), "norm_e must be a real number; got True"),
+    (lambda: adaptive_gain("0.2", 0.1, 0.3), "norm_e must be a real number; got '0.2'"),
+    (lambda: adaptive_gain(1e60, 0.1, 0.3), r"norm_e must be of magnitude at most 1e\+50 \(MAX_MAGNITUDE\)"),
+])
+def test_complex_strings_bools_and_huge_values_are_refused(call, match):
+    with pytest.raises(DomainError, match=match):
+        call()

@@ -78,7 +78,7 @@ def test_interaction_modes(rng):
 def test_bad_inputs_raise_clear_errors():
     with pytest.raises(ShapeError, match="points must have shape"):
         project(np.zeros((3, 2)))
-    with pytest.raises(DomainError, match="depth must be > 0"):
+    with pytest.raises(DomainError, match=r"every depth must be >= Z_MIN = 0.001 m .*; got 0.0"):
         point_interaction_matrix([0.0, 0.0], [0.0])
     with pytest.raises(ShapeError, match="even length"):
         point_interaction_matrix([0.0, 0.0, 0.0], [1.0])
@@ -120,3 +120,58 @@ def test_s_star_and_l_star_are_those_of_the_desired_pose(rng):
 def test_point_features_refuse_a_target_behind_the_desired_camera():
     with pytest.raises(DomainError, match="in front of the camera at the desired pose"):
         PointFeatures(Camera(), SQUARE, pin.SE3(np.eye(3), np.array([0.0, 0.0, -0.5])))
+
+
+def test_complex_points_and_features_are_refused_not_truncated():
+    with pytest.raises(DomainError, match=r"points must be a real number or an array of real numbers"):
+        project(np.array(SQUARE) + 0.5j)
+    with pytest.raises(DomainError, match=r"s must be a real number"):
+        point_interaction_matrix([0.1 + 1j, 0.0], [1.0])
+    with pytest.raises(DomainError, match=r"s must be a real number"):
+        Camera().to_pixels([0.1j, 0.0])
+    with pytest.raises(DomainError, match=r"points must be a real number"):
+        PointFeatures(Camera(), np.array(SQUARE, dtype=complex), pin.SE3(np.eye(3), np.array([0, 0, 0.5])))
+
+
+def test_projection_stays_finite_over_the_accepted_range():
+    # |X| <= MAX_MAGNITUDE at Z = Z_MIN gives |x| = 1e53: finite; 1e308 was inf, now refused.
+    s, depth, behind = project([[1e50, -1e50, 0.5], [1e50, 0.0, -1.0]])
+    np.testing.assert_array_equal(s, [2e50, -2e50, 1e53, 0.0])
+    np.testing.assert_array_equal(behind, [False, True])
+    L = point_interaction_matrix([1e50, -1e50], [Z_MIN])  # the largest accepted features
+    assert np.isfinite(L).all()
+    np.testing.assert_allclose(L[0, 3:], [-1e100, -1e100, -1e50], rtol=1e-15)  # x y, -(1 + x^2), y
+    with pytest.raises(DomainError, match=r"points must have entries of magnitude at most 1e\+50 \(MAX_MAGNITUDE\); "
+                                          r"found 1e\+308 at index \(0, 0\)"):
+        project([[1e308, 0.0, 0.5]])
+
+
+def test_a_depth_below_z_min_is_refused_not_nan():
+    # 1/Z = 1e160 squared overflowed, times the zero entries of the map: NaN in L.
+    with pytest.raises(DomainError, match=r"every depth must be >= Z_MIN = 0.001 m .*; got 1e-160"):
+        point_interaction_matrix([0.1, 0.0], [1e-160])
+    L = point_interaction_matrix([0.1, 0.0], [Z_MIN])
+    np.testing.assert_allclose(L[0, :3], [-1 / Z_MIN, 0.0, 0.1 / Z_MIN])
+
+
+@pytest.mark.parametrize("call, error, match", [
+    (lambda: Camera(u0="x"), DomainError, "u0 must be a real number; got 'x'"),
+    (lambda: Camera(v0=np.inf), DomainError, "v0 must be finite; got inf"),
+    (lambda: Camera(px=True), DomainError, "px must be a real number; got True"),
+    (lambda: Camera().activation([0.0, 0.0, 0.1, 0.1], [True]), ShapeError,
+     r"behind must be a bool array of shape \(2,\), one per point of s; got bool of shape \(1,\)"),
+    (lambda: Camera().activation([0.0, 0.0], [1]), ShapeError, "behind must be a bool array"),
+    (lambda: interaction_matrix(None, [1.0], "desired", np.zeros((2, 6))), DomainError,
+     "s must be a real number or an array of real numbers; got None"),
+    (lambda: interaction_matrix([0.0, 0.0], [1.0], ["current"]), UnknownNameError, "interaction mode must be one of"),
+    (lambda: PointFeatures(Camera(), SQUARE, None), DomainError, "desired must be a pinocchio.SE3"),
+    (lambda: PointFeatures({}, SQUARE, pin.SE3.Identity()), DomainError, "camera must be a qpvfs.camera.Camera"),
+])
+def test_wrong_types_name_the_argument(call, error, match):
+    with pytest.raises(error, match=match):
+        call()
+
+
+def test_camera_activation_zeroes_the_points_behind():
+    h = Camera().activation([0.0, 0.0, 0.1, 0.1], np.array([False, True]))
+    np.testing.assert_array_equal(h, [1.0, 1.0, 0.0, 0.0])

@@ -34,6 +34,16 @@ E = np.array([0.1, -0.2])
         (lambda law: law(J, ["a", "b"]), DomainError,
          r"e must be a real number or an array of real numbers; got \['a', 'b'\]"),
         (lambda law: law([[1.0, 2.0], [3.0]], E), DomainError, "J must be a real number or an array of real numbers"),
+        (lambda law: law(J + 0.5j, E), DomainError, r"J must be a real number or an array of real numbers; got array"),
+        (lambda law: law(J, E + 0j), DomainError, "e must be a real number or an array of real numbers"),
+        (lambda law: law(J, E, h=[1.0, 0.5j]), DomainError, "h must be a real number or an array of real numbers"),
+        (lambda law: law(J, E, g=np.ones(6) * 1j), DomainError, "g must be a real number or an array of real numbers"),
+        (lambda law: law(J, E, h=[True, False]), DomainError, "h must be a real number or an array of real numbers"),
+        (lambda law: law(J, ["0.1", "0.2"]), DomainError, "e must be a real number or an array of real numbers"),
+        (lambda law: law(None, E), DomainError, "J must be a real number or an array of real numbers; got None"),
+        (lambda law: law(np.zeros((2, 0)), E), ShapeError, r"J must have at least one column .*got shape \(2, 0\)"),
+        (lambda law: law(J, [1e60, 0.0]), DomainError, r"e must have entries of magnitude at most 1e\+50 \(MAX_MAGNITUDE\)"),
+        (lambda law: law(J * 1e-310, E), DomainError, r"J must be zero or have its largest entry at least 1e-50"),
     ],
 )
 @pytest.mark.parametrize("name", list(LAWS))
@@ -57,11 +67,40 @@ def test_every_law_rejects_bad_calls(name, call, error, match):
         ("continuous", {"max_buffer": 2.7}, r"max_buffer must be an integer >= 0; got 2\.7"),
         ("continuous", {"max_buffer": 3.0}, r"max_buffer must be an integer >= 0; got 3\.0"),
         ("continuous", {"max_buffer": True}, "max_buffer must be an integer >= 0; got True"),
+        ("classical", {"gain": 0.5j}, r"gain must be a real number; got 0.5j"),
+        ("classical", {"gain": np.complex128(0.5)}, r"gain must be a real number"),
+        ("classical", {"gain": "0.5"}, "gain must be a real number; got '0.5'"),
+        ("classical", {"gain": True}, "gain must be a real number; got True"),
+        ("classical", {"gain": [0.5]}, r"gain must be a real number; got \[0.5\]"),
+        ("classical", {"gain": 1e51}, r"gain must be of magnitude at most 1e\+50 \(MAX_MAGNITUDE\); got 1e\+51"),
+        ("classical", {"gain_schedule": np.array(["norm"])}, "gain_schedule must be 'constant' or 'norm'"),
+        ("dls", {"eta": "x"}, "eta must be a real number; got 'x'"),
+        ("dls", {"eta": 1e200}, r"eta must be of magnitude at most 1e\+50"),
+        ("dls", {"eta": 1e-60}, r"eta must be at least 1e-50 \(MIN_SCALE\); got 1e-60"),
+        ("large_projection", {"e1": 1j}, "e1 must be a real number"),
     ],
 )
 def test_bad_parameters(name, params, match):
     with pytest.raises(DomainError, match=match):
         get_law(name, **params)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"name": ["x"]}, r"unknown law \['x'\]; available laws: full_approx"),
+    ({"name": None}, "unknown law None; available laws"),
+    ({"name": "classical", "formulation": 5}, "unknown formulation 5; available: closed_form, hqp, wls"),
+    ({"name": "classical", "formulation": ["wls"]}, r"unknown formulation \['wls'\]"),
+    ({"name": "classical", "formulation": np.array(["wls", "hqp"])}, "unknown formulation array"),
+])
+def test_a_name_of_the_wrong_type_is_an_unknown_name(kwargs, match):
+    with pytest.raises(UnknownNameError, match=match):
+        get_law(**kwargs)
+
+
+def test_a_gain_takes_numpy_and_python_reals():
+    ref = get_law("classical", gain=0.25)(J, E)
+    for gain in (np.float32(0.25), np.array(0.25), 0.25, np.int64(1) / 4):
+        np.testing.assert_array_equal(get_law("classical", gain=gain)(J, E), ref)
 
 
 def test_unknown_law_lists_the_available_ones():

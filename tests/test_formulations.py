@@ -8,7 +8,7 @@ from test_backends import ALL, backend_params
 
 from qpvfs.backends import get_backend
 from qpvfs.classify import non_redundant
-from qpvfs.errors import DomainError, SolverError, UnknownNameError
+from qpvfs.errors import DomainError, ShapeError, SolverError, UnknownNameError
 from qpvfs.formulations import Context, make_law
 from qpvfs.laws import LAWS, get_law
 from qpvfs.operators import pinv
@@ -343,3 +343,84 @@ def test_a_damping_the_backend_cannot_resolve_is_refused():
     J, e = np.eye(2), np.array([1.0, -2.0])
     exact = make_law("dls", "hqp", "numpy", eta=1e-6)  # an exact backend resolves it
     np.testing.assert_allclose(exact(J, e, np.array([1.0, 0.0])), [-0.5, 0.0], atol=1e-9)
+
+
+class TestParametersFirst:
+    """Every parameter is checked, in one place, before any backend or solver is built."""
+
+    @pytest.mark.parametrize("formulation, name, params, match", [
+        ("wls", "classical", {"eps": "x"}, "eps must be a real number; got 'x'"),
+        ("wls", "classical", {"eps": None}, "eps must be a real number; got None"),
+        ("hqp", "classical", {"ridge": "x"}, "ridge must be a real number; got 'x'"),
+        ("hqp", "norm", {"rtol": 1j}, "rtol must be a real number; got 1j"),
+        *[(f, name, params, match) for f in ("wls", "hqp") for name, params, match in [
+            ("dls", {"eta": "x"}, "eta must be a real number; got 'x'"),
+            ("dls", {"eta": 1e200}, r"eta must be of magnitude at most 1e\+50 \(MAX_MAGNITUDE\); got 1e\+200"),
+            ("dls", {"eta": None}, "eta must be a real number; got None"),
+            ("decrease", {"gain": "x"}, "gain must be a real number; got 'x'"),
+            ("visibility", {"bounds": (0.5, -0.5, -0.5, 0.5)}, "bounds must be"),
+            ("joint_limits", {"q_min": [1j], "q_max": [1.0], "qdot_max": [1.0]}, "q_min must be a real number"),
+        ]],
+    ])
+    def test_a_bad_parameter_is_a_domain_error_whatever_the_backend(self, formulation, name, params, match):
+        # eps="x" raised TypeError and eta=1e200 OverflowError from the damping check
+        for backend in ("proxsuite", "osqp", "qpsolvers:quadprog", "no-such-backend"):
+            with pytest.raises(DomainError, match=match):
+                get_law(name, formulation=formulation, backend=backend, **params)
+
+    @pytest.mark.parametrize("backend", [123, ["numpy"], 1.5])
+    def test_a_backend_of_the_wrong_type_names_the_argument(self, backend):
+        with pytest.raises(DomainError, match=r"backend must be a backend name or a qpvfs.backends.Backend; got"):
+            get_law("classical", formulation="wls", backend=backend)
+        with pytest.raises(DomainError, match=r"backend must be a backend name"):
+            make_law("decrease", "hqp", backend)
+        with pytest.raises(DomainError, match="the closed_form formulation takes no backend"):
+            get_law("classical", backend=backend)
+
+    def test_a_name_of_the_wrong_type_is_an_unknown_name(self):
+        with pytest.raises(UnknownNameError, match=r"unknown law \['x'\]; available laws: .*decrease"):
+            make_law(["x"], "wls")
+        with pytest.raises(UnknownNameError, match=r"unknown formulation \{\}"):
+            make_law("classical", {})
+
+    def test_a_context_of_the_wrong_type_names_the_argument(self):
+        law = make_law("visibility", "hqp", "numpy")
+        with pytest.raises(DomainError, match=r"context must be a qpvfs.formulations.Context or None; got \{'s'"):
+            law(np.eye(2), np.ones(2), context={"s": np.zeros(2)})
+        with pytest.raises(DomainError, match="context.s must be a real number or an array of real numbers"):
+            law(np.eye(2), np.ones(2), context=Context(s=np.array([0.1, 0.2]) + 1j))
+        with pytest.raises(DomainError, match="context.q must be a real number"):
+            make_law("joint_limits", "wls", "numpy", q_min=-np.ones(2), q_max=np.ones(2),
+                     qdot_max=np.ones(2))(np.eye(2), np.ones(2), context=Context(q=["a", "b"]))
+
+
+def _all_laws(formulation):
+    limits = {"q_min": -np.ones(3), "q_max": np.ones(3), "qdot_max": np.ones(3)}
+    names = list(LAWS) + ([] if formulation == "closed_form" else ["decrease", "visibility", "joint_limits"])
+    for name in names:
+        params = limits if name == "joint_limits" else {}
+        if formulation == "closed_form":
+            yield name, get_law(name, **params)
+        else:
+            yield name, make_law(name, formulation, "numpy", **params)
+
+
+@pytest.mark.parametrize("formulation", ["closed_form", "wls", "hqp"])
+def test_no_feature_rows_command_the_projected_g_which_is_g(formulation):
+    # k = 0: no task, so main = 0 and P = I, as for all rows at h = 0.
+    J0, g, context = np.zeros((0, 3)), np.array([0.1, -0.2, 0.3]), Context(s=np.zeros(0), q=np.zeros(3))
+    for name, law in _all_laws(formulation):
+        cmd = law.command(J0, np.zeros(0), None, g, context=context)
+        np.testing.assert_allclose(cmd.qdot, g, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(cmd.projector, np.eye(3), atol=1e-12, err_msg=name)
+        np.testing.assert_array_equal(law.command(J0, np.zeros(0), context=context).qdot, np.zeros(3))
+        if name not in ("visibility", "joint_limits", "decrease"):  # the same as every row off
+            off = law.command(np.ones((2, 3)), np.ones(2), np.zeros(2), g, context=context)
+            np.testing.assert_allclose(cmd.qdot, off.qdot, atol=1e-12, err_msg=name)
+
+
+@pytest.mark.parametrize("formulation", ["closed_form", "wls", "hqp"])
+def test_no_column_is_a_shape_error_naming_j(formulation):
+    for name, law in _all_laws(formulation):
+        with pytest.raises(ShapeError, match=r"J must have at least one column \(n >= 1"):
+            law(np.zeros((2, 0)), np.ones(2), context=Context(s=np.zeros(2), q=np.zeros(0)))

@@ -12,6 +12,8 @@ from strategies import activations, generators, jacobians
 from qpvfs import (
     BufferTooLargeError,
     DomainError,
+    QpvfsError,
+    ShapeError,
     continuous_inverse,
     continuous_inverse_reference,
     coupling_matrices,
@@ -196,3 +198,116 @@ class TestArguments:
     def test_max_rows_is_an_integer(self, rng):
         with pytest.raises(DomainError, match="max_rows must be an integer >= 0; got 'a'"):
             continuous_inverse_reference(rng.standard_normal((3, 6)), max_rows="a")
+
+
+ALL_OPERATORS = {
+    "pinv": lambda J, e, h: pinv(J),
+    "damped_pinv": lambda J, e, h: damped_pinv(J, 1e-3),
+    "continuous_inverse": lambda J, e, h: continuous_inverse(J, h),
+    "continuous_inverse_reference": lambda J, e, h: continuous_inverse_reference(J, h),
+    "coupling_matrices": lambda J, e, h: coupling_matrices(J),
+    "projector": lambda J, e, h: projector(J),
+    "norm_projector": lambda J, e, h: norm_projector(J, e),
+    "switched_projector": lambda J, e, h: switched_projector(J, e, 0.1, 0.3),
+}
+
+
+class TestAcceptedData:
+    """Every operator inherits the checks of qpvfs.validation: real, finite, in range."""
+
+    @pytest.mark.parametrize("call", ALL_OPERATORS.values(), ids=ALL_OPERATORS)
+    def test_complex_input_is_refused_not_truncated(self, call, rng):
+        J, e, h = rng.standard_normal((3, 6)), rng.standard_normal(3), np.array([1.0, 0.5, 0.0])
+        with pytest.raises(DomainError, match=r"J must be a real number or an array of real numbers; got array\(\[\[.*j"):
+            call(J + 0.5j, e, h)
+        with pytest.raises(DomainError, match="J must be a real number or an array of real numbers"):
+            call(J.astype(complex), e, h)  # a zero imaginary part is refused too: the type is wrong
+        if call in (ALL_OPERATORS["norm_projector"], ALL_OPERATORS["switched_projector"]):
+            with pytest.raises(DomainError, match="e must be a real number"):
+                call(J, e * 1j, h)
+        if call in (ALL_OPERATORS["continuous_inverse"], ALL_OPERATORS["continuous_inverse_reference"]):
+            with pytest.raises(DomainError, match="h must be a real number"):
+                call(J, e, h + 0j)
+
+    @pytest.mark.parametrize("call", ALL_OPERATORS.values(), ids=ALL_OPERATORS)
+    def test_a_jacobian_without_columns_is_a_shape_error(self, call):
+        with pytest.raises(ShapeError, match=r"J must have at least one column \(n >= 1 degrees of freedom\); "
+                                             r"got shape \(3, 0\)"):
+            call(np.zeros((3, 0)), np.zeros(3), np.ones(3))
+
+    @pytest.mark.parametrize("call", ALL_OPERATORS.values(), ids=ALL_OPERATORS)
+    @pytest.mark.parametrize("value, match", [
+        ([[True, False]], "J must be a real number or an array of real numbers; got \\[\\[True, False\\]\\]"),
+        ([["1", "2"]], "J must be a real number or an array of real numbers; got \\[\\['1', '2'\\]\\]"),
+        ([[1.0, None]], "J must be a real number"),
+        ([[1.0, 2.0], [3.0]], "J must be a real number"),
+        ([[1e51, 0.0]], r"J must have entries of magnitude at most 1e\+50 \(MAX_MAGNITUDE\); found 1e\+51 at index \(0, 0\)"),
+        ([[1e-310, 0.0]], r"J must be zero or have its largest entry at least 1e-50 in magnitude \(MIN_SCALE\); "
+                          r"its largest is 1e-310"),
+    ])
+    def test_bools_strings_objects_and_out_of_range_magnitudes_are_refused(self, call, value, match):
+        with pytest.raises(DomainError, match=match):
+            call(value, np.ones(1), np.ones(1))
+
+    @pytest.mark.parametrize("call", [pinv, projector, continuous_inverse, continuous_inverse_reference])
+    def test_a_subnormal_jacobian_is_refused_not_nan(self, call, rng):
+        # J * 1e-310 gave NaN: LAPACK's SVD of a subnormal matrix, then 1/sigma overflowing.
+        with pytest.raises(DomainError, match=r"\(MIN_SCALE\); its largest is"):
+            call(1e-310 * rng.standard_normal((4, 6)))
+
+    def test_the_range_ends_are_accepted_and_exact_where_scaling_is(self, rng):
+        J = rng.standard_normal((4, 6))
+        J /= np.abs(J).max()
+        for c in (2.0**-166, 2.0**166):  # about 1e-50 and 1e50: pinv(cJ) = pinv(J) / c
+            np.testing.assert_allclose(pinv(c * J) * c, pinv(J), rtol=1e-12, atol=1e-14)
+            np.testing.assert_allclose(projector(c * J), projector(J), atol=1e-14)
+            np.testing.assert_allclose(continuous_inverse(c * J, [1, 0.5, 0.2, 0]) * c,
+                                       continuous_inverse(J, [1, 0.5, 0.2, 0]), rtol=1e-12, atol=1e-14)
+        np.testing.assert_array_equal(pinv(np.zeros((2, 3))), np.zeros((3, 2)))
+
+    def test_a_damping_below_min_scale_is_refused(self, rng):
+        with pytest.raises(DomainError, match=r"eta must be 0 or at least 1e-50 \(MIN_SCALE\); got 1e-200"):
+            damped_pinv(rng.standard_normal((2, 3)), 1e-200)
+        J = np.diag([1.0, 0.0])  # a zero singular value: 0 / (0 + eta^2) stays 0 down to MIN_SCALE
+        np.testing.assert_array_equal(damped_pinv(J, 1e-50), np.diag([1.0, 0.0]))
+
+    @pytest.mark.filterwarnings("ignore::RuntimeWarning")
+    def test_a_kept_singular_value_whose_inverse_overflows_raises(self):
+        with pytest.raises(QpvfsError, match=r"pinv\(J\) is not finite in float64: .* rtol=0.0 .*raise rtol"):
+            pinv(np.diag([1.0, 1e-320]), rtol=0.0)
+
+    def test_no_rows_is_a_task_with_nothing_to_invert(self):
+        np.testing.assert_array_equal(pinv(np.zeros((0, 3))), np.zeros((3, 0)))
+        np.testing.assert_array_equal(continuous_inverse(np.zeros((0, 3))), np.zeros((3, 0)))
+        for P in (projector(np.zeros((0, 3))), norm_projector(np.zeros((0, 3)), []),
+                  switched_projector(np.zeros((0, 3)), [], 0.1, 0.3)):
+            np.testing.assert_array_equal(P, np.eye(3))
+
+
+class TestNormProjectorScale:
+    """The zero test ||J^T e|| <= NORM_RTOL ||J||_F ||e|| is scale-invariant, in fact too."""
+
+    @pytest.mark.parametrize("scale", [1e-200, 1e-300, 5e-324, 1e50])
+    def test_a_tiny_or_huge_error_keeps_rank_n_minus_1(self, scale, rng):
+        # 1e-200 e: e^T J J^T e underflowed to 0 <= floor = 0, and P_||e|| was I (rank n).
+        J, e = rng.standard_normal((8, 6)), rng.standard_normal(8)
+        e /= np.abs(e).max()
+        P = norm_projector(J, scale * e)
+        if scale == 5e-324:  # the smallest subnormal: e is rounded to 0 or +-5e-324
+            e = (scale * e) / 5e-324
+        np.testing.assert_allclose(P, norm_projector(J, e), atol=1e-15)
+        assert np.linalg.matrix_rank(P) == 5
+
+    def test_power_of_two_scales_give_the_same_bits(self, rng):
+        J, e = rng.standard_normal((8, 6)), rng.standard_normal(8)
+        P = norm_projector(J, e)
+        for a, b in [(-160, -900), (160, 160), (-166, 1)]:
+            np.testing.assert_array_equal(norm_projector(np.ldexp(J, a), np.ldexp(e, b)), P)
+
+    def test_only_a_truly_zero_j_transpose_e_is_zero(self, rng):
+        J = rng.standard_normal((8, 6))
+        e = np.linalg.svd(J)[0][:, -1]  # J^T e = 0 up to rounding, at every scale
+        for scale in (1.0, 1e-200, 1e40):
+            np.testing.assert_array_equal(norm_projector(J, scale * e), np.eye(6))
+        for scale in (1e-45, 1e45):
+            np.testing.assert_array_equal(norm_projector(scale * J, e), np.eye(6))
