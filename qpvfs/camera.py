@@ -21,7 +21,7 @@ import numpy as np
 
 from qpvfs.activation import border_activation
 from qpvfs.errors import DomainError, ShapeError, UnknownNameError
-from qpvfs.validation import as_matrix, as_vector, check_positive, check_real
+from qpvfs.validation import as_mask, as_matrix, as_vector, check_positive, check_real
 
 __all__ = [
     "INTERACTION_MODES",
@@ -100,11 +100,7 @@ class Camera:
     def activation(self, s, behind) -> np.ndarray:
         """Activation h (2p,) of eq. (48) from the image border, 0 where ``behind`` (p,) bool."""
         h = border_activation(s, self.bounds, self.eps)
-        behind = np.asarray(behind)
-        if behind.dtype != bool or behind.shape != (h.size // 2,):
-            raise ShapeError(f"behind must be a bool array of shape ({h.size // 2},), one per point of s; "
-                             f"got {behind.dtype} of shape {behind.shape}")
-        h[np.repeat(behind, 2)] = 0.0
+        h[np.repeat(as_mask("behind", behind, h.size // 2), 2)] = 0.0
         return h
 
 

@@ -290,8 +290,8 @@ def _norm_velocity(J: np.ndarray, e: np.ndarray, gain: float) -> np.ndarray:
     direction = _norm_direction(J, e)
     if direction is None:
         return np.zeros(J.shape[1])
-    w, w2, e2, shift = direction  # J^T e = 2^(a + b) w, ||e||^2 = 2^(2 b) e2
-    return np.ldexp((-gain * e2 / w2) * w, shift)
+    w, w2, e2, b = direction  # J^T e = 2^b w, ||e||^2 = 2^(2 b) e2
+    return np.ldexp((-gain * e2 / w2) * w, b)
 
 
 class Classical(Law):

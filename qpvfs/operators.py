@@ -20,7 +20,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from qpvfs.activation import switching_weight
-from qpvfs.errors import BufferTooLargeError, QpvfsError
+from qpvfs.errors import BufferTooLargeError, DomainError, QpvfsError
 from qpvfs.validation import (
     as_activation,
     as_jacobian,
@@ -286,20 +286,25 @@ def _norm(e: np.ndarray) -> float:
 
 
 def _norm_direction(J: np.ndarray, e: np.ndarray):
-    """The norm task J_||e|| = e^T J / ||e|| (eq. (5)) on data rescaled to unit magnitude.
+    """The norm task J_||e|| = e^T J / ||e|| (eq. (5)), with e rescaled to unit magnitude.
 
-    J and e are scaled by powers of two, 2^-a J and 2^-b e (exact in floating point), so that
-    nothing squared can underflow or overflow. Returns w = (2^-a J)^T (2^-b e), ||w||^2,
-    ||2^-b e||^2 and the shift b - a, or None where J_||e|| vanishes: the test
-    ||J^T e|| <= NORM_RTOL ||J||_F ||e|| is scale-invariant, and so is its evaluation.
+    e is scaled by a power of two, 2^-b e (exact in floating point), so that ||J^T e||^2
+    neither underflows nor overflows for any e and J in the accepted range
+    (qpvfs.validation). Returns w = J^T 2^-b e, ||w||^2, ||2^-b e||^2 and b, or None where
+    J_||e|| vanishes: the test ||J^T e|| <= NORM_RTOL ||J||_F ||e|| is scale-invariant,
+    and so is its evaluation.
     """
-    a, b = _exponent(J), _exponent(e)
-    J, e = np.ldexp(J, -a), np.ldexp(e, -b)
+    b = _exponent(e)
+    e = np.ldexp(e, -b)
     w = J.T @ e
     w2 = float(w @ w)
-    if w2 <= (NORM_RTOL * np.linalg.norm(J) * np.linalg.norm(e)) ** 2:
+    floor = (NORM_RTOL * np.linalg.norm(J) * np.linalg.norm(e)) ** 2
+    if not w2 < math.inf:  # only a J beyond MAX_MAGNITUDE, on the unchecked path
+        raise DomainError(f"e^T J J^T e overflows float64 (|J| up to {np.abs(J).max():.3g}, beyond "
+                          f"MAX_MAGNITUDE): rescale the task")
+    if w2 <= floor:
         return None
-    return w, w2, float(e @ e), b - a
+    return w, w2, float(e @ e), b
 
 
 def _norm_projector(J: np.ndarray, e: np.ndarray) -> np.ndarray:

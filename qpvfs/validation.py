@@ -24,6 +24,7 @@ __all__ = [
     "as_activation",
     "as_float_array",
     "as_jacobian",
+    "as_mask",
     "as_matrix",
     "as_vector",
     "check_count",
@@ -128,6 +129,17 @@ def as_activation(name: str, value, size: int) -> np.ndarray:
         i = int(np.argmax(bad))
         raise DomainError(f"{name} must lie in [0, 1]; found {h[i]} at index {i}")
     return h
+
+
+def as_mask(name: str, value, size: int) -> np.ndarray:
+    """A bool vector of length ``size`` (numpy or Python bools; not numbers)."""
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError):  # ragged nesting
+        a = np.asarray(None)
+    if a.dtype != bool or a.shape != (size,):
+        raise ShapeError(f"{name} must be a bool array of shape ({size},); got {value!r}")
+    return a
 
 
 def check_task(J, e, h, g):

@@ -180,21 +180,21 @@ def test_the_unchecked_path_still_guards_its_output():
 NORM_LAWS = ["norm", "norm_switched", "large_projection", "large_projection_adaptive"]
 
 
-@pytest.mark.parametrize("name", NORM_LAWS[:-1])  # (31) scales with ||e||: not invariant
-@pytest.mark.parametrize("scale", [2.0**-600, 2.0**600])
-def test_the_norm_direction_is_scale_invariant_in_fact(name, scale, rng):
-    # qdot_||e|| and P_||e|| are invariant under (J, e) -> (c J, c e); a power of two is
-    # exact in floating point, so the unchecked path gives the same bits at 2^-600 and
-    # 2^600, where e^T J J^T e underflows to 0 or overflows (it returned P = I or raised).
+@pytest.mark.parametrize("name", NORM_LAWS[:-1])  # (31) scales with ||e||: not homogeneous
+@pytest.mark.parametrize("a, b", [(-160, -900), (160, 160), (0, -1000)])
+def test_the_norm_direction_is_scale_invariant_in_fact(name, a, b, rng):
+    # qdot_||e|| (10) is homogeneous: (2^a J, 2^b e) gives 2^(b - a) qdot, and P_||e|| (9) is
+    # invariant; a power of two is exact in floating point, so the bits are the same where
+    # e^T J J^T e under- or overflows (it returned P = I at e = 1e-200 e).
     J, e, g = rng.standard_normal((8, 6)), rng.standard_normal(8), rng.standard_normal(6)
-    law = get_law(name, e0=0.0, e1=1e-300) if name != "norm" else get_law(name)
-    reference = law.command(J, e, g=g)
-    scaled = law.command_unchecked(scale * J, scale * e, np.ones(8), g)
-    if name == "large_projection":  # -gain J^+ e: LAPACK rescales J its own way
-        np.testing.assert_allclose(scaled.qdot, reference.qdot, rtol=1e-13)
-    else:
-        np.testing.assert_array_equal(scaled.qdot, reference.qdot)
+    law = get_law(name) if name == "norm" else get_law(name, e0=0.0, e1=1e-305)
+    reference, scaled = law.command(J, e, g=g), law.command(np.ldexp(J, a), np.ldexp(e, b), g=g)
     np.testing.assert_array_equal(scaled.projector, reference.projector)
+    qdot, qdot_scaled = law(J, e), law(np.ldexp(J, a), np.ldexp(e, b))
+    if name == "large_projection":  # -gain J^+ e: LAPACK rescales J its own way
+        np.testing.assert_allclose(qdot_scaled, np.ldexp(qdot, b - a), rtol=1e-13)
+    else:
+        np.testing.assert_array_equal(qdot_scaled, np.ldexp(qdot, b - a))
     assert np.linalg.matrix_rank(reference.projector) == 5
 
 
@@ -207,6 +207,13 @@ def test_a_tiny_error_keeps_the_norm_direction(name, rng):
     np.testing.assert_allclose(P, norm_projector(J, e), atol=1e-15)
     if name != "large_projection_adaptive":  # (31) is quadratic in e above e1: it underflows
         np.testing.assert_allclose(law(J, 1e-200 * e), 1e-200 * law(J, e), rtol=1e-13)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+def test_an_overflowing_norm_task_on_the_unchecked_path_is_an_error_not_p_equal_i():
+    J, e = np.full((2, 6), 1e200), np.array([1.0, 1.0])  # beyond MAX_MAGNITUDE: not checked here
+    with pytest.raises(DomainError, match="e\\^T J J\\^T e overflows float64 .*beyond MAX_MAGNITUDE"):
+        get_law("norm").command_unchecked(J, e, np.ones(2), None)
 
 
 def test_data_beyond_max_magnitude_is_refused_naming_the_constant():
