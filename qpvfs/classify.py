@@ -14,7 +14,17 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
+from qpvfs.errors import DomainError
 from qpvfs.laws import get_law
+from qpvfs.validation import (
+    as_activation,
+    as_jacobian,
+    as_matrix,
+    as_vector,
+    check_count,
+    check_nonnegative,
+    check_positive,
+)
 
 __all__ = [
     "CONTINUITY_THRESHOLD",
@@ -102,7 +112,13 @@ JACOBIAN_CLASSES: dict[str, Callable[[np.random.Generator], tuple[np.ndarray, in
 
 def activation_sweep(law, J: np.ndarray, e: np.ndarray, row: int, hs=SWEEP) -> np.ndarray:
     """The commands (len(hs), n) of ``law`` as the activation of ``row`` takes each value of hs."""
-    h = np.ones(J.shape[0])
+    J = as_jacobian("J", J)
+    k = J.shape[0]
+    row = check_count("row", row)
+    if row >= k:
+        raise DomainError(f"row must index a row of J (0 <= row < {k}); got {row}")
+    hs = as_activation("hs", hs, as_vector("hs", hs).size)
+    h = np.ones(k)
     qdots = []
     for value in hs:
         h[row] = value
@@ -111,14 +127,19 @@ def activation_sweep(law, J: np.ndarray, e: np.ndarray, row: int, hs=SWEEP) -> n
 
 
 def max_rate(hs, qdots: np.ndarray) -> float:
-    """Largest ||qdot_{i+1} - qdot_i|| / |h_{i+1} - h_i| along a sweep."""
-    dh = np.abs(np.diff(np.asarray(hs, dtype=float)))
+    """Largest ||qdot_{i+1} - qdot_i|| / |h_{i+1} - h_i| along a sweep (at least 2 distinct
+    consecutive activations; ``qdots`` has one row per activation)."""
+    hs = as_vector("hs", hs)
+    qdots = as_matrix("qdots", qdots, rows=hs.size)
+    dh = np.abs(np.diff(hs))
+    if not (dh.size and dh.min() > 0.0):
+        raise DomainError(f"hs must hold at least 2 values, each different from the previous; got {hs}")
     return float(np.max(np.linalg.norm(np.diff(qdots, axis=0), axis=1) / dh))
 
 
 def verdict(rate: float, threshold: float = CONTINUITY_THRESHOLD) -> str:
     """'continuous' when the sweep's rate is at most ``threshold``, else 'discontinuous'."""
-    return "continuous" if rate <= threshold else "discontinuous"
+    return "continuous" if check_nonnegative("rate", rate) <= check_positive("threshold", threshold) else "discontinuous"
 
 
 def classify(
@@ -129,8 +150,9 @@ def classify(
     backend: str | None = None,
 ) -> dict[str, dict[str, float]]:
     """The measured rate of each law (name -> params) on each Jacobian class, seeded;
-    ``formulation`` and ``backend`` as in :func:`qpvfs.laws.get_law`."""
-    rng = np.random.default_rng(seed)
+    ``formulation`` and ``backend`` as in :func:`qpvfs.laws.get_law`; n >= 4 joints."""
+    rng = np.random.default_rng(check_count("seed", seed))
+    n = check_count("n", n, 4)
     cases = {}
     for cls_name, make in JACOBIAN_CLASSES.items():
         J, row = make(rng, n)

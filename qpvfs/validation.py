@@ -5,8 +5,9 @@ Each check returns a clean float64 array (or float) or raises a
 
 Accepted data (every public function inherits it through these checks): real numbers
 (ints or floats; not bools, strings or complex numbers), finite, of magnitude at most
-:data:`MAX_MAGNITUDE`; a matrix is zero or its largest entry is at least
-:data:`MIN_SCALE` in magnitude (its own entries may be smaller, down to 0).
+:data:`MAX_MAGNITUDE`; a task Jacobian J is zero or its largest entry is at least
+:data:`MIN_SCALE` in magnitude (its other entries may be smaller, down to 0), and so is a
+nonzero damping eta.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ __all__ = [
 #: the data (the norm task's Hessian J^T e e^T J, eta^2 ||J||^2) then stay below 1e200 k^2 n,
 #: far from the float64 maximum 1.8e308.
 MAX_MAGNITUDE = 1e50
-#: Smallest accepted largest |entry| of a nonzero matrix, and smallest nonzero damping eta:
+#: Smallest accepted largest |entry| of a nonzero task Jacobian, and smallest nonzero damping eta:
 #: a pseudo-inverse, at most 1 / (rtol sigma_max), and a damped one, at most 1 / (2 eta),
 #: then stay finite (a subnormal J gives inf or NaN).
 MIN_SCALE = 1e-50
@@ -90,20 +91,20 @@ def as_matrix(name: str, value, rows: int | None = None, cols: int | None = None
     if (rows is not None and a.shape[0] != rows) or (cols is not None and a.shape[1] != cols):
         want = f"({'k' if rows is None else rows}, {'n' if cols is None else cols})"
         raise ShapeError(f"{name} must have shape {want}; got {a.shape}")
-    _finite(name, a)
-    if a.size and 0.0 < (top := np.abs(a).max()) < MIN_SCALE:
-        raise DomainError(f"{name} must be zero or have its largest entry at least {MIN_SCALE:g} "
-                          f"in magnitude (MIN_SCALE); its largest is {top:g}")
-    return a
+    return _finite(name, a)
 
 
 def as_jacobian(name: str, value) -> np.ndarray:
-    """A task Jacobian: :func:`as_matrix` of shape (k, n) with n >= 1 (k = 0 rows is a task
-    with no feature, whose command is the projected g = g)."""
+    """A task Jacobian, the matrix the operators invert: :func:`as_matrix` of shape (k, n)
+    with n >= 1, zero or with its largest entry at least MIN_SCALE in magnitude. k = 0 rows
+    is a task with no feature: every law then commands the projected g, which is g."""
     J = as_matrix(name, value)
     if not J.shape[1]:
         raise ShapeError(f"{name} must have at least one column (n >= 1 degrees of freedom); "
                          f"got shape {J.shape}")
+    if J.size and 0.0 < (top := np.abs(J).max()) < MIN_SCALE:
+        raise DomainError(f"{name} must be zero or have its largest entry at least {MIN_SCALE:g} "
+                          f"in magnitude (MIN_SCALE); its largest is {top:g}")
     return J
 
 

@@ -13,6 +13,7 @@ from qpvfs import (
     norm_projector,
     switched_projector,
 )
+from qpvfs.classify import activation_sweep, classify, max_rate, verdict
 from qpvfs.laws import LAWS, get_law
 
 J = np.arange(12.0).reshape(2, 6) / 10 + np.eye(2, 6)
@@ -117,3 +118,29 @@ def test_operators_reject_bad_input():
         norm_projector(J, np.ones(6))
     with pytest.raises(DomainError, match="e0 must be smaller than e1"):
         switched_projector(J, E, 0.3, 0.3)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: activation_sweep(get_law("no_approx"), J, E, 2), r"row must index a row of J \(0 <= row < 2\); got 2"),
+    (lambda: activation_sweep(get_law("no_approx"), J, E, -1), "row must be an integer >= 0; got -1"),
+    (lambda: activation_sweep(get_law("no_approx"), J, E, 0, [1.0, 1.5]), r"hs must lie in \[0, 1\]; found 1.5"),
+    (lambda: activation_sweep(get_law("no_approx"), J + 1j, E, 0), "J must be a real number"),
+    (lambda: max_rate([1.0, 1.0], np.zeros((2, 6))), "hs must hold at least 2 values, each different"),
+    (lambda: verdict(np.nan), "rate must be finite"),
+    (lambda: classify(n=2), "n must be an integer >= 4; got 2"),
+])
+def test_classify_checks_its_arguments(call, match):
+    with pytest.raises(DomainError, match=match):
+        call()
+
+
+def test_max_rate_wants_one_command_per_activation():
+    with pytest.raises(ShapeError, match=r"qdots must have shape \(2, n\); got \(3, 6\)"):
+        max_rate([1.0, 0.5], np.zeros((3, 6)))
+
+
+def test_activation_sweep_known_values():
+    qdots = activation_sweep(get_law("no_approx"), J, E, 1, [1.0, 0.0])
+    np.testing.assert_allclose(qdots[0], get_law("no_approx")(J, E), atol=1e-15)
+    np.testing.assert_allclose(qdots[1], get_law("no_approx")(J, E, [1.0, 0.0]), atol=1e-15)
+    assert max_rate([1.0, 0.0], qdots) == pytest.approx(np.linalg.norm(qdots[1] - qdots[0]))
