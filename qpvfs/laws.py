@@ -7,7 +7,10 @@ Every law is called as ``law(J, e, h=None, g=None) -> qdot``:
 - ``g`` (n,) secondary-task motion, default none.
 
 ``law.command(...)`` returns a :class:`Command` that also holds the part of qdot due to g
-and the projector applied to it.
+and the projector applied to it. Inputs are checked by :func:`qpvfs.validation.check_task`
+(real, finite, in the accepted range, n >= 1); k = 0 rows (no feature) is a task with
+nothing to do: every law commands qdot = g (main part 0, projector I), as with every h = 0.
+The command is always finite: a non-finite one raises :class:`~qpvfs.errors.QpvfsError`.
 
 Seed 000 laws (Mansard et al. 2009) with a secondary task add ``(I - A^inv A) g``, the
 null-space projector of the matrix A the law inverts (H^ J for (17) and (20), HJ for (18),

@@ -7,8 +7,11 @@
 - :func:`projector`, :func:`norm_projector`, :func:`switched_projector`: P_e, P_||e||
   (seed 003 eq. (9)) and P_lambda (eq. (24)).
 
-Shapes: J is (k, n) (k feature rows, n degrees of freedom), e and h are (k,), the inverses
-are (n, k) and the projectors (n, n).
+Shapes: J is (k, n) (k feature rows, n >= 1 degrees of freedom, k = 0 allowed), e and h
+are (k,), the inverses are (n, k) and the projectors (n, n). Accepted data: real, finite,
+|entries| <= MAX_MAGNITUDE, J zero or max |J| >= MIN_SCALE (:mod:`qpvfs.validation`);
+results are finite, else :class:`~qpvfs.errors.QpvfsError` (a threshold rtol near 0
+keeping a singular value whose inverse overflows).
 """
 
 from __future__ import annotations

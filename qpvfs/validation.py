@@ -138,8 +138,10 @@ def as_mask(name: str, value, size: int) -> np.ndarray:
         a = np.asarray(value)
     except (TypeError, ValueError):  # ragged nesting
         a = np.asarray(None)
-    if a.dtype != bool or a.shape != (size,):
-        raise ShapeError(f"{name} must be a bool array of shape ({size},); got {value!r}")
+    if a.dtype != bool:
+        raise DomainError(f"{name} must be a bool array of shape ({size},); got {value!r}")
+    if a.shape != (size,):
+        raise ShapeError(f"{name} must be a bool array of shape ({size},); got shape {a.shape}")
     return a
 
 
