@@ -150,9 +150,11 @@ def test_a_pose_is_accepted_up_to_its_documented_range():
 @pytest.mark.parametrize(
     ("pose", "match"),
     [
-        ([0, 0, 1, 1e160, 0, 0], r"^pose rotation theta-u must have norm <= 2 pi rad \(one turn\); got 1e\+160$"),
+        ([0, 0, 1, 1e160, 0, 0], r"^pose must have entries of magnitude at most 1e\+50 \(MAX_MAGNITUDE\); found 1e\+160"),
+        ([0, 0, 1, 1e3, 0, 0], r"^pose rotation theta-u must have norm <= 2 pi rad \(one turn\); got 1000(\.0)?$"),
         ([0, 0, 1, 0, 0, 2 * np.pi + 1e-9], r"^pose rotation theta-u must have norm <= 2 pi rad"),
-        ([0, 0, 1e300, 1e300, 0, 0], r"^pose translation must have norm <= 1000 m; got 1e\+300$"),
+        ([0, 0, 1e300, 1e300, 0, 0], r"^pose must have entries of magnitude at most 1e\+50"),
+        ([0, 0, 1e40, 1e40, 0, 0], r"^pose translation must have norm <= 1000 m; got 1e\+40$"),
         ([600.0, 0, 900.0, 0, 0, 0], r"^pose translation must have norm <= 1000 m; got 1081\.67"),
         ([0, 0, 1, np.nan, 0, 0], r"^pose must be finite; found nan at index \(3,\)$"),
     ],

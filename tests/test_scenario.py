@@ -284,6 +284,8 @@ def test_unreadable_scenario_files_and_sources_are_named_errors(tmp_path):
     ("path", "value", "match"),
     [
         ("poses.initial", [0.0, 0.0, 1.0, 1e160, 0.0, 0.0],
+         r"key 'poses\.initial': expected a pose in range \(pose must have entries of magnitude at most 1e\+50"),
+        ("poses.initial", [0.0, 0.0, 1.0, 1e4, 0.0, 0.0],
          r"key 'poses\.initial': expected a pose in range \(pose rotation theta-u must have norm <= 2 pi rad"),
         ("poses.initial", [0.0, 0.0, 1.0, 0.0, 0.0, 361.0], r"key 'poses\.initial': expected a pose in range"),
         ("poses.desired", [0.0, 0.0, 1001.0, 0.0, 0.0, 0.0],
