@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from qpvfs.backends import QP, Solution, available_backends, get_backend
+from qpvfs.backends.base import MAX_MAGNITUDE
 from qpvfs.errors import BackendError, DomainError, ShapeError, SolverError, UnknownNameError
 from qpvfs.operators import damped_pinv
 
@@ -241,7 +242,7 @@ class TestProblemChecks:
         ("u", np.array([1.0, np.nan]), DomainError, r"QP.u must be not NaN"),
         ("b", None, ShapeError, r"QP.b must have shape \(1,\); got \(\)"),
         ("u", np.ones(3), ShapeError, r"QP.u must have shape \(2,\); got \(3,\)"),
-        ("q", np.zeros((2, 1)), ShapeError, r"QP.q must have shape \(2,\); got \(2, 1\)"),
+        ("q", np.zeros((2, 1)), ShapeError, r"QP.q must have shape \(n,\) with n >= 1 variables; got \(2, 1\)"),
     ])
     def test_each_field(self, field, value, error, message):
         data = {"P": np.eye(2), "q": np.zeros(2), "A": np.ones((1, 2)), "b": np.ones(1),
@@ -259,12 +260,12 @@ class TestProblemChecks:
         with pytest.raises(DomainError, match=r"QP.P must be symmetric \(\|\|P - P\^T\|\| <= 1e-10 "
                                               r"\|\|P\|\|\); found P\[0, 1\]=.* and P\[1, 0\]="):
             get_backend("proxsuite").solve(QP(P, np.ones(6)))
-        big = np.array([[1.0, 1e300], [0.0, 1.0]])  # its squared norms overflow
-        with np.errstate(over="ignore"), pytest.raises(DomainError, match=r"found P\[0, 1\]=1e\+300"):
+        big = np.array([[1.0, MAX_MAGNITUDE], [0.0, 1.0]])  # at the limit: squares stay finite
+        with pytest.raises(DomainError, match=r"found P\[0, 1\]=1e\+150"):
             QP(big, np.zeros(2)).check()
 
-    def test_overflowing_but_finite_data_pass(self):
-        big = np.full(2, 1.5e308)  # their sum overflows: a false alarm of the fast path
+    def test_data_at_the_magnitude_limit_pass(self):
+        big = np.full(2, MAX_MAGNITUDE)  # their sum of squares overflows: a false alarm
         qp = QP(np.diag(big), big, C=np.eye(2), l=-big, u=big)
         with np.errstate(over="ignore"):
             assert qp.check() is qp
@@ -272,7 +273,7 @@ class TestProblemChecks:
     def test_non_finite_x_is_refused(self):
         backend = get_backend("numpy")
         backend._solve = lambda qp: Solution(np.array([0.0, np.inf]))
-        with pytest.raises(SolverError, match=r"status solved with a non-finite x"):
+        with pytest.raises(SolverError, match=r"status solved but a non-finite x"):
             backend.solve(QP(np.eye(2), np.zeros(2)))
 
 

@@ -48,8 +48,11 @@ def get_backend(name: str, **settings) -> Backend:
 
     Raises :class:`UnknownNameError` for a name qpvfs does not know and
     :class:`BackendError` for a known one whose solver is not installed; both list the
-    available names.
+    available names; a ``name`` that is not a str, :class:`BackendError`.
     """
+    if not isinstance(name, str):
+        raise BackendError(f"backend must be a name (str) among {', '.join(_available())}; "
+                           f"got {name!r} ({type(name).__name__})")
     if name not in _available():
         raise _lookup_error(name)
     family, _, solver = name.partition(":")

@@ -4,9 +4,29 @@ A backend solves::
 
     min_x  1/2 x^T P x + q^T x   s.t.   A x = b,   l <= C x <= u
 
-with n about 6 to 20. ``l`` and ``u`` may hold infinities; the rest must be finite. P must
-be symmetric (to :data:`SYMMETRY_RTOL`) and positive semidefinite; only symmetry is
-checked (on a non-convex P the ``numpy`` backend returns a stationary point).
+with n about 6 to 20 (n >= 1). Every field is a float64 numpy array. ``l`` and ``u`` may
+hold infinities; every finite entry of the data has a magnitude at most
+:data:`MAX_MAGNITUDE` (1e150), so that a product of two entries (1e300), and a sum of n
+such products, stays finite: no solver overflows on data qpvfs accepts. P must be
+symmetric (to :data:`SYMMETRY_RTOL`) and positive semidefinite; only symmetry is checked
+(on a non-convex P the ``numpy`` backend returns a stationary point).
+
+Whatever the solver says, :meth:`Backend.solve` verifies what it returns (a few
+matrix-vector products) and raises :class:`SolverError` with the residuals otherwise:
+
+- primal: ``|A x - b|`` and the bound violations of ``C x``, row by row, at most
+  ``atol + PRIMAL_RTOL (|row| |x| + |bound|)`` (``|row| |x|``: the 2-norms, the rounding
+  scale of the product);
+- stationarity, with the duals the solver reports: ``||P x + q + A^T y + C^T z||`` at most
+  ``atol + DUAL_RTOL (||P|| ||x|| + ||q|| + ||A|| ||y|| + ||C|| ||z||)`` (Frobenius norms);
+- complementarity, for the active-set solvers (:attr:`Backend.complementary`; the proximal
+  and ADMM ones do not test it and carry multipliers on inactive rows), the duality gap: ``sum |z_i| slack_i`` at most
+  ``atol ||z||_1 + DUAL_RTOL (|x^T P x| + |q^T x| + sum |z_i| (|C_i x| + |bound_i|))``,
+  slack_i on the side z_i's sign names (an inactive row must have z_i ~ 0);
+
+with ``atol`` = :data:`ATOL_FACTOR` times the backend's stated absolute tolerance
+(:attr:`Backend.atol`: its ``eps_abs``, or the solver's documented feasibility tolerance,
+0 for the exact ones).
 """
 
 from __future__ import annotations
@@ -26,6 +46,17 @@ __all__ = ["QP", "Backend", "Solution"]
 _EMPTY = np.zeros(0)
 #: largest ||P - P^T||_F / ||P||_F accepted: far above the rounding of a product M^T W M
 SYMMETRY_RTOL = 1e-10
+#: largest magnitude of a finite data entry: squares stay below 1e300, sums of them finite
+MAX_MAGNITUDE = 1e150
+#: relative primal tolerance of the verification: 1e10 times the rounding of a product
+PRIMAL_RTOL = 1e-6
+#: relative stationarity and duality-gap tolerance of the verification
+DUAL_RTOL = 1e-6
+#: the verification allows this multiple of a backend's stated absolute tolerance (the
+#: solvers test the infinity norm of scaled residuals; 10 covers the 2-norm of ~20 rows)
+ATOL_FACTOR = 10.0
+_FIELDS = ("P", "q", "A", "b", "C", "l", "u")
+_F64 = np.dtype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -90,29 +121,38 @@ class QP:
         P, q, A, b, C, l, u = self.P, self.q, self.A, self.b, self.C, self.l, self.u
         try:
             n = q.shape[0]
-            if P.shape != (n, n) or q.shape != (n,):
+            if P.shape != (n, n) or q.shape != (n,) or n == 0:
+                return False
+            if P.dtype != _F64 or q.dtype != _F64:
                 return False
             if P.tobytes() != P.tobytes("F") and not _nearly_symmetric(P):  # < 1 µs if equal
                 return False
-            total = _sum(P) + _sum(q)
+            largest = max(_sq(P), _sq(q))
             if A is not None:
                 m = A.shape[0]
-                if A.shape != (m, n) or b.shape != (m,):
+                if A.shape != (m, n) or b.shape != (m,) or A.dtype != _F64 or b.dtype != _F64:
                     return False
-                total += _sum(A) + _sum(b)
+                largest = max(largest, _sq(A), _sq(b))
             if C is not None:
                 m = C.shape[0]
                 if C.shape != (m, n) or l.shape != (m,) or u.shape != (m,):
                     return False
-                if np.count_nonzero(l <= u) != m:
+                if C.dtype != _F64 or l.dtype != _F64 or u.dtype != _F64:
                     return False
-                total += _sum(C)
-        except (AttributeError, IndexError):  # None or not an array: diagnosed below
+                if np.count_nonzero(l <= u) != m or not _bounds_in_range(l, u):
+                    return False
+                largest = max(largest, _sq(C))
+        except (AttributeError, IndexError, TypeError):  # None or not an array: diagnosed below
             return False
-        return math.isfinite(total)
+        return largest <= MAX_MAGNITUDE**2  # false on NaN
 
     def _diagnose(self) -> None:
         """Raise the error of the first failed check; return if none fails."""
+        for name in _FIELDS:
+            _check_type(name, getattr(self, name))
+        if self.q is None or self.q.ndim != 1 or self.q.size == 0:
+            raise ShapeError(f"QP.q must have shape (n,) with n >= 1 variables; got "
+                             f"{np.shape(self.q)}")
         n = self.n
         data = [("P", self.P, (n, n)), ("q", self.q, (n,))]
         if self.A is not None:
@@ -129,6 +169,13 @@ class QP:
                 _check_shape(name, a, (self.n_in,))
             _check("l", self.l, bound=True)
             _check("u", self.u, bound=True)
+            for name, a in (("l", self.l), ("u", self.u)):
+                big = (np.abs(a) > MAX_MAGNITUDE) & (a != (-np.inf if name == "l" else np.inf))
+                if big.any():
+                    i = int(np.argmax(big))
+                    raise DomainError(f"QP.{name} must be within +-{MAX_MAGNITUDE:g} or "
+                                      f"{'-' if name == 'l' else '+'}inf; found {a[i]} at "
+                                      f"index ({i},)")
             if (self.l > self.u).any():
                 i = int(np.argmax(self.l > self.u))
                 raise DomainError(f"l must be <= u; row {i} has l={self.l[i]} > u={self.u[i]}")
@@ -137,6 +184,27 @@ class QP:
 def _sum(a: np.ndarray):
     """Sum of the entries of ``a``, as one dot product (faster than ``a.sum()``)."""
     return a.ravel().dot(_ones(a.size))
+
+
+def _sq(a: np.ndarray) -> float:
+    """Sum of the squares of ``a``: at most MAX_MAGNITUDE^2 if every entry is in range
+    (NaN or inf makes it non-finite; a false alarm on many entries near the limit)."""
+    v = a.ravel()
+    return float(v.dot(v))
+
+
+def _bounds_in_range(l: np.ndarray, u: np.ndarray) -> bool:
+    """Whether every bound is -inf (l), +inf (u) or of magnitude <= MAX_MAGNITUDE."""
+    return not (np.count_nonzero(l > MAX_MAGNITUDE) or np.count_nonzero(u < -MAX_MAGNITUDE)
+                or np.count_nonzero((l < -MAX_MAGNITUDE) & (l > -np.inf))
+                or np.count_nonzero((u > MAX_MAGNITUDE) & (u < np.inf)))
+
+
+def _check_type(name: str, a) -> None:
+    """Refuse a field that is not a float64 array (None is diagnosed by the shape check)."""
+    if a is not None and not (isinstance(a, np.ndarray) and a.dtype == _F64):
+        got = f"{a.dtype} array" if isinstance(a, np.ndarray) else type(a).__name__
+        raise DomainError(f"QP.{name} must be a float64 numpy array; got {got}")
 
 
 @lru_cache(maxsize=256)
@@ -152,11 +220,14 @@ def _check_shape(name: str, a, shape: tuple[int, ...]) -> None:
 
 
 def _check(name: str, a, bound: bool = False) -> None:
-    """Name the first NaN (or, unless ``bound``, inf) entry of ``a``; shapes already checked."""
+    """Name the first NaN (or, unless ``bound``, inf or out-of-range) entry of ``a``; shapes
+    already checked."""
     bad = np.isnan(a) if bound else ~np.isfinite(a)
+    want = "not NaN" if bound else "finite"
+    if not bad.any() and not bound:
+        bad, want = np.abs(a) > MAX_MAGNITUDE, f"of magnitude <= {MAX_MAGNITUDE:g} (MAX_MAGNITUDE)"
     if bad.any():
         where = tuple(int(i) for i in np.argwhere(bad)[0])
-        want = "not NaN" if bound else "finite"
         raise DomainError(f"QP.{name} must be {want}; found {a[where]} at index {where}")
 
 
@@ -214,17 +285,21 @@ class Backend:
     passthrough: ClassVar[bool] = False
     #: most solver objects a persistent backend keeps, one per problem shape
     max_objects: ClassVar[int] = 32
+    #: the solver's own absolute feasibility tolerance where it has no ``eps_abs`` (0: exact)
+    solver_atol: float = 0.0
+    #: whether the solver's duals are complementary by construction (an active-set solver):
+    #: then the duality gap is verified too (the proximal and ADMM solvers do not test it)
+    complementary: bool = False
 
     def __init__(self, **settings):
-        if not self.passthrough:
-            unknown = set(settings) - set(self.defaults)
-            if unknown:
-                raise BackendError(
-                    f"unknown setting(s) {sorted(unknown)} for backend {self.name!r}; "
-                    f"known: {sorted(self.defaults)}"
-                )
-            for key, value in settings.items():
-                self._check_setting(key, value)
+        unknown = set(settings) - set(self.defaults)
+        if unknown and not self.passthrough:
+            raise BackendError(
+                f"unknown setting(s) {sorted(unknown)} for backend {self.name!r}; "
+                f"known: {sorted(self.defaults)}"
+            )
+        for key in set(settings) - unknown:  # a pass-through solver's known kinds too
+            self._check_setting(key, settings[key])
         self.settings = {**self.defaults, **settings}
         self._objects: dict[tuple, object] = {}
 
@@ -254,11 +329,18 @@ class Backend:
 
     def settings_error(self, err: Exception) -> BackendError:
         """The :class:`BackendError` of a pass-through solver that raised ``err`` on its
-        first use: the settings are the likely culprit (raise it ``from err``)."""
-        lines = str(err).strip().splitlines() or [""]
-        text = lines[0] if len(lines) == 1 else f"{lines[0]} ... {lines[-1]}"
-        return BackendError(f"backend {self.name!r} raised {type(err).__name__} on its first "
-                            f"use with the settings {self.settings}: {text}")
+        first use: the settings are the likely culprit (raise it ``from err``); its
+        ``status`` is the solver's exception, as in :meth:`raised`."""
+        kind, _, text = _status(err).partition(": ")
+        error = BackendError(f"backend {self.name!r} raised {kind} on its first use with the "
+                             f"settings {self.settings}: {text}")
+        error.status = _status(err)
+        return error
+
+    def raised(self, qp: QP, err: Exception) -> NoReturn:
+        """Raise the :class:`SolverError` of a pass-through solver that raised ``err`` on
+        ``qp`` (after a first successful use, or on a problem it refuses)."""
+        self.fail(qp, f"raised {_status(err)}", err)
 
     def _keep(self, shape: tuple, solver):
         """Remember ``solver`` for problems of ``shape`` (forgetting the oldest if full)."""
@@ -272,25 +354,117 @@ class Backend:
         """Solver-internal primal regularisation added to P (0: none)."""
         return 0.0
 
+    @property
+    def atol(self) -> float:
+        """The solver's stated absolute tolerance on residuals: its ``eps_abs`` setting where
+        qpvfs knows it, else :attr:`solver_atol`."""
+        return float(self.settings["eps_abs"]) if "eps_abs" in self.defaults else self.solver_atol
+
     def solve(self, qp: QP) -> Solution:
-        """Solve ``qp``; raise :class:`SolverError` (with problem and status) on failure."""
-        sol = self._solve(qp.check())
-        if not _finite(sol.x):
-            self.fail(qp, f"{sol.status} with a non-finite x")
+        """Solve ``qp`` and verify the result (module docstring); raise :class:`SolverError`
+        (with problem, status and residuals) on failure.
+
+        A persistent backend whose reused (warm-started) solver fails or returns a result
+        that fails the verification solves once more on fresh solver objects, so that its
+        answer does not depend on the call history.
+        """
+        qp.check()
+        try:
+            sol = self._solve(qp)
+            failure = _verify(qp, sol, ATOL_FACTOR * self.atol, self.complementary)
+        except SolverError:
+            if not self._objects:
+                raise
+            failure = "retry"
+        if failure is not None and self._objects:
+            self._objects.clear()
+            sol = self._solve(qp)
+            failure = _verify(qp, sol, ATOL_FACTOR * self.atol, self.complementary)
+        if failure is not None:
+            self.fail(qp, f"{sol.status} but {failure}")
         return sol
 
     def _solve(self, qp: QP) -> Solution:
         raise NotImplementedError
 
-    def fail(self, qp: QP, status: object) -> NoReturn:
+    def fail(self, qp: QP, status: object, cause: Exception | None = None) -> NoReturn:
         """Raise the :class:`SolverError` of a failed solve of ``qp``."""
         raise SolverError(
             f"backend {self.name!r} failed on a QP with n={qp.n}, {qp.n_eq} equalities, "
             f"{qp.n_in} inequalities: status {status}",
             status=status,
             problem=qp,
-        )
+        ) from cause
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, {self.settings})"
 
+
+
+def _status(err: Exception) -> str:
+    """``Type: message`` of a solver's exception, its first and last lines if longer."""
+    lines = str(err).strip().splitlines() or [""]
+    text = lines[0] if len(lines) == 1 else f"{lines[0]} ... {lines[-1]}"
+    return f"{type(err).__name__}: {text}"
+
+
+def _verify(qp: QP, sol: Solution, atol: float, gap: bool) -> str | None:
+    """What is wrong with ``sol`` as a solution of ``qp`` (module docstring; the duality
+    gap only if ``gap``), or None.
+
+    About 2 µs at n = 6 with 8 rows: five matrix-vector products and a few dot products.
+    """
+    P, q, x, y, z = qp.P, qp.q, sol.x, sol.y, sol.z
+    if x.shape != (qp.n,) or not _finite(x):
+        return f"a non-finite x (or of shape {x.shape})"
+    nx = math.sqrt(x.dot(x))
+    Px = P @ x
+    r = Px + q
+    scale = _norm(P) * nx + _norm(q)
+    if qp.n_eq:
+        A, b = qp.A, qp.b
+        res = np.abs(A @ x - b).max()
+        tol = atol + PRIMAL_RTOL * (_norm(A) * nx + np.abs(b).max())
+        if not res <= tol:
+            return f"|A x - b| = {res:.3g} > {tol:.3g}"
+        if y.shape == (qp.n_eq,):
+            r += A.T @ y
+            scale += _norm(A) * _norm(y)
+    gap_sum = gap_tol = 0.0
+    if qp.n_in:
+        C, l, u = qp.C, qp.l, qp.u
+        Cx = C @ x
+        lo, hi = l - Cx, Cx - u
+        worst = max(lo.max(), hi.max())
+        base = atol + PRIMAL_RTOL * _norm(C) * nx
+        if not worst <= base:  # allow each row its own bound's magnitude
+            excess = np.maximum(lo - PRIMAL_RTOL * np.abs(l), hi - PRIMAL_RTOL * np.abs(u))
+            i = int(np.argmax(excess))
+            if not excess[i] <= base:
+                side = l[i] if lo[i] > hi[i] else u[i]
+                return (f"row {i} of C x is {Cx[i]:.6g}, outside [{l[i]:.6g}, {u[i]:.6g}] "
+                        f"by {max(lo[i], hi[i]):.3g} > {base + PRIMAL_RTOL * abs(side):.3g}")
+        if z.shape == (qp.n_in,):
+            r += C.T @ z
+            scale += _norm(C) * _norm(z)
+        if gap and z.shape == (qp.n_in,):
+            up = z > 0
+            side = np.where(up, u, l)
+            bound = np.where(np.isfinite(side), np.abs(side), 0.0)
+            slack = np.minimum(np.where(up, -hi, -lo), np.abs(Cx) + bound)
+            az = np.abs(z)
+            gap_sum = az.dot(np.maximum(slack, 0.0))
+            gap_tol = atol * az.sum() + DUAL_RTOL * (abs(x.dot(Px)) + abs(q.dot(x))
+                                                     + az.dot(np.abs(Cx) + bound))
+    stat, tol = math.sqrt(r.dot(r)), atol + DUAL_RTOL * scale
+    if not stat <= tol:
+        return f"||P x + q + A^T y + C^T z|| = {stat:.3g} > {tol:.3g} (not stationary)"
+    if not gap_sum <= gap_tol:
+        return f"a duality gap sum |z_i| slack_i = {gap_sum:.3g} > {gap_tol:.3g} (an inactive row with z_i != 0)"
+    return None
+
+
+def _norm(a: np.ndarray) -> float:
+    """Frobenius norm, as one dot product."""
+    v = a.ravel()
+    return math.sqrt(v.dot(v))

@@ -3,9 +3,22 @@
 A ``casadi.conic`` function is created per (n, n_eq + n_in) dense sparsity pattern on
 first use and called with new values afterwards: the conic function and its plugin
 instance are reused instead of being rebuilt at every control iteration. Equalities are
-rows with ``lba = uba``. Settings are passed to the plugin's own options; casadi's error
-on an unknown or ill-typed one (at creation, or at the first call for highs) becomes a
-:class:`BackendError` naming the settings.
+rows with ``lba = uba``. Settings are passed to the plugin's own options (those in the
+defaults table are checked by kind when the backend is made); casadi's error on an
+unknown or ill-typed one (at creation, or at the first call for highs) becomes a
+:class:`BackendError` naming the settings, a later one a :class:`SolverError`.
+
+HiGHS's QP solver returns its starting point as ``Optimal`` after 0 iterations on some
+problems with fewer constraint rows than variables (31 of 200 random integer least-squares
+problems with 0-3 rows; any unconstrained one with an integer Jacobian of rank < n): the
+``highs`` backend appends the n rows ``-inf <= x <= inf`` (the identity, free), on which it
+solves all of them.
+
+qpOASES hot-starts every call after the first from the previous working set and can
+return a non-optimal point as solved (a ``decrease`` law called with e, then e = 0, then a
+g that already decreases ||e|| returned 8/7 g with a stale multiplier); the verification
+of :meth:`Backend.solve` detects it (the duality gap) and solves again on a fresh
+function.
 """
 
 from __future__ import annotations
@@ -26,6 +39,13 @@ try:
     import casadi
 except ImportError:  # pragma: no cover - the registry reports it
     casadi = None
+
+#: the plugins' own absolute tolerances: DAQP's primal_tol, qpOASES's termination tolerance
+#: (5e6 eps), qrqp's constr_viol_tol; HiGHS's QP: measured (stationarity to 2.2e-6 on the
+#: wls problems of tests/test_formulations.py, its feasibility tolerances being 1e-7)
+_ATOL = {"daqp": 1e-6, "highs": 1e-6, "qpoases": 1e-9, "qrqp": 1e-8}
+#: the active-set plugins: complementary duals (Backend.complementary)
+_ACTIVE_SET = {"daqp", "highs", "qpoases", "qrqp"}
 
 # plugin -> (its quiet options, its default tolerances); licensed plugins are left out
 _PLUGINS = {
@@ -56,28 +76,32 @@ class CasadiBackend(Backend):
         self.name = f"casadi:{plugin}"
         self.plugin = plugin
         quiet, self.defaults = _PLUGINS.get(plugin, ({}, {}))
+        self.solver_atol = _ATOL.get(plugin, 0.0)
+        self.complementary = plugin in _ACTIVE_SET
         super().__init__(**settings)
         self._options = _options(plugin, quiet, self.settings)
         self._used = False  # until a first call returns, an exception blames the settings
 
     def _solve(self, qp: QP) -> Solution:
         M, lba, uba = qp.stacked()
+        if self.plugin == "highs":  # free identity rows: see the module docstring
+            M, lba, uba = _with_free_rows(M, lba, uba)
         solver = self._objects.get(M.shape)
         if solver is None:
             solver = self._keep(M.shape, self._create(*M.shape))
         start = time.perf_counter()
         try:
             out = solver(h=qp.P, g=qp.q, a=M, lba=lba, uba=uba)
-        except RuntimeError as err:  # some plugins (highs) read their options only here
+        except Exception as err:  # some plugins (highs) read their options only here
             if self._used:
-                raise
+                self.raised(qp, err)
             raise self.settings_error(err) from err
         elapsed_us = (time.perf_counter() - start) * 1e6
         self._used = True
         stats = solver.stats()
         if not stats.get("success", False):
             self.fail(qp, stats.get("return_status", "failed"))
-        lam = np.asarray(out["lam_a"]).ravel()
+        lam = np.asarray(out["lam_a"]).ravel()[: qp.n_eq + qp.n_in]
         return Solution(np.asarray(out["x"]).ravel(), lam[: qp.n_eq], lam[qp.n_eq:], "solved",
                         max(int(stats.get("iter_count", 0)), 0), elapsed_us, self.name)
 
@@ -89,6 +113,13 @@ class CasadiBackend(Backend):
         except RuntimeError as err:  # casadi reports unknown options this way
             raise BackendError(f"backend {self.name!r} rejected its settings "
                                f"{self.settings}: {_reason(err)}") from err
+
+
+def _with_free_rows(M: np.ndarray, lba: np.ndarray, uba: np.ndarray):
+    """``[M; I]`` with the bounds ``-inf <= x <= inf`` on the identity rows."""
+    n = M.shape[1]
+    free = np.full(n, np.inf)
+    return np.vstack([M, np.eye(n)]), np.concatenate([lba, -free]), np.concatenate([uba, free])
 
 
 @contextmanager

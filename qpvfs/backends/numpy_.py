@@ -35,6 +35,7 @@ class NumpyBackend(Backend):
     """Null-space method with SVD rank decisions at relative tolerance ``rtol``."""
 
     name = "numpy"
+    complementary = True
     defaults = {"rtol": 1e-12, "feas_tol": 1e-9, "residual_rtol": 1e-6}
 
     def _solve(self, qp: QP) -> Solution:

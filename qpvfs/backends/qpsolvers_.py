@@ -2,9 +2,11 @@
 
 qpsolvers builds the problem and calls the solver from scratch at every solve: this is
 the reference point of the persistent backends. Two-sided rows ``l <= C x <= u`` become
-``G x <= h`` rows for their finite bounds. Settings are passed to the solver unchanged;
-an exception the solver raises at the first solve becomes a :class:`BackendError`
-naming the settings.
+``G x <= h`` rows for their finite bounds. Settings are passed to the solver unchanged
+(those in the defaults table are checked by kind when the backend is made); an exception
+the solver raises before its first successful solve becomes a :class:`BackendError`
+naming the settings, afterwards (or a ``qpsolvers.ProblemError`` at any time) a
+:class:`SolverError` carrying the problem; both have the exception as ``status``.
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ _DEFAULTS = {  # the persistent backends' tolerances, for a like-for-like compar
              "max_iter": 20_000, "sigma": 1e-12, "polishing": False},
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "rho": 1e-12},
 }
+#: the solvers' own absolute feasibility tolerances (DAQP's primal_tol; quadprog is exact)
+_ATOL = {"daqp": 1e-6}
+_ACTIVE_SET = {"daqp", "quadprog", "qpoases"}
 
 
 def qpsolvers_names() -> list[str]:
@@ -45,6 +50,8 @@ class QpsolversBackend(Backend):
         self.name = f"qpsolvers:{solver}"
         self.solver = solver
         self.defaults = _DEFAULTS.get(solver, {})
+        self.solver_atol = _ATOL.get(solver, 0.0)
+        self.complementary = solver in _ACTIVE_SET
         super().__init__(**settings)
         self._used = False  # until a first solve returns, an exception blames the settings
 
@@ -59,12 +66,10 @@ class QpsolversBackend(Backend):
             problem = qpsolvers.Problem(P, qp.q, G, h, A, qp.b)
             try:
                 sol = qpsolvers.solve_problem(problem, self.solver, **self.settings)
-            except qpsolvers.ProblemError:  # the problem's fault (e.g. P not definite)
-                raise
-            except Exception as err:  # an unknown or ill-typed setting
-                if self._used:
-                    raise
-                raise self.settings_error(err) from err
+            except Exception as err:
+                if self._used or isinstance(err, qpsolvers.ProblemError):  # e.g. P not definite
+                    self.raised(qp, err)
+                raise self.settings_error(err) from err  # an unknown or ill-typed setting
             elapsed_us = (time.perf_counter() - start) * 1e6
         self._used = True
         if not sol.found or sol.x is None:
