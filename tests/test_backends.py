@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from qpvfs.backends import QP, Solution, available_backends, get_backend
-from qpvfs.backends.base import MAX_MAGNITUDE
+from qpvfs.backends.base import ATOL_FACTOR, MAX_MAGNITUDE
 from qpvfs.errors import BackendError, DomainError, ShapeError, SolverError, UnknownNameError
 from qpvfs.operators import damped_pinv
 
@@ -295,3 +295,190 @@ def test_the_documented_example_runs():
     docs = Path(__file__).resolve().parents[1] / "docs" / "backends.md"
     for block in re.findall(r"```python\n(.*?)```", docs.read_text(), flags=re.S):
         exec(block, {})
+
+
+ALL_INSTALLED = backend_params(available_backends())
+#: wls accuracy (relative to 1 + ||qdot||) of the backends below 1e-5, docs/backends.md
+WLS_TOL = {"casadi:osqp": 1e-3, "casadi:qpoases": 1e-3, "casadi:proxqp": 1e-3,
+           "proxsuite": 3e-5, "qpsolvers:proxqp": 1e-5}
+
+
+class TestIssue9:
+    """Regression tests of issue 9: no silent wrong answer, no escaping exception."""
+
+    @pytest.mark.parametrize("name", ALL_INSTALLED)
+    def test_infeasible_equalities_are_refused(self, name):
+        qp = QP(np.eye(2), np.zeros(2), A=np.array([[1.0, 0], [2.0, 0]]), b=np.array([0.0, 1.0]))
+        with pytest.raises(SolverError, match=r"n=2, 2 equalities") as info:
+            get_backend(name).solve(qp)
+        assert info.value.problem is qp
+
+    def test_daqp_infeasible_returned_as_solved_is_caught(self):
+        if "qpsolvers:daqp" not in available_backends():
+            pytest.skip("qpsolvers:daqp not installed")
+        qp = QP(np.eye(2), np.zeros(2), A=np.array([[1.0, 0], [2.0, 0]]), b=np.array([0.0, 1.0]))
+        with pytest.raises(SolverError, match=r"status solved but \|\|A x - b\|\| = 1 > "):
+            get_backend("qpsolvers:daqp").solve(qp)
+
+    @pytest.mark.parametrize("name", ALL_INSTALLED)
+    def test_infeasible_decrease_law(self, name):
+        from qpvfs.laws import get_law
+        J, e = np.vstack([np.eye(4, 6), np.zeros((4, 6))]), np.r_[np.zeros(4), np.ones(4)]
+        with pytest.raises(SolverError):  # J^T e = 0, e != 0: no decreasing command
+            get_law("decrease", formulation="wls", backend=name)(J, e)
+
+    @pytest.mark.parametrize("name", ALL_INSTALLED)
+    def test_decrease_law_independent_of_history(self, name, rng):
+        """(J, e), then e = 0, then a g that decreases ||e||: g itself (qpOASES hot-started
+        returned 8/7 g)."""
+        from qpvfs.laws import get_law
+        J, e = rng.standard_normal((8, 6)), rng.standard_normal(8)
+        if name in ACTIVE_SET_FREE:
+            pytest.skip(f"{name} is a reference for inactive inequalities only")
+        law = get_law("decrease", formulation="wls", backend=name)
+        law(J, e)
+        law(J, np.zeros(8))
+        g = -J.T @ e
+        cmd = law(J, e, None, g)
+        fresh = get_law("decrease", formulation="wls", backend=name)(J, e, None, g)
+        np.testing.assert_allclose(cmd, fresh, rtol=WLS_TOL.get(name, 1e-5))
+        np.testing.assert_allclose(cmd, g, rtol=1e-3)  # 8/7 g before
+
+    @pytest.mark.parametrize("name", ALL_INSTALLED)
+    def test_shuffled_sequence_equals_fresh_solves(self, name):
+        rng = np.random.default_rng(9)
+        problems = [known_qp(rng, n_in=n_in, active=active)
+                    for n_in, active in [(4, (0, 1)), (4, ()), (3, (0,)), (4, (1,)), (0, ())] * 2]
+        if name in ACTIVE_SET_FREE:
+            problems = [p for p in problems if not np.any(p[3])]
+        order = rng.permutation(len(problems))
+        backend, tol = get_backend(name), TOL.get(name, 1e-7)
+        for i in order:
+            qp, x, _, _ = problems[i]
+            np.testing.assert_allclose(backend.solve(qp).x, get_backend(name).solve(qp).x,
+                                       atol=10 * tol)
+            np.testing.assert_allclose(backend.solve(qp).x, x, atol=10 * tol)
+
+    @pytest.mark.parametrize("name", ALL_INSTALLED)
+    def test_wls_integer_jacobian_keeps_the_secondary_task(self, name):
+        """casadi:highs returned its start as optimal (1.2 off) on this unconstrained QP."""
+        from qpvfs.laws import get_law
+        J = (np.arange(48).reshape(8, 6) % 5 - 2).astype(float)
+        e, g = np.arange(8.0) - 3, np.ones(6)
+        ref = get_law("classical")(J, e, None, g)
+        cmd = get_law("classical", formulation="wls", backend=name)(J, e, None, g)
+        np.testing.assert_allclose(cmd, ref, atol=WLS_TOL.get(name, 1e-5) * (1 + np.linalg.norm(ref)))
+
+    @pytest.mark.parametrize("name", ALL_INSTALLED)
+    def test_zero_variables(self, name):
+        with pytest.raises(ShapeError, match=r"QP.q must have shape \(n,\) with n >= 1 variables; got \(0,\)"):
+            get_backend(name).solve(QP(np.zeros((0, 0)), np.zeros(0)))
+
+    @pytest.mark.parametrize("field, value, got", [
+        ("P", [[1.0, 0.0], [0.0, 1.0]], "list"), ("q", "ab", "str"),
+        ("P", np.eye(2, dtype=int), "int64 array"), ("q", np.zeros(2) + 0.5j, "complex128 array"),
+        ("l", [0.0, 0.0], "list"),
+    ])
+    def test_wrong_types_name_the_field(self, field, value, got):
+        data = {"P": np.eye(2), "q": np.zeros(2), "C": np.eye(2), "l": np.zeros(2), "u": np.ones(2)}
+        with pytest.raises(DomainError, match=rf"QP.{field} must be a float64 numpy array; got {got}"):
+            QP(**{**data, field: value}).check()
+
+    def test_none_for_a_required_field(self):
+        with pytest.raises(ShapeError, match=r"QP.q must have shape \(n,\) with n >= 1 variables; got \(\)"):
+            QP(np.eye(2), None).check()
+
+    @pytest.mark.parametrize("name", [123, None, ["numpy"]])
+    def test_backend_name_must_be_a_str(self, name):
+        with pytest.raises(BackendError, match=rf"backend must be a name \(str\) among .*numpy.*; got {re.escape(repr(name))}"):
+            get_backend(name)
+
+    @pytest.mark.parametrize("field, value, message", [
+        ("P", 1e200 * np.eye(2), r"QP.P must be of magnitude <= 1e\+150 \(MAX_MAGNITUDE\); found 1e\+200 at index \(0, 0\)"),
+        ("P", 1e300 * np.eye(2), r"QP.P must be of magnitude <= 1e\+150"),
+        ("q", np.array([0.0, -1e151]), r"QP.q must be of magnitude .* found -1e\+151 at index \(1,\)"),
+        ("u", np.array([1e160, np.inf]), r"QP.u must be within \+-1e\+150 or \+inf; found 1e\+160 at index \(0,\)"),
+        ("l", np.array([-np.inf, -1e160]), r"QP.l must be within \+-1e\+150 or -inf; found -1e\+160"),
+        ("l", np.array([np.inf, 0.0]), r"QP.l must be within \+-1e\+150 or -inf; found inf"),
+    ])
+    def test_magnitudes_beyond_the_limit(self, field, value, message):
+        data = {"P": np.eye(2), "q": np.zeros(2), "C": np.eye(2), "l": np.full(2, -np.inf),
+                "u": np.full(2, np.inf)}
+        if field == "l" and value[0] == np.inf:
+            data["u"] = np.full(2, np.inf)
+        with pytest.raises(DomainError, match=message):
+            QP(**{**data, field: value}).check()
+
+    @pytest.mark.parametrize("name", backend_params(["casadi:proxqp", "casadi:qrqp"]))
+    def test_huge_hessian_refused_before_the_solver(self, name):
+        for scale in (1e200, 1e300):  # proxqp hung, qrqp returned x = 0 as success
+            with pytest.raises(DomainError, match=r"QP.P must be of magnitude"):
+                get_backend(name).solve(QP(scale * np.eye(2), np.ones(2)))
+
+    @pytest.mark.parametrize("name", ALL_INSTALLED)
+    def test_tiny_scaled_problem_is_solved_or_refused(self, name):
+        """P = 1e-200 I, q = -1e-200: x = 1. An exact backend (atol 0) returns it or fails;
+        the others are held to their stated absolute tolerance only."""
+        backend = get_backend(name)
+        try:
+            x = backend.solve(QP(1e-200 * np.eye(2), np.full(2, -1e-200))).x
+        except SolverError as err:
+            assert err.status is not None
+        else:
+            if backend.atol == 0.0:
+                np.testing.assert_allclose(x, 1.0, rtol=1e-6)
+            assert np.linalg.norm(1e-200 * (x - 1.0)) <= ATOL_FACTOR * backend.atol + 1e-206
+
+    @pytest.mark.parametrize("name", backend_params(
+        [n for n in available_backends() if n.startswith(("qpsolvers:", "casadi:"))]))
+    def test_pass_through_failure_after_first_use_is_a_solver_error(self, name, rng, monkeypatch):
+        """The solver's own exception after a first success: SolverError with its status."""
+        backend = get_backend(name)
+        qp, _, _, _ = known_qp(rng)
+        backend.solve(qp)  # first use succeeds
+
+        def broken(*args, **kwargs):
+            raise RuntimeError("solver blew up\ndetails")
+        if name.startswith("qpsolvers:"):
+            monkeypatch.setattr("qpsolvers.solve_problem", broken)
+        else:
+            for key in backend._objects:  # the kept function, and any fresh one of the retry
+                backend._objects[key] = broken
+            monkeypatch.setattr(backend, "_create", lambda *shape: broken)
+        with pytest.raises(SolverError, match=rf"backend '{re.escape(name)}' failed on a QP with "
+                                              r"n=6.*status raised RuntimeError: solver blew up \.\.\. details") as info:
+            backend.solve(qp)
+        assert info.value.problem is qp and info.value.status.startswith("raised RuntimeError")
+        assert isinstance(info.value.__cause__, RuntimeError)
+
+    def test_quadprog_problem_error_is_a_solver_error(self):
+        if "qpsolvers:quadprog" not in available_backends():
+            pytest.skip("qpsolvers:quadprog not installed")
+        with pytest.raises(SolverError, match=r"status raised ProblemError: matrix P is not positive definite"):
+            get_backend("qpsolvers:quadprog").solve(QP(np.zeros((2, 2)), np.ones(2)))
+
+    @pytest.mark.parametrize("name", backend_params(
+        ["qpsolvers:osqp", "qpsolvers:proxqp", "casadi:osqp", "casadi:proxqp"]))
+    def test_pass_through_known_setting_checked(self, name):
+        with pytest.raises(BackendError, match=rf"backend '{name}': setting 'eps_abs' must be a finite number >= 0; got 'x'"):
+            get_backend(name, eps_abs="x")
+
+    @pytest.mark.parametrize("name", backend_params(["casadi:daqp", "qpsolvers:daqp", "casadi:qrqp"]))
+    def test_pass_through_unknown_kind_fails_at_first_use_as_backend_error(self, name):
+        backend = get_backend(name, eps_abs="x")
+        with pytest.raises(BackendError, match=r"(on its first use with the|rejected its) settings") as info:
+            backend.solve(QP(np.eye(2), np.ones(2)))
+        assert "eps_abs" in info.value.status
+
+    def test_verification_costs_no_more_than_the_data_check(self, rng):
+        """The verification is a few products: at n = 6 with 2 + 4 rows it costs less than
+        QP.check, whatever the machine (about 11 against 21 µs on a slow 2-core Xeon)."""
+        import timeit
+        from qpvfs.backends.base import _verify
+        qp, _, _, _ = known_qp(rng)
+        sol, norms = get_backend("proxsuite").solve(qp), qp.norms()
+        assert _verify(qp, sol, norms, 1e-8, False) is None
+
+        def best(f):
+            return min(timeit.repeat(f, number=500, repeat=5))
+        assert best(lambda: _verify(qp, sol, norms, 1e-8, False)) < best(qp.check)

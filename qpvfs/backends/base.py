@@ -103,48 +103,59 @@ class QP:
         return blocks[0] if blocks else (np.zeros((0, self.n)), _EMPTY, _EMPTY)
 
     def check(self) -> QP:
-        """Raise :class:`ShapeError`/:class:`DomainError` on bad shapes, NaN or inf data or
-        a non-symmetric P.
+        """Raise :class:`ShapeError`/:class:`DomainError` on bad types or shapes, NaN, inf or
+        out-of-range data (:data:`MAX_MAGNITUDE`) or a non-symmetric P.
 
         One pass when the data are good (a few µs, :meth:`_passes`); only a failure looks
         for the culprit (:meth:`_diagnose`).
         """
-        if not self._passes():
-            self._diagnose()
+        self.norms()
         return self
 
-    def _passes(self) -> bool:
-        """Whether every check passes, tested at once: shapes as tuples, the sum of P, q, A,
-        b, C (a NaN or inf makes it non-finite), P's bytes against those of P^T (equal for
-        a product M^T M; else :func:`_nearly_symmetric`) and the count of the rows with
-        ``l <= u`` (false on a NaN bound). False may be a false alarm (an overflow)."""
+    def norms(self) -> tuple[float, float, float, float, float]:
+        """Check the data (:meth:`check`) and return the Frobenius norms of P, q, A, b and C
+        (0 for an absent block), the scales of the verification."""
+        squares = self._passes()
+        if squares is None:
+            self._diagnose()  # raises, or returns on a false alarm: norms without overflow
+            return tuple(0.0 if a is None else float(np.linalg.norm(a))
+                         for a in (self.P, self.q, self.A, self.b, self.C))
+        return tuple(math.sqrt(v) for v in squares)
+
+    def _passes(self) -> tuple[float, ...] | None:
+        """The squared norms of P, q, A, b, C if every check passes, tested at once: types
+        and shapes as tuples, the sums of squares (a NaN, an inf or an entry beyond
+        MAX_MAGNITUDE makes one exceed MAX_MAGNITUDE^2), P's bytes against those of P^T
+        (equal for a product M^T M; else :func:`_nearly_symmetric`) and the count of the
+        rows with ``l <= u`` (false on a NaN bound); else None, perhaps a false alarm (many
+        entries near the limit)."""
         P, q, A, b, C, l, u = self.P, self.q, self.A, self.b, self.C, self.l, self.u
         try:
             n = q.shape[0]
             if P.shape != (n, n) or q.shape != (n,) or n == 0:
-                return False
+                return None
             if P.dtype != _F64 or q.dtype != _F64:
-                return False
+                return None
             if P.tobytes() != P.tobytes("F") and not _nearly_symmetric(P):  # < 1 µs if equal
-                return False
-            largest = max(_sq(P), _sq(q))
+                return None
+            squares = [_sq(P), _sq(q), 0.0, 0.0, 0.0]
             if A is not None:
                 m = A.shape[0]
                 if A.shape != (m, n) or b.shape != (m,) or A.dtype != _F64 or b.dtype != _F64:
-                    return False
-                largest = max(largest, _sq(A), _sq(b))
+                    return None
+                squares[2:4] = _sq(A), _sq(b)
             if C is not None:
                 m = C.shape[0]
                 if C.shape != (m, n) or l.shape != (m,) or u.shape != (m,):
-                    return False
+                    return None
                 if C.dtype != _F64 or l.dtype != _F64 or u.dtype != _F64:
-                    return False
+                    return None
                 if np.count_nonzero(l <= u) != m or not _bounds_in_range(l, u):
-                    return False
-                largest = max(largest, _sq(C))
+                    return None
+                squares[4] = _sq(C)
         except (AttributeError, IndexError, TypeError):  # None or not an array: diagnosed below
-            return False
-        return largest <= MAX_MAGNITUDE**2  # false on NaN
+            return None
+        return squares if max(squares) <= MAX_MAGNITUDE**2 else None  # false on NaN
 
     def _diagnose(self) -> None:
         """Raise the error of the first failed check; return if none fails."""
@@ -368,10 +379,10 @@ class Backend:
         that fails the verification solves once more on fresh solver objects, so that its
         answer does not depend on the call history.
         """
-        qp.check()
+        norms = qp.norms()
         try:
             sol = self._solve(qp)
-            failure = _verify(qp, sol, ATOL_FACTOR * self.atol, self.complementary)
+            failure = _verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
         except SolverError:
             if not self._objects:
                 raise
@@ -379,7 +390,7 @@ class Backend:
         if failure is not None and self._objects:
             self._objects.clear()
             sol = self._solve(qp)
-            failure = _verify(qp, sol, ATOL_FACTOR * self.atol, self.complementary)
+            failure = _verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
         if failure is not None:
             self.fail(qp, f"{sol.status} but {failure}")
         return sol
@@ -408,36 +419,37 @@ def _status(err: Exception) -> str:
     return f"{type(err).__name__}: {text}"
 
 
-def _verify(qp: QP, sol: Solution, atol: float, gap: bool) -> str | None:
+def _verify(qp: QP, sol: Solution, norms: tuple, atol: float, gap: bool) -> str | None:
     """What is wrong with ``sol`` as a solution of ``qp`` (module docstring; the duality
-    gap only if ``gap``), or None.
+    gap only if ``gap``), or None. ``norms``: of P, q, A, b, C (:meth:`QP.norms`).
 
-    About 2 µs at n = 6 with 8 rows: five matrix-vector products and a few dot products.
+    Five matrix-vector products and a handful of vector operations (measured in
+    ``docs/backends.md``).
     """
     P, q, x, y, z = qp.P, qp.q, sol.x, sol.y, sol.z
+    nP, nq, nA, nb, nC = norms
     if x.shape != (qp.n,) or not _finite(x):
         return f"a non-finite x (or of shape {x.shape})"
     nx = math.sqrt(x.dot(x))
     Px = P @ x
     r = Px + q
-    scale = _norm(P) * nx + _norm(q)
+    scale = nP * nx + nq
     if qp.n_eq:
-        A, b = qp.A, qp.b
-        res = np.abs(A @ x - b).max()
-        tol = atol + PRIMAL_RTOL * (_norm(A) * nx + np.abs(b).max())
+        A = qp.A
+        res = A @ x - qp.b
+        res, tol = math.sqrt(res.dot(res)), atol + PRIMAL_RTOL * (nA * nx + nb)
         if not res <= tol:
-            return f"|A x - b| = {res:.3g} > {tol:.3g}"
+            return f"||A x - b|| = {res:.3g} > {tol:.3g}"
         if y.shape == (qp.n_eq,):
             r += A.T @ y
-            scale += _norm(A) * _norm(y)
+            scale += nA * math.sqrt(y.dot(y))
     gap_sum = gap_tol = 0.0
     if qp.n_in:
         C, l, u = qp.C, qp.l, qp.u
         Cx = C @ x
         lo, hi = l - Cx, Cx - u
-        worst = max(lo.max(), hi.max())
-        base = atol + PRIMAL_RTOL * _norm(C) * nx
-        if not worst <= base:  # allow each row its own bound's magnitude
+        base = atol + PRIMAL_RTOL * nC * nx
+        if not np.maximum(lo, hi).max() <= base:  # allow each row its own bound's magnitude
             excess = np.maximum(lo - PRIMAL_RTOL * np.abs(l), hi - PRIMAL_RTOL * np.abs(u))
             i = int(np.argmax(excess))
             if not excess[i] <= base:
@@ -446,22 +458,30 @@ def _verify(qp: QP, sol: Solution, atol: float, gap: bool) -> str | None:
                         f"by {max(lo[i], hi[i]):.3g} > {base + PRIMAL_RTOL * abs(side):.3g}")
         if z.shape == (qp.n_in,):
             r += C.T @ z
-            scale += _norm(C) * _norm(z)
-        if gap and z.shape == (qp.n_in,):
-            up = z > 0
-            side = np.where(up, u, l)
-            bound = np.where(np.isfinite(side), np.abs(side), 0.0)
-            slack = np.minimum(np.where(up, -hi, -lo), np.abs(Cx) + bound)
-            az = np.abs(z)
-            gap_sum = az.dot(np.maximum(slack, 0.0))
-            gap_tol = atol * az.sum() + DUAL_RTOL * (abs(x.dot(Px)) + abs(q.dot(x))
-                                                     + az.dot(np.abs(Cx) + bound))
+            scale += nC * math.sqrt(z.dot(z))
+            if gap:
+                gap_sum, gap_tol = _gap(x, Px, q, z, Cx, lo, hi, l, u, atol)
     stat, tol = math.sqrt(r.dot(r)), atol + DUAL_RTOL * scale
     if not stat <= tol:
         return f"||P x + q + A^T y + C^T z|| = {stat:.3g} > {tol:.3g} (not stationary)"
     if not gap_sum <= gap_tol:
-        return f"a duality gap sum |z_i| slack_i = {gap_sum:.3g} > {gap_tol:.3g} (an inactive row with z_i != 0)"
+        return (f"a duality gap sum |z_i| slack_i = {gap_sum:.3g} > {gap_tol:.3g} "
+                f"(an inactive row with z_i != 0)")
     return None
+
+
+def _gap(x, Px, q, z, Cx, lo, hi, l, u, atol: float) -> tuple[float, float]:
+    """The duality gap sum |z_i| slack_i (slack on the side of z_i's sign, capped at
+    |C_i x| + |bound_i| so that a rounding-level z_i on an infinite side counts little) and
+    its tolerance."""
+    up = z > 0
+    side = np.where(up, u, l)
+    bound = np.where(np.isfinite(side), np.abs(side), 0.0)
+    reach = np.abs(Cx) + bound
+    slack = np.minimum(np.where(up, -hi, -lo), reach)
+    az = np.abs(z)
+    gap_sum = az.dot(np.maximum(slack, 0.0))
+    return gap_sum, atol * az.sum() + DUAL_RTOL * (abs(x.dot(Px)) + abs(q.dot(x)) + az.dot(reach))
 
 
 def _norm(a: np.ndarray) -> float:

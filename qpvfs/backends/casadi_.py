@@ -111,8 +111,10 @@ class CasadiBackend(Backend):
             with _silenced_c_stdout():
                 return casadi.conic("qp", self.plugin, sparsity, self._options)
         except RuntimeError as err:  # casadi reports unknown options this way
-            raise BackendError(f"backend {self.name!r} rejected its settings "
-                               f"{self.settings}: {_reason(err)}") from err
+            error = BackendError(f"backend {self.name!r} rejected its settings "
+                                 f"{self.settings}: {_reason(err)}")
+            error.status = _reason(err)
+            raise error from err
 
 
 def _with_free_rows(M: np.ndarray, lba: np.ndarray, uba: np.ndarray):
