@@ -125,7 +125,7 @@ class QP:
     def _passes(self) -> tuple[float, ...] | None:
         """The squared norms of P, q, A, b, C if every check passes, tested at once: types
         and shapes as tuples, the sums of squares (a NaN, an inf or an entry beyond
-        MAX_MAGNITUDE makes one exceed MAX_MAGNITUDE^2), P's bytes against those of P^T
+        MAX_MAGNITUDE makes their total exceed MAX_MAGNITUDE^2 or NaN), P's bytes against those of P^T
         (equal for a product M^T M; else :func:`_nearly_symmetric`) and the count of the
         rows with ``l <= u`` (false on a NaN bound); else None, perhaps a false alarm (many
         entries near the limit)."""
@@ -139,6 +139,8 @@ class QP:
             if P.tobytes() != P.tobytes("F") and not _nearly_symmetric(P):  # < 1 µs if equal
                 return None
             squares = [_sq(P), _sq(q), 0.0, 0.0, 0.0]
+            if (A is None and b is not None) or (C is None and (l is not None or u is not None)):
+                return None
             if A is not None:
                 m = A.shape[0]
                 if A.shape != (m, n) or b.shape != (m,) or A.dtype != _F64 or b.dtype != _F64:
@@ -155,7 +157,7 @@ class QP:
                 squares[4] = _sq(C)
         except (AttributeError, IndexError, TypeError):  # None or not an array: diagnosed below
             return None
-        return squares if max(squares) <= MAX_MAGNITUDE**2 else None  # false on NaN
+        return squares if sum(squares) <= MAX_MAGNITUDE**2 else None  # false on NaN
 
     def _diagnose(self) -> None:
         """Raise the error of the first failed check; return if none fails."""
@@ -165,6 +167,10 @@ class QP:
             raise ShapeError(f"QP.q must have shape (n,) with n >= 1 variables; got "
                              f"{np.shape(self.q)}")
         n = self.n
+        for name, rows, a in (("b", "A", self.b), ("l", "C", self.l), ("u", "C", self.u)):
+            if a is not None and getattr(self, rows) is None:
+                raise ShapeError(f"QP.{name} must be None without QP.{rows} (no rows); got "
+                                 f"{type(a).__name__} of shape {np.shape(a)}")
         data = [("P", self.P, (n, n)), ("q", self.q, (n,))]
         if self.A is not None:
             data += [("A", self.A, (self.n_eq, n)), ("b", self.b, (self.n_eq,))]
