@@ -14,19 +14,22 @@ symmetric (to :data:`SYMMETRY_RTOL`) and positive semidefinite; only symmetry is
 Whatever the solver says, :meth:`Backend.solve` verifies what it returns (a few
 matrix-vector products) and raises :class:`SolverError` with the residuals otherwise:
 
-- primal: ``|A x - b|`` and the bound violations of ``C x``, row by row, at most
-  ``atol + PRIMAL_RTOL (|row| |x| + |bound|)`` (``|row| |x|``: the 2-norms, the rounding
-  scale of the product);
+- primal: ``||A x - b||`` at most ``atol + PRIMAL_RTOL (||A|| ||x|| + ||b||)``, and each
+  row's bound violation of ``C x`` at most ``atol + PRIMAL_RTOL (||C|| ||x|| + |bound_i|)``
+  (Frobenius and 2-norms: the rounding scale of the products);
 - stationarity, with the duals the solver reports: ``||P x + q + A^T y + C^T z||`` at most
-  ``atol + DUAL_RTOL (||P|| ||x|| + ||q|| + ||A|| ||y|| + ||C|| ||z||)`` (Frobenius norms);
-- complementarity, for the active-set solvers (:attr:`Backend.complementary`; the proximal
-  and ADMM ones do not test it and carry multipliers on inactive rows), the duality gap: ``sum |z_i| slack_i`` at most
-  ``atol ||z||_1 + DUAL_RTOL (|x^T P x| + |q^T x| + sum |z_i| (|C_i x| + |bound_i|))``,
-  slack_i on the side z_i's sign names (an inactive row must have z_i ~ 0);
+  ``atol + DUAL_RTOL (||P|| ||x|| + ||q|| + ||A|| ||y|| + ||C|| ||z||)``;
+- for the active-set solvers only (:attr:`Backend.complementary`; the proximal and ADMM
+  ones do not test it and carry multipliers on inactive rows), the duality gap
+  ``sum |z_i| slack_i`` at most ``atol ||z||_1 + DUAL_RTOL (|x^T P x| + |q^T x| +
+  sum |z_i| (|C_i x| + |bound_i|))``, slack_i on the side z_i's sign names: an inactive
+  row must have z_i ~ 0;
 
 with ``atol`` = :data:`ATOL_FACTOR` times the backend's stated absolute tolerance
 (:attr:`Backend.atol`: its ``eps_abs``, or the solver's documented feasibility tolerance,
-0 for the exact ones).
+0 for the exact ones). A persistent backend whose reused solver fails is retried once on
+fresh solver objects. An absolute tolerance is the solver's contract: data far below it
+in scale (||P||, ||q|| << eps_abs) are solved to that absolute accuracy only.
 """
 
 from __future__ import annotations
