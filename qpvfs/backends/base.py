@@ -4,9 +4,32 @@ A backend solves::
 
     min_x  1/2 x^T P x + q^T x   s.t.   A x = b,   l <= C x <= u
 
-with n about 6 to 20. ``l`` and ``u`` may hold infinities; the rest must be finite. P must
-be symmetric (to :data:`SYMMETRY_RTOL`) and positive semidefinite; only symmetry is
-checked (on a non-convex P the ``numpy`` backend returns a stationary point).
+with n about 6 to 20 (n >= 1). Every field is a float64 numpy array. ``l`` and ``u`` may
+hold infinities; every finite entry of the data has a magnitude at most
+:data:`MAX_MAGNITUDE` (1e150), so that a product of two entries (1e300), and a sum of n
+such products, stays finite: no solver overflows on data qpvfs accepts. P must be
+symmetric (to :data:`SYMMETRY_RTOL`) and positive semidefinite; only symmetry is checked
+(on a non-convex P the ``numpy`` backend returns a stationary point).
+
+Whatever the solver says, :meth:`Backend.solve` verifies what it returns (a few
+matrix-vector products) and raises :class:`SolverError` with the residuals otherwise:
+
+- primal: ``||A x - b||`` at most ``atol + PRIMAL_RTOL (||A|| ||x|| + ||b||)``, and each
+  row's bound violation of ``C x`` at most ``atol + PRIMAL_RTOL (||C|| ||x|| + |bound_i|)``
+  (Frobenius and 2-norms: the rounding scale of the products);
+- stationarity, with the duals the solver reports: ``||P x + q + A^T y + C^T z||`` at most
+  ``atol + DUAL_RTOL (||P|| ||x|| + ||q|| + ||A|| ||y|| + ||C|| ||z||)``;
+- for the active-set solvers only (:attr:`Backend.complementary`; the proximal and ADMM
+  ones do not test it and carry multipliers on inactive rows), the duality gap
+  ``sum |z_i| slack_i`` at most ``atol ||z||_1 + DUAL_RTOL (|x^T P x| + |q^T x| +
+  sum |z_i| (|C_i x| + |bound_i|))``, slack_i on the side z_i's sign names: an inactive
+  row must have z_i ~ 0;
+
+with ``atol`` = :data:`ATOL_FACTOR` times the backend's stated absolute tolerance
+(:attr:`Backend.atol`: its ``eps_abs``, or the solver's documented feasibility tolerance,
+0 for the exact ones). A persistent backend whose reused solver fails is retried once on
+fresh solver objects. An absolute tolerance is the solver's contract: data far below it
+in scale (||P||, ||q|| << eps_abs) are solved to that absolute accuracy only.
 """
 
 from __future__ import annotations
@@ -26,6 +49,17 @@ __all__ = ["QP", "Backend", "Solution"]
 _EMPTY = np.zeros(0)
 #: largest ||P - P^T||_F / ||P||_F accepted: far above the rounding of a product M^T W M
 SYMMETRY_RTOL = 1e-10
+#: largest magnitude of a finite data entry: squares stay below 1e300, sums of them finite
+MAX_MAGNITUDE = 1e150
+#: relative primal tolerance of the verification: 1e10 times the rounding of a product
+PRIMAL_RTOL = 1e-6
+#: relative stationarity and duality-gap tolerance of the verification
+DUAL_RTOL = 1e-6
+#: the verification allows this multiple of a backend's stated absolute tolerance (the
+#: solvers test the infinity norm of scaled residuals; 10 covers the 2-norm of ~20 rows)
+ATOL_FACTOR = 10.0
+_FIELDS = ("P", "q", "A", "b", "C", "l", "u")
+_F64 = np.dtype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -72,48 +106,74 @@ class QP:
         return blocks[0] if blocks else (np.zeros((0, self.n)), _EMPTY, _EMPTY)
 
     def check(self) -> QP:
-        """Raise :class:`ShapeError`/:class:`DomainError` on bad shapes, NaN or inf data or
-        a non-symmetric P.
+        """Raise :class:`ShapeError`/:class:`DomainError` on bad types or shapes, NaN, inf or
+        out-of-range data (:data:`MAX_MAGNITUDE`) or a non-symmetric P.
 
         One pass when the data are good (a few µs, :meth:`_passes`); only a failure looks
         for the culprit (:meth:`_diagnose`).
         """
-        if not self._passes():
-            self._diagnose()
+        self.norms()
         return self
 
-    def _passes(self) -> bool:
-        """Whether every check passes, tested at once: shapes as tuples, the sum of P, q, A,
-        b, C (a NaN or inf makes it non-finite), P's bytes against those of P^T (equal for
-        a product M^T M; else :func:`_nearly_symmetric`) and the count of the rows with
-        ``l <= u`` (false on a NaN bound). False may be a false alarm (an overflow)."""
+    def norms(self) -> tuple[float, float, float, float, float]:
+        """Check the data (:meth:`check`) and return the Frobenius norms of P, q, A, b and C
+        (0 for an absent block), the scales of the verification."""
+        squares = self._passes()
+        if squares is None:
+            self._diagnose()  # raises, or returns on a false alarm: norms without overflow
+            return tuple(0.0 if a is None else float(np.linalg.norm(a))
+                         for a in (self.P, self.q, self.A, self.b, self.C))
+        return tuple(math.sqrt(v) for v in squares)
+
+    def _passes(self) -> tuple[float, ...] | None:
+        """The squared norms of P, q, A, b, C if every check passes, tested at once: types
+        and shapes as tuples, the sums of squares (a NaN, an inf or an entry beyond
+        MAX_MAGNITUDE makes their total exceed MAX_MAGNITUDE^2 or NaN), P's bytes against those of P^T
+        (equal for a product M^T M; else :func:`_nearly_symmetric`) and the count of the
+        rows with ``l <= u`` (false on a NaN bound); else None, perhaps a false alarm (many
+        entries near the limit)."""
         P, q, A, b, C, l, u = self.P, self.q, self.A, self.b, self.C, self.l, self.u
         try:
             n = q.shape[0]
-            if P.shape != (n, n) or q.shape != (n,):
-                return False
+            if P.shape != (n, n) or q.shape != (n,) or n == 0:
+                return None
+            if P.dtype != _F64 or q.dtype != _F64:
+                return None
             if P.tobytes() != P.tobytes("F") and not _nearly_symmetric(P):  # < 1 µs if equal
-                return False
-            total = _sum(P) + _sum(q)
+                return None
+            squares = [_sq(P), _sq(q), 0.0, 0.0, 0.0]
+            if (A is None and b is not None) or (C is None and (l is not None or u is not None)):
+                return None
             if A is not None:
                 m = A.shape[0]
-                if A.shape != (m, n) or b.shape != (m,):
-                    return False
-                total += _sum(A) + _sum(b)
+                if A.shape != (m, n) or b.shape != (m,) or A.dtype != _F64 or b.dtype != _F64:
+                    return None
+                squares[2:4] = _sq(A), _sq(b)
             if C is not None:
                 m = C.shape[0]
                 if C.shape != (m, n) or l.shape != (m,) or u.shape != (m,):
-                    return False
-                if np.count_nonzero(l <= u) != m:
-                    return False
-                total += _sum(C)
-        except (AttributeError, IndexError):  # None or not an array: diagnosed below
-            return False
-        return math.isfinite(total)
+                    return None
+                if C.dtype != _F64 or l.dtype != _F64 or u.dtype != _F64:
+                    return None
+                if np.count_nonzero(l <= u) != m or not _bounds_in_range(l, u):
+                    return None
+                squares[4] = _sq(C)
+        except (AttributeError, IndexError, TypeError):  # None or not an array: diagnosed below
+            return None
+        return squares if sum(squares) <= MAX_MAGNITUDE**2 else None  # false on NaN
 
     def _diagnose(self) -> None:
         """Raise the error of the first failed check; return if none fails."""
+        for name in _FIELDS:
+            _check_type(name, getattr(self, name))
+        if self.q is None or self.q.ndim != 1 or self.q.size == 0:
+            raise ShapeError(f"QP.q must have shape (n,) with n >= 1 variables; got "
+                             f"{np.shape(self.q)}")
         n = self.n
+        for name, rows, a in (("b", "A", self.b), ("l", "C", self.l), ("u", "C", self.u)):
+            if a is not None and getattr(self, rows) is None:
+                raise ShapeError(f"QP.{name} must be None without QP.{rows} (no rows); got "
+                                 f"{type(a).__name__} of shape {np.shape(a)}")
         data = [("P", self.P, (n, n)), ("q", self.q, (n,))]
         if self.A is not None:
             data += [("A", self.A, (self.n_eq, n)), ("b", self.b, (self.n_eq,))]
@@ -129,6 +189,13 @@ class QP:
                 _check_shape(name, a, (self.n_in,))
             _check("l", self.l, bound=True)
             _check("u", self.u, bound=True)
+            for name, a in (("l", self.l), ("u", self.u)):
+                big = (np.abs(a) > MAX_MAGNITUDE) & (a != (-np.inf if name == "l" else np.inf))
+                if big.any():
+                    i = int(np.argmax(big))
+                    raise DomainError(f"QP.{name} must be within +-{MAX_MAGNITUDE:g} or "
+                                      f"{'-' if name == 'l' else '+'}inf; found {a[i]} at "
+                                      f"index ({i},)")
             if (self.l > self.u).any():
                 i = int(np.argmax(self.l > self.u))
                 raise DomainError(f"l must be <= u; row {i} has l={self.l[i]} > u={self.u[i]}")
@@ -137,6 +204,27 @@ class QP:
 def _sum(a: np.ndarray):
     """Sum of the entries of ``a``, as one dot product (faster than ``a.sum()``)."""
     return a.ravel().dot(_ones(a.size))
+
+
+def _sq(a: np.ndarray) -> float:
+    """Sum of the squares of ``a``: at most MAX_MAGNITUDE^2 if every entry is in range
+    (NaN or inf makes it non-finite; a false alarm on many entries near the limit)."""
+    v = a.ravel()
+    return float(v.dot(v))
+
+
+def _bounds_in_range(l: np.ndarray, u: np.ndarray) -> bool:
+    """Whether every bound is -inf (l), +inf (u) or of magnitude <= MAX_MAGNITUDE."""
+    return not (np.count_nonzero(l > MAX_MAGNITUDE) or np.count_nonzero(u < -MAX_MAGNITUDE)
+                or np.count_nonzero((l < -MAX_MAGNITUDE) & (l > -np.inf))
+                or np.count_nonzero((u > MAX_MAGNITUDE) & (u < np.inf)))
+
+
+def _check_type(name: str, a) -> None:
+    """Refuse a field that is not a float64 array (None is diagnosed by the shape check)."""
+    if a is not None and not (isinstance(a, np.ndarray) and a.dtype == _F64):
+        got = f"{a.dtype} array" if isinstance(a, np.ndarray) else type(a).__name__
+        raise DomainError(f"QP.{name} must be a float64 numpy array; got {got}")
 
 
 @lru_cache(maxsize=256)
@@ -152,11 +240,14 @@ def _check_shape(name: str, a, shape: tuple[int, ...]) -> None:
 
 
 def _check(name: str, a, bound: bool = False) -> None:
-    """Name the first NaN (or, unless ``bound``, inf) entry of ``a``; shapes already checked."""
+    """Name the first NaN (or, unless ``bound``, inf or out-of-range) entry of ``a``; shapes
+    already checked."""
     bad = np.isnan(a) if bound else ~np.isfinite(a)
+    want = "not NaN" if bound else "finite"
+    if not bad.any() and not bound:
+        bad, want = np.abs(a) > MAX_MAGNITUDE, f"of magnitude <= {MAX_MAGNITUDE:g} (MAX_MAGNITUDE)"
     if bad.any():
         where = tuple(int(i) for i in np.argwhere(bad)[0])
-        want = "not NaN" if bound else "finite"
         raise DomainError(f"QP.{name} must be {want}; found {a[where]} at index {where}")
 
 
@@ -214,17 +305,21 @@ class Backend:
     passthrough: ClassVar[bool] = False
     #: most solver objects a persistent backend keeps, one per problem shape
     max_objects: ClassVar[int] = 32
+    #: the solver's own absolute feasibility tolerance where it has no ``eps_abs`` (0: exact)
+    solver_atol: float = 0.0
+    #: whether the solver's duals are complementary by construction (an active-set solver):
+    #: then the duality gap is verified too (the proximal and ADMM solvers do not test it)
+    complementary: bool = False
 
     def __init__(self, **settings):
-        if not self.passthrough:
-            unknown = set(settings) - set(self.defaults)
-            if unknown:
-                raise BackendError(
-                    f"unknown setting(s) {sorted(unknown)} for backend {self.name!r}; "
-                    f"known: {sorted(self.defaults)}"
-                )
-            for key, value in settings.items():
-                self._check_setting(key, value)
+        unknown = set(settings) - set(self.defaults)
+        if unknown and not self.passthrough:
+            raise BackendError(
+                f"unknown setting(s) {sorted(unknown)} for backend {self.name!r}; "
+                f"known: {sorted(self.defaults)}"
+            )
+        for key in set(settings) - unknown:  # a pass-through solver's known kinds too
+            self._check_setting(key, settings[key])
         self.settings = {**self.defaults, **settings}
         self._objects: dict[tuple, object] = {}
 
@@ -254,11 +349,18 @@ class Backend:
 
     def settings_error(self, err: Exception) -> BackendError:
         """The :class:`BackendError` of a pass-through solver that raised ``err`` on its
-        first use: the settings are the likely culprit (raise it ``from err``)."""
-        lines = str(err).strip().splitlines() or [""]
-        text = lines[0] if len(lines) == 1 else f"{lines[0]} ... {lines[-1]}"
-        return BackendError(f"backend {self.name!r} raised {type(err).__name__} on its first "
-                            f"use with the settings {self.settings}: {text}")
+        first use: the settings are the likely culprit (raise it ``from err``); its
+        ``status`` is the solver's exception, as in :meth:`raised`."""
+        kind, _, text = _status(err).partition(": ")
+        error = BackendError(f"backend {self.name!r} raised {kind} on its first use with the "
+                             f"settings {self.settings}: {text}")
+        error.status = _status(err)
+        return error
+
+    def raised(self, qp: QP, err: Exception) -> NoReturn:
+        """Raise the :class:`SolverError` of a pass-through solver that raised ``err`` on
+        ``qp`` (after a first successful use, or on a problem it refuses)."""
+        self.fail(qp, f"raised {_status(err)}", err)
 
     def _keep(self, shape: tuple, solver):
         """Remember ``solver`` for problems of ``shape`` (forgetting the oldest if full)."""
@@ -272,25 +374,126 @@ class Backend:
         """Solver-internal primal regularisation added to P (0: none)."""
         return 0.0
 
+    @property
+    def atol(self) -> float:
+        """The solver's stated absolute tolerance on residuals: its ``eps_abs`` setting where
+        qpvfs knows it, else :attr:`solver_atol`."""
+        return float(self.settings["eps_abs"]) if "eps_abs" in self.defaults else self.solver_atol
+
     def solve(self, qp: QP) -> Solution:
-        """Solve ``qp``; raise :class:`SolverError` (with problem and status) on failure."""
-        sol = self._solve(qp.check())
-        if not _finite(sol.x):
-            self.fail(qp, f"{sol.status} with a non-finite x")
+        """Solve ``qp`` and verify the result (module docstring); raise :class:`SolverError`
+        (with problem, status and residuals) on failure.
+
+        A persistent backend whose reused (warm-started) solver fails or returns a result
+        that fails the verification solves once more on fresh solver objects, so that its
+        answer does not depend on the call history.
+        """
+        norms = qp.norms()
+        try:
+            sol = self._solve(qp)
+            failure = _verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
+        except SolverError:
+            if not self._objects:
+                raise
+            failure = "retry"
+        if failure is not None and self._objects:
+            self._objects.clear()
+            sol = self._solve(qp)
+            failure = _verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
+        if failure is not None:
+            self.fail(qp, f"{sol.status} but {failure}")
         return sol
 
     def _solve(self, qp: QP) -> Solution:
         raise NotImplementedError
 
-    def fail(self, qp: QP, status: object) -> NoReturn:
+    def fail(self, qp: QP, status: object, cause: Exception | None = None) -> NoReturn:
         """Raise the :class:`SolverError` of a failed solve of ``qp``."""
         raise SolverError(
             f"backend {self.name!r} failed on a QP with n={qp.n}, {qp.n_eq} equalities, "
             f"{qp.n_in} inequalities: status {status}",
             status=status,
             problem=qp,
-        )
+        ) from cause
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, {self.settings})"
 
+
+
+def _status(err: Exception) -> str:
+    """``Type: message`` of a solver's exception, its first and last lines if longer."""
+    lines = str(err).strip().splitlines() or [""]
+    text = lines[0] if len(lines) == 1 else f"{lines[0]} ... {lines[-1]}"
+    return f"{type(err).__name__}: {text}"
+
+
+def _verify(qp: QP, sol: Solution, norms: tuple, atol: float, gap: bool) -> str | None:
+    """What is wrong with ``sol`` as a solution of ``qp`` (module docstring; the duality
+    gap only if ``gap``), or None. ``norms``: of P, q, A, b, C (:meth:`QP.norms`).
+
+    Five matrix-vector products and a handful of vector operations (measured in
+    ``docs/backends.md``).
+    """
+    P, q, x, y, z = qp.P, qp.q, sol.x, sol.y, sol.z
+    nP, nq, nA, nb, nC = norms
+    if x.shape != (qp.n,) or not _finite(x):
+        return f"a non-finite x (or of shape {x.shape})"
+    nx = math.sqrt(x.dot(x))
+    Px = P @ x
+    r = Px + q
+    scale = nP * nx + nq
+    if qp.n_eq:
+        A = qp.A
+        res = A @ x - qp.b
+        res, tol = math.sqrt(res.dot(res)), atol + PRIMAL_RTOL * (nA * nx + nb)
+        if not res <= tol:
+            return f"||A x - b|| = {res:.3g} > {tol:.3g}"
+        if y.shape == (qp.n_eq,):
+            r += A.T @ y
+            scale += nA * math.sqrt(y.dot(y))
+    gap_sum = gap_tol = 0.0
+    if qp.n_in:
+        C, l, u = qp.C, qp.l, qp.u
+        Cx = C @ x
+        lo, hi = l - Cx, Cx - u
+        base = atol + PRIMAL_RTOL * nC * nx
+        if not np.maximum(lo, hi).max() <= base:  # allow each row its own bound's magnitude
+            excess = np.maximum(lo - PRIMAL_RTOL * np.abs(l), hi - PRIMAL_RTOL * np.abs(u))
+            i = int(np.argmax(excess))
+            if not excess[i] <= base:
+                side = l[i] if lo[i] > hi[i] else u[i]
+                return (f"row {i} of C x is {Cx[i]:.6g}, outside [{l[i]:.6g}, {u[i]:.6g}] "
+                        f"by {max(lo[i], hi[i]):.3g} > {base + PRIMAL_RTOL * abs(side):.3g}")
+        if z.shape == (qp.n_in,):
+            r += C.T @ z
+            scale += nC * math.sqrt(z.dot(z))
+            if gap:
+                gap_sum, gap_tol = _gap(x, Px, q, z, Cx, lo, hi, l, u, atol)
+    stat, tol = math.sqrt(r.dot(r)), atol + DUAL_RTOL * scale
+    if not stat <= tol:
+        return f"||P x + q + A^T y + C^T z|| = {stat:.3g} > {tol:.3g} (not stationary)"
+    if not gap_sum <= gap_tol:
+        return (f"a duality gap sum |z_i| slack_i = {gap_sum:.3g} > {gap_tol:.3g} "
+                f"(an inactive row with z_i != 0)")
+    return None
+
+
+def _gap(x, Px, q, z, Cx, lo, hi, l, u, atol: float) -> tuple[float, float]:
+    """The duality gap sum |z_i| slack_i (slack on the side of z_i's sign, capped at
+    |C_i x| + |bound_i| so that a rounding-level z_i on an infinite side counts little) and
+    its tolerance."""
+    up = z > 0
+    side = np.where(up, u, l)
+    bound = np.where(np.isfinite(side), np.abs(side), 0.0)
+    reach = np.abs(Cx) + bound
+    slack = np.minimum(np.where(up, -hi, -lo), reach)
+    az = np.abs(z)
+    gap_sum = az.dot(np.maximum(slack, 0.0))
+    return gap_sum, atol * az.sum() + DUAL_RTOL * (abs(x.dot(Px)) + abs(q.dot(x)) + az.dot(reach))
+
+
+def _norm(a: np.ndarray) -> float:
+    """Frobenius norm, as one dot product."""
+    v = a.ravel()
+    return math.sqrt(v.dot(v))
