@@ -23,14 +23,12 @@ function.
 
 from __future__ import annotations
 
-import os
-import sys
 import time
-from contextlib import contextmanager
 
 import numpy as np
 
 from qpvfs.backends.base import QP, Backend, Solution
+from qpvfs.c_output import captured_fd
 from qpvfs.errors import BackendError
 
 __all__ = ["CasadiBackend", "casadi_names"]
@@ -108,7 +106,7 @@ class CasadiBackend(Backend):
     def _create(self, m: int, n: int):
         sparsity = {"h": casadi.Sparsity.dense(n, n), "a": casadi.Sparsity.dense(m, n)}
         try:
-            with _silenced_c_stdout():
+            with captured_fd(1):  # qpOASES prints its licence banner, whatever its printLevel
                 return casadi.conic("qp", self.plugin, sparsity, self._options)
         except RuntimeError as err:  # casadi reports unknown options this way
             error = BackendError(f"backend {self.name!r} rejected its settings "
@@ -122,21 +120,6 @@ def _with_free_rows(M: np.ndarray, lba: np.ndarray, uba: np.ndarray):
     n = M.shape[1]
     free = np.full(n, np.inf)
     return np.vstack([M, np.eye(n)]), np.concatenate([lba, -free]), np.concatenate([uba, free])
-
-
-@contextmanager
-def _silenced_c_stdout():
-    """Discard what C code writes on file descriptor 1: qpOASES prints its licence banner
-    when it is created, whatever its printLevel."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 def _options(plugin: str, quiet: dict, settings: dict) -> dict:
