@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from qpvfs.backends import QP, Solution, available_backends, get_backend
-from qpvfs.backends.base import ATOL_FACTOR, MAX_MAGNITUDE
+from qpvfs.backends.base import ATOL_FACTOR, MAX_QP_MAGNITUDE
 from qpvfs.errors import BackendError, DomainError, ShapeError, SolverError, UnknownNameError
 from qpvfs.operators import damped_pinv
 
@@ -271,12 +271,12 @@ class TestProblemChecks:
         with pytest.raises(DomainError, match=r"QP.P must be symmetric \(\|\|P - P\^T\|\| <= 1e-10 "
                                               r"\|\|P\|\|\); found P\[0, 1\]=.* and P\[1, 0\]="):
             get_backend("proxsuite").solve(QP(P, np.ones(6)))
-        big = np.array([[1.0, MAX_MAGNITUDE], [0.0, 1.0]])  # at the limit: squares stay finite
+        big = np.array([[1.0, MAX_QP_MAGNITUDE], [0.0, 1.0]])  # at the limit: squares stay finite
         with pytest.raises(DomainError, match=r"found P\[0, 1\]=1e\+150"):
             QP(big, np.zeros(2)).check()
 
     def test_data_at_the_magnitude_limit_pass(self):
-        big = np.full(2, MAX_MAGNITUDE)  # their sum of squares overflows: a false alarm
+        big = np.full(2, MAX_QP_MAGNITUDE)  # their sum of squares overflows: a false alarm
         qp = QP(np.diag(big), big, C=np.eye(2), l=-big, u=big)
         with np.errstate(over="ignore"):
             assert qp.check() is qp
@@ -411,7 +411,7 @@ class TestIssue9:
             get_backend(name)
 
     @pytest.mark.parametrize("field, value, message", [
-        ("P", 1e200 * np.eye(2), r"QP.P must be of magnitude <= 1e\+150 \(MAX_MAGNITUDE\); found 1e\+200 at index \(0, 0\)"),
+        ("P", 1e200 * np.eye(2), r"QP.P must be of magnitude <= 1e\+150 \(MAX_QP_MAGNITUDE\); found 1e\+200 at index \(0, 0\)"),
         ("P", 1e300 * np.eye(2), r"QP.P must be of magnitude <= 1e\+150"),
         ("q", np.array([0.0, -1e151]), r"QP.q must be of magnitude .* found -1e\+151 at index \(1,\)"),
         ("u", np.array([1e160, np.inf]), r"QP.u must be within \+-1e\+150 or \+inf; found 1e\+160 at index \(0,\)"),

@@ -14,7 +14,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from qpvfs.backends import QP, available_backends, get_backend
-from qpvfs.backends.base import ATOL_FACTOR, MAX_MAGNITUDE, PRIMAL_RTOL
+from qpvfs.backends.base import ATOL_FACTOR, MAX_QP_MAGNITUDE, PRIMAL_RTOL
 from qpvfs.errors import QpvfsError
 from strategies import fuzz_settings, generators
 
@@ -151,6 +151,6 @@ def test_bad_and_borderline_qps(name, problem):
     assert satisfies_its_constraints(qp, x, ATOL_FACTOR * backend.atol)
     assert kind not in ("infeasible", "nan", "bad_shape", "bad_type", "unbounded")
     if kind == "huge":
-        assert max(np.abs(a).max() for a in (qp.P, qp.q) if a.size) <= MAX_MAGNITUDE
+        assert max(np.abs(a).max() for a in (qp.P, qp.q) if a.size) <= MAX_QP_MAGNITUDE
     if kind == "good":
         np.testing.assert_allclose(x, x_ref, atol=X_TOL.get(name, 1e-6) * (1 + np.linalg.norm(x_ref)))

@@ -6,7 +6,7 @@ A backend solves::
 
 with n about 6 to 20 (n >= 1). Every field is a float64 numpy array. ``l`` and ``u`` may
 hold infinities; every finite entry of the data has a magnitude at most
-:data:`MAX_MAGNITUDE` (1e150), so that a product of two entries (1e300), and a sum of n
+:data:`MAX_QP_MAGNITUDE` (1e150), so that a product of two entries (1e300), and a sum of n
 such products, stays finite: no solver overflows on data qpvfs accepts. P must be
 symmetric (to :data:`SYMMETRY_RTOL`) and positive semidefinite; only symmetry is checked
 (on a non-convex P the ``numpy`` backend returns a stationary point).
@@ -50,7 +50,7 @@ _EMPTY = np.zeros(0)
 #: largest ||P - P^T||_F / ||P||_F accepted: far above the rounding of a product M^T W M
 SYMMETRY_RTOL = 1e-10
 #: largest magnitude of a finite data entry: squares stay below 1e300, sums of them finite
-MAX_MAGNITUDE = 1e150
+MAX_QP_MAGNITUDE = 1e150
 #: relative primal tolerance of the verification: 1e10 times the rounding of a product
 PRIMAL_RTOL = 1e-6
 #: relative stationarity and duality-gap tolerance of the verification
@@ -107,7 +107,7 @@ class QP:
 
     def check(self) -> QP:
         """Raise :class:`ShapeError`/:class:`DomainError` on bad types or shapes, NaN, inf or
-        out-of-range data (:data:`MAX_MAGNITUDE`) or a non-symmetric P.
+        out-of-range data (:data:`MAX_QP_MAGNITUDE`) or a non-symmetric P.
 
         One pass when the data are good (a few µs, :meth:`_passes`); only a failure looks
         for the culprit (:meth:`_diagnose`).
@@ -128,7 +128,7 @@ class QP:
     def _passes(self) -> tuple[float, ...] | None:
         """The squared norms of P, q, A, b, C if every check passes, tested at once: types
         and shapes as tuples, the sums of squares (a NaN, an inf or an entry beyond
-        MAX_MAGNITUDE makes their total exceed MAX_MAGNITUDE^2 or NaN), P's bytes against those of P^T
+        MAX_QP_MAGNITUDE makes their total exceed MAX_QP_MAGNITUDE^2 or NaN), P's bytes against those of P^T
         (equal for a product M^T M; else :func:`_nearly_symmetric`) and the count of the
         rows with ``l <= u`` (false on a NaN bound); else None, perhaps a false alarm (many
         entries near the limit)."""
@@ -160,7 +160,7 @@ class QP:
                 squares[4] = _sq(C)
         except (AttributeError, IndexError, TypeError):  # None or not an array: diagnosed below
             return None
-        return squares if sum(squares) <= MAX_MAGNITUDE**2 else None  # false on NaN
+        return squares if sum(squares) <= MAX_QP_MAGNITUDE**2 else None  # false on NaN
 
     def _diagnose(self) -> None:
         """Raise the error of the first failed check; return if none fails."""
@@ -190,10 +190,10 @@ class QP:
             _check("l", self.l, bound=True)
             _check("u", self.u, bound=True)
             for name, a in (("l", self.l), ("u", self.u)):
-                big = (np.abs(a) > MAX_MAGNITUDE) & (a != (-np.inf if name == "l" else np.inf))
+                big = (np.abs(a) > MAX_QP_MAGNITUDE) & (a != (-np.inf if name == "l" else np.inf))
                 if big.any():
                     i = int(np.argmax(big))
-                    raise DomainError(f"QP.{name} must be within +-{MAX_MAGNITUDE:g} or "
+                    raise DomainError(f"QP.{name} must be within +-{MAX_QP_MAGNITUDE:g} or "
                                       f"{'-' if name == 'l' else '+'}inf; found {a[i]} at "
                                       f"index ({i},)")
             if (self.l > self.u).any():
@@ -207,17 +207,17 @@ def _sum(a: np.ndarray):
 
 
 def _sq(a: np.ndarray) -> float:
-    """Sum of the squares of ``a``: at most MAX_MAGNITUDE^2 if every entry is in range
+    """Sum of the squares of ``a``: at most MAX_QP_MAGNITUDE^2 if every entry is in range
     (NaN or inf makes it non-finite; a false alarm on many entries near the limit)."""
     v = a.ravel()
     return float(v.dot(v))
 
 
 def _bounds_in_range(l: np.ndarray, u: np.ndarray) -> bool:
-    """Whether every bound is -inf (l), +inf (u) or of magnitude <= MAX_MAGNITUDE."""
-    return not (np.count_nonzero(l > MAX_MAGNITUDE) or np.count_nonzero(u < -MAX_MAGNITUDE)
-                or np.count_nonzero((l < -MAX_MAGNITUDE) & (l > -np.inf))
-                or np.count_nonzero((u > MAX_MAGNITUDE) & (u < np.inf)))
+    """Whether every bound is -inf (l), +inf (u) or of magnitude <= MAX_QP_MAGNITUDE."""
+    return not (np.count_nonzero(l > MAX_QP_MAGNITUDE) or np.count_nonzero(u < -MAX_QP_MAGNITUDE)
+                or np.count_nonzero((l < -MAX_QP_MAGNITUDE) & (l > -np.inf))
+                or np.count_nonzero((u > MAX_QP_MAGNITUDE) & (u < np.inf)))
 
 
 def _check_type(name: str, a) -> None:
@@ -245,7 +245,7 @@ def _check(name: str, a, bound: bool = False) -> None:
     bad = np.isnan(a) if bound else ~np.isfinite(a)
     want = "not NaN" if bound else "finite"
     if not bad.any() and not bound:
-        bad, want = np.abs(a) > MAX_MAGNITUDE, f"of magnitude <= {MAX_MAGNITUDE:g} (MAX_MAGNITUDE)"
+        bad, want = np.abs(a) > MAX_QP_MAGNITUDE, f"of magnitude <= {MAX_QP_MAGNITUDE:g} (MAX_QP_MAGNITUDE)"
     if bad.any():
         where = tuple(int(i) for i in np.argwhere(bad)[0])
         raise DomainError(f"QP.{name} must be {want}; found {a[where]} at index {where}")
