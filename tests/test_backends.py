@@ -500,3 +500,52 @@ class TestIssue9:
         def best(f):
             return min(timeit.repeat(f, number=500, repeat=5))
         assert best(lambda: _verify(qp, sol, norms, 1e-8, False)) < 2 * best(qp.check)
+
+
+#: a QP on which ProxQP from a zero start stops after two iterations at a non-optimal point
+#: (row 0 inactive by 4e-3 with multiplier 1.2), reported solved; the optimum has row 0 active
+_STALLED = QP(
+    P=np.array([[11.86589176, 3.58862942, 1.33908801, -2.14964625, 2.26676657, 2.46801818],
+                [3.58862942, 3.2289579, -0.54408517, -0.26616969, 0.12050508, 1.70874114],
+                [1.33908801, -0.54408517, 4.23689776, 3.38138479, 0.56380919, 2.03637303],
+                [-2.14964625, -0.26616969, 3.38138479, 7.98670916, -1.57794672, 2.33239197],
+                [2.26676657, 0.12050508, 0.56380919, -1.57794672, 5.88077633, 0.64633668],
+                [2.46801818, 1.70874114, 2.03637303, 2.33239197, 0.64633668, 7.16541746]]),
+    q=np.array([-29.23813198, -12.43415099, -0.97535793, 10.29186797, -5.32826144, -8.5104423]),
+    C=np.array([[-1.28836146, 0.39512206, 0.42986369, 0.69604272, -1.18411797, -0.66170257],
+                [-0.43643525, -1.16980191, 1.73936788, -0.49591073, 0.32896963, -0.25857255]]),
+    l=np.array([-np.inf, -2.27508534]), u=np.array([-2.91806389, -0.27508534]),
+)
+
+
+@pytest.mark.parametrize("name", backend_params([b for b in available_backends() if b != "numpy"]))
+def test_a_non_optimal_point_reported_solved_is_not_returned(name):
+    """ProxQP's zero-start answer satisfies feasibility and stationarity (with a multiplier
+    on an inactive row): only the duality-gap check sees it; the fresh retry starts from the
+    equality-constrained guess and finds the optimum, which quadprog (exact) gives."""
+    x = get_backend(name).solve(_STALLED).x
+    exact = get_backend("qpsolvers:quadprog").solve(_STALLED).x
+    assert abs(_STALLED.C[0] @ exact - _STALLED.u[0]) < 1e-9  # row 0 active at the optimum
+    np.testing.assert_allclose(x, exact, atol=X_TOL_STALLED.get(name, 1e-6))
+
+
+X_TOL_STALLED = {"casadi:proxqp": 1e-3}
+
+
+@pytest.mark.parametrize("name", ["proxsuite", "osqp", "casadi:proxqp"])
+@pytest.mark.parametrize("size", [1e8, 1e12])
+def test_a_large_solution_is_solved_at_unit_scale_without_stalling(name, size):
+    """At ||x|| ~ 1e8 the absolute eps_abs = 1e-9 asked for 1e-17 relative accuracy: ProxQP
+    ran 1.4 million inner iterations (9 s). Solved at unit scale (exact powers of two), it
+    takes a few, and the answer is the exact one to the solver's relative accuracy."""
+    import time
+
+    rng = np.random.default_rng(0)
+    M = rng.standard_normal((8, 4))
+    qp = QP(M.T @ M, size * rng.standard_normal(4), C=rng.standard_normal((3, 4)),
+            l=-np.ones(3), u=np.ones(3))
+    start = time.perf_counter()
+    x = get_backend(name).solve(qp).x
+    assert time.perf_counter() - start < 0.5
+    exact = get_backend("qpsolvers:quadprog").solve(qp).x
+    np.testing.assert_allclose(x, exact, rtol=0, atol=1e-6 * np.linalg.norm(exact))

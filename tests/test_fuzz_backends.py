@@ -18,12 +18,6 @@ from qpvfs.backends.base import ATOL_FACTOR, MAX_QP_MAGNITUDE, PRIMAL_RTOL
 from qpvfs.errors import QpvfsError
 from strategies import fuzz_settings, generators
 
-#: OPEN DEFECT, not fixed: ProxQP (proxsuite 0.x, dense) with NO_INITIAL_GUESS or
-#: WARM_START_WITH_PREVIOUS_RESULT does not return (> 10 s, max_iter not honoured) on a
-#: QP whose solution is of size ~1e8 or more (q scaled by 1e8, or P by 1e-8); its default
-#: EQUALITY_CONSTRAINED_INITIAL_GUESS stops at max_iter in 44 ms; qpsolvers:proxqp takes
-#: seconds per such problem. Skipped here until fixed.
-HANGS = {"proxsuite": ("huge", "tiny"), "qpsolvers:proxqp": ("huge", "tiny")}
 #: the backends that need every inequality inactive at the optimum (a reference)
 INACTIVE_ONLY = {"numpy"}
 #: absolute tolerance on x of a well-posed problem (||x|| ~ 1, cond(P) <= ~100)
@@ -136,8 +130,6 @@ def satisfies_its_constraints(qp: QP, x: np.ndarray, atol: float) -> bool:
 @given(problem=problems())
 def test_bad_and_borderline_qps(name, problem):
     kind, qp, x_ref, active = problem
-    if kind in HANGS.get(name, ()):
-        return
     backend = get_backend(name)
     try:
         with np.errstate(over="ignore", invalid="ignore"):

@@ -58,6 +58,9 @@ DUAL_RTOL = 1e-6
 #: the verification allows this multiple of a backend's stated absolute tolerance (the
 #: solvers test the infinity norm of scaled residuals; 10 covers the 2-norm of ~20 rows)
 ATOL_FACTOR = 10.0
+#: a QP whose solution or Hessian is larger than 2^UNIT_SCALE_LOG2 is solved at unit
+#: scale (:func:`_unit_scales`)
+UNIT_SCALE_LOG2 = 16
 _FIELDS = ("P", "q", "A", "b", "C", "l", "u")
 _F64 = np.dtype(np.float64)
 
@@ -389,23 +392,38 @@ class Backend:
         answer does not depend on the call history.
         """
         norms = qp.norms()
+        scales = _unit_scales(norms)
         try:
-            sol = self._solve(qp)
+            sol = self._solve_scaled(qp, scales)
             failure = _verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
         except SolverError:
             if not self._objects:
                 raise
             failure = "retry"
         if failure is not None and self._objects:
-            self._objects.clear()
-            sol = self._solve(qp)
+            self._forget()
+            sol = self._solve_scaled(qp, scales)
             failure = _verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
         if failure is not None:
             self.fail(qp, f"{sol.status} but {failure}")
         return sol
 
+    def _solve_scaled(self, qp: QP, scales: tuple[float, float] | None) -> Solution:
+        """:meth:`_solve` on ``qp``, or on its unit-scale copy (:func:`_unit_scales`)."""
+        if scales is None:
+            return self._solve(qp)
+        s, c = scales  # x = s x', objective / (c s^2): exact (powers of two)
+        scaled = QP(qp.P / c, qp.q / (c * s), qp.A, None if qp.b is None else qp.b / s,
+                    qp.C, None if qp.l is None else qp.l / s, None if qp.u is None else qp.u / s)
+        sol = self._solve(scaled)
+        return sol._replace(x=s * sol.x, y=(c * s) * sol.y, z=(c * s) * sol.z)
+
     def _solve(self, qp: QP) -> Solution:
         raise NotImplementedError
+
+    def _forget(self) -> None:
+        """Drop the solver objects, so that the next solve starts from scratch."""
+        self._objects.clear()
 
     def fail(self, qp: QP, status: object, cause: Exception | None = None) -> NoReturn:
         """Raise the :class:`SolverError` of a failed solve of ``qp``."""
@@ -419,6 +437,34 @@ class Backend:
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, {self.settings})"
 
+
+
+def _unit_scales(norms: tuple) -> tuple[float, float] | None:
+    """Powers of two (s, c) that bring a large QP to unit scale, or None when neither its
+    solution nor its Hessian exceeds 2^:data:`UNIT_SCALE_LOG2` in size (the common case:
+    solved as given, bit for bit).
+
+    s estimates the size of x (||q|| / ||P||, ||b|| / ||A||), c that of P (of q / s for a
+    zero P). An absolute tolerance (``eps_abs`` = 1e-9) on a solution of size 1e8 asks for a
+    relative accuracy of 1e-17, below rounding: ProxQP then spends millions of inner
+    iterations (seconds) before it stops. Solving for x' = x / s with the objective divided
+    by c s^2 is exact in floating point, and the result is verified on the original QP.
+    Small QPs are not scaled up: an iterative solver meets its absolute tolerance on them,
+    while the relative accuracy scaling would demand is out of reach of ADMM on the
+    ill-conditioned wls problems (cond ~ ||M||^2 / eps).
+    """
+    nP, nq, nA, nb, _ = norms
+    sizes = [r for r in (nq / nP if nP else 0.0, nb / nA if nA else 0.0) if r > 0.0]
+    s = _pow2(max(sizes)) if sizes else 1.0
+    c = _pow2(nP) if nP else (_pow2(nq / s) if nq else 1.0)
+    if max(math.frexp(s)[1], math.frexp(c)[1]) <= UNIT_SCALE_LOG2:
+        return None
+    return s, c
+
+
+def _pow2(value: float) -> float:
+    """The power of two nearest ``value`` (> 0) in log scale."""
+    return math.ldexp(1.0, round(math.log2(value)))
 
 
 def _status(err: Exception) -> str:

@@ -30,6 +30,10 @@ class ProxsuiteBackend(Backend):
     """Dense ProxQP; settings in ``defaults`` (see ``docs/backends.md``)."""
 
     name = "proxsuite"
+    #: ProxQP's duals are tested for complementarity too: it may report a non-optimal
+    #: point as solved (:meth:`_forget`)
+    complementary = True
+    _cold = False
     defaults = {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_primal_inf": 1e-12,
                 "eps_dual_inf": 1e-12, "max_iter": 10_000, "rho": 1e-12, "warm_start": True}
 
@@ -47,6 +51,7 @@ class ProxsuiteBackend(Backend):
         else:
             solver.update(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u)
         solver.solve()
+        solver.settings.initial_guess = self._guess()
         elapsed_us = (time.perf_counter() - start) * 1e6
         res = solver.results
         info = res.info
@@ -63,7 +68,20 @@ class ProxsuiteBackend(Backend):
         for key in ("eps_abs", "eps_rel", "eps_primal_inf", "eps_dual_inf", "max_iter"):
             setattr(s, key, opts[key])
         s.verbose = False
-        s.initial_guess = (proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-                           if opts["warm_start"] else proxqp.InitialGuess.NO_INITIAL_GUESS)
+        s.initial_guess = (proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
+                           if self._cold else self._guess())
+        self._cold = False
         solver.init(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u, rho=opts["rho"])
         return solver
+
+    def _guess(self):
+        """The initial guess of a solve on a kept object (the ``warm_start`` setting)."""
+        return (proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+                if self.settings["warm_start"] else proxqp.InitialGuess.NO_INITIAL_GUESS)
+
+    def _forget(self) -> None:
+        """Drop the objects; the next one starts from ProxQP's equality-constrained initial
+        guess. From a zero start ProxQP can stop after two iterations at a point with a
+        multiplier on an inactive row, reported solved (the duality-gap check catches it)."""
+        super()._forget()
+        self._cold = True
