@@ -385,7 +385,7 @@ class TestParametersFirst:
 
     def test_a_context_of_the_wrong_type_names_the_argument(self):
         law = make_law("visibility", "hqp", "numpy")
-        with pytest.raises(DomainError, match=r"context must be a qpvfs.formulations.Context or None; got \{'s'"):
+        with pytest.raises(DomainError, match=r"context must be a qpvfs.command.Context or None; got \{'s'"):
             law(np.eye(2), np.ones(2), context={"s": np.zeros(2)})
         with pytest.raises(DomainError, match="context.s must be a real number or an array of real numbers"):
             law(np.eye(2), np.ones(2), context=Context(s=np.array([0.1, 0.2]) + 1j))

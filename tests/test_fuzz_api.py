@@ -221,6 +221,7 @@ def test_laws(data, name, formulation, backend, draw):
 
 def _hard_rows(name, made, J, e, h, context):
     """(C, l, u) of the inequality law's hard constraints at (J, e, h, context)."""
+    made = made.constraints[0]  # the checked parameters
     J, e, h = np.asarray(J, float), np.asarray(e, float), np.ones(len(e)) if h is None else np.asarray(h, float)
     if name == "decrease":
         HJ, He = h[:, None] * J, h * e

@@ -362,6 +362,11 @@ class Backend:
         ``qp`` (after a first successful use, or on a problem it refuses)."""
         self.fail(qp, f"raised {_status(err)}", err)
 
+    def __getstate__(self) -> dict:
+        """The backend without its live solver objects (rebuilt on the next solve): a backend,
+        and a law holding it, pickles."""
+        return {**vars(self), "_objects": {}}
+
     def _keep(self, shape: tuple, solver):
         """Remember ``solver`` for problems of ``shape`` (forgetting the oldest if full)."""
         if len(self._objects) >= self.max_objects:

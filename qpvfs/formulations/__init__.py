@@ -1,32 +1,43 @@
-"""Convex reformulations of the laws: ``wls`` and ``hqp``, on any backend.
+"""Formulations: the command of a law derived from its tasks, in closed form or as QPs.
 
 >>> import numpy as np
->>> from qpvfs.formulations import make_law
->>> law = make_law("classical", "hqp", "numpy", gain=0.5)
+>>> from qpvfs.laws import get_law
+>>> law = get_law("classical", "hqp", "numpy", gain=0.5)
 >>> J, e = np.eye(2), np.array([1.0, -2.0])
 >>> law(J, e)
 array([-0.5,  1. ])
 
-:func:`make_law` is what :func:`qpvfs.laws.get_law` calls for any formulation but
-``closed_form``. Every law of :data:`qpvfs.laws.LAWS` exists in both formulations (the
-continuous law (43) as the blend of its 2^b subset problems); :data:`INEQUALITY_LAWS`
-(``decrease``, ``visibility``, ``joint_limits``) exist only here.
+:class:`~qpvfs.formulations.base.FormulatedLaw` derives the command of any law from its
+terms (:mod:`qpvfs.formulations.base`); :class:`ClosedForm` solves each task by its
+pseudo-inverse, :class:`Wls` as one weighted least-squares QP, :class:`Hqp` as a cascade of
+QPs, the last two on any backend and within any constraints (:mod:`qpvfs.constraints`).
+:func:`make_law` builds a formulated law from a law object or a registered name.
+
+This package does not import :mod:`qpvfs.laws` (which imports it): the names that
+:func:`make_law` and :func:`law_names` resolve are those :mod:`qpvfs.laws` registers in
+:data:`LAW_FACTORIES` when it is imported.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from qpvfs.backends import Backend, get_backend
+from qpvfs.command import Command, Context
+from qpvfs.constraints import make_constraint
 from qpvfs.errors import DomainError, UnknownNameError
-from qpvfs.formulations.constrained import INEQUALITY_LAWS
+from qpvfs.formulations.base import FormulatedLaw
+from qpvfs.formulations.closed_form import ClosedForm
 from qpvfs.formulations.hqp import Hqp
-from qpvfs.formulations.law import Context, FormulatedLaw, TaskLaw
 from qpvfs.formulations.wls import Wls
-from qpvfs.laws import LAWS
 
 __all__ = [
     "DEFAULT_BACKEND",
     "FORMULATIONS",
     "INEQUALITY_LAWS",
+    "LAW_FACTORIES",
+    "ClosedForm",
+    "Command",
     "Context",
     "FormulatedLaw",
     "Hqp",
@@ -35,19 +46,25 @@ __all__ = [
     "make_law",
 ]
 
+#: the QP formulations by name
 FORMULATIONS = {"hqp": Hqp, "wls": Wls}
 DEFAULT_BACKEND = "proxsuite"
 
+#: name -> a law class, or a shorthand returning (law, constraints, params): filled by
+#: qpvfs.laws.register_law / register_shorthand
+LAW_FACTORIES: dict[str, Callable] = {}
+#: the shorthands among them (laws with constraints: QP formulations only)
+INEQUALITY_LAWS: dict[str, Callable] = {}
 
 #: A damping eps below this multiple of an iterative backend's eps_abs is not resolved: the
 #: eps-weighted directions carry relative errors of about eps_abs / eps (docs/backends.md).
 RESOLUTION_FACTOR = 100.0
 
 
-def _check_damping(name: str, formulation: str, backend: Backend, own: dict, params: dict) -> None:
+def _check_damping(name: str, law, formulation: str, backend: Backend, own: dict) -> None:
     """Refuse a damping the backend cannot resolve (it would return its warm start)."""
-    if name == "dls":
-        damping, what = params.get("eta", LAWS["dls"].defaults["eta"]) ** 2, "eta^2"
+    if law.damping_param is not None:
+        damping, what = getattr(law, law.damping_param) ** 2, f"{law.damping_param}^2"
     elif formulation == "wls":
         damping, what = own.get("eps", Wls.defaults["eps"]), "eps"
     else:
@@ -63,36 +80,50 @@ def _check_damping(name: str, formulation: str, backend: Backend, own: dict, par
 
 
 def law_names() -> list[str]:
-    """Every law name the formulations accept."""
-    return [*LAWS, *INEQUALITY_LAWS]
+    """Every law name the QP formulations accept (laws and shorthands)."""
+    return list(LAW_FACTORIES)
 
 
-def make_law(name: str, formulation: str, backend: str | Backend | None = None, **params):
-    """Law ``name`` solved by ``formulation`` ("wls" or "hqp") on ``backend``.
+def make_law(law, formulation: str, backend: str | Backend | None = None, *, constraints=(), **params):
+    """``law`` solved by ``formulation`` ("wls" or "hqp") on ``backend`` within ``constraints``.
 
-    ``backend`` is a backend name (default ``"proxsuite"``) or a :class:`Backend` (to set
-    its tolerances); each law built from a name owns its solver objects. ``params`` are
-    the law's (gain, eta, e0, e1, ...) and the formulation's (``eps`` for wls; ``ridge``,
-    ``rtol`` for hqp).
+    ``law`` is a law object (:class:`qpvfs.laws.Law`: anything with ``name``, ``equation``,
+    ``params``, ``damping_param`` and ``terms``) or a registered name, then built with the
+    law's ``params`` (gain, eta, e0, e1, ...); the formulation's parameters (``eps`` for wls;
+    ``ridge``, ``rtol`` for hqp) are taken from ``params`` too. ``backend`` is a backend name
+    (default ``"proxsuite"``) or a :class:`Backend` (to set its tolerances); each law built
+    from a name owns its solver objects. ``constraints`` are
+    :class:`~qpvfs.constraints.Constraint` objects or dicts ``{"kind": ..., **params}``.
+    Every parameter is checked before the backend is built.
     """
     if not (isinstance(formulation, str) and formulation in FORMULATIONS):
         raise UnknownNameError(f"unknown formulation {formulation!r}; available: "
                                f"closed_form, {', '.join(FORMULATIONS)}")
-    if not (isinstance(name, str) and (name in LAWS or name in INEQUALITY_LAWS)):
-        raise UnknownNameError(f"unknown law {name!r}; available laws: {', '.join(law_names())}")
+    if isinstance(law, str) or not hasattr(law, "terms"):
+        if not (isinstance(law, str) and law in LAW_FACTORIES):
+            raise UnknownNameError(f"unknown law {law!r}; available laws: {', '.join(law_names())}")
     if not (backend is None or isinstance(backend, (str, Backend))):
         raise DomainError(f"backend must be a backend name or a qpvfs.backends.Backend; got {backend!r}")
+    if not isinstance(constraints, (list, tuple)):
+        raise DomainError(f"constraints must be a list or tuple of constraints; got {constraints!r}")
     cls = FORMULATIONS[formulation]
     given = {key: params.pop(key) for key in cls.defaults if key in params}
-    if name == "dls" and "eps" in given:
-        raise DomainError("law 'dls' sets eps = eta^2: pass eta, not eps")
-    own = cls.check_params(**given)  # every parameter is checked before the backend is built
-    law = LAWS[name](**params) if name in LAWS else None
-    checked = INEQUALITY_LAWS[name].check_params(params) if law is None else law.params
+    name, shown = None, None
+    if isinstance(law, str):
+        built = LAW_FACTORIES[law](**params)
+        if isinstance(built, tuple):  # a shorthand: (law, constraints, params)
+            name, (law, extra, shown) = law, built
+            constraints = (*extra, *constraints)
+        else:
+            law = built
+    elif params:
+        raise DomainError(f"make_law of a law object takes the formulation's parameters only "
+                          f"({sorted(cls.defaults)}); got {sorted(params)}")
+    if law.damping_param is not None and "eps" in given:
+        raise DomainError(f"law {law.name!r} sets eps = {law.damping_param}^2: pass {law.damping_param}, not eps")
+    own = cls.check_params(**given)
+    constraints = tuple(make_constraint(c) for c in constraints)
     if not isinstance(backend, Backend):
         backend = get_backend(DEFAULT_BACKEND if backend is None else backend)
-    _check_damping(name, formulation, backend, own, checked)
-    solver = cls(backend, **own)
-    if law is None:
-        return INEQUALITY_LAWS[name](solver, **params)
-    return TaskLaw(law, solver)
+    _check_damping(law.name if name is None else name, law, formulation, backend, own)
+    return FormulatedLaw(law, cls(backend, **own), constraints, name=name, params=shown)

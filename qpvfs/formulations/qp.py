@@ -1,0 +1,23 @@
+"""A least-squares task and hard rows as one :class:`qpvfs.backends.QP`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpvfs.backends import QP
+from qpvfs.task import Hard, Task, identity
+
+__all__ = ["task_qp"]
+
+
+def task_qp(task: Task, weight: float, target: np.ndarray | None, hard: Hard = None,
+            A: np.ndarray | None = None, b: np.ndarray | None = None) -> QP:
+    """min ||M qdot - r||^2 + weight ||qdot - target||^2 s.t. A qdot = b and ``hard``
+    (target None: 0)."""
+    P = task.M.T @ task.M
+    P += weight * identity(P.shape[0])
+    q = -(task.M.T @ task.r)
+    if target is not None:
+        q -= weight * target
+    C, l, u = hard or (None, None, None)
+    return QP(P, q, A, b, C, l, u)

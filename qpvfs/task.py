@@ -1,0 +1,73 @@
+"""What a law asks of the robot: weighted least-squares tasks and hard rows (no solving here).
+
+A law is a list of :class:`Term`: a :class:`Task` min ||M qdot - r||^2 with its weight in the
+main part of the command and its weight in the part due to the secondary motion g
+(:mod:`qpvfs.formulations` turns terms into a command). :data:`Hard` is the form of the hard
+constraints l <= C qdot <= u that :mod:`qpvfs.constraints` give.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from qpvfs.operators import _norm_direction
+
+__all__ = ["Hard", "Task", "Term", "empty_task", "identity", "norm_task", "row_task"]
+
+#: hard constraints l <= C qdot <= u, as (C, l, u); None for none
+Hard = tuple[np.ndarray, np.ndarray, np.ndarray] | None
+
+
+@dataclass(frozen=True)
+class Task:
+    """Least-squares task min ||M qdot - r||^2 (M (m, n), r (m,)); ``damping`` > 0 makes it the
+    single damped problem min ||M qdot - r||^2 + damping ||qdot - g||^2 in every formulation
+    (law (19))."""
+
+    M: np.ndarray
+    r: np.ndarray
+    damping: float = 0.0
+
+    def without_error(self) -> Task:
+        """The same task with r = 0: its solution with g is the projected g."""
+        return Task(self.M, np.zeros_like(self.r), self.damping)
+
+
+@dataclass(frozen=True)
+class Term:
+    """A task and its weights in the main and the secondary parts of the command."""
+
+    task: Task
+    main: float = 1.0
+    secondary: float = 1.0
+
+
+@lru_cache(maxsize=None)
+def identity(n: int) -> np.ndarray:
+    """The (n, n) identity, cached read-only."""
+    eye = np.eye(n)
+    eye.flags.writeable = False
+    return eye
+
+
+def row_task(J: np.ndarray, e: np.ndarray, jac_rows: np.ndarray, err_rows: np.ndarray,
+             gain: float, damping: float = 0.0) -> Task:
+    """min ||diag(jac_rows) J qdot + gain diag(err_rows) e||^2: each row of J and of e
+    weighted (by h, or by the binary H^ of seed 000 Sec. IV-A)."""
+    return Task(jac_rows[:, None] * J, -gain * (err_rows * e), damping)
+
+
+def norm_task(J: np.ndarray, e: np.ndarray, gain: float) -> Task:
+    """Seed 003's 1-row norm task e^T J qdot = -gain ||e||^2 (eqs. (8), (10)); no row where
+    J^T e vanishes (its projector is then I)."""
+    if _norm_direction(J, e) is None:
+        return empty_task(J.shape[1])
+    return Task((J.T @ e)[None, :], np.array([-gain * float(e @ e)]))
+
+
+def empty_task(n: int) -> Task:
+    """The task of no row: its solution is g (or 0 without g)."""
+    return Task(np.zeros((0, n)), np.zeros(0))
