@@ -424,3 +424,122 @@ def test_no_column_is_a_shape_error_naming_j(formulation):
     for name, law in _all_laws(formulation):
         with pytest.raises(ShapeError, match=r"J must have at least one column \(n >= 1"):
             law(np.zeros((2, 0)), np.ones(2), context=Context(s=np.zeros(2), q=np.zeros(0)))
+
+
+# --- constraints composed with any law on any QP formulation ---
+
+from qpvfs.constraints import CONSTRAINTS, ErrorDecrease, JointLimits, Visibility  # noqa: E402
+
+
+def _arm_problem(rng, k=8, n=6):
+    J, e, g = rng.standard_normal((k, n)), rng.standard_normal(k), rng.standard_normal(n)
+    h = np.ones(k)
+    h[[1, 4]] = [0.0, 0.6]
+    s = rng.uniform(-0.45, 0.45, k)
+    return J, e, h, g, Context(s=s, q=rng.uniform(-0.9, 0.9, n))
+
+
+def _violation(law, J, e, h, context, qdot):
+    """The largest violation of the law's hard rows at qdot (relative to 1 + |C qdot|)."""
+    worst = 0.0
+    for c in law.constraints:
+        C, lo, hi = c.rows(J, e, h, context)
+        Cq = C @ qdot
+        worst = max(worst, float(np.max(np.maximum(lo - Cq, Cq - hi) / (1 + np.abs(Cq)), initial=0.0)))
+    return worst
+
+
+LIMITS = {"kind": "joint_limits", "q_min": -np.ones(6), "q_max": np.ones(6), "qdot_max": np.full(6, 0.2)}
+
+
+class TestConstraintsCompose:
+    @pytest.mark.parametrize("formulation", ["wls", "hqp"])
+    @pytest.mark.parametrize("name", list(LAWS))
+    def test_every_law_within_joint_limits_and_visibility(self, name, formulation):
+        """"(43) under joint limits", "large projection under visibility": every law, both
+        constraints, both formulations; the command satisfies the rows, and where no row is
+        active it is the unconstrained law's."""
+        rng = np.random.default_rng(5)
+        J, e, h, g, context = _arm_problem(rng)
+        constraints = [LIMITS, {"kind": "visibility", "bounds": (-0.5, 0.5, -0.5, 0.5), "dt_s": 0.04}]
+        params = {"eta": 1e-2} if name == "dls" else {}  # an eta proxsuite resolves
+        law = get_law(name, formulation, "proxsuite", constraints=constraints, **params)
+        assert law.needs_context and law.name == name
+        assert law.equation.endswith("s.t. joint_limits s.t. visibility")
+        for scale in (1.0, 1e-3):  # binding limits, then a command well inside them
+            cmd = law.command(J, scale * e, h, scale * g, context=context)
+            assert _violation(law, J, scale * e, h, context, cmd.qdot) < 1e-6
+        free = get_law(name, formulation, "proxsuite", **params)(J, 1e-3 * e, h, 1e-3 * g)
+        np.testing.assert_allclose(cmd.qdot, free, atol=1e-6 * (1 + np.abs(free).max()))
+
+    @pytest.mark.parametrize("formulation", ["wls", "hqp"])
+    def test_a_switched_blend_outside_the_constraints_is_projected_back(self, formulation):
+        """large_projection's main part is the classical law's, its g part the blend of two
+        constrained tasks: not a convex combination. Here (seeded, lambda-bar = 0.5) the
+        blend leaves the speed box; the command is its projection, the clipped blend."""
+        rng = np.random.default_rng(82)
+        J, e, g = rng.normal(size=(2, 3)), rng.normal(size=2), 5.0 * rng.normal(size=3)
+        e *= 0.2 / np.linalg.norm(e)
+        limits = JointLimits(q_min=-np.ones(3), q_max=np.ones(3), qdot_max=np.full(3, 0.15))
+        law = get_law("large_projection", formulation, "qpsolvers:quadprog", constraints=[limits])
+        h, context = np.ones(2), Context(q=np.zeros(3))
+        (classical, norm), hard = law.law.terms(J, e, h), limits.rows(J, e, h, context)
+        assert (classical.main, norm.main) == (1.0, 0.0)
+        assert classical.secondary == pytest.approx(0.5) and norm.secondary == pytest.approx(0.5)
+        solve = law.formulation.solve
+        c0, cg = solve(classical.task, None, hard), solve(classical.task, g, hard)
+        n0, ng = solve(norm.task, None, hard), solve(norm.task, g, hard)
+        blend = c0 + classical.secondary * (cg - c0) + norm.secondary * (ng - n0)
+        assert np.abs(blend).max() > 0.15 + 0.05  # outside the box
+        cmd = law.command(J, e, h, g, context=context)
+        np.testing.assert_allclose(cmd.qdot, np.clip(blend, -0.15, 0.15), atol=1e-9)
+        np.testing.assert_allclose(cmd.main, c0, atol=1e-12)  # feasible: kept
+
+    def test_shorthands_are_their_law_with_their_constraints(self, rng):
+        J, e, h, g, context = _arm_problem(rng)
+        params = {"q_min": -np.ones(6), "q_max": np.ones(6), "qdot_max": np.full(6, 0.2)}
+        pairs = [
+            (get_law("visibility", "hqp", "qpsolvers:quadprog", gain=0.7, dt_s=0.1),
+             get_law("classical", "hqp", "qpsolvers:quadprog", gain=0.7,
+                     constraints=[Visibility(dt_s=0.1)])),
+            (get_law("joint_limits", "wls", "qpsolvers:quadprog", **params),
+             get_law("classical", "wls", "qpsolvers:quadprog", constraints=[JointLimits(**params)])),
+        ]
+        for short, long in pairs:
+            np.testing.assert_array_equal(short(J, e, h, g, context=context), long(J, e, h, g, context=context))
+        decrease = get_law("decrease", "hqp", "qpsolvers:quadprog", gain=0.3)
+        assert decrease.params == {"gain": 0.3, "ridge": 1e-12, "rtol": None, "backend": "qpsolvers:quadprog"}
+        assert not decrease.needs_context and isinstance(decrease.constraints[0], ErrorDecrease)
+
+    def test_kinds_and_errors(self):
+        assert set(CONSTRAINTS) >= {"visibility", "joint_limits", "error_decrease"}
+        with pytest.raises(UnknownNameError, match=r"unknown constraint kind 'walls'; available: error_decrease, visibility, joint_limits"):
+            get_law("classical", "wls", "numpy", constraints=[{"kind": "walls"}])
+        with pytest.raises(DomainError, match=r"constraint 'visibility' has no parameter 'gain'"):
+            get_law("classical", "wls", "numpy", constraints=[{"kind": "visibility", "gain": 1.0}])
+        with pytest.raises(DomainError, match=r"a constraint is a qpvfs.constraints.Constraint or a dict with a 'kind'; got 3"):
+            get_law("classical", "wls", "numpy", constraints=[3])
+        with pytest.raises(DomainError, match=r"constraint 'visibility' needs context.s"):
+            get_law("norm", "wls", "numpy", constraints=[{"kind": "visibility"}])(np.eye(2), np.ones(2))
+
+    def test_a_law_under_the_error_decrease_decreases_the_error(self, rng):
+        J, e, h, g, context = _arm_problem(rng)
+        law = get_law("large_projection_adaptive", "hqp", "qpsolvers:quadprog",
+                      constraints=[{"kind": "error_decrease", "gain": 0.4}])
+        qdot = law(J, e, h, 10.0 * g)
+        He = h * e
+        assert He @ ((h[:, None] * J) @ qdot) <= -0.4 * He @ He * (1 - 1e-9)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "proxsuite", "osqp", "qpsolvers:quadprog", "casadi:qpoases"])
+@pytest.mark.parametrize("name", ["continuous", "visibility", "large_projection"])
+def test_formulated_laws_pickle_and_command_the_same(name, backend):
+    import pickle
+
+    rng = np.random.default_rng(8)
+    J, e, h, g, context = _arm_problem(rng)
+    law = get_law(name, "hqp", backend)
+    before = law(J, e, h, g, context=context)  # live solver objects now exist
+    again = pickle.loads(pickle.dumps(law))
+    assert again.params == law.params and again.formulation.backend.settings == law.formulation.backend.settings
+    np.testing.assert_allclose(again(J, e, h, g, context=context), before, rtol=0, atol=1e-7)

@@ -221,3 +221,122 @@ def test_data_beyond_max_magnitude_is_refused_naming_the_constant():
     with pytest.raises(DomainError, match=r"J must have entries of magnitude at most 1e\+50 \(MAX_MAGNITUDE\); "
                                           r"found 1e\+200 at index \(0, 0\)"):
         get_law("norm")(J, e)
+
+
+# --- the hand-written closed forms against the closed form derived from the law's terms ---
+
+def _derived(law):
+    from qpvfs.formulations import ClosedForm, FormulatedLaw
+
+    return FormulatedLaw(law, ClosedForm())
+
+
+def _assert_fast_is_derived(law, J, e, h, g, what):
+    fast, slow = law.command_unchecked(J, e, h, g), _derived(law).command_unchecked(J, e, h, g)
+    scale = 1.0 + np.abs(fast.qdot).max()
+    for part in ("qdot", "secondary", "projector"):
+        np.testing.assert_allclose(getattr(fast, part), getattr(slow, part), rtol=0, atol=1e-9 * scale,
+                                   err_msg=f"{law.name} {part} at {what}")
+
+
+def _random_inputs(rng, count):
+    """(J, e, h, g) with h of 0s, 1s and buffer values, ||e|| below, between and above the
+    switching thresholds (0.1, 0.3), rank-deficient J included."""
+    for i in range(count):
+        k, n = int(rng.integers(1, 9)), int(rng.integers(1, 8))
+        J = rng.normal(size=(k, n)) * 10.0 ** rng.uniform(-2, 2)
+        if i % 5 == 0 and k > 1:
+            J[-1] = J[0]  # a repeated row: rank deficient
+        h = rng.choice([0.0, 1.0, 0.5], size=k, p=[0.25, 0.5, 0.25])
+        buffer = rng.permutation(k)[: int(rng.integers(0, min(k, 4) + 1))]
+        h[buffer] = rng.uniform(0.0, 1.0, buffer.size)
+        e = rng.normal(size=k)
+        e *= rng.choice([0.05, 0.2, 1.0]) / np.linalg.norm(e)
+        yield J, e, h, (rng.normal(size=n) if i % 3 else None)
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+def test_fast_path_is_the_derived_closed_form_on_random_inputs(name):
+    rng = np.random.default_rng(10)
+    params = {"gain_schedule": "norm"} if name == "classical" else {}
+    for law in (get_law(name), get_law(name, **params)):
+        assert law.closed_form is not None  # every paper law keeps its fast path
+        for J, e, h, g in _random_inputs(rng, 150):
+            _assert_fast_is_derived(law, J, e, h, g, f"J={J!r}, e={e!r}, h={h!r}")
+
+
+def test_fast_path_is_the_derived_closed_form_along_the_bundled_scenarios(monkeypatch):
+    """The inputs every closed-form run of every bundled scenario gives its law (the first
+    40 iterations), given to every law, fast and derived."""
+    from qpvfs.scenario import RunSpec, bundled_scenarios, load_scenario
+    from qpvfs.simulate import simulate
+
+    seen, real = [], RunSpec.build_law
+
+    class Recorder:
+        def __init__(self, law):
+            self.law = law
+
+        def command_unchecked(self, J, e, h, g, *rest):
+            seen.append((self.law, J.copy(), e.copy(), h.copy(), None if g is None else g.copy()))
+            return self.law.command_unchecked(J, e, h, g)
+
+        def __getattr__(self, name):
+            return getattr(self.law, name)
+
+    monkeypatch.setattr(RunSpec, "build_law", lambda run: Recorder(real(run)))
+    for name, _ in bundled_scenarios():
+        scenario = load_scenario(name)
+        for run in scenario.runs:
+            if run.formulation == "closed_form":
+                simulate(scenario, run, iterations=40)
+    assert {law.name for law, *_ in seen} >= set(SEED_003) | {"no_approx", "continuous", "dls"}
+    assert any(((0.0 < h) & (h < 1.0)).any() for _, _, _, h, _ in seen)  # buffer rows reached
+    laws = [get_law(name) for name in LAWS]
+    for _, J, e, h, g in seen[::7]:
+        for law in laws:
+            _assert_fast_is_derived(law, J, e, h, g, "a scenario state")
+
+
+def test_a_law_without_fast_path_commands_its_derived_closed_form():
+    from qpvfs.laws import Law
+    from qpvfs.task import Task, Term
+
+    class Half(Law):
+        name, equation = "half", "test"
+
+        def terms(self, J, e, h):
+            return [Term(Task(h[:, None] * J, -self.gain * (h * e)))]
+
+    J, e, g = np.array([[1.0, 0.0], [0.0, 2.0], [1.0, 1.0]]), np.array([1.0, -1.0, 0.5]), np.array([1.0, 2.0])
+    h = np.array([1.0, 0.0, 1.0])
+    cmd = Half(gain=0.3).command(J, e, h, g)
+    ref = get_law("classical", gain=0.3).command(J, e, h, g)
+    np.testing.assert_allclose(cmd.qdot, ref.qdot, atol=1e-14)
+    np.testing.assert_allclose(cmd.projector, ref.projector, atol=1e-14)
+
+
+class TestClosedFormTakesNoConstraint:
+    def test_constraints_refused(self):
+        with pytest.raises(DomainError, match=r"closed_form formulation takes no constraint .*'wls' or 'hqp'"):
+            get_law("classical", constraints=[{"kind": "visibility"}])
+
+    def test_shorthand_refused(self):
+        with pytest.raises(DomainError, match=r"law 'visibility' has constraints"):
+            get_law("visibility")
+
+    def test_constraints_of_the_wrong_type_refused(self):
+        with pytest.raises(DomainError, match=r"takes no constraint \(constraints='visibility' given\)"):
+            get_law("classical", constraints="visibility")
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+def test_laws_pickle(name):
+    import pickle
+
+    rng = np.random.default_rng(3)
+    J, e, h, g = rng.normal(size=(4, 5)), rng.normal(size=4), np.array([1.0, 0.4, 0.0, 1.0]), rng.normal(size=5)
+    law = get_law(name)
+    again = pickle.loads(pickle.dumps(law))
+    assert type(again) is type(law) and again.params == law.params
+    np.testing.assert_array_equal(again(J, e, h, g), law(J, e, h, g))
