@@ -4,9 +4,8 @@ Among all minimisers it returns the one of minimum norm, as a pseudo-inverse doe
 cascade of least-squares levels on it is exact lexicographic least squares. A reduced
 Hessian that is numerically positive definite (see :data:`PD_FACTOR`) is solved by
 Cholesky, so that a small ridge or damping is kept; a singular one by least squares, which
-treats a ridge below its rounding as zero. The limit is the QP form itself: the damping
-eta^2 of law (19) is kept while eta^2 > PD_FACTOR n eps ||J||^2 (||J|| up to ~19 at
-eta = 1e-6, n = 6); past it the QP returns the undamped minimum-norm solution. Inequality
+treats a ridge below its rounding as zero (the range where the damping of law (19) is
+kept: docs/backends.md, numpy). Inequality
 rows with ``l == u`` are equalities; the other inequalities must be inactive at the
 equality-constrained optimum (a reference, not an active-set solver): if one is violated
 the solve fails with status ``"inequality active"``.
@@ -25,8 +24,7 @@ from qpvfs.backends.base import QP, Backend, Solution
 __all__ = ["NumpyBackend"]
 
 #: a Hessian counts as positive definite when LAPACK's estimate of its reciprocal condition
-#: number exceeds PD_FACTOR n eps. Measured: a rounded product M^T M of rank < n stays below
-#: 0.35 n eps; M^T M + 1e-12 I stays above for ||M|| <= 10 at n = 6 (<= 3 at n = 20)
+#: number exceeds PD_FACTOR n eps (the measurements behind it: docs/backends.md, numpy)
 PD_FACTOR = 2.0
 _EPS = float(np.finfo(float).eps)
 

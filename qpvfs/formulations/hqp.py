@@ -15,12 +15,10 @@ left to them).
 ``ridge`` (default 1e-12, unit of M^T M) is added to level 1's Hessian M^T M so that solvers
 needing a positive-definite Hessian (quadprog, daqp) accept a rank-deficient task. Level 1
 is then the damped least-squares problem: a direction of M with singular value sigma gets
-sigma / (sigma^2 + ridge) instead of 1 / sigma, a relative bias of about ridge / sigma^2
-where sigma^2 >> ridge; at a rank change (a sigma rising from 0) the cascade is not the
-closed form but the damped law (19) with eta = sqrt(ridge), 1e-6 at the default ridge
-(``effective_eta`` adds the solver's own regularisation), while the ridge is above the
-rounding of M^T M (docs/backends.md, numpy). A task with damping (law (19))
-is one strictly convex level: it is solved as its single damped QP, like ``wls``.
+sigma / (sigma^2 + ridge) instead of 1 / sigma; at a rank change the cascade is the damped
+law (19) with eta = sqrt(ridge) (``effective_eta`` adds the solver's own regularisation;
+docs/backends.md, hqp). A task with damping (law (19)) is one strictly convex level: it is
+solved as its single damped QP, like ``wls``.
 """
 
 from __future__ import annotations
