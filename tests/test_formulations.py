@@ -543,3 +543,28 @@ def test_formulated_laws_pickle_and_command_the_same(name, backend):
     again = pickle.loads(pickle.dumps(law))
     assert again.params == law.params and again.formulation.backend.settings == law.formulation.backend.settings
     np.testing.assert_allclose(again(J, e, h, g, context=context), before, rtol=0, atol=1e-7)
+
+
+class TestMakeLawOfAnObject:
+    def test_a_law_object_on_a_formulation(self, rng):
+        from qpvfs.laws import Continuous
+
+        J, e, h, g, _ = _arm_problem(rng)
+        law = make_law(Continuous(gain=0.3), "hqp", "numpy", ridge=0.0)
+        assert law.params == {"gain": 0.3, "max_buffer": 12, "ridge": 0.0, "rtol": None, "backend": "numpy"}
+        np.testing.assert_allclose(law(J, e, h, g), get_law("continuous", gain=0.3)(J, e, h, g), atol=1e-9)
+
+    def test_law_parameters_with_an_object_refused(self):
+        from qpvfs.laws import Classical
+
+        with pytest.raises(DomainError, match=r"make_law of a law object takes the formulation's parameters only \(\['eps'\]\); got \['gain'\]"):
+            make_law(Classical(), "wls", "numpy", gain=1.0)
+
+    def test_registering_a_non_law_refused(self):
+        from qpvfs.constraints import register_constraint
+        from qpvfs.laws import register_law
+
+        with pytest.raises(DomainError, match=r"register_law takes a Law subclass with a str name; got <class 'int'>"):
+            register_law(int)
+        with pytest.raises(DomainError, match=r"register_constraint takes a Constraint subclass with a str kind; got 3"):
+            register_constraint(3)
