@@ -1,7 +1,7 @@
-"""``hqp``: each law as a lexicographic cascade of QPs.
+"""``hqp``: each task of a law as a lexicographic cascade of QPs.
 
 Level 1 is the law's task min ||M qdot - r||^2 (the active rows; or seed 003's 1-row norm
-task e^T J qdot = -gain ||e||^2), within the law's hard constraints. Its optimum is then held
+task e^T J qdot = -gain ||e||^2), within the hard rows of the constraints. Its optimum is then held
 fixed: every later level keeps V_r^T qdot = V_r^T qdot_1, V_r the right singular vectors of
 M with singular values above ``rtol`` sigma_max (M's row space, the directions level 1
 decides), to the backend's primal tolerance. Level 2 is min ||qdot - g||^2 and the last

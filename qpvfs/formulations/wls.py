@@ -1,8 +1,8 @@
-"""``wls``: each law as one weighted least-squares QP.
+"""``wls``: each task of a law as one weighted least-squares QP.
 
     min_qdot  ||M qdot - r||^2 + eps ||qdot - g||^2      (g = 0 without a secondary task)
 
-subject to the law's hard constraints, if any. Its solution is the damped least-squares
+subject to the hard rows of the constraints, if any. Its solution is the damped least-squares
 law qdot = -gain M^dagger V e + (I - M^dagger M) g with eta = sqrt(eps): the wls form of
 (18) *is* (19) with eta^2 = eps, and tends to the closed form as eps -> 0. ``eps`` (unit of
 the squared singular values of M) is explicit: the default 1e-6 (eta = 1e-3) keeps the QP's
