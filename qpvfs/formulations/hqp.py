@@ -1,7 +1,7 @@
-"""``hqp``: each law as a lexicographic cascade of QPs.
+"""``hqp``: each task of a law as a lexicographic cascade of QPs.
 
 Level 1 is the law's task min ||M qdot - r||^2 (the active rows; or seed 003's 1-row norm
-task e^T J qdot = -gain ||e||^2), within the law's hard constraints. Its optimum is then held
+task e^T J qdot = -gain ||e||^2), within the hard rows of the constraints. Its optimum is then held
 fixed: every later level keeps V_r^T qdot = V_r^T qdot_1, V_r the right singular vectors of
 M with singular values above ``rtol`` sigma_max (M's row space, the directions level 1
 decides), to the backend's primal tolerance. Level 2 is min ||qdot - g||^2 and the last
@@ -15,12 +15,10 @@ left to them).
 ``ridge`` (default 1e-12, unit of M^T M) is added to level 1's Hessian M^T M so that solvers
 needing a positive-definite Hessian (quadprog, daqp) accept a rank-deficient task. Level 1
 is then the damped least-squares problem: a direction of M with singular value sigma gets
-sigma / (sigma^2 + ridge) instead of 1 / sigma, a relative bias of about ridge / sigma^2
-where sigma^2 >> ridge; at a rank change (a sigma rising from 0) the cascade is not the
-closed form but the damped law (19) with eta = sqrt(ridge), 1e-6 at the default ridge
-(``effective_eta`` adds the solver's own regularisation), while the ridge is above the
-rounding of M^T M (docs/backends.md, numpy). A task with damping (law (19))
-is one strictly convex level: it is solved as its single damped QP, like ``wls``.
+sigma / (sigma^2 + ridge) instead of 1 / sigma; at a rank change the cascade is the damped
+law (19) with eta = sqrt(ridge) (``effective_eta`` adds the solver's own regularisation;
+docs/backends.md, hqp). A task with damping (law (19)) is one strictly convex level: it is
+solved as its single damped QP, like ``wls``.
 """
 
 from __future__ import annotations
@@ -28,7 +26,8 @@ from __future__ import annotations
 import numpy as np
 
 from qpvfs.backends import Backend
-from qpvfs.formulations.tasks import Hard, Task
+from qpvfs.formulations.qp import task_qp
+from qpvfs.task import Hard, Task
 from qpvfs.formulations.wls import damped_projector
 from qpvfs.validation import check_nonnegative
 
@@ -60,18 +59,18 @@ class Hqp:
     def solve(self, task: Task, g: np.ndarray | None, hard: Hard = None) -> np.ndarray:
         """The cascade's qdot for ``task``, secondary motion ``g`` and hard constraints."""
         if task.damping:
-            return self.backend.solve(task.qp(task.damping, g, hard)).x
+            return self.backend.solve(task_qp(task, task.damping, g, hard)).x
         Vr = self._row_space(task.M)
         last = Task(np.zeros((0, task.M.shape[1])), np.zeros(0))  # min ||qdot - g||^2
         if not Vr.shape[0]:
-            return self.backend.solve(last.qp(1.0, g, hard)).x
+            return self.backend.solve(task_qp(last, 1.0, g, hard)).x
         if hard is None and not task.r.any():  # min ||M qdot||^2: qdot_1 = 0 exactly
             first = np.zeros(task.M.shape[1])
         else:
-            first = self.backend.solve(task.qp(self.ridge, None, hard)).x
+            first = self.backend.solve(task_qp(task, self.ridge, None, hard)).x
         if Vr.shape[0] == task.M.shape[1]:  # level 1 fixes every direction: nothing left
             return first
-        return self.backend.solve(last.qp(1.0, g, hard, Vr, Vr @ first)).x
+        return self.backend.solve(task_qp(last, 1.0, g, hard, Vr, Vr @ first)).x
 
     def projector(self, task: Task) -> np.ndarray:
         """The matrix the cascade applies to g: I - V_r V_r^T (damped: as ``wls``)."""

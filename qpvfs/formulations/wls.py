@@ -1,8 +1,8 @@
-"""``wls``: each law as one weighted least-squares QP.
+"""``wls``: each task of a law as one weighted least-squares QP.
 
     min_qdot  ||M qdot - r||^2 + eps ||qdot - g||^2      (g = 0 without a secondary task)
 
-subject to the law's hard constraints, if any. Its solution is the damped least-squares
+subject to the hard rows of the constraints, if any. Its solution is the damped least-squares
 law qdot = -gain M^dagger V e + (I - M^dagger M) g with eta = sqrt(eps): the wls form of
 (18) *is* (19) with eta^2 = eps, and tends to the closed form as eps -> 0. ``eps`` (unit of
 the squared singular values of M) is explicit: the default 1e-6 (eta = 1e-3) keeps the QP's
@@ -16,7 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from qpvfs.backends import Backend
-from qpvfs.formulations.tasks import Hard, Task
+from qpvfs.formulations.qp import task_qp
+from qpvfs.task import Hard, Task
 from qpvfs.validation import check_positive
 
 __all__ = ["Wls", "damped_projector"]
@@ -45,7 +46,7 @@ class Wls:
 
     def solve(self, task: Task, g: np.ndarray | None, hard: Hard = None) -> np.ndarray:
         """qdot minimising ||M qdot - r||^2 + eps ||qdot - g||^2 within ``hard``."""
-        return self.backend.solve(task.qp(task.damping or self.eps, g, hard)).x
+        return self.backend.solve(task_qp(task, task.damping or self.eps, g, hard)).x
 
     def projector(self, task: Task) -> np.ndarray:
         """The matrix the unconstrained solution applies to g: eps (M^T M + eps I)^-1."""
