@@ -30,7 +30,7 @@ def add_run_parser(subparsers, **kwargs) -> argparse.ArgumentParser:
     """``qpvfs run SCENARIO [--law NAME ...] [--out DIR] [--iterations N]`` (``kwargs`` go
     to ``add_parser``)."""
     parser = subparsers.add_parser("run", help="run a scenario's closed loops and write one .npz per law", **kwargs)
-    parser.add_argument("scenario", help="a bundled scenario name (see `qpvfs scenarios`) or a .toml path")
+    parser.add_argument("scenario", help="a bundled scenario name (comparisons/scenarios/, see `qpvfs scenarios`) or a .toml path")
     parser.add_argument("--law", action="append", metavar="NAME",
                         help="run only this label or registry law name (repeatable; default: every run)")
     parser.add_argument("--out", type=Path, help="output directory (default: out/<scenario>)")
@@ -41,7 +41,7 @@ def add_run_parser(subparsers, **kwargs) -> argparse.ArgumentParser:
 
 def add_scenarios_parser(subparsers, **kwargs) -> argparse.ArgumentParser:
     """``qpvfs scenarios`` (``kwargs`` go to ``add_parser``)."""
-    parser = subparsers.add_parser("scenarios", help="list the bundled scenarios", **kwargs)
+    parser = subparsers.add_parser("scenarios", help="list the bundled scenarios (comparisons/scenarios/*.toml)", **kwargs)
     parser.set_defaults(func=scenarios_command)
     return parser
 

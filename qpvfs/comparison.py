@@ -1,10 +1,11 @@
 """Comparison definitions: a scenario, the laws x formulations x backends to run on it,
 the figures wanted; and their metrics.
 
-A comparison file ``comparisons/reports/<name>.toml`` reads::
+A comparison file ``comparisons/<name>.toml`` reads::
 
     description = "one line: what the comparison shows"
-    scenario = "seed000_exp1"            # bundled scenario name, or a path relative to this file
+    scenario = "seed000_exp1"            # bundled scenario name (comparisons/scenarios/), or a
+                                         # path relative to this file
     figures = ["image", "velocity", "acceleration", "error", "activation", "secondary"]
     iterations = 800                     # optional: horizon (default: the scenario's)
     window = 5                           # optional: iterations added on each side of a buffer transit
@@ -36,7 +37,7 @@ from qpvfs.simulate import RunResult, simulate
 from qpvfs.toml_table import TomlTable, find_toml, is_file, read_toml
 
 __all__ = [
-    "DEFINITIONS_DIR",
+    "COMPARISONS_DIR",
     "FIGURE_NAMES",
     "Comparison",
     "bundled_comparisons",
@@ -46,8 +47,6 @@ __all__ = [
     "run_metrics",
 ]
 
-#: Where the bundled comparison definitions live.
-DEFINITIONS_DIR = COMPARISONS_DIR / "reports"
 FIGURE_NAMES = ("image", "velocity", "acceleration", "error", "activation", "secondary")
 
 
@@ -66,14 +65,14 @@ class Comparison:
 
 def find_comparison(name) -> Path:
     """The path of a comparison file: ``name`` itself if it exists, else a bundled one."""
-    return find_toml(name, DEFINITIONS_DIR, "comparison")
+    return find_toml(name, COMPARISONS_DIR, "comparison")
 
 
 def bundled_comparisons() -> list[tuple[str, str]]:
     """(name, description) of every bundled comparison, sorted by name."""
     return [
         (path.stem, str(read_toml(path).get("description", "")))
-        for path in sorted(DEFINITIONS_DIR.glob("*.toml"))
+        for path in sorted(COMPARISONS_DIR.glob("*.toml"))
     ]
 
 

@@ -2,8 +2,8 @@
 
 The file format is documented in ``docs/scenarios.md``. Every invalid value raises a
 :class:`~qpvfs.errors.ScenarioError` naming the file, the key (``control.dt``), the
-expected type and the value found. Bundled scenarios live in ``comparisons/`` at the
-top of the repository and are found by name (``seed000_exp1``) or by path.
+expected type and the value found. Bundled scenarios live in ``comparisons/scenarios/``
+at the top of the repository and are found by name (``seed000_exp1``) or by path.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from qpvfs.toml_table import TomlTable, find_toml, is_file, is_number, read_toml
 __all__ = [
     "COMPARISONS_DIR",
     "MAX_DT",
+    "SCENARIOS_DIR",
     "RobotSpec",
     "RunSpec",
     "Scenario",
@@ -43,8 +44,10 @@ def _comparisons_dir() -> Path:
 
 
 COMPARISONS_DIR = _comparisons_dir()
-"""The bundled scenarios: ``comparisons/`` at the top of the repository (a checkout) or
-``qpvfs/comparisons`` (an installed wheel)."""
+"""The bundled comparison files: ``comparisons/`` at the top of the repository (a
+checkout) or ``qpvfs/comparisons`` (an installed wheel)."""
+SCENARIOS_DIR = COMPARISONS_DIR / "scenarios"
+"""The bundled scenario files: ``comparisons/scenarios/``."""
 
 MAX_DT = 10.0
 """Longest accepted control period ``control.dt``, s."""
@@ -384,12 +387,12 @@ def load_scenario(source) -> Scenario:
 
 def find_scenario(name) -> Path:
     """The path of a scenario file: ``name`` itself if it exists, else a bundled one."""
-    return find_toml(name, COMPARISONS_DIR, "scenario")
+    return find_toml(name, SCENARIOS_DIR, "scenario")
 
 
 def bundled_scenarios() -> list[tuple[str, str]]:
     """(name, one-line description) of every bundled scenario, sorted by name."""
     return [
         (path.stem, str(_read(path).get("description", "")).strip().split("\n", 1)[0])
-        for path in sorted(COMPARISONS_DIR.glob("*.toml"))
+        for path in sorted(SCENARIOS_DIR.glob("*.toml"))
     ]

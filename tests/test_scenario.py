@@ -330,3 +330,16 @@ def test_huge_numbers_are_refused_at_load_time_naming_the_key(path, value, match
     points at 1e300 m loaded, then produced NaN."""
     with pytest.raises(ScenarioError, match=r"^<dict>: " + match):
         load_scenario(_with(path, value))
+
+
+def test_bundled_folders_hold_comparisons_on_top_and_scenarios_below():
+    """Issue 10: comparison files in comparisons/, scenario files in comparisons/scenarios/;
+    both are still found by their bundled names."""
+    from qpvfs.comparison import bundled_comparisons, find_comparison
+    from qpvfs.scenario import COMPARISONS_DIR, SCENARIOS_DIR
+
+    assert SCENARIOS_DIR == COMPARISONS_DIR / "scenarios"
+    assert [name for name, _ in bundled_scenarios()] == sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
+    assert [name for name, _ in bundled_comparisons()] == sorted(p.stem for p in COMPARISONS_DIR.glob("*.toml"))
+    assert find_scenario("seed000_exp1") == SCENARIOS_DIR / "seed000_exp1.toml"
+    assert find_comparison("seed000_exp1") == COMPARISONS_DIR / "seed000_exp1.toml"
