@@ -20,7 +20,7 @@ from qpvfs.camera import INTERACTION_MODES, Camera, PointFeatures
 from qpvfs.errors import DomainError, QpvfsError, ScenarioError, UnknownNameError
 from qpvfs.laws import LAWS, get_law
 from qpvfs.output import LABEL_RULE, is_label
-from qpvfs.robots import ARMS, POSE_MAX_TRANSLATION, Arm, FreeCamera, pose_to_se3
+from qpvfs.robots import ARMS, POSE_MAX_TRANSLATION, Arm, FreeCamera, Robot, pose_to_se3
 from qpvfs.toml_table import TomlTable, find_toml, is_file, is_number, read_toml
 
 __all__ = [
@@ -130,7 +130,7 @@ class Scenario:
     secondary: SecondarySpec | None
     runs: tuple[RunSpec, ...]
 
-    def build_robot(self) -> FreeCamera | Arm:
+    def build_robot(self) -> Robot:
         """A fresh robot at the initial pose (the target placed for an arm)."""
         spec = self.robot
         if spec.kind == "free_camera":
@@ -144,16 +144,17 @@ class Scenario:
         """The target's image features, with s* and L* at the desired pose."""
         return PointFeatures(self.camera, self.points, self.desired, self.interaction)
 
-    def secondary_motion(self, robot: FreeCamera | Arm) -> Callable[[], np.ndarray] | None:
+    def secondary_motion(self, robot: Robot) -> Callable[[], np.ndarray] | None:
         """g as a function of ``robot``'s state, or None without a secondary task."""
         spec = self.secondary
         if spec is None:
             return None
         if spec.kind == "twist":
             twist = np.array(spec.g)
-            return (lambda: twist) if isinstance(robot, FreeCamera) else (lambda: robot.twist_to_command(twist))
-        if not isinstance(robot, Arm):
-            raise ScenarioError(f"secondary.kind {spec.kind!r} needs an arm; the robot is a free camera")
+            return lambda: robot.twist_to_command(twist)
+        if not robot.joint_space:
+            raise ScenarioError(f"secondary.kind {spec.kind!r} needs a joint-space robot (an arm); "
+                                f"the robot is a {type(robot).__name__}")
         if spec.kind == "joint":
             g = np.array(spec.g)
             if g.size != robot.dof:

@@ -34,7 +34,6 @@ import pinocchio as pin
 from qpvfs.errors import QpvfsError
 from qpvfs.formulations import Context
 from qpvfs.output import inside, out_folder, write_atomic
-from qpvfs.robots import Arm
 from qpvfs.scenario import RunSpec, Scenario
 from qpvfs.validation import check_count
 
@@ -102,9 +101,9 @@ class ClosedLoop:
         # derived once, in :meth:`trajectory`: ranks, theta-u, the free camera's twist (= qdot)
         self._projectors = np.zeros((N, n, n))
         self._cMo = np.zeros((N, 4, 4))
-        self._arm = isinstance(self.robot, Arm)
-        if self._arm:
-            self.log["v"], self.log["q"] = np.zeros((N, 6)), np.zeros((N, self.robot.model.nq))
+        self._joint_space = self.robot.joint_space
+        if self._joint_space:
+            self.log["v"], self.log["q"] = np.zeros((N, 6)), np.zeros((N, self.robot.q.size))
             self.log["qdot_applied"] = np.zeros((N, n))
 
     def step(self, i: int) -> float:
@@ -131,11 +130,11 @@ class ClosedLoop:
             log["g"][i], log["secondary"][i] = g, cmd.secondary
         log["s"][i], log["h"][i], log["behind"][i] = features.s, features.h, features.behind
         self._cMo[i] = cMo.homogeneous
-        if self._arm:
+        if self._joint_space:
             log["v"][i], log["q"][i] = robot.camera_twist(cmd.qdot), robot.q
         log["error_norm"][i] = norm = sqrt(e @ e)
         applied = robot.step(cmd.qdot, self.scenario.dt)
-        if self._arm:
+        if self._joint_space:
             log["qdot_applied"][i] = applied
         return norm
 
@@ -154,7 +153,7 @@ class ClosedLoop:
         """The first ``done`` rows of the log, with the time stamps ``t`` (s)."""
         out = {name: array[:done] for name, array in self.log.items()}
         out["t"] = self.scenario.dt * np.arange(done)
-        if not self._arm:
+        if not self._joint_space:
             out["v"] = out["qdot_applied"] = out["qdot"]
         out["pose"] = np.hstack([self._cMo[:done, :3, 3], _theta_u(self._cMo[:done, :3, :3])])
         # projectors: singular values in [0, 1], an absolute threshold

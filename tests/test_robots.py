@@ -204,3 +204,34 @@ def test_arm_from_urdf_refuses_a_bad_path_or_frame_and_keeps_urdfdom_quiet(tmp_p
     with pytest.raises(DomainError, match=r"^urdf '.*none\.urdf': not a valid URDF file \(urdfdom: File .* does not exist"):
         Arm.from_urdf(tmp_path / "none.urdf", "tool", None, START)
     assert capfd.readouterr() == ("", "")  # urdfdom's C++ diagnostics did not reach the terminal
+
+
+@pytest.mark.parametrize("kind", ["free_camera", *ARMS])
+def test_every_robot_satisfies_the_robot_protocol(kind):
+    """Issue 10: the loop tells robots apart by ``joint_space`` and ``q``, not by class."""
+    from qpvfs.robots import Robot
+
+    robot = FreeCamera(START) if kind == "free_camera" else Arm(ARMS[kind]()[0], "camera", ARMS[kind]()[1], START)
+    assert isinstance(robot, Robot)
+    assert robot.joint_space == (kind != "free_camera")
+    assert (robot.q is None) == (not robot.joint_space)
+    if robot.joint_space:
+        assert robot.q.shape == (robot.model.nq,) and robot.dof == robot.model.nv
+
+
+@pytest.mark.parametrize("kind", ["free_camera", *ARMS])
+def test_a_pickled_robot_moves_on_as_the_original(kind):
+    """Issue 10: robots go to worker processes; a copy taken mid-motion behaves the same."""
+    import pickle
+
+    robot = FreeCamera(START) if kind == "free_camera" else Arm(ARMS[kind]()[0], "camera", ARMS[kind]()[1], START)
+    qdot = np.linspace(-0.3, 0.4, robot.dof)
+    robot.step(qdot, 0.05)
+    copy = pickle.loads(pickle.dumps(robot))
+    for _ in range(3):
+        np.testing.assert_array_equal(copy.step(qdot, 0.05), robot.step(qdot, 0.05))
+        np.testing.assert_array_equal(copy.cMo.homogeneous, robot.cMo.homogeneous)
+        np.testing.assert_array_equal(copy.task_jacobian(np.eye(6)), robot.task_jacobian(np.eye(6)))
+    copy.reset()
+    robot.reset()
+    np.testing.assert_array_equal(copy.cMo.homogeneous, robot.cMo.homogeneous)

@@ -360,3 +360,25 @@ def test_run_scenario_checks_its_folder_before_the_first_run(tmp_path, monkeypat
     (tmp_path / "file").write_text("")
     with pytest.raises(DomainError, match=r"^out '.*file': expected a folder; found a file$"):
         run_scenario(load_scenario("seed003_case1"), tmp_path / "file")
+
+
+@pytest.mark.parametrize(("name", "label"), [("seed003_case2", "large_projection"),
+                                             ("seed003_case2_arm7_posture", "large_projection")])
+def test_a_pickled_scenario_of_a_built_loop_runs_the_same(name, label):
+    """Issue 10: scenarios go to worker processes; the copy of one whose loop was built (its
+    robot and secondary motion made) gives the same trajectory, array for array."""
+    import pickle
+
+    from qpvfs.simulate import ClosedLoop
+
+    scenario = load_scenario(name)
+    loop = ClosedLoop(scenario, scenario.run(label), iterations=5)
+    for i in range(5):
+        loop.step(i)
+    copy = pickle.loads(pickle.dumps(loop.scenario))
+    a, b = simulate(scenario, scenario.run(label), 60), simulate(copy, copy.run(label), 60)
+    assert (a.status, a.iterations) == (b.status, b.iterations) == ("max_iterations", 60)
+    for key in a.trajectory.keys() - {"law_us"}:
+        np.testing.assert_array_equal(b.trajectory[key], a.trajectory[key], err_msg=key)
+    robot = pickle.loads(pickle.dumps(loop.robot))
+    np.testing.assert_array_equal(robot.cMo.homogeneous, loop.robot.cMo.homogeneous)
