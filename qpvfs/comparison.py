@@ -34,7 +34,7 @@ from qpvfs.errors import QpvfsError
 from qpvfs.metrics import cost, summarize
 from qpvfs.scenario import COMPARISONS_DIR, RunSpec, Scenario, find_scenario, load_scenario, parse_runs
 from qpvfs.simulate import RunResult, simulate
-from qpvfs.toml_table import TomlTable, find_toml, is_file, read_toml
+from qpvfs.scenario.toml import TomlTable, find_toml, is_file, read_toml
 
 __all__ = [
     "COMPARISONS_DIR",

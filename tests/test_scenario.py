@@ -343,3 +343,70 @@ def test_bundled_folders_hold_comparisons_on_top_and_scenarios_below():
     assert [name for name, _ in bundled_comparisons()] == sorted(p.stem for p in COMPARISONS_DIR.glob("*.toml"))
     assert find_scenario("seed000_exp1") == SCENARIOS_DIR / "seed000_exp1.toml"
     assert find_comparison("seed000_exp1") == COMPARISONS_DIR / "seed000_exp1.toml"
+
+
+VISIBILITY = {"kind": "visibility", "bounds": [-0.4, 0.4, -0.3, 0.3], "dt_s": 0.04}
+
+
+def test_run_constraints_are_parsed_and_passed_to_get_law(monkeypatch):
+    """Issue 10: ``constraints = [{ kind = ..., ... }]`` of a run reaches get_law as
+    ``constraints=``; a run without constraints calls get_law as before (no keyword)."""
+    import qpvfs.scenario.specs as specs
+
+    calls, real = [], specs.get_law
+
+    def recording(name, formulation="closed_form", backend=None, **kwargs):
+        calls.append(kwargs.pop("constraints", None))
+        return real(name, formulation, backend, **kwargs)
+
+    monkeypatch.setattr(specs, "get_law", recording)
+    joint = {"kind": "joint_limits", "q_min": [-1.0] * 6, "q_max": [1.0] * 6, "qdot_max": [2.0] * 6}
+    runs = [{"label": "c", "law": "classical", "formulation": "hqp", "constraints": [VISIBILITY, joint]},
+            {"label": "d", "law": "classical", "formulation": "wls", "constraints": [{"kind": "error_decrease"}]},
+            {"label": "plain", "law": "classical", "formulation": "hqp"}]
+    scenario = load_scenario(_with("runs", runs))
+    assert [r.constraints for r in scenario.runs] == [(VISIBILITY, joint), ({"kind": "error_decrease"},), ()]
+    assert calls == [(VISIBILITY, joint), ({"kind": "error_decrease"},), None]
+    calls.clear()
+    scenario.run("c").build_law()
+    assert calls == [(VISIBILITY, joint)]
+
+
+@pytest.mark.parametrize(
+    ("constraints", "formulation", "match"),
+    [
+        ({"kind": "visibility"}, "hqp", r"key 'runs\[0\]\.constraints': expected an array of inline tables"),
+        ([{"kind": "distance"}], "hqp", r"key 'runs\[0\]\.constraints\[0\]\.kind': expected one of "
+                                        r"\['visibility', 'joint_limits', 'error_decrease'\]; found 'distance'"),
+        ([VISIBILITY, {"bounds": [0, 1]}], "wls", r"key 'runs\[0\]\.constraints\[1\]\.kind': expected one of .*; "
+                                                  r"found 'nothing \(missing key\)'"),
+        ([VISIBILITY], "closed_form", r"key 'runs\[0\]\.constraints': expected no constraints with formulation "
+                                      r"'closed_form' \(a QP formulation takes them\); found \[\{'kind': 'visibility'"),
+    ],
+)
+def test_bad_run_constraints_name_the_key(constraints, formulation, match):
+    runs = [{"label": "c", "law": "classical", "formulation": formulation, "constraints": constraints}]
+    with pytest.raises(ScenarioError, match=match):
+        load_scenario(_with("runs", runs))
+
+
+def test_a_law_that_builds_only_without_its_constraints_blames_them(monkeypatch):
+    """The key named is ``constraints`` when the law builds without them, else ``params``."""
+    import qpvfs.scenario.specs as specs
+    from qpvfs.errors import DomainError
+
+    real = specs.get_law
+
+    def refusing(name, formulation="closed_form", backend=None, constraints=(), **params):
+        if constraints:
+            raise DomainError("visibility bounds must be (x_min, x_max, y_min, y_max) with min < max")
+        return real(name, formulation, backend, **params)
+
+    monkeypatch.setattr(specs, "get_law", refusing)
+    run = {"label": "c", "law": "classical", "formulation": "hqp", "constraints": [VISIBILITY]}
+    with pytest.raises(ScenarioError, match=r"key 'runs\[0\]\.constraints': expected constraints valid for law "
+                                            r"'classical' \(visibility bounds must be"):
+        load_scenario(_with("runs", [run]))
+    with pytest.raises(ScenarioError, match=r"key 'runs\[0\]\.params': expected parameters of law 'classical' "
+                                            r"\(gain must be > 0"):
+        load_scenario(_with("runs", [{**run, "params": {"gain": -1.0}}]))
