@@ -2,30 +2,14 @@
 
 One iteration i at time t_i = i dt (s): observe the target at the current pose, form
 e = s - s*, h (eq. (48)), J = L cVe eJe, ask the law for qdot (with the secondary motion
-g), log, integrate qdot over dt. A trajectory file ``DIR/<label>.npz`` holds, one row per
-iteration:
-
-- ``t`` (N,) s; ``qdot`` (N, n) the command; ``qdot_applied`` (N, n) the velocity the
-  robot applied (an arm scales qdot down to its velocity limits and stops at its position
-  limits; the free camera applies qdot); ``secondary`` (N, n) the command's part due to g;
-  ``g`` (N, n) the secondary motion given to the law (zeros without one);
-  ``projector_rank`` (N,) rank of the matrix applied to g (when the law gives that
-  matrix); ``law_us`` (N,) the law's
-  wall time, µs;
-- ``e``, ``s``, ``h`` (N, k); ``error_norm`` (N,); ``behind`` (N, p) bool, points at or
-  behind the camera plane;
-- ``v`` (N, 6) camera twist of the command, in the camera frame (m/s, rad/s);
-- ``pose`` (N, 6) object pose in the camera frame (t m, theta-u rad); ``q`` (N, nq) joint
-  positions (rad), arms only;
-- ``label``, ``law``, ``params`` (JSON), ``status``, ``dt``: the run's metadata.
+g), log, integrate qdot over dt. :func:`simulate` returns a
+:class:`~qpvfs.trajectory.RunResult`; :func:`run_scenario` writes the trajectory files
+(their arrays are listed in :mod:`qpvfs.trajectory`).
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
 from math import isfinite, sqrt
-from pathlib import Path
 from time import perf_counter
 
 import numpy as np
@@ -33,8 +17,9 @@ import pinocchio as pin
 
 from qpvfs.errors import QpvfsError
 from qpvfs.formulations import Context
-from qpvfs.output import inside, out_folder, write_atomic
+from qpvfs.output import out_folder
 from qpvfs.scenario import RunSpec, Scenario
+from qpvfs.trajectory import RunResult, load_trajectory, save_trajectory
 from qpvfs.validation import check_count
 
 __all__ = [
@@ -44,6 +29,7 @@ __all__ = [
     "RunResult",
     "closed_loop_bench",
     "closed_loop_targets",
+    "load_trajectory",
     "run_scenario",
     "save_trajectory",
     "simulate",
@@ -54,25 +40,6 @@ PROJECTOR_RANK_TOL = 1e-8
 """Singular values of the matrix applied to g above this count in ``projector_rank``."""
 LOG_CHUNK = 4096
 """Rows the log starts with; it doubles when full, up to the horizon."""
-
-
-@dataclass
-class RunResult:
-    """Outcome of one run: ``status`` is "converged", "max_iterations" or "diverged"."""
-
-    label: str
-    law: str
-    status: str
-    iterations: int
-    final_error: float
-    message: str = ""
-    trajectory: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
-    path: Path | None = None
-
-    @property
-    def converged(self) -> bool:
-        """True when ||e|| reached the scenario's tolerance."""
-        return self.status == "converged"
 
 
 class ClosedLoop:
@@ -87,7 +54,9 @@ class ClosedLoop:
         self.robot = scenario.build_robot()
         self.features = scenario.features()
         self.law = run.build_law()
-        self._with_context = run.formulation != "closed_form"
+        # a Context (image points, joint positions) only for a law reading it
+        self._needs_context = getattr(self.law, "needs_context", run.formulation != "closed_form")
+        self._command = getattr(self.law, "command_unchecked", None) or self._checked_command
         self.secondary_motion = scenario.secondary_motion(self.robot)
         self.iterations = scenario.iterations if iterations is None else check_count("iterations", iterations, 1)
         N = self._capacity = min(self.iterations, LOG_CHUNK)  # grown on demand (:meth:`_grow`)
@@ -120,10 +89,11 @@ class ClosedLoop:
         e = np.subtract(features.s, features.s_star, out=log["e"][i])
         g = None if self.secondary_motion is None else self.secondary_motion()
         start = perf_counter()
-        if self._with_context:
-            cmd = self.law.command(J, e, features.h, g, context=Context(s=features.s, q=getattr(robot, "q", None)))
-        else:  # J, e, h, g come from validated scenario data and finite projections
-            cmd = self.law.command_unchecked(J, e, features.h, g)
+        # J, e, h, g come from validated scenario data and finite projections
+        if self._needs_context:
+            cmd = self._command(J, e, features.h, g, Context(s=features.s, q=robot.q))
+        else:
+            cmd = self._command(J, e, features.h, g)
         log["law_us"][i] = 1e6 * (perf_counter() - start)
         log["qdot"][i], self._projectors[i] = cmd.qdot, cmd.projector
         if g is not None:  # else the rows stay zero
@@ -137,6 +107,10 @@ class ClosedLoop:
         if self._joint_space:
             log["qdot_applied"][i] = applied
         return norm
+
+    def _checked_command(self, J, e, h, g, context):
+        """The command of a law without ``command_unchecked`` (a QP law before issue 10)."""
+        return self.law.command(J, e, h, g, context=context)
 
     def _grow(self) -> None:
         """Double the log's rows (up to the horizon): a run stopping at its tolerance, or a
@@ -203,22 +177,6 @@ def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on
     last = loop.log["e"][max(done - 1, 0)]  # a law failing at iteration 0 has seen e_0
     final = float(np.hypot.reduce(last))  # no overflow at huge errors
     return RunResult(run.label, run.law, status, done, final, message, loop.trajectory(done))
-
-
-def save_trajectory(result: RunResult, run: RunSpec, dt: float, out_dir) -> Path:
-    """Write ``out_dir/<label>.npz`` (arrays and metadata) and return its path."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    metadata = {"label": result.label, "law": result.law, "params": json.dumps(run.params, default=_jsonable),
-                "status": result.status, "dt": dt}
-    path = write_atomic(inside(out, f"{result.label}.npz"),
-                        lambda file: np.savez(file, **result.trajectory, **metadata))
-    result.path = path
-    return path
-
-
-def _jsonable(value):
-    return value.tolist() if isinstance(value, (np.ndarray, np.generic)) else repr(value)
 
 
 def run_scenario(scenario: Scenario, out_dir=None, labels=None, iterations=None, on_step=None) -> list[RunResult]:

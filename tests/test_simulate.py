@@ -382,3 +382,49 @@ def test_a_pickled_scenario_of_a_built_loop_runs_the_same(name, label):
         np.testing.assert_array_equal(b.trajectory[key], a.trajectory[key], err_msg=key)
     robot = pickle.loads(pickle.dumps(loop.robot))
     np.testing.assert_array_equal(robot.cMo.homogeneous, loop.robot.cMo.homogeneous)
+
+
+def test_a_saved_trajectory_loads_back_array_for_array(tmp_path):
+    """qpvfs.trajectory: what save_trajectory writes, load_trajectory reads back (with the
+    run's metadata); a file that is not an archive is a DomainError naming it."""
+    from qpvfs.trajectory import load_trajectory, save_trajectory
+
+    scenario = load_scenario("seed003_case1_arm7")
+    run = scenario.run("classical")
+    result = simulate(scenario, run, iterations=20)
+    loaded = load_trajectory(save_trajectory(result, run, scenario.dt, tmp_path))
+    assert result.path == tmp_path / "classical.npz"
+    assert loaded.keys() == {*result.trajectory, "label", "law", "params", "status", "dt"}
+    for key, array in result.trajectory.items():
+        np.testing.assert_array_equal(loaded[key], array, err_msg=key)
+    assert (str(loaded["law"]), str(loaded["status"]), float(loaded["dt"])) == ("classical", result.status, scenario.dt)
+    (tmp_path / "bad.npz").write_text("not a zip")
+    with pytest.raises(DomainError, match=r"bad\.npz': not a readable trajectory \(\.npz\) file \(not an \.npz"):
+        load_trajectory(tmp_path / "bad.npz")
+
+
+@pytest.mark.parametrize("needs_context", [False, True])
+def test_the_loop_calls_command_unchecked_with_a_context_only_for_a_law_reading_it(monkeypatch, needs_context):
+    """Issue 10: one law interface in the loop; the context holds the iteration's s and q."""
+    from qpvfs.simulate import ClosedLoop
+
+    scenario = load_scenario("seed003_case1_arm7")
+    run = scenario.run("classical")
+    real, seen = run.build_law(), []
+
+    class Law:
+        def command_unchecked(self, J, e, h, g, context=None):
+            seen.append(None if context is None else (context.s.copy(), context.q.copy()))
+            return real.command_unchecked(J, e, h, g)
+
+    Law.needs_context = needs_context
+    monkeypatch.setattr(RunSpec, "build_law", lambda self: Law())
+    loop = ClosedLoop(scenario, run, iterations=2)
+    for i in range(2):
+        loop.step(i)
+    if not needs_context:
+        assert seen == [None, None]
+    for i, (s, q) in enumerate([] if not needs_context else seen):
+        np.testing.assert_array_equal(s, loop.log["s"][i])
+        np.testing.assert_array_equal(q, loop.log["q"][i])
+    assert not np.array_equal(loop.log["q"][0], loop.log["q"][1])
