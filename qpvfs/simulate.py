@@ -65,7 +65,7 @@ class ClosedLoop:
             "qdot": np.zeros((N, n)), "secondary": np.zeros((N, n)),
             "e": np.zeros((N, k)), "s": np.zeros((N, k)), "h": np.zeros((N, k)),
             "error_norm": np.zeros(N), "behind": np.zeros((N, p), dtype=bool),
-            "g": np.zeros((N, n)), "law_us": np.zeros(N),
+            "g": np.zeros((N, n)), "law_us": np.zeros(N), "qdot_applied": np.zeros((N, n)),
         }
         # derived once, in :meth:`trajectory`: ranks, theta-u, the free camera's twist (= qdot)
         self._projectors = np.zeros((N, n, n))
@@ -73,7 +73,6 @@ class ClosedLoop:
         self._joint_space = self.robot.joint_space
         if self._joint_space:
             self.log["v"], self.log["q"] = np.zeros((N, 6)), np.zeros((N, self.robot.q.size))
-            self.log["qdot_applied"] = np.zeros((N, n))
 
     def step(self, i: int) -> float:
         """Iteration i: observe, command, log in row i, integrate; returns ||e||.
@@ -103,9 +102,7 @@ class ClosedLoop:
         if self._joint_space:
             log["v"][i], log["q"][i] = robot.camera_twist(cmd.qdot), robot.q
         log["error_norm"][i] = norm = sqrt(e @ e)
-        applied = robot.step(cmd.qdot, self.scenario.dt)
-        if self._joint_space:
-            log["qdot_applied"][i] = applied
+        log["qdot_applied"][i] = robot.step(cmd.qdot, self.scenario.dt)
         return norm
 
     def _checked_command(self, J, e, h, g, context):
@@ -127,8 +124,8 @@ class ClosedLoop:
         """The first ``done`` rows of the log, with the time stamps ``t`` (s)."""
         out = {name: array[:done] for name, array in self.log.items()}
         out["t"] = self.scenario.dt * np.arange(done)
-        if not self._joint_space:
-            out["v"] = out["qdot_applied"] = out["qdot"]
+        if not self._joint_space:  # the command is the camera twist
+            out["v"] = out["qdot"]
         out["pose"] = np.hstack([self._cMo[:done, :3, 3], _theta_u(self._cMo[:done, :3, :3])])
         # projectors: singular values in [0, 1], an absolute threshold
         out["projector_rank"] = np.linalg.matrix_rank(self._projectors[:done], tol=PROJECTOR_RANK_TOL)

@@ -235,3 +235,27 @@ def test_a_pickled_robot_moves_on_as_the_original(kind):
     copy.reset()
     robot.reset()
     np.testing.assert_array_equal(copy.cMo.homogeneous, robot.cMo.homogeneous)
+
+
+def test_the_documented_robot_kind_runs_in_the_closed_loop(monkeypatch):
+    """docs/extending-robots.md: its example satisfies Robot, and the loop logs the twist it
+    applied (scaled down to vmax) apart from the command."""
+    from pathlib import Path
+
+    from qpvfs.robots import Robot
+    from qpvfs.scenario import Scenario, load_scenario
+    from qpvfs.simulate import simulate
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "extending-robots.md").read_text()
+    namespace = {"__name__": "doc_example"}
+    exec(doc.split("```python\n", 1)[1].split("```", 1)[0], namespace)
+    SlowCamera = namespace["SlowCamera"]
+    scenario = load_scenario("seed003_case1")
+    assert isinstance(SlowCamera(scenario.initial), Robot)
+    monkeypatch.setattr(Scenario, "build_robot", lambda self: SlowCamera(self.initial, vmax=0.05))
+    traj = simulate(scenario, scenario.run("classical"), iterations=50).trajectory
+    speed = np.hypot.reduce(traj["qdot_applied"][:, :3], axis=1)
+    assert speed.max() <= 0.05 + 1e-12 and np.hypot.reduce(traj["qdot"][0, :3]) > 0.05
+    np.testing.assert_array_equal(traj["v"], traj["qdot"])
+    slow = [i for i in range(50) if np.hypot.reduce(traj["qdot"][i, :3]) <= 0.05]
+    np.testing.assert_array_equal(traj["qdot_applied"][slow], traj["qdot"][slow])

@@ -14,11 +14,12 @@ __all__ = ["Robot"]
 class Robot(Protocol):
     """A robot carrying the camera, as :mod:`qpvfs.simulate` and :mod:`qpvfs.scenario` use it.
 
-    The command qdot has ``dof`` components: the camera twist for a free camera, joint
-    velocities (rad/s) for an arm. A ``joint_space`` robot also has ``model`` (its
-    ``pinocchio.Model``: the joint-space secondary motions ``joint`` and ``posture`` read
-    its size and limits), and the loop logs its ``q``, its camera twist ``v`` and the
-    velocity it applied.
+    The command qdot has ``dof`` components. A ``joint_space`` robot (an arm) takes joint
+    velocities (rad/s), has joint positions ``q`` and a ``model`` (its ``pinocchio.Model``:
+    the secondary motions ``joint`` and ``posture`` read its size and limits); the loop
+    logs its ``q`` and its camera twist ``v``. Otherwise (the free camera) the command is
+    the camera twist itself (``v`` = qdot) and ``q`` is None. Every robot's ``step``
+    returns the command it applied (logged as ``qdot_applied``).
     """
 
     dof: int
