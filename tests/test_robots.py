@@ -204,3 +204,58 @@ def test_arm_from_urdf_refuses_a_bad_path_or_frame_and_keeps_urdfdom_quiet(tmp_p
     with pytest.raises(DomainError, match=r"^urdf '.*none\.urdf': not a valid URDF file \(urdfdom: File .* does not exist"):
         Arm.from_urdf(tmp_path / "none.urdf", "tool", None, START)
     assert capfd.readouterr() == ("", "")  # urdfdom's C++ diagnostics did not reach the terminal
+
+
+@pytest.mark.parametrize("kind", ["free_camera", *ARMS])
+def test_every_robot_satisfies_the_robot_protocol(kind):
+    """Issue 10: the loop tells robots apart by ``joint_space`` and ``q``, not by class."""
+    from qpvfs.robots import Robot
+
+    robot = FreeCamera(START) if kind == "free_camera" else Arm(ARMS[kind]()[0], "camera", ARMS[kind]()[1], START)
+    assert isinstance(robot, Robot)
+    assert robot.joint_space == (kind != "free_camera")
+    assert (robot.q is None) == (not robot.joint_space)
+    if robot.joint_space:
+        assert robot.q.shape == (robot.model.nq,) and robot.dof == robot.model.nv
+
+
+@pytest.mark.parametrize("kind", ["free_camera", *ARMS])
+def test_a_pickled_robot_moves_on_as_the_original(kind):
+    """Issue 10: robots go to worker processes; a copy taken mid-motion behaves the same."""
+    import pickle
+
+    robot = FreeCamera(START) if kind == "free_camera" else Arm(ARMS[kind]()[0], "camera", ARMS[kind]()[1], START)
+    qdot = np.linspace(-0.3, 0.4, robot.dof)
+    robot.step(qdot, 0.05)
+    copy = pickle.loads(pickle.dumps(robot))
+    for _ in range(3):
+        np.testing.assert_array_equal(copy.step(qdot, 0.05), robot.step(qdot, 0.05))
+        np.testing.assert_array_equal(copy.cMo.homogeneous, robot.cMo.homogeneous)
+        np.testing.assert_array_equal(copy.task_jacobian(np.eye(6)), robot.task_jacobian(np.eye(6)))
+    copy.reset()
+    robot.reset()
+    np.testing.assert_array_equal(copy.cMo.homogeneous, robot.cMo.homogeneous)
+
+
+def test_the_documented_robot_kind_runs_in_the_closed_loop(monkeypatch):
+    """docs/extending-robots.md: its example satisfies Robot, and the loop logs the twist it
+    applied (scaled down to vmax) apart from the command."""
+    from pathlib import Path
+
+    from qpvfs.robots import Robot
+    from qpvfs.scenario import Scenario, load_scenario
+    from qpvfs.simulate import simulate
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "extending-robots.md").read_text()
+    namespace = {"__name__": "doc_example"}
+    exec(doc.split("```python\n", 1)[1].split("```", 1)[0], namespace)
+    SlowCamera = namespace["SlowCamera"]
+    scenario = load_scenario("seed003_case1")
+    assert isinstance(SlowCamera(scenario.initial), Robot)
+    monkeypatch.setattr(Scenario, "build_robot", lambda self: SlowCamera(self.initial, vmax=0.05))
+    traj = simulate(scenario, scenario.run("classical"), iterations=50).trajectory
+    speed = np.hypot.reduce(traj["qdot_applied"][:, :3], axis=1)
+    assert speed.max() <= 0.05 + 1e-12 and np.hypot.reduce(traj["qdot"][0, :3]) > 0.05
+    np.testing.assert_array_equal(traj["v"], traj["qdot"])
+    slow = [i for i in range(50) if np.hypot.reduce(traj["qdot"][i, :3]) <= 0.05]
+    np.testing.assert_array_equal(traj["qdot_applied"][slow], traj["qdot"][slow])
