@@ -290,7 +290,7 @@ class TestProblemChecks:
 
 def test_solver_targets_are_ratios_of_medians():
     # The timings are a command (qpvfs bench); the arithmetic of its targets is tested here.
-    from qpvfs.solver_bench import solver_targets
+    from qpvfs.bench import solver_targets
 
     medians = {
         "target closed_form classical": 40.0, "target wls classical proxsuite": 60.0,

@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from qpvfs.bench import one_core, targets, time_call
+from qpvfs.bench import BENCH_CASES, closed_loop_bench, closed_loop_targets, one_core, targets, time_call
 
 
 def test_targets_are_ratios_of_medians():
@@ -31,3 +31,14 @@ def test_one_core_pins_then_restores_the_affinity():
     with one_core() as cpu:
         assert os.sched_getaffinity(0) == {cpu} and cpu in before
     assert os.sched_getaffinity(0) == before
+
+
+def test_closed_loop_bench_rows_and_target():
+    rows = closed_loop_bench()
+    assert [row["name"].split(",")[0] for row in rows[::3]] == [f"closed loop {label}" for *_, label in BENCH_CASES]
+    assert all(row["median_us"] > 0 and row["n_calls"] > 0 for row in rows)
+    fake = [{**row, "median_us": 39.0 if row is rows[0] else 1e3} for row in rows]
+    (check,) = closed_loop_targets(fake)
+    assert check["median_us"] == 39.0 and check["met"]
+    (check,) = closed_loop_targets([{**rows[0], "median_us": 40.0}])
+    assert not check["met"]

@@ -12,7 +12,7 @@ from qpvfs.commands import add_run_parser, add_scenarios_parser
 from qpvfs.errors import DomainError, QpvfsError, ScenarioError
 from qpvfs.metrics import continuity
 from qpvfs.scenario import RunSpec, load_scenario
-from qpvfs.simulate import BENCH_CASES, closed_loop_bench, closed_loop_targets, run_scenario, simulate
+from qpvfs.simulate import run_scenario, simulate
 
 # Thresholds of the claims, in one place.
 CLAIM = {
@@ -235,17 +235,6 @@ def test_run_and_scenarios_commands(tmp_path):
     names = [name for name, _ in args.func(args, console)]
     assert "seed000_exp1" in names and "seed003_case3_arm7" in names
     assert "Marey & Chaumette 2010, Case 1" in console.file.getvalue()
-
-
-def test_closed_loop_bench_rows_and_target():
-    rows = closed_loop_bench()
-    assert [row["name"].split(",")[0] for row in rows[::3]] == [f"closed loop {label}" for *_, label in BENCH_CASES]
-    assert all(row["median_us"] > 0 and row["n_calls"] > 0 for row in rows)
-    fake = [{**row, "median_us": 39.0 if row is rows[0] else 1e3} for row in rows]
-    (check,) = closed_loop_targets(fake)
-    assert check["median_us"] == 39.0 and check["met"]
-    (check,) = closed_loop_targets([{**rows[0], "median_us": 40.0}])
-    assert not check["met"]
 
 
 def test_a_horizon_below_one_iteration_is_refused():

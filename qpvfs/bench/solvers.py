@@ -5,7 +5,7 @@ error changing between calls (a cycle of 32 perturbed errors, so that warm start
 see the same problem twice). ``overhead_us`` is the median minus the raw solver time per
 call (the solvers' update + solve, summed over the QPs of one command, measured after the
 timing): qpvfs's own cost.
-:func:`solver_targets` turns the rows into the issue's two ratios.
+:func:`solver_targets` turns the rows into the solver speed targets (ratios of medians).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from qpvfs.backends import QP, available_backends, get_backend
 from qpvfs.formulations import INEQUALITY_LAWS, Context, make_law
 from qpvfs.formulations.tasks import Task
 from qpvfs.laws import LAWS, get_law
+from qpvfs.timing import time_call
 
 __all__ = ["DEFAULT_BACKENDS", "qp_rows", "solver_bench", "solver_targets"]
 
@@ -67,8 +68,6 @@ def _raw_us(command, backend, calls: int = 64) -> float:
 def _row(name: str, command, backend=None) -> dict:
     """Timing of ``command``; with its ``backend``, the raw solver time too (measured
     after the timing, so that the medians do not pay for the instrumentation)."""
-    from qpvfs.bench import time_call
-
     command()  # build the solver objects outside the timing
     row = {"name": name, **time_call(command)}
     if backend is not None:
@@ -113,7 +112,7 @@ def qp_rows(sizes=(6, 12, 20)) -> list[dict]:
     active), for n in ``sizes``: the persistent proxsuite object against one-shot
     qpsolvers:proxqp on the same sequence (each from its start). The medians time
     ``backend.solve`` alone; ``raw_us`` comes from further calls afterwards, with the
-    solver call instrumented (before, the instrumentation was inside the medians too)."""
+    solver call instrumented."""
     rows = []
     for n in sizes:
         qps = _servo_qps(n)
