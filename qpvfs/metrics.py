@@ -10,7 +10,11 @@ Three axes, each a small function of the logged arrays:
   command);
 - cost: :func:`cost`.
 
-:func:`summarize` gathers the scalar metrics of one trajectory into a JSON-ready dict.
+Each metric is registered once in :data:`METRICS` (:func:`register_metric`) with its
+function, the values it reports (their report columns and regression tolerances):
+:func:`summarize` gathers the reproducible ones of one trajectory into a JSON-ready dict,
+the report's metrics table takes its columns from :func:`metric_columns`, the regression
+tests their tolerances from :func:`tolerances`.
 Arrays used: ``t`` (N,) s, ``qdot`` and ``qdot_applied`` (N, n), ``e`` and ``h`` (N, k),
 ``secondary`` and ``g`` (N, n), ``projector_rank`` (N,), ``law_us`` (N,) µs; a missing
 optional array skips its metric (a missing ``qdot_applied`` means the command was applied).
@@ -19,7 +23,9 @@ optional array skips its metric (a missing ``qdot_applied`` means the command wa
 from __future__ import annotations
 
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import NamedTuple
 from os import PathLike
 from pathlib import Path
 
@@ -28,16 +34,24 @@ import numpy as np
 from qpvfs.errors import DomainError
 
 __all__ = [
+    "METRICS",
     "REALISED_THRESHOLD",
+    "Column",
+    "Metric",
+    "Tolerance",
+    "Value",
     "activation_events",
     "continuity",
     "convergence",
     "cost",
     "load_trajectory",
+    "metric_columns",
     "oscillation_count",
+    "register_metric",
     "saturation",
     "secondary_freedom",
     "summarize",
+    "tolerances",
 ]
 
 #: ||part of qdot due to g|| / ||g|| above which the secondary task counts as realised.
@@ -198,18 +212,118 @@ def cost(traj: Mapping[str, np.ndarray]) -> dict | None:
     return {"median_us": float(np.median(us)), "p95_us": float(np.percentile(us, 95))}
 
 
-def summarize(traj: Mapping[str, np.ndarray], tol: float, window: int = 5) -> dict:
-    """Every scalar metric of one trajectory (cost excluded: it is not reproducible)."""
+@dataclass(frozen=True)
+class Tolerance:
+    """How far a regenerated value may be from the committed one: |new - old| <= atol + rtol |old|."""
+
+    rtol: float
+    atol: float
+
+
+@dataclass(frozen=True)
+class Value:
+    """One value of a metric's dict: ``key`` in it; ``header`` of its column in the report's
+    metrics table (None: not a column) and ``format`` of its cells (None: the report's default,
+    3 significant digits); ``tolerance`` against the committed reports (None: not checked)."""
+
+    key: str
+    header: str | None = None
+    tolerance: Tolerance | None = None
+    format: Callable[[object], str] | None = None
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A metric: ``compute(traj, tol, window)`` returns the dict stored under ``name`` in a
+    run's metrics (or None when the trajectory lacks its arrays); ``values`` are the entries
+    of that dict reported or checked. ``reproducible`` is False for machine-dependent
+    metrics (timings): :func:`summarize` leaves them out and nothing checks them."""
+
+    name: str
+    compute: Callable[[Mapping[str, np.ndarray], float, int], dict | None]
+    values: tuple[Value, ...]
+    reproducible: bool = True
+
+
+class Column(NamedTuple):
+    """A column of a metrics table: ``header``, ``path`` of keys into a run's metrics, cell
+    ``format`` (None: the report's default)."""
+
+    header: str
+    path: tuple[str, ...]
+    format: Callable[[object], str] | None = None
+
+
+#: name -> Metric, in the order of the report's columns.
+METRICS: dict[str, Metric] = {}
+
+
+def register_metric(metric: Metric) -> Metric:
+    """Add ``metric`` to :data:`METRICS` (its columns come after those already there); a
+    name already registered is a :class:`DomainError`."""
+    if metric.name in METRICS:
+        raise DomainError(f"metric {metric.name!r}: already registered")
+    METRICS[metric.name] = metric
+    return metric
+
+
+def metric_columns() -> tuple[Column, ...]:
+    """The column of every reported value, in registration order; paths are (metric, key)."""
+    return tuple(Column(v.header, (m.name, v.key), v.format) for m in METRICS.values() for v in m.values if v.header)
+
+
+def tolerances() -> dict[tuple[str, str], Tolerance]:
+    """(metric, key) -> tolerance of every value checked against the committed reports."""
+    return {(m.name, v.key): v.tolerance for m in METRICS.values() if m.reproducible
+            for v in m.values if v.tolerance is not None}
+
+
+def _continuity_summary(traj: Mapping[str, np.ndarray], tol: float, window: int) -> dict:
+    """The scalars of :func:`continuity` and :func:`oscillation_count`."""
     cont = continuity(traj, window)
     return {
-        "continuity": {
-            "max_jump": cont["max_jump"],
-            "peak_acceleration": cont["peak_acceleration"],
-            "event_peak_acceleration": max((ev["peak_acceleration"] for ev in cont["events"]), default=0.0),
-            "events": len(cont["events"]),
-            "oscillations": oscillation_count(traj),
-        },
-        "convergence": convergence(traj, tol),
-        "freedom": secondary_freedom(traj),
-        "limits": saturation(traj),
+        "max_jump": cont["max_jump"],
+        "peak_acceleration": cont["peak_acceleration"],
+        "event_peak_acceleration": max((ev["peak_acceleration"] for ev in cont["events"]), default=0.0),
+        "events": len(cont["events"]),
+        "oscillations": oscillation_count(traj),
     }
+
+
+#: Floats compared to 0.1 %, counts to 2 iterations (floating-point differences between
+#: machines move a switch by an iteration or two), verdicts exactly.
+_FLOAT, _COUNT, _EXACT = Tolerance(1e-3, 1e-9), Tolerance(0.0, 2.0), Tolerance(0.0, 0.0)
+
+register_metric(Metric("convergence", lambda traj, tol, window: convergence(traj, tol), (
+    Value("converged", tolerance=_EXACT),
+    Value("final_error", "final ‖e‖", Tolerance(1e-2, 1e-8)),
+    Value("iterations_to_tol", "iters to tol", _COUNT),
+    Value("components_decreasing", "every |e_i| decreasing", _EXACT),
+)))
+register_metric(Metric("continuity", _continuity_summary, (
+    Value("max_jump", "max ‖Δq̇‖", _FLOAT),
+    Value("peak_acceleration", "peak accel", _FLOAT),
+    Value("event_peak_acceleration", "peak accel at events", _FLOAT),
+    Value("events", tolerance=_COUNT),
+    Value("oscillations", "oscillations", _COUNT),
+)))
+register_metric(Metric("freedom", lambda traj, tol, window: secondary_freedom(traj), (
+    Value("iterations_realised", "iters g realised", _COUNT),
+    Value("realised_ratio_max", "max ‖Pg‖/‖g‖", Tolerance(0.0, 1e-3)),
+)))
+register_metric(Metric("limits", lambda traj, tol, window: saturation(traj), (
+    Value("iterations_saturated", "iters saturated"),
+)))
+register_metric(Metric("cost", lambda traj, tol, window: cost(traj), (
+    Value("median_us", "median µs"),
+    Value("p95_us", "p95 µs"),
+), reproducible=False))
+
+
+def summarize(traj: Mapping[str, np.ndarray], tol: float, window: int = 5) -> dict:
+    """Every reproducible metric of :data:`METRICS` on one trajectory, by name in
+    alphabetical order (``cost`` excluded: it is not reproducible); ``tol`` is the
+    convergence tolerance on ||e||, ``window`` the iterations added on each side of a
+    buffer transit."""
+    return {name: METRICS[name].compute(traj, tol, window)
+            for name in sorted(METRICS) if METRICS[name].reproducible}

@@ -25,6 +25,7 @@ import numpy as np
 
 from qpvfs import __version__
 from qpvfs.comparison import Comparison, bundled_comparisons, load_comparison, run_comparison, run_metrics
+from qpvfs.metrics import Column, metric_columns
 from qpvfs.output import inside, out_folder, staged_folder, write_atomic
 from qpvfs.simulate import RunResult
 
@@ -42,26 +43,21 @@ __all__ = [
     "write_table1_report",
 ]
 
-#: Columns of a comparison's metrics table: (header, path into a run's metrics).
-COLUMNS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("law", ("law",)),
-    ("formulation", ("formulation",)),
-    ("backend", ("backend",)),
-    ("status", ("status",)),
-    ("iterations", ("iterations",)),
-    ("final ‖e‖", ("convergence", "final_error")),
-    ("iters to tol", ("convergence", "iterations_to_tol")),
-    ("every |e_i| decreasing", ("convergence", "components_decreasing")),
-    ("max ‖Δq̇‖", ("continuity", "max_jump")),
-    ("peak accel", ("continuity", "peak_acceleration")),
-    ("peak accel at events", ("continuity", "event_peak_acceleration")),
-    ("oscillations", ("continuity", "oscillations")),
-    ("iters g realised", ("freedom", "iterations_realised")),
-    ("max ‖Pg‖/‖g‖", ("freedom", "realised_ratio_max")),
-    ("iters saturated", ("limits", "iterations_saturated")),
-    ("median µs", ("cost", "median_us")),
-    ("p95 µs", ("cost", "p95_us")),
-)
+#: The run's own columns of a comparison's metrics table, before the metrics'.
+RUN_COLUMNS = tuple(Column(key, (key,)) for key in ("law", "formulation", "backend", "status", "iterations"))
+
+
+def columns() -> tuple[Column, ...]:
+    """Columns of a comparison's metrics table: the run's, then every registered metric's."""
+    return RUN_COLUMNS + metric_columns()
+
+
+def __getattr__(name: str):
+    if name == "COLUMNS":  # computed on access, so that it follows the metrics registry
+        return columns()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 _PACKAGES = ("numpy", "scipy", "pin", "proxsuite", "osqp", "qpsolvers", "casadi", "matplotlib")
 
 
@@ -104,13 +100,16 @@ def _fmt(value) -> str:
 
 def metrics_rows(runs: dict[str, dict]) -> tuple[list[str], list[list]]:
     """Header and raw rows (run label first) of the metrics table."""
-    header = ["run"] + [name for name, _ in COLUMNS]
-    return header, [[label] + [_get(m, keys) for _, keys in COLUMNS] for label, m in runs.items()]
+    cols = columns()
+    header = ["run"] + [column.header for column in cols]
+    return header, [[label] + [_get(m, column.path) for column in cols] for label, m in runs.items()]
 
 
-def _markdown_table(header: Sequence[str], rows: Sequence[Sequence]) -> str:
+def _markdown_table(header: Sequence[str], rows: Sequence[Sequence], formats: Sequence | None = None) -> str:
+    """A Markdown table; ``formats`` holds one cell formatter per column (None: the default)."""
+    formats = [f or _fmt for f in formats] if formats else [_fmt] * len(header)
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(_fmt(v) for v in row) + " |" for row in rows]
+    lines += ["| " + " | ".join(f(v) for f, v in zip(formats, row)) + " |" for row in rows]
     return "\n".join(lines)
 
 
@@ -178,7 +177,7 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             f"Scenario `{comparison.scenario.name}` ({comparison.scenario.description}); "
             f"dt = {comparison.scenario.dt} s, tolerance ‖e‖ < {comparison.scenario.tolerance}.", "",
             f"**Finding.** {document['finding']}.", "",
-            "## Metrics", "", _markdown_table(header, rows), "",
+            "## Metrics", "", _markdown_table(header, rows, [None] + [c.format for c in columns()]), "",
             "Peak accel is max ‖Δq̇‖/dt; at events, over the buffer transits of the features "
             f"(from h leaving 0 or 1 to h reaching 0 or 1), widened by {comparison.window} iterations. "
             "Oscillations count sign changes of q̇ components while a feature is in the buffer. "

@@ -96,3 +96,36 @@ def test_a_comparison_file_that_is_not_utf8_is_named(tmp_path):
     path.write_bytes(b'description = "\xe9"\nscenario = "seed003_case1"\n')
     with pytest.raises(ScenarioError, match=r"^c\.toml: not a UTF-8 text file \(byte 15: invalid continuation byte\)$"):
         load_comparison(path)
+
+
+def test_a_registered_metric_is_computed_reported_and_checked(case1, tmp_path, monkeypatch):
+    import numpy as np
+
+    import qpvfs.metrics
+    from qpvfs.metrics import Metric, Tolerance, Value, register_metric, summarize, tolerances
+    from qpvfs.report import COLUMNS
+
+    monkeypatch.setattr(qpvfs.metrics, "METRICS", dict(qpvfs.metrics.METRICS))  # restored after the test
+
+    def effort(traj, tol, window):
+        return {"total": float(np.abs(traj["qdot"]).sum()), "unreported": 1}
+
+    register_metric(Metric("effort", effort, (Value("total", "effort", Tolerance(1e-6, 0.0), "{:.4f}".format),)))
+    with pytest.raises(DomainError, match=r"^metric 'effort': already registered$"):
+        register_metric(Metric("effort", effort, ()))
+    from qpvfs.report import COLUMNS as after
+
+    assert after[:-1] == COLUMNS and after[-1] == ("effort", ("effort", "total"), after[-1].format)
+    assert tolerances()["effort", "total"] == Tolerance(1e-6, 0.0)
+    comparison, results = case1
+    traj = results[0].trajectory
+    total = float(np.abs(traj["qdot"]).sum())
+    assert summarize(traj, comparison.scenario.tolerance)["effort"] == {"total": total, "unreported": 1}
+    write_comparison_report(comparison, results, tmp_path, environment())
+    folder = tmp_path / "seed003_case1"
+    document = json.loads((folder / "metrics.json").read_text())
+    assert document["runs"][results[0].label]["effort"]["total"] == pytest.approx(total, rel=1e-15)
+    header, first = (folder / "metrics.csv").read_text().splitlines()[:2]
+    assert header.endswith(",p95 µs,effort") and first.endswith(f",{total!r}")
+    table = (folder / "report.md").read_text().split("## Metrics")[1]
+    assert " | p95 µs | effort |" in table and f" | {total:.4f} |\n" in table

@@ -2,11 +2,12 @@
 is re-run and compared with the golden data committed in ``reports/<name>/metrics.json``.
 
 The comparison itself is pytest-regressions' ``ndarrays_regression`` with the tolerances
-below: the committed JSON is turned into its expected-arrays file, the fresh run into the
-obtained arrays. To accept a deliberate change, regenerate the reports with ``qpvfs report``
+the metrics are registered with (:func:`qpvfs.metrics.tolerances`): the committed JSON is
+turned into its expected-arrays file, the fresh run into the obtained arrays. To accept a deliberate change, regenerate the reports with ``qpvfs report``
 and commit them.
 """
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -14,24 +15,12 @@ import numpy as np
 import pytest
 
 from qpvfs.comparison import bundled_comparisons, load_comparison, run_comparison, run_metrics
+from qpvfs.metrics import tolerances
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 
-#: metric path -> tolerance. Counts (iterations, oscillations, events) may move by a couple
-#: of iterations under floating-point differences between machines; verdicts may not move.
-TOLERANCES = {
-    ("continuity", "max_jump"): {"rtol": 1e-3, "atol": 1e-9},
-    ("continuity", "peak_acceleration"): {"rtol": 1e-3, "atol": 1e-9},
-    ("continuity", "event_peak_acceleration"): {"rtol": 1e-3, "atol": 1e-9},
-    ("continuity", "events"): {"rtol": 0.0, "atol": 2.0},
-    ("continuity", "oscillations"): {"rtol": 0.0, "atol": 2.0},
-    ("convergence", "converged"): {"rtol": 0.0, "atol": 0.0},
-    ("convergence", "iterations_to_tol"): {"rtol": 0.0, "atol": 2.0},
-    ("convergence", "final_error"): {"rtol": 1e-2, "atol": 1e-8},
-    ("convergence", "components_decreasing"): {"rtol": 0.0, "atol": 0.0},
-    ("freedom", "iterations_realised"): {"rtol": 0.0, "atol": 2.0},
-    ("freedom", "realised_ratio_max"): {"rtol": 0.0, "atol": 1e-3},
-}
+#: (metric, key) -> {"rtol", "atol"}, from the metrics registry (qpvfs.metrics.METRICS).
+TOLERANCES = {path: dataclasses.asdict(tol) for path, tol in tolerances().items()}
 
 
 def metric_arrays(runs: dict) -> dict[str, np.ndarray]:
