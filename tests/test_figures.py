@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from matplotlib.patches import Rectangle
 
-from qpvfs.figures import acceleration_figure, image_figure, sweep_figure
+from qpvfs.report.figures import acceleration_figure, image_figure, sweep_figure
 
 BOUNDS, EPS = (-0.4, 0.4, -0.3, 0.3), (0.05, 0.05)
 

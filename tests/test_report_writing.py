@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-import qpvfs.figures
+import qpvfs.report.figures
 from qpvfs.comparison import load_comparison, run_comparison
 from qpvfs.errors import DomainError, ScenarioError
 from qpvfs.report import environment, finding, report, write_comparison_report
@@ -38,7 +38,7 @@ def test_an_interrupted_report_leaves_the_previous_one_intact(case1, tmp_path, m
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setitem(qpvfs.figures.FIGURES, "error", interrupted)
+    monkeypatch.setitem(qpvfs.report.figures.FIGURES, "error", interrupted)
     with pytest.raises(KeyboardInterrupt):
         write_comparison_report(comparison, results, tmp_path, {**environment(), "date": "later"})
     assert (tmp_path / "seed003_case1" / "report.md").read_text() == before
@@ -67,7 +67,7 @@ def test_a_failed_run_is_reported_with_its_message(case1, tmp_path):
 
 
 def test_report_checks_its_folder_and_names_before_running(tmp_path, monkeypatch):
-    import qpvfs.report as module
+    import qpvfs.report.index as module
 
     monkeypatch.setattr(module, "run_comparison", lambda *args: pytest.fail("ran before the checks"))
     (tmp_path / "file").write_text("keep")
@@ -81,7 +81,7 @@ def test_report_checks_its_folder_and_names_before_running(tmp_path, monkeypatch
 
 
 def test_the_index_skips_what_is_not_a_report(tmp_path):
-    from qpvfs.report import _merge_index
+    from qpvfs.report.index import _merge_index
 
     for name, text in (("garbage", "{not json"), ("list", "[1, 2]"), ("ok", '{"comparison": "ok", "finding": "f"}')):
         (tmp_path / name).mkdir()

@@ -3,8 +3,8 @@ is re-run and compared with the golden data committed in ``reports/<name>/metric
 
 The comparison itself is pytest-regressions' ``ndarrays_regression`` with the tolerances
 the metrics are registered with (:func:`qpvfs.metrics.tolerances`): the committed JSON is
-turned into its expected-arrays file, the fresh run into the obtained arrays. To accept a deliberate change, regenerate the reports with ``qpvfs report``
-and commit them.
+turned into its expected-arrays file, the fresh run into the obtained arrays. To accept a
+deliberate change, regenerate the reports with ``qpvfs report`` and commit them.
 """
 
 import dataclasses
