@@ -167,3 +167,23 @@ def test_load_trajectory_names_a_missing_or_garbage_file(tmp_path):
             load_trajectory(path)
     with pytest.raises(DomainError, match=r"^path must be the path of a trajectory \(\.npz\) file; got 3$"):
         load_trajectory(3)
+
+
+def test_the_documented_metric_example_registers_its_column_and_tolerance(monkeypatch):
+    import re
+    from pathlib import Path
+
+    import qpvfs.metrics
+    from qpvfs.metrics import Tolerance, metric_columns, tolerances
+
+    monkeypatch.setattr(qpvfs.metrics, "METRICS", dict(qpvfs.metrics.METRICS))  # restored after the test
+    before = metric_columns()
+    docs = Path(__file__).resolve().parents[1] / "docs" / "extending-metrics.md"
+    (block,) = re.findall(r"```python\n(.*?)```", docs.read_text(), flags=re.S)
+    exec(block, {})
+    assert metric_columns()[:-1] == before and metric_columns()[-1][:2] == ("travel", ("travel", "total"))
+    assert metric_columns()[-1].format(0.12345) == "0.123"
+    assert tolerances()["travel", "total"] == Tolerance(1e-3, 1e-9)
+    traj = trajectory(N=11)
+    traj["qdot"][:, 0] = 3.0  # 11 iterations at 3 rad/s, dt = DT
+    assert summarize(traj, tol=1e-3)["travel"] == {"total": pytest.approx(11 * 3.0 * DT, rel=1e-12)}

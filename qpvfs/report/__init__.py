@@ -3,7 +3,7 @@
 For each comparison, ``DIR/<name>/`` receives ``report.md`` (header, metrics table,
 figures), ``metrics.json``, ``metrics.csv`` and the PNG figures
 (:mod:`~qpvfs.report.comparison`). ``DIR/table1/`` holds the measured Table I
-(:mod:`~qpvfs.report.table1`), ``DIR/summary/`` the three axes side by side
+(:mod:`~qpvfs.report.table_i`), ``DIR/summary/`` the three axes side by side
 (:mod:`~qpvfs.report.summary`), and ``DIR/README.md`` indexes them with one line of
 findings each (:mod:`~qpvfs.report.index`). Tables and their columns (from the metrics
 registry) are in :mod:`~qpvfs.report.tables`, the header's environment in
@@ -14,7 +14,7 @@ from qpvfs.report.comparison import finding, write_comparison_report
 from qpvfs.report.index import report
 from qpvfs.report.io import environment
 from qpvfs.report.summary import summary_rows, write_summary_report
-from qpvfs.report.table1 import TABLE_I_FORMULATIONS, table1, write_table1_report
+from qpvfs.report.table_i import TABLE_I_FORMULATIONS, table1, write_table1_report
 from qpvfs.report.tables import columns, metrics_rows
 
 __all__ = [

@@ -16,7 +16,7 @@ from qpvfs.output import inside, out_folder, write_atomic
 from qpvfs.report.comparison import write_comparison_report
 from qpvfs.report.io import environment
 from qpvfs.report.summary import write_summary_report
-from qpvfs.report.table1 import write_table1_report
+from qpvfs.report.table_i import write_table1_report
 from qpvfs.report.tables import page_header
 
 __all__ = ["report"]
