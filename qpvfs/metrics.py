@@ -25,9 +25,9 @@ from __future__ import annotations
 import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
 from os import PathLike
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
