@@ -15,20 +15,17 @@ from time import perf_counter
 import numpy as np
 import pinocchio as pin
 
+from qpvfs.command import Context
 from qpvfs.errors import QpvfsError
-from qpvfs.formulations import Context
 from qpvfs.output import out_folder
 from qpvfs.scenario import RunSpec, Scenario
 from qpvfs.trajectory import RunResult, load_trajectory, save_trajectory
 from qpvfs.validation import check_count
 
 __all__ = [
-    "BENCH_CASES",
     "PROJECTOR_RANK_TOL",
     "ClosedLoop",
     "RunResult",
-    "closed_loop_bench",
-    "closed_loop_targets",
     "load_trajectory",
     "run_scenario",
     "save_trajectory",
@@ -54,9 +51,7 @@ class ClosedLoop:
         self.robot = scenario.build_robot()
         self.features = scenario.features()
         self.law = run.build_law()
-        # a Context (image points, joint positions) only for a law reading it
-        self._needs_context = getattr(self.law, "needs_context", run.formulation != "closed_form")
-        self._command = getattr(self.law, "command_unchecked", None) or self._checked_command
+        self._needs_context = self.law.needs_context  # a Context only for a law reading it
         self.secondary_motion = scenario.secondary_motion(self.robot)
         self.iterations = scenario.iterations if iterations is None else check_count("iterations", iterations, 1)
         N = self._capacity = min(self.iterations, LOG_CHUNK)  # grown on demand (:meth:`_grow`)
@@ -89,10 +84,8 @@ class ClosedLoop:
         g = None if self.secondary_motion is None else self.secondary_motion()
         start = perf_counter()
         # J, e, h, g come from validated scenario data and finite projections
-        if self._needs_context:
-            cmd = self._command(J, e, features.h, g, Context(s=features.s, q=robot.q))
-        else:
-            cmd = self._command(J, e, features.h, g)
+        context = Context(s=features.s, q=robot.q) if self._needs_context else None
+        cmd = self.law.command_unchecked(J, e, features.h, g, context)
         log["law_us"][i] = 1e6 * (perf_counter() - start)
         log["qdot"][i], self._projectors[i] = cmd.qdot, cmd.projector
         if g is not None:  # else the rows stay zero
@@ -104,10 +97,6 @@ class ClosedLoop:
         log["error_norm"][i] = norm = sqrt(e @ e)
         log["qdot_applied"][i] = robot.step(cmd.qdot, self.scenario.dt)
         return norm
-
-    def _checked_command(self, J, e, h, g, context):
-        """The command of a law without ``command_unchecked`` (a QP law before issue 10)."""
-        return self.law.command(J, e, h, g, context=context)
 
     def _grow(self) -> None:
         """Double the log's rows (up to the horizon): a run stopping at its tolerance, or a
@@ -194,44 +183,3 @@ def run_scenario(scenario: Scenario, out_dir=None, labels=None, iterations=None,
         results.append(result)
     return results
 
-
-#: (what, bundled scenario, run label) timed by :func:`closed_loop_bench`.
-BENCH_CASES = (
-    ("free camera, 4 points", "seed003_case1", "classical"),
-    ("free camera, 4 points, g", "seed003_case2", "large_projection"),
-    ("7-DOF arm, 4 points", "seed003_case1_arm7", "classical"),
-)
-
-
-def closed_loop_bench() -> list[dict]:
-    """Median cost of one closed-loop iteration (features, activation, interaction matrix,
-    law, integration, log) and of its law on the same inputs, in µs.
-
-    Three rows per case of :data:`BENCH_CASES` ``{"name", "median_us", "p95_us", "n_calls"}``:
-    the iteration, the law as the loop calls it (``command_unchecked``) and the law through
-    its public ``command`` (with the input checks). The loop runs on along the servo while
-    it is timed.
-    """
-    from qpvfs.bench import time_call
-    from qpvfs.scenario import load_scenario
-
-    rows = []
-    for what, name, label in BENCH_CASES:
-        scenario = load_scenario(name)
-        loop = ClosedLoop(scenario, scenario.run(label), iterations=1)
-        rows.append({"name": f"closed loop {label}, {what}", **time_call(lambda loop=loop: loop.step(0))})
-        features = loop.features
-        features.observe(loop.robot.cMo)
-        args = (loop.robot.task_jacobian(features.interaction()).copy(), features.s - features.s_star,
-                features.h.copy(), None if loop.secondary_motion is None else loop.secondary_motion())
-        for how, command in (("in the loop", loop.law.command_unchecked), ("with input checks", loop.law.command)):
-            rows.append({"name": f"law {label} {how}, {what}", **time_call(lambda c=command, a=args: c(*a))})
-    return rows
-
-
-def closed_loop_targets(rows: list[dict]) -> list[dict]:
-    """Issue 3's target: one free-camera 4-point ``classical`` iteration under 40 µs (median)."""
-    what, _, label = BENCH_CASES[0]
-    median = {row["name"]: row["median_us"] for row in rows}[f"closed loop {label}, {what}"]
-    return [{"target": f"one closed-loop iteration, {what}, {label} < 40 µs",
-             "median_us": median, "met": median < 40.0}]

@@ -80,6 +80,8 @@ def test_a_label_escaping_the_output_folder_is_refused_and_nothing_is_written(ca
 
 def test_a_run_that_fails_exits_1_and_says_why(capsys, tmp_path, monkeypatch):
     class Infeasible:
+        needs_context = False
+
         def command_unchecked(self, *args):
             raise SolverError("the QP is infeasible")
 

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-import qpvfs.figures
+import qpvfs.report.figures
 from qpvfs.comparison import load_comparison, run_comparison
 from qpvfs.errors import DomainError, ScenarioError
 from qpvfs.report import environment, finding, report, write_comparison_report
@@ -38,7 +38,7 @@ def test_an_interrupted_report_leaves_the_previous_one_intact(case1, tmp_path, m
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setitem(qpvfs.figures.FIGURES, "error", interrupted)
+    monkeypatch.setitem(qpvfs.report.figures.FIGURES, "error", interrupted)
     with pytest.raises(KeyboardInterrupt):
         write_comparison_report(comparison, results, tmp_path, {**environment(), "date": "later"})
     assert (tmp_path / "seed003_case1" / "report.md").read_text() == before
@@ -67,7 +67,7 @@ def test_a_failed_run_is_reported_with_its_message(case1, tmp_path):
 
 
 def test_report_checks_its_folder_and_names_before_running(tmp_path, monkeypatch):
-    import qpvfs.report as module
+    import qpvfs.report.index as module
 
     monkeypatch.setattr(module, "run_comparison", lambda *args: pytest.fail("ran before the checks"))
     (tmp_path / "file").write_text("keep")
@@ -81,7 +81,7 @@ def test_report_checks_its_folder_and_names_before_running(tmp_path, monkeypatch
 
 
 def test_the_index_skips_what_is_not_a_report(tmp_path):
-    from qpvfs.report import _merge_index
+    from qpvfs.report.index import _merge_index
 
     for name, text in (("garbage", "{not json"), ("list", "[1, 2]"), ("ok", '{"comparison": "ok", "finding": "f"}')):
         (tmp_path / name).mkdir()
@@ -96,3 +96,36 @@ def test_a_comparison_file_that_is_not_utf8_is_named(tmp_path):
     path.write_bytes(b'description = "\xe9"\nscenario = "seed003_case1"\n')
     with pytest.raises(ScenarioError, match=r"^c\.toml: not a UTF-8 text file \(byte 15: invalid continuation byte\)$"):
         load_comparison(path)
+
+
+def test_a_registered_metric_is_computed_reported_and_checked(case1, tmp_path, monkeypatch):
+    import numpy as np
+
+    import qpvfs.metrics
+    from qpvfs.metrics import Metric, Tolerance, Value, register_metric, summarize, tolerances
+    from qpvfs.report import COLUMNS
+
+    monkeypatch.setattr(qpvfs.metrics, "METRICS", dict(qpvfs.metrics.METRICS))  # restored after the test
+
+    def effort(traj, tol, window):
+        return {"total": float(np.abs(traj["qdot"]).sum()), "unreported": 1}
+
+    register_metric(Metric("effort", effort, (Value("total", "effort", Tolerance(1e-6, 0.0), "{:.4f}".format),)))
+    with pytest.raises(DomainError, match=r"^metric 'effort': already registered$"):
+        register_metric(Metric("effort", effort, ()))
+    from qpvfs.report import COLUMNS as after
+
+    assert after[:-1] == COLUMNS and after[-1] == ("effort", ("effort", "total"), after[-1].format)
+    assert tolerances()["effort", "total"] == Tolerance(1e-6, 0.0)
+    comparison, results = case1
+    traj = results[0].trajectory
+    total = float(np.abs(traj["qdot"]).sum())
+    assert summarize(traj, comparison.scenario.tolerance)["effort"] == {"total": total, "unreported": 1}
+    write_comparison_report(comparison, results, tmp_path, environment())
+    folder = tmp_path / "seed003_case1"
+    document = json.loads((folder / "metrics.json").read_text())
+    assert document["runs"][results[0].label]["effort"]["total"] == pytest.approx(total, rel=1e-15)
+    header, first = (folder / "metrics.csv").read_text().splitlines()[:2]
+    assert header.endswith(",p95 µs,effort") and first.endswith(f",{total!r}")
+    table = (folder / "report.md").read_text().split("## Metrics")[1]
+    assert " | p95 µs | effort |" in table and f" | {total:.4f} |\n" in table
