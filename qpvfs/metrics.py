@@ -22,16 +22,14 @@ optional array skips its metric (a missing ``qdot_applied`` means the command wa
 
 from __future__ import annotations
 
-import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from os import PathLike
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from qpvfs.errors import DomainError
+from qpvfs.trajectory import load_trajectory  # noqa: F401 (re-exported)
 
 __all__ = [
     "METRICS",
@@ -58,23 +56,6 @@ __all__ = [
 REALISED_THRESHOLD = 0.5
 #: Velocity components below this fraction of the run's largest |qdot| have no sign.
 _SIGN_FLOOR = 1e-6
-
-
-def load_trajectory(path: str | Path) -> dict[str, np.ndarray]:
-    """The arrays of a trajectory file (``.npz``, as written by ``qpvfs run``), loaded into
-    memory; a file that is missing or not such an archive is a :class:`DomainError` naming it."""
-    if not isinstance(path, (str, PathLike)):
-        raise DomainError(f"path must be the path of a trajectory (.npz) file; got {path!r}")
-    try:
-        if not Path(path).is_file():
-            raise ValueError("no such file (missing, or a folder)")
-        if not zipfile.is_zipfile(path):
-            raise ValueError("not an .npz (zip) archive")
-        with np.load(path, allow_pickle=False) as data:
-            return {key: data[key] for key in data.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-        reason = err.strerror if isinstance(err, OSError) and err.strerror else err
-        raise DomainError(f"{str(path)!r}: not a readable trajectory (.npz) file ({reason})") from None
 
 
 def _dt(traj: Mapping[str, np.ndarray]) -> float:

@@ -8,8 +8,7 @@ from qpvfs.backends import QP, Backend, Solution
 from qpvfs.command import Context
 from qpvfs.constraints import CONSTRAINTS, Constraint, register_constraint
 from qpvfs.errors import DomainError
-from qpvfs.formulations import LAW_FACTORIES, law_names
-from qpvfs.laws import LAWS, Law, get_law, register_law
+from qpvfs.laws import LAWS, Law, get_law, law_names, register_law
 from qpvfs.task import Task, Term
 from qpvfs.validation import check_positive
 
@@ -68,7 +67,7 @@ def registered():
     register_law(MeanGain)
     register_constraint(SpeedLimit)
     yield
-    del LAWS["mean_gain"], LAW_FACTORIES["mean_gain"], CONSTRAINTS["speed_limit"]
+    del LAWS["mean_gain"], CONSTRAINTS["speed_limit"]
 
 
 @pytest.fixture

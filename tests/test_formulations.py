@@ -67,7 +67,7 @@ def test_equal_to_closed_form_at_binary_activations(name, formulation, backend):
         J, e, h, g = problem(rng, active)
         params = law_params(name, J, e, h)
         ref = get_law(name, **params).command(J, e, h, g)
-        cmd = make_law(name, formulation, backend, **params).command(J, e, h, g)
+        cmd = get_law(name, formulation, backend, **params).command(J, e, h, g)
         tol = HQP_TOL[backend]
         if formulation == "wls":
             tol = WLS_TOL[backend] + (0.0 if name == "dls" else wls_bias(J, e, h))
@@ -85,7 +85,7 @@ def test_hqp_equal_to_closed_form_in_the_buffer(name, backend, rng):
     h = np.array([1.0, 0.3, 1.0, 0.8, 1.0, 0.0, 1.0, 0.6])
     params = law_params(name, J, e, h)
     ref = get_law(name, **params).command(J, e, h, g)
-    cmd = make_law(name, "hqp", backend, **params).command(J, e, h, g)
+    cmd = get_law(name, "hqp", backend, **params).command(J, e, h, g)
     tol = 1e-6 * (1.0 + np.linalg.norm(ref.qdot))
     np.testing.assert_allclose(cmd.main, ref.main, atol=tol)
     np.testing.assert_allclose(cmd.secondary, ref.secondary, atol=tol)
@@ -97,7 +97,7 @@ def test_continuous_blend_in_the_buffer(formulation, backend, rng):
     """(43) off binary activations: the blend of the 2^b subset problems is J^(+)H."""
     J, e, _, g = problem(rng, 8)
     h = np.array([1.0, 0.3, 1.0, 0.8, 1.0, 0.0, 1.0, 1.0])
-    law = make_law("continuous", formulation, backend)
+    law = get_law("continuous", formulation, backend)
     ref = get_law("continuous").command(J, e, h, g)
     cmd = law.command(J, e, h, g)
     tol = WLS_TOL[backend] + wls_bias(J, e, h) if formulation == "wls" else 1e-6
@@ -154,7 +154,7 @@ class TestRegularisation:
 
     @pytest.mark.parametrize("backend", backend_params(FAST))
     def test_wls_18_is_19_with_eta_sqrt_eps(self, backend):
-        wls = make_law("no_approx", "wls", backend, eps=1e-6)
+        wls = get_law("no_approx", "wls", backend, eps=1e-6)
         assert wls.formulation.effective_eta == pytest.approx(1e-3)
         dls = get_law("dls", eta=1e-3)
         for t in np.logspace(-6, 0, 7):
@@ -163,7 +163,7 @@ class TestRegularisation:
                                        atol=WLS_TOL[backend])
 
     def test_the_blend_is_centred_on_eta(self):
-        wls = make_law("no_approx", "wls", "numpy", eps=1e-6)
+        wls = get_law("no_approx", "wls", "numpy", eps=1e-6)
         closed = get_law("no_approx")
         off = closed(self.J, self.e, self.base)
         jump = 0.5 * abs(self.e[5])  # gain |e_5|
@@ -179,11 +179,11 @@ class TestRegularisation:
         above t ~ effective_eta = sqrt(rho) and lost below, wherever rho puts it."""
         closed, off = get_law("no_approx"), get_law("no_approx")(self.J, self.e, self.base)
         for reg, t, kept in ((1e-6, 1e-1, True), (1e-6, 1e-5, False), (1e-12, 1e-5, True)):
-            hqp = make_law("no_approx", "hqp", get_backend(backend, **{setting: reg}), ridge=0.0)
+            hqp = get_law("no_approx", "hqp", get_backend(backend, **{setting: reg}), ridge=0.0)
             assert hqp.formulation.effective_eta == pytest.approx(np.sqrt(reg))
             h = self.activation(t)
             ref = closed(self.J, self.e, h)
-            exact = make_law("no_approx", "hqp", "numpy", ridge=0.0)
+            exact = get_law("no_approx", "hqp", "numpy", ridge=0.0)
             np.testing.assert_allclose(exact(self.J, self.e, h), ref, atol=1e-5)  # cond t^-2
             share = np.linalg.norm(hqp(self.J, self.e, h) - off) / np.linalg.norm(ref - off)
             assert share == pytest.approx(1.0, abs=1e-2) if kept else share < 0.5
@@ -198,7 +198,7 @@ def test_dls_with_the_papers_eta_on_numpy(formulation, t, rng):
     e, h = rng.standard_normal(4), np.ones(4)
     h[row] = t
     ref = get_law("dls", eta=1e-6)(J, e, h)
-    got = make_law("dls", formulation, "numpy", eta=1e-6)(J, e, h)
+    got = get_law("dls", formulation, "numpy", eta=1e-6)(J, e, h)
     tol = np.linalg.norm(J, 2) ** 2 * np.finfo(float).eps / 1e-12
     np.testing.assert_allclose(got, ref, rtol=0, atol=tol * np.linalg.norm(ref))
 
@@ -210,7 +210,7 @@ def test_numpy_keeps_the_damping_down_to_the_rounding_of_p(rng):
     sqrt(rtol) ||J|| cut."""
     U, V = (np.linalg.qr(rng.standard_normal((m, m)))[0] for m in (8, 6))
     e = rng.standard_normal(8)
-    wls = make_law("dls", "wls", "numpy", gain=0.5, eta=1e-6)
+    wls = get_law("dls", "wls", "numpy", gain=0.5, eta=1e-6)
     damped = get_law("dls", gain=0.5, eta=1e-6)
     for top, law in ((10.0, damped), (40.0, lambda J, e: -0.5 * pinv(J, rtol=1e-6) @ e)):
         J = U[:, :6] @ np.diag([top, 2.0, 1.0, 0.5, 0.2, 1e-6]) @ V.T
@@ -225,7 +225,7 @@ def test_hqp_ridge_acts_as_eta_at_a_rank_change(t, rng):
     J, row = non_redundant(rng)
     e, h = rng.standard_normal(4), np.ones(4)
     h[row] = t
-    hqp = make_law("no_approx", "hqp", "numpy")
+    hqp = get_law("no_approx", "hqp", "numpy")
     assert hqp.formulation.effective_eta == pytest.approx(1e-6)
     ref = get_law("dls", eta=1e-6)(J, e, h)
     tol = np.linalg.norm(J, 2) ** 2 * np.finfo(float).eps / 1e-12
@@ -241,19 +241,19 @@ class TestSecondaryFreedom:
 
     @pytest.mark.parametrize("backend", backend_params(FAST))
     def test_classical_task_realises_none_of_g(self, backend):
-        cmd = make_law("classical", "hqp", backend).command(self.J, self.e, None, self.g)
+        cmd = get_law("classical", "hqp", backend).command(self.J, self.e, None, self.g)
         np.testing.assert_allclose(cmd.secondary, 0.0, atol=1e-7)
 
     @pytest.mark.parametrize("backend", backend_params(FAST))
     def test_norm_task_realises_all_of_g_but_along_its_jacobian(self, backend):
-        cmd = make_law("norm", "hqp", backend).command(self.J, self.e, None, self.g)
+        cmd = get_law("norm", "hqp", backend).command(self.J, self.e, None, self.g)
         a = self.J.T @ self.e  # J_||e|| up to 1/||e||
         np.testing.assert_allclose(cmd.secondary, self.g - (a @ self.g) / (a @ a) * a, atol=1e-7)
         np.testing.assert_allclose(a @ cmd.qdot, -0.5 * self.e @ self.e, rtol=1e-7)
 
     @pytest.mark.parametrize("backend", backend_params(["proxsuite", "osqp", "qpsolvers:daqp"]))
     def test_decrease_inequality_realises_g_when_it_decreases_the_error(self, backend):
-        law = make_law("decrease", "hqp", backend, gain=0.5)
+        law = get_law("decrease", "hqp", backend, gain=0.5)
         a = self.J.T @ self.e
         fast = self.g - ((a @ self.g) + self.e @ self.e) / (a @ a) * a  # e^T J g = -||e||^2
         cmd = law.command(self.J, self.e, None, fast)
@@ -271,7 +271,7 @@ class TestHardConstraints:
     def test_visibility_keeps_the_points_in_the_image(self, formulation, backend, rng):
         J, e, _, g = problem(rng, 8)
         s = rng.uniform(-0.4, 0.4, 8)
-        law = make_law("visibility", formulation, backend, dt_s=0.5)
+        law = get_law("visibility", formulation, backend, dt_s=0.5)
         qdot = law(J, e, None, 10 * g, context=Context(s=s))
         assert np.all(np.abs(s + 0.5 * J @ qdot) <= 0.5 + 1e-7)
 
@@ -279,14 +279,14 @@ class TestHardConstraints:
         J, e, _, g = problem(rng, 8)
         s = np.r_[0.49, 0.49, rng.uniform(-0.3, 0.3, 6)]  # point 0 next to the corner
         h = np.r_[0.02, 0.02, np.ones(6)]  # ... deep in the activation buffer
-        law = make_law("visibility", formulation, backend, dt_s=0.5)
+        law = get_law("visibility", formulation, backend, dt_s=0.5)
         qdot = law(J, e, h, 10 * g, context=Context(s=s))
         assert np.all(np.abs(s + 0.5 * J @ qdot) <= 0.5 + 1e-7)
 
     def test_joint_limits_bound_the_velocity(self, formulation, backend, rng):
         J, e, _, g = problem(rng, 8)
         limits = {"q_min": -np.ones(6), "q_max": np.ones(6), "qdot_max": np.full(6, 0.2)}
-        law = make_law("joint_limits", formulation, backend, dt_s=0.1, **limits)
+        law = get_law("joint_limits", formulation, backend, dt_s=0.1, **limits)
         q = np.array([0.0, 0.99, 0.0, -0.99, 0.0, 0.0])
         qdot = law(J, 5 * e, None, g, context=Context(q=q))
         assert np.all(np.abs(qdot) <= 0.2 + 1e-7)
@@ -297,18 +297,18 @@ class TestErrors:
     def test_infeasible_decrease(self):
         J = np.array([[1.0, 0.0], [1.0, 0.0]])  # J^T e = 0 for e = (1, -1): no decrease
         with pytest.raises(SolverError, match=r"failed on a QP with n=2.*status") as info:
-            make_law("decrease", "hqp", "proxsuite")(J, np.array([1.0, -1.0]))
+            get_law("decrease", "hqp", "proxsuite")(J, np.array([1.0, -1.0]))
         assert info.value.problem.n_in == 1
 
     def test_nan_in_the_jacobian(self):
         J = np.eye(2)
         J[0, 1] = np.nan
         with pytest.raises(DomainError, match=r"J must be finite; found nan at index \(0, 1\)"):
-            make_law("classical", "wls", "proxsuite")(J, np.ones(2))
+            get_law("classical", "wls", "proxsuite")(J, np.ones(2))
 
     def test_nan_in_g(self):
         with pytest.raises(DomainError, match=r"g must be finite"):
-            make_law("norm", "hqp", "osqp")(np.eye(2), np.ones(2), None, np.array([0.0, np.nan]))
+            get_law("norm", "hqp", "osqp")(np.eye(2), np.ones(2), None, np.array([0.0, np.nan]))
 
     def test_unknown_backend_through_get_law(self):
         with pytest.raises(UnknownNameError, match=r"unknown backend 'cplex'.*proxsuite"):
@@ -316,32 +316,32 @@ class TestErrors:
 
     def test_unknown_formulation_and_law(self):
         with pytest.raises(UnknownNameError, match=r"unknown formulation 'lp'.*closed_form, hqp"):
-            make_law("classical", "lp")
+            get_law("classical", "lp")
         with pytest.raises(UnknownNameError, match=r"unknown law 'pid'.*decrease"):
-            make_law("pid", "wls")
+            get_law("pid", "wls")
 
     def test_dls_takes_eta_not_eps(self):
         with pytest.raises(DomainError, match=r"'dls' sets eps = eta\^2"):
-            make_law("dls", "wls", eps=1e-4)
+            get_law("dls", "wls", eps=1e-4)
 
     def test_missing_context(self):
         with pytest.raises(DomainError, match=r"'visibility' needs context.s"):
-            make_law("visibility", "hqp")(np.eye(2), np.ones(2))
+            get_law("visibility", "hqp")(np.eye(2), np.ones(2))
 
     def test_joint_limits_need_their_limits(self):
         with pytest.raises(DomainError, match=r"needs the parameter 'q_min'"):
-            make_law("joint_limits", "hqp")
+            get_law("joint_limits", "hqp")
 
 
 def test_a_damping_the_backend_cannot_resolve_is_refused():
     # With eps = eta^2 = 1e-12 and eps_abs = 1e-9, ProxQP accepts its warm start as optimal:
     # after a row is switched off it returned the previous command unchanged.
     with pytest.raises(DomainError, match=r"hqp law 'dls' damps by eta\^2 = 1e-12, below what backend 'proxsuite'"):
-        make_law("dls", "hqp", "proxsuite", eta=1e-6)
+        get_law("dls", "hqp", "proxsuite", eta=1e-6)
     with pytest.raises(DomainError, match="wls law 'no_approx' damps by eps = 1e-09"):
-        make_law("no_approx", "wls", "osqp", eps=1e-9)
+        get_law("no_approx", "wls", "osqp", eps=1e-9)
     J, e = np.eye(2), np.array([1.0, -2.0])
-    exact = make_law("dls", "hqp", "numpy", eta=1e-6)  # an exact backend resolves it
+    exact = get_law("dls", "hqp", "numpy", eta=1e-6)  # an exact backend resolves it
     np.testing.assert_allclose(exact(J, e, np.array([1.0, 0.0])), [-0.5, 0.0], atol=1e-9)
 
 
@@ -373,24 +373,24 @@ class TestParametersFirst:
         with pytest.raises(DomainError, match=r"backend must be a backend name or a qpvfs.backends.Backend; got"):
             get_law("classical", formulation="wls", backend=backend)
         with pytest.raises(DomainError, match=r"backend must be a backend name"):
-            make_law("decrease", "hqp", backend)
+            get_law("decrease", "hqp", backend)
         with pytest.raises(DomainError, match="the closed_form formulation takes no backend"):
             get_law("classical", backend=backend)
 
     def test_a_name_of_the_wrong_type_is_an_unknown_name(self):
         with pytest.raises(UnknownNameError, match=r"unknown law \['x'\]; available laws: .*decrease"):
-            make_law(["x"], "wls")
+            get_law(["x"], "wls")
         with pytest.raises(UnknownNameError, match=r"unknown formulation \{\}"):
-            make_law("classical", {})
+            get_law("classical", {})
 
     def test_a_context_of_the_wrong_type_names_the_argument(self):
-        law = make_law("visibility", "hqp", "numpy")
+        law = get_law("visibility", "hqp", "numpy")
         with pytest.raises(DomainError, match=r"context must be a qpvfs.command.Context or None; got \{'s'"):
             law(np.eye(2), np.ones(2), context={"s": np.zeros(2)})
         with pytest.raises(DomainError, match="context.s must be a real number or an array of real numbers"):
             law(np.eye(2), np.ones(2), context=Context(s=np.array([0.1, 0.2]) + 1j))
         with pytest.raises(DomainError, match="context.q must be a real number"):
-            make_law("joint_limits", "wls", "numpy", q_min=-np.ones(2), q_max=np.ones(2),
+            get_law("joint_limits", "wls", "numpy", q_min=-np.ones(2), q_max=np.ones(2),
                      qdot_max=np.ones(2))(np.eye(2), np.ones(2), context=Context(q=["a", "b"]))
 
 
@@ -402,7 +402,7 @@ def _all_laws(formulation):
         if formulation == "closed_form":
             yield name, get_law(name, **params)
         else:
-            yield name, make_law(name, formulation, "numpy", **params)
+            yield name, get_law(name, formulation, "numpy", **params)
 
 
 @pytest.mark.parametrize("formulation", ["closed_form", "wls", "hqp"])
@@ -557,8 +557,10 @@ class TestMakeLawOfAnObject:
     def test_law_parameters_with_an_object_refused(self):
         from qpvfs.laws import Classical
 
-        with pytest.raises(DomainError, match=r"make_law of a law object takes the formulation's parameters only \(\['eps'\]\); got \['gain'\]"):
+        with pytest.raises(DomainError, match=r"formulation 'wls' has no parameter 'gain'; its parameters are \['eps'\]"):
             make_law(Classical(), "wls", "numpy", gain=1.0)
+        with pytest.raises(DomainError, match=r"law must be a law object \(qpvfs.laws.Law; qpvfs.laws.get_law takes a name\); got 'classical'"):
+            make_law("classical", "wls", "numpy")
 
     def test_registering_a_non_law_refused(self):
         from qpvfs.constraints import register_constraint

@@ -18,7 +18,7 @@ from strategies import fuzz_settings, generators
 
 from qpvfs import activation, camera, operators
 from qpvfs.errors import QpvfsError
-from qpvfs.formulations import Context, make_law
+from qpvfs.formulations import Context
 from qpvfs.laws import LAWS, Command, get_law
 
 #: corruptions of a good array; "same" is listed several times so that half the calls are valid
@@ -253,7 +253,7 @@ def test_inequality_laws(data, name, formulation, backend, draw):
     s = draw.draw(arrays(rng.uniform(-0.6, 0.6, k + k % 2)[:k], rng))
     q = draw.draw(arrays(rng.uniform(-1.2, 1.2, n), rng))
     context = draw.draw(st.sampled_from([Context(s=s, q=q), None, {"s": s, "q": q}]))
-    made = outcome(lambda: make_law(name, formulation, backend, **params))
+    made = outcome(lambda: get_law(name, formulation, backend, **params))
     if made is None:
         return
     cmd = outcome(lambda: made.command(J, e, h, g, context=context))

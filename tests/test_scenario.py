@@ -377,7 +377,7 @@ def test_run_constraints_are_parsed_and_passed_to_get_law(monkeypatch):
     [
         ({"kind": "visibility"}, "hqp", r"key 'runs\[0\]\.constraints': expected an array of inline tables"),
         ([{"kind": "distance"}], "hqp", r"key 'runs\[0\]\.constraints\[0\]\.kind': expected one of "
-                                        r"\['visibility', 'joint_limits', 'error_decrease'\]; found 'distance'"),
+                                        r"\['error_decrease', 'visibility', 'joint_limits'\]; found 'distance'"),
         ([VISIBILITY, {"bounds": [0, 1]}], "wls", r"key 'runs\[0\]\.constraints\[1\]\.kind': expected one of .*; "
                                                   r"found 'nothing \(missing key\)'"),
         ([VISIBILITY], "closed_form", r"key 'runs\[0\]\.constraints': expected no constraints with formulation "

@@ -15,9 +15,10 @@ import itertools
 import numpy as np
 
 from qpvfs.backends import QP, available_backends, get_backend
-from qpvfs.formulations import INEQUALITY_LAWS, Context, make_law
-from qpvfs.formulations.tasks import Task
-from qpvfs.laws import LAWS, get_law
+from qpvfs.command import Context
+from qpvfs.formulations.qp import task_qp
+from qpvfs.laws import LAWS, SHORTHANDS, get_law
+from qpvfs.task import Task
 from qpvfs.timing import time_call
 
 __all__ = ["DEFAULT_BACKENDS", "qp_rows", "solver_bench", "solver_targets"]
@@ -92,13 +93,13 @@ def solver_bench(backends=None, laws=None) -> list[dict]:
     ``"<formulation> <law> <backend>"`` (``"closed_form <law>"`` for the references).
     """
     backends = [b for b in (backends or DEFAULT_BACKENDS) if b in available_backends()]
-    names = list(laws or [*LAWS, *INEQUALITY_LAWS])
+    names = list(laws or [*LAWS, *SHORTHANDS])
     J, errors, h, g, context = _inputs()
     rows = _closed_form_rows(J, errors, h, g)
     for name, formulation, backend in itertools.product(names, ("wls", "hqp"), backends):
-        if name in INEQUALITY_LAWS and backend == "numpy":
+        if name in SHORTHANDS and backend == "numpy":
             continue  # the numpy reference needs inactive inequalities
-        law = make_law(name, formulation, backend, **_PARAMS.get(name, {}))
+        law = get_law(name, formulation, backend, **_PARAMS.get(name, {}))
 
         def command(law=law):
             return law(J, next(errors), h, g, context=context)
@@ -129,7 +130,7 @@ def _servo_qps(n: int, count: int = 200) -> list[QP]:
     J, e, drift = rng.standard_normal((n + 2, n)), rng.standard_normal(n + 2), rng.standard_normal(n + 2)
     C = 0.1 * rng.standard_normal((2 * n, n))
     bounds = (C, np.full(2 * n, -0.05), np.full(2 * n, 0.05))
-    return [Task(J, -0.5 * np.exp(-0.02 * i) * (e + 0.2 * np.sin(0.05 * i) * drift)).qp(1e-6, None, bounds)
+    return [task_qp(Task(J, -0.5 * np.exp(-0.02 * i) * (e + 0.2 * np.sin(0.05 * i) * drift)), 1e-6, None, bounds)
             for i in range(count)]
 
 
@@ -140,7 +141,7 @@ def _target_rows(J, errors, context) -> list[dict]:
     for name, backend in itertools.product(("classical", "visibility"),
                                            ("proxsuite", "qpsolvers:proxqp")):
         if backend in available_backends():
-            law = make_law(name, "wls", backend, **_PARAMS.get(name, {}))
+            law = get_law(name, "wls", backend, **_PARAMS.get(name, {}))
             rows.append(_row(f"target wls {name} {backend}",
                              lambda law=law: law(J, next(errors), context=context),
                              law.formulation.backend))

@@ -11,16 +11,11 @@ array([-0.5,  1. ])
 terms (:mod:`qpvfs.formulations.base`); :class:`ClosedForm` solves each task by its
 pseudo-inverse, :class:`Wls` as one weighted least-squares QP, :class:`Hqp` as a cascade of
 QPs, the last two on any backend and within any constraints (:mod:`qpvfs.constraints`).
-:func:`make_law` builds a formulated law from a law object or a registered name.
-
-This package does not import :mod:`qpvfs.laws` (which imports it): the names that
-:func:`make_law` and :func:`law_names` resolve are those :mod:`qpvfs.laws` registers in
-:data:`LAW_FACTORIES` when it is imported.
+:func:`make_law` builds a formulated law from a law object; names are resolved by
+:func:`qpvfs.laws.get_law`, which imports this package (never the reverse).
 """
 
 from __future__ import annotations
-
-from collections.abc import Callable
 
 from qpvfs.backends import Backend, get_backend
 from qpvfs.command import Command, Context
@@ -34,27 +29,18 @@ from qpvfs.formulations.wls import Wls
 __all__ = [
     "DEFAULT_BACKEND",
     "FORMULATIONS",
-    "INEQUALITY_LAWS",
-    "LAW_FACTORIES",
     "ClosedForm",
     "Command",
     "Context",
     "FormulatedLaw",
     "Hqp",
     "Wls",
-    "law_names",
     "make_law",
 ]
 
 #: the QP formulations by name
 FORMULATIONS = {"hqp": Hqp, "wls": Wls}
 DEFAULT_BACKEND = "proxsuite"
-
-#: name -> a law class, or a shorthand returning (law, constraints, params): filled by
-#: qpvfs.laws.register_law / register_shorthand
-LAW_FACTORIES: dict[str, Callable] = {}
-#: the shorthands among them (laws with constraints: QP formulations only)
-INEQUALITY_LAWS: dict[str, Callable] = {}
 
 #: A damping eps below this multiple of an iterative backend's eps_abs is not resolved: the
 #: eps-weighted directions carry relative errors of about eps_abs / eps (docs/backends.md).
@@ -79,51 +65,39 @@ def _check_damping(name: str, law, formulation: str, backend: Backend, own: dict
         )
 
 
-def law_names() -> list[str]:
-    """Every law name the QP formulations accept (laws and shorthands)."""
-    return list(LAW_FACTORIES)
+def make_law(law, formulation: str, backend: str | Backend | None = None, *, constraints=(),
+             name: str | None = None, shown_params: dict | None = None, **params):
+    """The law object ``law`` solved by ``formulation`` ("wls" or "hqp") on ``backend``
+    within ``constraints`` (use :func:`qpvfs.laws.get_law` for a law by name).
 
-
-def make_law(law, formulation: str, backend: str | Backend | None = None, *, constraints=(), **params):
-    """``law`` solved by ``formulation`` ("wls" or "hqp") on ``backend`` within ``constraints``.
-
-    ``law`` is a law object (:class:`qpvfs.laws.Law`: anything with ``name``, ``equation``,
-    ``params``, ``damping_param`` and ``terms``) or a registered name, then built with the
-    law's ``params`` (gain, eta, e0, e1, ...); the formulation's parameters (``eps`` for wls;
-    ``ridge``, ``rtol`` for hqp) are taken from ``params`` too. ``backend`` is a backend name
-    (default ``"proxsuite"``) or a :class:`Backend` (to set its tolerances); each law built
-    from a name owns its solver objects. ``constraints`` are
+    ``law`` is a :class:`qpvfs.laws.Law` (anything with ``name``, ``equation``, ``params``,
+    ``damping_param`` and ``terms``); ``params`` are the formulation's (``eps`` for wls;
+    ``ridge``, ``rtol`` for hqp). ``backend`` is a backend name (default ``"proxsuite"``) or
+    a :class:`Backend` (to set its tolerances). ``constraints`` are
     :class:`~qpvfs.constraints.Constraint` objects or dicts ``{"kind": ..., **params}``.
-    Every parameter is checked before the backend is built.
+    ``name`` and ``shown_params`` name a shorthand (a law with constraints) and its own
+    parameters. Every parameter is checked before the backend is built.
     """
     if not (isinstance(formulation, str) and formulation in FORMULATIONS):
         raise UnknownNameError(f"unknown formulation {formulation!r}; available: "
                                f"closed_form, {', '.join(FORMULATIONS)}")
-    if isinstance(law, str) or not hasattr(law, "terms"):
-        if not (isinstance(law, str) and law in LAW_FACTORIES):
-            raise UnknownNameError(f"unknown law {law!r}; available laws: {', '.join(law_names())}")
+    if not hasattr(law, "terms"):
+        raise DomainError(f"law must be a law object (qpvfs.laws.Law; qpvfs.laws.get_law takes "
+                          f"a name); got {law!r}")
     if not (backend is None or isinstance(backend, (str, Backend))):
         raise DomainError(f"backend must be a backend name or a qpvfs.backends.Backend; got {backend!r}")
     if not isinstance(constraints, (list, tuple)):
         raise DomainError(f"constraints must be a list or tuple of constraints; got {constraints!r}")
     cls = FORMULATIONS[formulation]
-    given = {key: params.pop(key) for key in cls.defaults if key in params}
-    name, shown = None, None
-    if isinstance(law, str):
-        built = LAW_FACTORIES[law](**params)
-        if isinstance(built, tuple):  # a shorthand: (law, constraints, params)
-            name, (law, extra, shown) = law, built
-            constraints = (*extra, *constraints)
-        else:
-            law = built
-    elif params:
-        raise DomainError(f"make_law of a law object takes the formulation's parameters only "
-                          f"({sorted(cls.defaults)}); got {sorted(params)}")
-    if law.damping_param is not None and "eps" in given:
+    unknown = sorted(set(params) - set(cls.defaults))
+    if unknown:
+        raise DomainError(f"formulation {formulation!r} has no parameter {unknown[0]!r}; its "
+                          f"parameters are {sorted(cls.defaults)}")
+    if law.damping_param is not None and "eps" in params:
         raise DomainError(f"law {law.name!r} sets eps = {law.damping_param}^2: pass {law.damping_param}, not eps")
-    own = cls.check_params(**given)
+    own = cls.check_params(**params)
     constraints = tuple(make_constraint(c) for c in constraints)
     if not isinstance(backend, Backend):
         backend = get_backend(DEFAULT_BACKEND if backend is None else backend)
     _check_damping(law.name if name is None else name, law, formulation, backend, own)
-    return FormulatedLaw(law, cls(backend, **own), constraints, name=name, params=shown)
+    return FormulatedLaw(law, cls(backend, **own), constraints, name=name, params=shown_params)

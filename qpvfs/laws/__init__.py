@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from qpvfs.command import Command, Context, guarded_command
 from qpvfs.errors import DomainError, UnknownNameError
-from qpvfs.formulations import make_law
+from qpvfs.formulations import FORMULATIONS, make_law
 from qpvfs.laws.base import Law
 from qpvfs.laws.registry import LAWS, SHORTHANDS, SecondaryOnly, Shorthand, register_law, register_shorthand
 from qpvfs.laws.seed000 import ApproxError, ApproxJacobian, Continuous, DampedLeastSquares, FullApprox, NoApprox
@@ -37,10 +37,16 @@ __all__ = [
     "SecondaryOnly",
     "Shorthand",
     "get_law",
+    "law_names",
     "guarded_command",
     "register_law",
     "register_shorthand",
 ]
+
+
+def law_names() -> list[str]:
+    """Every law name of the QP formulations: the laws, then the shorthands."""
+    return [*LAWS, *SHORTHANDS]
 
 
 def get_law(name: str, formulation: str = "closed_form", backend=None, *, constraints=(), **params):
@@ -54,10 +60,19 @@ def get_law(name: str, formulation: str = "closed_form", backend=None, *, constr
     (:func:`qpvfs.formulations.make_law`). ``name`` may be a shorthand of :data:`SHORTHANDS`
     (QP formulations only).
     """
-    if not (isinstance(formulation, str) and formulation == "closed_form"):
-        return make_law(name, formulation, backend, constraints=constraints, **params)
+    if not (isinstance(formulation, str) and formulation in ("closed_form", *FORMULATIONS)):
+        raise UnknownNameError(f"unknown formulation {formulation!r}; available: "
+                               f"closed_form, {', '.join(FORMULATIONS)}")
     if not (isinstance(name, str) and (name in LAWS or name in SHORTHANDS)):
-        raise UnknownNameError(f"unknown law {name!r}; available laws: {', '.join(LAWS)}")
+        shown = LAWS if formulation == "closed_form" else law_names()
+        raise UnknownNameError(f"unknown law {name!r}; available laws: {', '.join(shown)}")
+    if formulation != "closed_form":
+        own = {key: params.pop(key) for key in FORMULATIONS[formulation].defaults if key in params}
+        if name in SHORTHANDS:
+            law, extra, shown = SHORTHANDS[name](**params)
+            return make_law(law, formulation, backend, constraints=(*extra, *_sequence(constraints)),
+                            name=name, shown_params=shown, **own)
+        return make_law(LAWS[name](**params), formulation, backend, constraints=constraints, **own)
     if backend is not None:
         raise DomainError(f"the closed_form formulation takes no backend; got backend={backend!r}")
     if name in SHORTHANDS or not (isinstance(constraints, (list, tuple)) and not constraints):
@@ -65,3 +80,10 @@ def get_law(name: str, formulation: str = "closed_form", backend=None, *, constr
         raise DomainError(f"the closed_form formulation takes no constraint ({what}); use "
                           f"formulation='wls' or 'hqp'")
     return LAWS[name](**params)
+
+
+def _sequence(constraints):
+    """``constraints`` as a tuple (make_law checks each, and refuses a non-sequence)."""
+    if not isinstance(constraints, (list, tuple)):
+        raise DomainError(f"constraints must be a list or tuple of constraints; got {constraints!r}")
+    return tuple(constraints)

@@ -11,7 +11,6 @@ from typing import ClassVar
 
 from qpvfs.constraints import ErrorDecrease, JointLimits, Visibility
 from qpvfs.errors import DomainError
-from qpvfs.formulations import INEQUALITY_LAWS, LAW_FACTORIES
 from qpvfs.laws.base import Law
 from qpvfs.task import empty_task, Term
 
@@ -26,7 +25,7 @@ def register_law(cls: type[Law]) -> type[Law]:
     :func:`qpvfs.laws.get_law` (every formulation) and to scenario files."""
     if not (isinstance(cls, type) and issubclass(cls, Law) and isinstance(getattr(cls, "name", None), str)):
         raise DomainError(f"register_law takes a Law subclass with a str name; got {cls!r}")
-    LAWS[cls.name] = LAW_FACTORIES[cls.name] = cls
+    LAWS[cls.name] = cls
     return cls
 
 
@@ -70,7 +69,7 @@ SHORTHANDS: dict[str, Shorthand] = {}
 
 def register_shorthand(shorthand: Shorthand) -> Shorthand:
     """Make ``shorthand`` known by its name (QP formulations only)."""
-    SHORTHANDS[shorthand.name] = LAW_FACTORIES[shorthand.name] = INEQUALITY_LAWS[shorthand.name] = shorthand
+    SHORTHANDS[shorthand.name] = shorthand
     return shorthand
 
 

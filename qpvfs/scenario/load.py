@@ -16,18 +16,18 @@ import pinocchio as pin
 
 from qpvfs.camera import INTERACTION_MODES, Camera
 from qpvfs.errors import DomainError, QpvfsError, ScenarioError
-from qpvfs.laws import LAWS
+from qpvfs.constraints import CONSTRAINTS
+from qpvfs.laws import LAWS, law_names
 from qpvfs.output import LABEL_RULE, is_label
 from qpvfs.robots import ARMS, POSE_MAX_TRANSLATION, pose_to_se3
 from qpvfs.scenario.files import find_scenario
 from qpvfs.scenario.specs import RobotSpec, RunSpec, Scenario, SecondarySpec
 from qpvfs.scenario.toml import TomlTable, is_file, is_number, read_extended
 
-__all__ = ["CONSTRAINT_KINDS", "MAX_DT", "load_scenario", "parse_runs"]
+__all__ = ["MAX_DT", "load_scenario", "parse_runs"]
 
 MAX_DT = 10.0
 """Longest accepted control period ``control.dt``, s."""
-CONSTRAINT_KINDS = ("visibility", "joint_limits", "error_decrease")
 """The ``kind`` of a run's ``constraints`` entry (:mod:`qpvfs.constraints`)."""
 
 _ROBOT_KINDS = ("free_camera", *ARMS, "urdf")
@@ -118,7 +118,7 @@ def _secondary(table: TomlTable | None, robot: RobotSpec) -> SecondarySpec | Non
 def parse_runs(data: dict, source: str) -> tuple[RunSpec, ...]:
     """The ``[[runs]]`` array of ``data`` as run specs, each law built once to check it."""
     from qpvfs.backends import available_backends
-    from qpvfs.formulations import FORMULATIONS, law_names
+    from qpvfs.formulations import FORMULATIONS
 
     runs = data.get("runs")
     if not isinstance(runs, list) or not runs or not all(isinstance(r, dict) for r in runs):
@@ -156,7 +156,7 @@ def _constraints(table: TomlTable) -> tuple[dict, ...]:
     entries = table.get("constraints", "an array of inline tables { kind = ..., <parameters> }",
                         lambda v: isinstance(v, list) and all(isinstance(c, dict) for c in v), [])
     for j, entry in enumerate(entries):
-        TomlTable(entry, f"{table.where}constraints[{j}].", table.source).string("kind", CONSTRAINT_KINDS)
+        TomlTable(entry, f"{table.where}constraints[{j}].", table.source).string("kind", tuple(CONSTRAINTS))
     return tuple(dict(entry) for entry in entries)
 
 
