@@ -178,8 +178,9 @@ def test_the_documented_metric_example_registers_its_column_and_tolerance(monkey
 
     monkeypatch.setattr(qpvfs.metrics, "METRICS", dict(qpvfs.metrics.METRICS))  # restored after the test
     before = metric_columns()
-    docs = Path(__file__).resolve().parents[1] / "docs" / "extending-metrics.md"
-    (block,) = re.findall(r"```python\n(.*?)```", docs.read_text(), flags=re.S)
+    docs = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
+    section = docs.read_text().split("## Adding a metric", 1)[1].split("\n## ", 1)[0]
+    (block,) = re.findall(r"```python\n(.*?)```", section, flags=re.S)
     exec(block, {})
     assert metric_columns()[:-1] == before and metric_columns()[-1][:2] == ("travel", ("travel", "total"))
     assert metric_columns()[-1].format(0.12345) == "0.123"

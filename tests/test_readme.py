@@ -38,3 +38,15 @@ def test_readme_opens_with_the_two_setup_commands():
     assert first_block[0].endswith("qpvfs report") and first_block[1].endswith("python -m pytest")
     ci = (README.parent / ".ci" / "run").read_text()
     assert first_block[1] in ci
+
+
+def test_constraints_example_runs_and_holds_the_limits():
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    namespace: dict = {}
+    exec(blocks[0], namespace)
+    exec(blocks[2], namespace)
+    qdot, law = namespace["qdot"], namespace["qp_law"]
+    assert law.needs_context and np.all(np.abs(qdot) <= 0.5 + 1e-7)
+    assert np.all(np.abs(0.04 * qdot) <= 1.0 + 1e-7)  # q = 0 stays within [-1, 1] one step ahead
+    free = namespace["get_law"]("continuous", "hqp", "proxsuite")(namespace["J"], namespace["e"], namespace["h"], namespace["g"])
+    assert np.abs(free).max() > 0.5  # the limits are active: without them the command exceeds them

@@ -238,7 +238,7 @@ def test_a_pickled_robot_moves_on_as_the_original(kind):
 
 
 def test_the_documented_robot_kind_runs_in_the_closed_loop(monkeypatch):
-    """docs/extending-robots.md: its example satisfies Robot, and the loop logs the twist it
+    """docs/extending.md, "Adding a robot kind": its example satisfies Robot, and the loop logs the twist it
     applied (scaled down to vmax) apart from the command."""
     from pathlib import Path
 
@@ -246,7 +246,8 @@ def test_the_documented_robot_kind_runs_in_the_closed_loop(monkeypatch):
     from qpvfs.scenario import Scenario, load_scenario
     from qpvfs.simulate import simulate
 
-    doc = (Path(__file__).resolve().parent.parent / "docs" / "extending-robots.md").read_text()
+    text = (Path(__file__).resolve().parent.parent / "docs" / "extending.md").read_text()
+    doc = text.split("## Adding a robot kind", 1)[1].split("\n## ", 1)[0]
     namespace = {"__name__": "doc_example"}
     exec(doc.split("```python\n", 1)[1].split("```", 1)[0], namespace)
     SlowCamera = namespace["SlowCamera"]

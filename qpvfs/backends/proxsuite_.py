@@ -17,6 +17,9 @@ from qpvfs.backends.base import QP, Backend, Solution
 __all__ = ["ProxsuiteBackend"]
 
 _EMPTY = np.zeros(0)
+#: ProxQP's default proximal parameter, used by the retry of a failed solve: the proximal
+#: point iterations still converge to the exact optimum, in a few more iterations
+RETRY_RHO = 1e-6
 
 try:
     from proxsuite import proxqp
@@ -46,12 +49,15 @@ class ProxsuiteBackend(Backend):
         shape = qp.shape
         solver = self._objects.get(shape)
         start = time.perf_counter()
-        if solver is None:
-            solver = self._keep(shape, self._create(qp))
+        if self._cold:  # the retry of a failed solve (:meth:`_forget`): one object, not kept
+            self._cold = False
+            solver = self._create(qp, proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS,
+                                  max(self.settings["rho"], RETRY_RHO))
+        elif solver is None:
+            solver = self._keep(shape, self._create(qp, self._guess(), self.settings["rho"]))
         else:
             solver.update(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u)
         solver.solve()
-        solver.settings.initial_guess = self._guess()
         elapsed_us = (time.perf_counter() - start) * 1e6
         res = solver.results
         info = res.info
@@ -62,26 +68,25 @@ class ProxsuiteBackend(Backend):
         z = res.z.copy() if shape[2] else _EMPTY
         return Solution(res.x.copy(), y, z, "solved", info.iter, elapsed_us, self.name)
 
-    def _create(self, qp: QP):
+    def _create(self, qp: QP, guess, rho: float):
         solver = proxqp.dense.QP(qp.n, qp.n_eq, qp.n_in)
         s, opts = solver.settings, self.settings
         for key in ("eps_abs", "eps_rel", "eps_primal_inf", "eps_dual_inf", "max_iter"):
             setattr(s, key, opts[key])
         s.verbose = False
-        s.initial_guess = (proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
-                           if self._cold else self._guess())
-        self._cold = False
-        solver.init(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u, rho=opts["rho"])
+        s.initial_guess = guess
+        solver.init(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u, rho=rho)
         return solver
 
     def _guess(self):
-        """The initial guess of a solve on a kept object (the ``warm_start`` setting)."""
+        """The initial guess of the kept objects (the ``warm_start`` setting)."""
         return (proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
                 if self.settings["warm_start"] else proxqp.InitialGuess.NO_INITIAL_GUESS)
 
     def _forget(self) -> None:
-        """Drop the objects; the next one starts from ProxQP's equality-constrained initial
-        guess. From a zero start ProxQP can stop after two iterations at a point with a
-        multiplier on an inactive row, reported solved (the duality-gap check catches it)."""
+        """Drop the objects; the retry runs on one fresh object from ProxQP's
+        equality-constrained initial guess with rho >= :data:`RETRY_RHO`. At rho = 1e-12,
+        ProxQP 0.8 can stop after two or three iterations at a non-optimal point with
+        multipliers on inactive rows, reported solved (the duality-gap check catches it)."""
         super()._forget()
         self._cold = True
