@@ -492,7 +492,7 @@ class TestIssue9:
         QP.check does, whatever the machine (11 against 23 µs on a slow 2-core Xeon; under
         2x allows for a loaded machine, an SVD or a solve would be far above)."""
         import timeit
-        from qpvfs.backends.base import _verify
+        from qpvfs.backends.verification import verify as _verify
         qp, _, _, _ = known_qp(rng)
         sol, norms = get_backend("proxsuite").solve(qp), qp.norms()
         assert _verify(qp, sol, norms, 1e-8, False) is None

@@ -22,11 +22,11 @@ from strategies import fuzz_settings
 from qpvfs.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, main
 from qpvfs.comparison import find_comparison, load_comparison
 from qpvfs.errors import QpvfsError
-from qpvfs.scenario import Scenario, _read, find_scenario, load_scenario
+from qpvfs.scenario import Scenario, find_scenario, load_scenario
+from qpvfs.scenario.toml import read_extended, read_toml
 from qpvfs.simulate import simulate
-from qpvfs.toml_table import read_toml
 
-BASES = {name: _read(find_scenario(name)) for name in ("seed003_case1", "seed003_case2_arm7_posture", "seed000_exp1")}
+BASES = {name: read_extended(find_scenario(name)) for name in ("seed003_case1", "seed003_case2_arm7_posture", "seed000_exp1")}
 COMPARISON = read_toml(find_comparison("seed003_case1"))
 ESCAPE = "{root}/escaped"  # a label that is the absolute path of a file outside --out
 BAD_STRINGS = ["/abs/x", "../x", "../../escaped", ESCAPE, "a/b", "a\\b", "a\0b", "..", ".", "", " ", "x" * 300,

@@ -1,295 +1,24 @@
-"""The backend protocol: a dense QP, its solution, and the base class of every solver.
+"""The base class of every solver backend: settings, solver objects, the verified solve.
 
-A backend solves::
-
-    min_x  1/2 x^T P x + q^T x   s.t.   A x = b,   l <= C x <= u
-
-with n about 6 to 20 (n >= 1). Every field is a float64 numpy array. ``l`` and ``u`` may
-hold infinities; every finite entry of the data has a magnitude at most
-:data:`MAX_QP_MAGNITUDE` (1e150), so that a product of two entries (1e300), and a sum of n
-such products, stays finite: no solver overflows on data qpvfs accepts. P must be
-symmetric (to :data:`SYMMETRY_RTOL`) and positive semidefinite; only symmetry is checked
-(on a non-convex P the ``numpy`` backend returns a stationary point).
-
-Whatever the solver says, :meth:`Backend.solve` verifies what it returns (a few
-matrix-vector products) and raises :class:`SolverError` with the residuals otherwise:
-
-- primal: ``||A x - b||`` at most ``atol + PRIMAL_RTOL (||A|| ||x|| + ||b||)``, and each
-  row's bound violation of ``C x`` at most ``atol + PRIMAL_RTOL (||C|| ||x|| + |bound_i|)``
-  (Frobenius and 2-norms: the rounding scale of the products);
-- stationarity, with the duals the solver reports: ``||P x + q + A^T y + C^T z||`` at most
-  ``atol + DUAL_RTOL (||P|| ||x|| + ||q|| + ||A|| ||y|| + ||C|| ||z||)``;
-- for the active-set solvers only (:attr:`Backend.complementary`; the proximal and ADMM
-  ones do not test it and carry multipliers on inactive rows), the duality gap
-  ``sum |z_i| slack_i`` at most ``atol ||z||_1 + DUAL_RTOL (|x^T P x| + |q^T x| +
-  sum |z_i| (|C_i x| + |bound_i|))``, slack_i on the side z_i's sign names: an inactive
-  row must have z_i ~ 0;
-
-with ``atol`` = :data:`ATOL_FACTOR` times the backend's stated absolute tolerance
-(:attr:`Backend.atol`: its ``eps_abs``, or the solver's documented feasibility tolerance,
-0 for the exact ones). A persistent backend whose reused solver fails is retried once on
-fresh solver objects. An absolute tolerance is the solver's contract: data far below it
-in scale (||P||, ||q|| << eps_abs) are solved to that absolute accuracy only.
+:meth:`Backend.solve` checks the data (:mod:`qpvfs.backends.problem`), solves a large QP at
+unit scale, and verifies the result (:mod:`qpvfs.backends.verification`); a persistent
+backend whose reused solver fails is retried once on fresh solver objects.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from functools import lru_cache
 from numbers import Integral, Real
-from typing import ClassVar, NamedTuple, NoReturn
+from typing import ClassVar, NoReturn
 
 import numpy as np
 
-from qpvfs.errors import BackendError, DomainError, ShapeError, SolverError
+from qpvfs.backends.problem import MAX_QP_MAGNITUDE, QP, SYMMETRY_RTOL, Solution, unit_scales
+from qpvfs.backends.verification import ATOL_FACTOR, DUAL_RTOL, PRIMAL_RTOL, verify
+from qpvfs.errors import BackendError, SolverError
 
-__all__ = ["QP", "Backend", "Solution"]
-
-_EMPTY = np.zeros(0)
-#: largest ||P - P^T||_F / ||P||_F accepted: far above the rounding of a product M^T W M
-SYMMETRY_RTOL = 1e-10
-#: largest magnitude of a finite data entry: squares stay below 1e300, sums of them finite
-MAX_QP_MAGNITUDE = 1e150
-#: relative primal tolerance of the verification: 1e10 times the rounding of a product
-PRIMAL_RTOL = 1e-6
-#: relative stationarity and duality-gap tolerance of the verification
-DUAL_RTOL = 1e-6
-#: the verification allows this multiple of a backend's stated absolute tolerance (the
-#: solvers test the infinity norm of scaled residuals; 10 covers the 2-norm of ~20 rows)
-ATOL_FACTOR = 10.0
-#: a QP whose solution or Hessian is larger than 2^UNIT_SCALE_LOG2 is solved at unit
-#: scale (:func:`_unit_scales`)
-UNIT_SCALE_LOG2 = 16
-_FIELDS = ("P", "q", "A", "b", "C", "l", "u")
-_F64 = np.dtype(np.float64)
-
-
-@dataclass(frozen=True)
-class QP:
-    """Dense QP data; ``A``/``b`` and ``C``/``l``/``u`` are optional (no rows)."""
-
-    P: np.ndarray
-    q: np.ndarray
-    A: np.ndarray | None = None
-    b: np.ndarray | None = None
-    C: np.ndarray | None = None
-    l: np.ndarray | None = None
-    u: np.ndarray | None = None
-
-    @property
-    def n(self) -> int:
-        """Number of variables."""
-        return self.q.shape[0]
-
-    @property
-    def n_eq(self) -> int:
-        """Number of equality rows."""
-        return 0 if self.A is None else self.A.shape[0]
-
-    @property
-    def n_in(self) -> int:
-        """Number of two-sided inequality rows."""
-        return 0 if self.C is None else self.C.shape[0]
-
-    @property
-    def shape(self) -> tuple[int, int, int]:
-        """(n, n_eq, n_in)."""
-        A, C = self.A, self.C
-        return self.q.shape[0], 0 if A is None else A.shape[0], 0 if C is None else C.shape[0]
-
-    def stacked(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One two-sided block ``[A; C] x`` in ``[[b; l], [b; u]]`` (equalities first)."""
-        blocks = [(self.A, self.b, self.b)] if self.n_eq else []
-        if self.n_in:
-            blocks.append((self.C, self.l, self.u))
-        if len(blocks) == 2:
-            (A, b, _), (C, l, u) = blocks
-            return np.vstack([A, C]), np.concatenate([b, l]), np.concatenate([b, u])
-        return blocks[0] if blocks else (np.zeros((0, self.n)), _EMPTY, _EMPTY)
-
-    def check(self) -> QP:
-        """Raise :class:`ShapeError`/:class:`DomainError` on bad types or shapes, NaN, inf or
-        out-of-range data (:data:`MAX_QP_MAGNITUDE`) or a non-symmetric P.
-
-        One pass when the data are good (a few µs, :meth:`_passes`); only a failure looks
-        for the culprit (:meth:`_diagnose`).
-        """
-        self.norms()
-        return self
-
-    def norms(self) -> tuple[float, float, float, float, float]:
-        """Check the data (:meth:`check`) and return the Frobenius norms of P, q, A, b and C
-        (0 for an absent block), the scales of the verification."""
-        squares = self._passes()
-        if squares is None:
-            self._diagnose()  # raises, or returns on a false alarm: norms without overflow
-            return tuple(0.0 if a is None else float(np.linalg.norm(a))
-                         for a in (self.P, self.q, self.A, self.b, self.C))
-        return tuple(math.sqrt(v) for v in squares)
-
-    def _passes(self) -> tuple[float, ...] | None:
-        """The squared norms of P, q, A, b, C if every check passes, tested at once: types
-        and shapes as tuples, the sums of squares (a NaN, an inf or an entry beyond
-        MAX_QP_MAGNITUDE makes their total exceed MAX_QP_MAGNITUDE^2 or NaN), P's bytes against those of P^T
-        (equal for a product M^T M; else :func:`_nearly_symmetric`) and the count of the
-        rows with ``l <= u`` (false on a NaN bound); else None, perhaps a false alarm (many
-        entries near the limit)."""
-        P, q, A, b, C, l, u = self.P, self.q, self.A, self.b, self.C, self.l, self.u
-        try:
-            n = q.shape[0]
-            if P.shape != (n, n) or q.shape != (n,) or n == 0:
-                return None
-            if P.dtype != _F64 or q.dtype != _F64:
-                return None
-            if P.tobytes() != P.tobytes("F") and not _nearly_symmetric(P):  # < 1 µs if equal
-                return None
-            squares = [_sq(P), _sq(q), 0.0, 0.0, 0.0]
-            if (A is None and b is not None) or (C is None and (l is not None or u is not None)):
-                return None
-            if A is not None:
-                m = A.shape[0]
-                if A.shape != (m, n) or b.shape != (m,) or A.dtype != _F64 or b.dtype != _F64:
-                    return None
-                squares[2:4] = _sq(A), _sq(b)
-            if C is not None:
-                m = C.shape[0]
-                if C.shape != (m, n) or l.shape != (m,) or u.shape != (m,):
-                    return None
-                if C.dtype != _F64 or l.dtype != _F64 or u.dtype != _F64:
-                    return None
-                if np.count_nonzero(l <= u) != m or not _bounds_in_range(l, u):
-                    return None
-                squares[4] = _sq(C)
-        except (AttributeError, IndexError, TypeError):  # None or not an array: diagnosed below
-            return None
-        return squares if sum(squares) <= MAX_QP_MAGNITUDE**2 else None  # false on NaN
-
-    def _diagnose(self) -> None:
-        """Raise the error of the first failed check; return if none fails."""
-        for name in _FIELDS:
-            _check_type(name, getattr(self, name))
-        if self.q is None or self.q.ndim != 1 or self.q.size == 0:
-            raise ShapeError(f"QP.q must have shape (n,) with n >= 1 variables; got "
-                             f"{np.shape(self.q)}")
-        n = self.n
-        for name, rows, a in (("b", "A", self.b), ("l", "C", self.l), ("u", "C", self.u)):
-            if a is not None and getattr(self, rows) is None:
-                raise ShapeError(f"QP.{name} must be None without QP.{rows} (no rows); got "
-                                 f"{type(a).__name__} of shape {np.shape(a)}")
-        data = [("P", self.P, (n, n)), ("q", self.q, (n,))]
-        if self.A is not None:
-            data += [("A", self.A, (self.n_eq, n)), ("b", self.b, (self.n_eq,))]
-        if self.C is not None:
-            data.append(("C", self.C, (self.n_in, n)))
-        for name, a, shape in data:
-            _check_shape(name, a, shape)
-        for name, a, _ in data:
-            _check(name, a)
-        _check_symmetric(self.P)
-        if self.C is not None:
-            for name, a in (("l", self.l), ("u", self.u)):
-                _check_shape(name, a, (self.n_in,))
-            _check("l", self.l, bound=True)
-            _check("u", self.u, bound=True)
-            for name, a in (("l", self.l), ("u", self.u)):
-                big = (np.abs(a) > MAX_QP_MAGNITUDE) & (a != (-np.inf if name == "l" else np.inf))
-                if big.any():
-                    i = int(np.argmax(big))
-                    raise DomainError(f"QP.{name} must be within +-{MAX_QP_MAGNITUDE:g} or "
-                                      f"{'-' if name == 'l' else '+'}inf; found {a[i]} at "
-                                      f"index ({i},)")
-            if (self.l > self.u).any():
-                i = int(np.argmax(self.l > self.u))
-                raise DomainError(f"l must be <= u; row {i} has l={self.l[i]} > u={self.u[i]}")
-
-
-def _sum(a: np.ndarray):
-    """Sum of the entries of ``a``, as one dot product (faster than ``a.sum()``)."""
-    return a.ravel().dot(_ones(a.size))
-
-
-def _sq(a: np.ndarray) -> float:
-    """Sum of the squares of ``a``: at most MAX_QP_MAGNITUDE^2 if every entry is in range
-    (NaN or inf makes it non-finite; a false alarm on many entries near the limit)."""
-    v = a.ravel()
-    return float(v.dot(v))
-
-
-def _bounds_in_range(l: np.ndarray, u: np.ndarray) -> bool:
-    """Whether every bound is -inf (l), +inf (u) or of magnitude <= MAX_QP_MAGNITUDE."""
-    return not (np.count_nonzero(l > MAX_QP_MAGNITUDE) or np.count_nonzero(u < -MAX_QP_MAGNITUDE)
-                or np.count_nonzero((l < -MAX_QP_MAGNITUDE) & (l > -np.inf))
-                or np.count_nonzero((u > MAX_QP_MAGNITUDE) & (u < np.inf)))
-
-
-def _check_type(name: str, a) -> None:
-    """Refuse a field that is not a float64 array (None is diagnosed by the shape check)."""
-    if a is not None and not (isinstance(a, np.ndarray) and a.dtype == _F64):
-        got = f"{a.dtype} array" if isinstance(a, np.ndarray) else type(a).__name__
-        raise DomainError(f"QP.{name} must be a float64 numpy array; got {got}")
-
-
-@lru_cache(maxsize=256)
-def _ones(size: int) -> np.ndarray:
-    ones = np.ones(size)
-    ones.flags.writeable = False
-    return ones
-
-
-def _check_shape(name: str, a, shape: tuple[int, ...]) -> None:
-    if a is None or np.shape(a) != shape:
-        raise ShapeError(f"QP.{name} must have shape {shape}; got {np.shape(a)}")
-
-
-def _check(name: str, a, bound: bool = False) -> None:
-    """Name the first NaN (or, unless ``bound``, inf or out-of-range) entry of ``a``; shapes
-    already checked."""
-    bad = np.isnan(a) if bound else ~np.isfinite(a)
-    want = "not NaN" if bound else "finite"
-    if not bad.any() and not bound:
-        bad, want = np.abs(a) > MAX_QP_MAGNITUDE, f"of magnitude <= {MAX_QP_MAGNITUDE:g} (MAX_QP_MAGNITUDE)"
-    if bad.any():
-        where = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise DomainError(f"QP.{name} must be {want}; found {a[where]} at index {where}")
-
-
-def _nearly_symmetric(P: np.ndarray) -> bool:
-    """||P - P^T||_F <= SYMMETRY_RTOL ||P||_F, unscaled: false on an overflow or a NaN."""
-    p, d = P.ravel(), (P - P.T).ravel()
-    return bool(d.dot(d) <= SYMMETRY_RTOL**2 * p.dot(p) < math.inf)
-
-
-def _check_symmetric(P: np.ndarray) -> None:
-    """Refuse ||P - P^T||_F > SYMMETRY_RTOL ||P||_F (scaled: no false alarm on overflow)."""
-    scale = np.abs(P).max(initial=0.0)
-    if scale > 0.0 and np.linalg.norm((P - P.T) / scale) > SYMMETRY_RTOL * np.linalg.norm(P / scale):
-        i, j = np.unravel_index(np.argmax(np.abs(P - P.T)), P.shape)
-        raise DomainError(f"QP.P must be symmetric (||P - P^T|| <= {SYMMETRY_RTOL:g} ||P||); "
-                          f"found P[{i}, {j}]={P[i, j]} and P[{j}, {i}]={P[j, i]}")
-
-
-def _finite(a: np.ndarray) -> bool:
-    """Whether every entry is finite; fast path: a NaN or an inf makes the sum non-finite."""
-    return math.isfinite(_sum(a)) or bool(np.isfinite(a).all())
-
-
-class Solution(NamedTuple):
-    """What a backend returns: a found solution, never ``None``; immutable.
-
-    ``y`` holds the equality duals, ``z`` the inequality duals (positive on an active
-    upper bound, negative on an active lower bound), ``solve_time_us`` the wall time of
-    the raw solver call (update + solve, without qpvfs's checks) in microseconds. A named
-    tuple rather than a frozen dataclass: built at every solve, in a third of the time.
-    """
-
-    x: np.ndarray
-    y: np.ndarray = _EMPTY
-    z: np.ndarray = _EMPTY
-    status: str = "solved"
-    iterations: int = 0
-    solve_time_us: float = 0.0
-    backend: str = ""
+__all__ = ["ATOL_FACTOR", "DUAL_RTOL", "MAX_QP_MAGNITUDE", "PRIMAL_RTOL", "QP", "SYMMETRY_RTOL",
+           "Backend", "Solution"]
 
 
 class Backend:
@@ -397,10 +126,10 @@ class Backend:
         answer does not depend on the call history.
         """
         norms = qp.norms()
-        scales = _unit_scales(norms)
+        scales = unit_scales(norms)
         try:
             sol = self._solve_scaled(qp, scales)
-            failure = _verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
+            failure = verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
         except SolverError:
             if not self._objects:
                 raise
@@ -408,13 +137,13 @@ class Backend:
         if failure is not None and self._objects:
             self._forget()
             sol = self._solve_scaled(qp, scales)
-            failure = _verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
+            failure = verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
         if failure is not None:
             self.fail(qp, f"{sol.status} but {failure}")
         return sol
 
     def _solve_scaled(self, qp: QP, scales: tuple[float, float] | None) -> Solution:
-        """:meth:`_solve` on ``qp``, or on its unit-scale copy (:func:`_unit_scales`)."""
+        """:meth:`_solve` on ``qp``, or on its unit-scale copy (:func:`~qpvfs.backends.problem.unit_scales`)."""
         if scales is None:
             return self._solve(qp)
         s, c = scales  # x = s x', objective / (c s^2): exact (powers of two)
@@ -444,107 +173,8 @@ class Backend:
 
 
 
-def _unit_scales(norms: tuple) -> tuple[float, float] | None:
-    """Powers of two (s, c) that bring a large QP to unit scale, or None when neither its
-    solution nor its Hessian exceeds 2^:data:`UNIT_SCALE_LOG2` in size (the common case:
-    solved as given, bit for bit).
-
-    s estimates the size of x (||q|| / ||P||, ||b|| / ||A||), c that of P (of q / s for a
-    zero P). An absolute tolerance (``eps_abs`` = 1e-9) on a solution of size 1e8 asks for a
-    relative accuracy of 1e-17, below rounding: ProxQP then spends millions of inner
-    iterations (seconds) before it stops. Solving for x' = x / s with the objective divided
-    by c s^2 is exact in floating point, and the result is verified on the original QP.
-    Small QPs are not scaled up: an iterative solver meets its absolute tolerance on them,
-    while the relative accuracy scaling would demand is out of reach of ADMM on the
-    ill-conditioned wls problems (cond ~ ||M||^2 / eps).
-    """
-    nP, nq, nA, nb, _ = norms
-    sizes = [r for r in (nq / nP if nP else 0.0, nb / nA if nA else 0.0) if r > 0.0]
-    s = _pow2(max(sizes)) if sizes else 1.0
-    c = _pow2(nP) if nP else (_pow2(nq / s) if nq else 1.0)
-    if max(math.frexp(s)[1], math.frexp(c)[1]) <= UNIT_SCALE_LOG2:
-        return None
-    return s, c
-
-
-def _pow2(value: float) -> float:
-    """The power of two nearest ``value`` (> 0) in log scale."""
-    return math.ldexp(1.0, round(math.log2(value)))
-
-
 def _status(err: Exception) -> str:
     """``Type: message`` of a solver's exception, its first and last lines if longer."""
     lines = str(err).strip().splitlines() or [""]
     text = lines[0] if len(lines) == 1 else f"{lines[0]} ... {lines[-1]}"
     return f"{type(err).__name__}: {text}"
-
-
-def _verify(qp: QP, sol: Solution, norms: tuple, atol: float, gap: bool) -> str | None:
-    """What is wrong with ``sol`` as a solution of ``qp`` (module docstring; the duality
-    gap only if ``gap``), or None. ``norms``: of P, q, A, b, C (:meth:`QP.norms`).
-
-    Five matrix-vector products and a handful of vector operations (measured in
-    ``docs/backends.md``).
-    """
-    P, q, x, y, z = qp.P, qp.q, sol.x, sol.y, sol.z
-    nP, nq, nA, nb, nC = norms
-    if x.shape != (qp.n,) or not _finite(x):
-        return f"a non-finite x (or of shape {x.shape})"
-    nx = math.sqrt(x.dot(x))
-    Px = P @ x
-    r = Px + q
-    scale = nP * nx + nq
-    if qp.n_eq:
-        A = qp.A
-        res = A @ x - qp.b
-        res, tol = math.sqrt(res.dot(res)), atol + PRIMAL_RTOL * (nA * nx + nb)
-        if not res <= tol:
-            return f"||A x - b|| = {res:.3g} > {tol:.3g}"
-        if y.shape == (qp.n_eq,):
-            r += A.T @ y
-            scale += nA * math.sqrt(y.dot(y))
-    gap_sum = gap_tol = 0.0
-    if qp.n_in:
-        C, l, u = qp.C, qp.l, qp.u
-        Cx = C @ x
-        lo, hi = l - Cx, Cx - u
-        base = atol + PRIMAL_RTOL * nC * nx
-        if not np.maximum(lo, hi).max() <= base:  # allow each row its own bound's magnitude
-            excess = np.maximum(lo - PRIMAL_RTOL * np.abs(l), hi - PRIMAL_RTOL * np.abs(u))
-            i = int(np.argmax(excess))
-            if not excess[i] <= base:
-                side = l[i] if lo[i] > hi[i] else u[i]
-                return (f"row {i} of C x is {Cx[i]:.6g}, outside [{l[i]:.6g}, {u[i]:.6g}] "
-                        f"by {max(lo[i], hi[i]):.3g} > {base + PRIMAL_RTOL * abs(side):.3g}")
-        if z.shape == (qp.n_in,):
-            r += C.T @ z
-            scale += nC * math.sqrt(z.dot(z))
-            if gap:
-                gap_sum, gap_tol = _gap(x, Px, q, z, Cx, lo, hi, l, u, atol)
-    stat, tol = math.sqrt(r.dot(r)), atol + DUAL_RTOL * scale
-    if not stat <= tol:
-        return f"||P x + q + A^T y + C^T z|| = {stat:.3g} > {tol:.3g} (not stationary)"
-    if not gap_sum <= gap_tol:
-        return (f"a duality gap sum |z_i| slack_i = {gap_sum:.3g} > {gap_tol:.3g} "
-                f"(an inactive row with z_i != 0)")
-    return None
-
-
-def _gap(x, Px, q, z, Cx, lo, hi, l, u, atol: float) -> tuple[float, float]:
-    """The duality gap sum |z_i| slack_i (slack on the side of z_i's sign, capped at
-    |C_i x| + |bound_i| so that a rounding-level z_i on an infinite side counts little) and
-    its tolerance."""
-    up = z > 0
-    side = np.where(up, u, l)
-    bound = np.where(np.isfinite(side), np.abs(side), 0.0)
-    reach = np.abs(Cx) + bound
-    slack = np.minimum(np.where(up, -hi, -lo), reach)
-    az = np.abs(z)
-    gap_sum = az.dot(np.maximum(slack, 0.0))
-    return gap_sum, atol * az.sum() + DUAL_RTOL * (abs(x.dot(Px)) + abs(q.dot(x)) + az.dot(reach))
-
-
-def _norm(a: np.ndarray) -> float:
-    """Frobenius norm, as one dot product."""
-    v = a.ravel()
-    return math.sqrt(v.dot(v))

@@ -10,7 +10,6 @@ validates (:func:`load_scenario`). The file format is in ``docs/scenarios.md``.
 from qpvfs.scenario.files import COMPARISONS_DIR, SCENARIOS_DIR, bundled_scenarios, find_scenario
 from qpvfs.scenario.load import MAX_DT, load_scenario, parse_runs
 from qpvfs.scenario.specs import RobotSpec, RunSpec, Scenario, SecondarySpec
-from qpvfs.scenario.toml import read_extended as _read  # noqa: F401 (tests/test_fuzz_cli.py)
 
 __all__ = [
     "COMPARISONS_DIR",
