@@ -150,6 +150,7 @@ def run_metrics(comparison: Comparison, result: RunResult) -> dict:
         "params": run.params,
         "formulation": run.formulation,
         "backend": run.backend or "",
+        **({"constraints": [dict(c) for c in run.constraints]} if run.constraints else {}),
         "status": result.status,
         "iterations": result.iterations,
         **summarize(result.trajectory, comparison.scenario.tolerance, comparison.window),

@@ -129,3 +129,21 @@ def test_a_registered_metric_is_computed_reported_and_checked(case1, tmp_path, m
     assert header.endswith(",p95 µs,effort") and first.endswith(f",{total!r}")
     table = (folder / "report.md").read_text().split("## Metrics")[1]
     assert " | p95 µs | effort |" in table and f" | {total:.4f} |\n" in table
+
+
+def test_a_run_with_constraints_records_them_and_keeps_them(tmp_path):
+    """A run's constraints are part of what it is: metrics.json names them (absent when none)."""
+    from qpvfs.comparison import run_metrics
+
+    (tmp_path / "c.toml").write_text(
+        'description = "visibility as a constraint"\nscenario = "seed003_case1"\niterations = 5\n'
+        'figures = []\n\n[[runs]]\nlabel = "classical_in_view"\nlaw = "classical"\n'
+        'formulation = "wls"\nbackend = "proxsuite"\n'
+        'constraints = [{ kind = "visibility", bounds = [-0.3, 0.3, -0.3, 0.3] }]\n')
+    comparison = load_comparison(tmp_path / "c.toml")
+    results = {r.label: r for r in run_comparison(comparison)}
+    constrained = run_metrics(comparison, results["classical_in_view"])
+    assert constrained["constraints"] == [{"kind": "visibility", "bounds": [-0.3, 0.3, -0.3, 0.3]}]
+    assert "constraints" not in run_metrics(comparison, results["classical"])
+    s = results["classical_in_view"].trajectory["s"]
+    assert results["classical_in_view"].status != "diverged" and s.shape[0] == 5
