@@ -549,3 +549,18 @@ def test_a_large_solution_is_solved_at_unit_scale_without_stalling(name, size):
     assert time.perf_counter() - start < 0.5
     exact = get_backend("qpsolvers:quadprog").solve(qp).x
     np.testing.assert_allclose(x, exact, rtol=0, atol=1e-6 * np.linalg.norm(exact))
+
+
+@pytest.mark.parametrize("name", ["proxsuite", "osqp", "casadi:proxqp", "qpsolvers:quadprog"])
+def test_a_huge_solution_behind_a_tiny_row_is_solved_at_unit_scale(name):
+    """The decrease row J^T e of a law at ||e|| ~ 1e38 (fuzz): a row of norm 5e-7 bounding
+    x at 1e84. ProxQP did not return (minutes); the bound and the row now enter the scale
+    (x / 2^280, row / 2^-21), and the answer is the exact projection."""
+    import time
+
+    c = np.array([-3.45499006e-08, 4.62359374e-07, -1.26730059e-07, 2.80244006e-08])
+    qp = QP(np.eye(4), np.zeros(4), C=c[None, :], l=np.array([-np.inf]), u=np.array([-2.96701579e77]))
+    start = time.perf_counter()
+    x = get_backend(name).solve(qp).x
+    assert time.perf_counter() - start < 0.5
+    np.testing.assert_allclose(x, qp.u[0] * c / (c @ c), rtol=1e-5)

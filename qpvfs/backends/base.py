@@ -126,7 +126,7 @@ class Backend:
         answer does not depend on the call history.
         """
         norms = qp.norms()
-        scales = unit_scales(norms)
+        scales = unit_scales(qp, norms)
         try:
             sol = self._solve_scaled(qp, scales)
             failure = verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
@@ -142,15 +142,18 @@ class Backend:
             self.fail(qp, f"{sol.status} but {failure}")
         return sol
 
-    def _solve_scaled(self, qp: QP, scales: tuple[float, float] | None) -> Solution:
+    def _solve_scaled(self, qp: QP, scales: tuple | None) -> Solution:
         """:meth:`_solve` on ``qp``, or on its unit-scale copy (:func:`~qpvfs.backends.problem.unit_scales`)."""
         if scales is None:
             return self._solve(qp)
-        s, c = scales  # x = s x', objective / (c s^2): exact (powers of two)
-        scaled = QP(qp.P / c, qp.q / (c * s), qp.A, None if qp.b is None else qp.b / s,
-                    qp.C, None if qp.l is None else qp.l / s, None if qp.u is None else qp.u / s)
+        s, c, rows = scales  # x = s x', objective / (c s^2), row i / rows_i: exact (powers of two)
+        C, l, u = qp.C, qp.l, qp.u
+        if qp.n_in:
+            C, l, u = C / rows[:, None], l / (rows * s), u / (rows * s)
+        scaled = QP(qp.P / c, qp.q / (c * s), qp.A, None if qp.b is None else qp.b / s, C, l, u)
         sol = self._solve(scaled)
-        return sol._replace(x=s * sol.x, y=(c * s) * sol.y, z=(c * s) * sol.z)
+        z = (c * s) * sol.z / rows if qp.n_in and sol.z.size else sol.z
+        return sol._replace(x=s * sol.x, y=(c * s) * sol.y, z=z)
 
     def _solve(self, qp: QP) -> Solution:
         raise NotImplementedError

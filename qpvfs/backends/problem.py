@@ -264,27 +264,43 @@ class Solution(NamedTuple):
     backend: str = ""
 
 
-def unit_scales(norms: tuple) -> tuple[float, float] | None:
-    """Powers of two (s, c) that bring a large QP to unit scale, or None when neither its
-    solution nor its Hessian exceeds 2^:data:`UNIT_SCALE_LOG2` in size (the common case:
-    solved as given, bit for bit).
+def unit_scales(qp: QP, norms: tuple) -> tuple[float, float, np.ndarray] | None:
+    """Powers of two (s, c, rows) that bring a badly scaled QP to unit scale, or None when
+    neither its solution nor its Hessian exceeds 2^:data:`UNIT_SCALE_LOG2` in size and every
+    inequality row's norm is within 2^+-UNIT_SCALE_LOG2 (the common case: solved as given,
+    bit for bit).
 
-    s estimates the size of x (||q|| / ||P||, ||b|| / ||A||), c that of P (of q / s for a
-    zero P). An absolute tolerance (``eps_abs`` = 1e-9) on a solution of size 1e8 asks for a
-    relative accuracy of 1e-17, below rounding: ProxQP then spends millions of inner
-    iterations (seconds) before it stops. Solving for x' = x / s with the objective divided
-    by c s^2 is exact in floating point, and the result is verified on the original QP.
-    Small QPs are not scaled up: an iterative solver meets its absolute tolerance on them,
-    while the relative accuracy scaling would demand is out of reach of ADMM on the
-    ill-conditioned wls problems (cond ~ ||M||^2 / eps).
+    rows are the inequality rows' norms (ones when they are in range); s estimates the size
+    of x (||q|| / ||P||, ||b|| / ||A||, the finite |bound_i| / ||C_i||), c that of P (of
+    q / s for a zero P). An absolute tolerance (``eps_abs`` = 1e-9) on a solution of size 1e8
+    asks for a relative accuracy of 1e-17, below rounding, and on a row of norm 1e-7 for a
+    relative accuracy of 1e-2: ProxQP stalls on the first (millions of inner iterations) and
+    on a solution of 1e84 behind a tiny row. Solving for x' = x / s with the objective
+    divided by c s^2 and row i divided by rows_i is exact in floating point; the result is
+    verified on the original QP. Small QPs are not scaled up: an iterative solver meets its
+    absolute tolerance on them, while the relative accuracy scaling would demand is out of
+    reach of ADMM on the ill-conditioned wls problems (cond ~ ||M||^2 / eps).
     """
     nP, nq, nA, nb, _ = norms
     sizes = [r for r in (nq / nP if nP else 0.0, nb / nA if nA else 0.0) if r > 0.0]
+    rows, scaled_rows = None, False
+    if qp.n_in:
+        exponents = np.frexp(np.sqrt(np.einsum("ij,ij->i", qp.C, qp.C)))[1]
+        exponents[exponents == 0] = 1  # a zero row: left as it is
+        rows = np.ldexp(1.0, exponents - 1)
+        scaled_rows = bool(np.abs(exponents).max() > UNIT_SCALE_LOG2)
+        for bound in (qp.l, qp.u):
+            finite = np.isfinite(bound)
+            if finite.any():
+                sizes.append(float(np.max(np.abs(bound[finite]) / rows[finite])))
+        if not scaled_rows:
+            rows = np.ones(qp.n_in)
+    sizes = [r for r in sizes if r > 0.0]
     s = _pow2(max(sizes)) if sizes else 1.0
     c = _pow2(nP) if nP else (_pow2(nq / s) if nq else 1.0)
-    if max(math.frexp(s)[1], math.frexp(c)[1]) <= UNIT_SCALE_LOG2:
+    if not scaled_rows and max(math.frexp(s)[1], math.frexp(c)[1]) <= UNIT_SCALE_LOG2:
         return None
-    return s, c
+    return s, c, np.ones(0) if rows is None else rows
 
 
 def _pow2(value: float) -> float:
