@@ -563,4 +563,4 @@ def test_a_huge_solution_behind_a_tiny_row_is_solved_at_unit_scale(name):
     start = time.perf_counter()
     x = get_backend(name).solve(qp).x
     assert time.perf_counter() - start < 0.5
-    np.testing.assert_allclose(x, qp.u[0] * c / (c @ c), rtol=1e-5)
+    np.testing.assert_allclose(x, qp.u[0] * c / (c @ c), rtol=X_TOL_STALLED.get(name, 1e-6))
