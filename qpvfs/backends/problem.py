@@ -283,24 +283,38 @@ def unit_scales(qp: QP, norms: tuple) -> tuple[float, float, np.ndarray] | None:
     """
     nP, nq, nA, nb, _ = norms
     sizes = [r for r in (nq / nP if nP else 0.0, nb / nA if nA else 0.0) if r > 0.0]
-    rows, scaled_rows = None, False
+    s = _pow2(max(sizes)) if sizes else 1.0
+    c = _pow2(nP) if nP else (_pow2(nq / s) if nq else 1.0)
+    large = max(math.frexp(s)[1], math.frexp(c)[1]) > UNIT_SCALE_LOG2
     if qp.n_in:
-        exponents = np.frexp(np.sqrt(np.einsum("ij,ij->i", qp.C, qp.C)))[1]
-        exponents[exponents == 0] = 1  # a zero row: left as it is
-        rows = np.ldexp(1.0, exponents - 1)
-        scaled_rows = bool(np.abs(exponents).max() > UNIT_SCALE_LOG2)
-        for bound in (qp.l, qp.u):
-            finite = np.isfinite(bound)
-            if finite.any():
-                sizes.append(float(np.max(np.abs(bound[finite]) / rows[finite])))
-        if not scaled_rows:
-            rows = np.ones(qp.n_in)
+        squares = np.einsum("ij,ij->i", qp.C, qp.C)  # the rows' squared norms
+        bounds = np.abs(np.concatenate((qp.l, qp.u)))
+        bounds[bounds == np.inf] = 0.0
+        lo, top = squares.min(), bounds.max()  # the largest finite |bound|
+        if large or not (_LOW < lo and squares.max() < _HIGH and top < _SIZE * math.sqrt(lo)):
+            return _row_scales(qp, squares, sizes, nP, nq)
+    return (s, c, np.ones(0)) if large else None
+
+
+_SIZE = 2.0**UNIT_SCALE_LOG2
+_LOW, _HIGH = _SIZE**-2, _SIZE**2  # squared row norms within 2^+-UNIT_SCALE_LOG2
+
+
+def _row_scales(qp: QP, squares: np.ndarray, sizes: list, nP: float, nq: float):
+    """(s, c, rows) of :func:`unit_scales` for a QP with inequality rows."""
+    exponents = np.frexp(np.sqrt(squares))[1]
+    exponents[squares == 0.0] = 1  # a zero row: left as it is
+    rows = np.ldexp(1.0, exponents - 1)  # the row norms, to a factor of 2
+    for bound, infinite in ((qp.l, -np.inf), (qp.u, np.inf)):
+        finite = bound != infinite
+        if finite.any():
+            sizes = [*sizes, float(np.max(np.abs(bound[finite]) / rows[finite]))]
+    if np.abs(exponents - 1).max() <= UNIT_SCALE_LOG2:
+        rows = np.ones(qp.n_in)
     sizes = [r for r in sizes if r > 0.0]
     s = _pow2(max(sizes)) if sizes else 1.0
     c = _pow2(nP) if nP else (_pow2(nq / s) if nq else 1.0)
-    if not scaled_rows and max(math.frexp(s)[1], math.frexp(c)[1]) <= UNIT_SCALE_LOG2:
-        return None
-    return s, c, np.ones(0) if rows is None else rows
+    return s, c, rows
 
 
 def _pow2(value: float) -> float:
