@@ -564,3 +564,21 @@ def test_a_huge_solution_behind_a_tiny_row_is_solved_at_unit_scale(name):
     x = get_backend(name).solve(qp).x
     assert time.perf_counter() - start < 0.5
     np.testing.assert_allclose(x, qp.u[0] * c / (c @ c), rtol=X_TOL_STALLED.get(name, 1e-6))
+
+
+def test_osqp_failing_to_factor_its_kkt_matrix_is_a_solver_error(monkeypatch):
+    """Equality rows of 1e100 (fuzz): OSQP's setup raised its own OSQPException ("KKT matrix
+    factorization"), which escaped the hierarchy; now a SolverError, and the broken solver
+    is not kept."""
+    import osqp
+
+    def setup(self, *args, **kwargs):
+        raise osqp.interface.OSQPException(4)
+
+    monkeypatch.setattr(osqp.OSQP, "setup", setup)
+    backend = get_backend("osqp")
+    with pytest.raises(SolverError, match=r"backend 'osqp' failed .*: status raised OSQPException: 4"):
+        backend.solve(QP(np.eye(2), np.ones(2)))
+    assert not backend._objects
+    monkeypatch.undo()
+    np.testing.assert_allclose(backend.solve(QP(np.eye(2), np.ones(2))).x, -np.ones(2), atol=1e-6)

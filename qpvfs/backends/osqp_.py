@@ -49,11 +49,15 @@ class OsqpBackend(Backend):
         M, l, u = qp.stacked()
         slot = self._objects.get(M.shape)
         start = time.perf_counter()
-        if slot is None:
-            slot = self._keep(M.shape, self._create(qp, M, l, u))
-        else:
-            slot.solver.update(q=qp.q, l=l, u=u, Px=qp.P[slot.triu], Ax=M.ravel(order="F"))
-        res = slot.solver.solve(raise_error=False)
+        try:  # OSQP raises (OSQPException, ValueError) when it cannot factor the KKT matrix
+            if slot is None:
+                slot = self._keep(M.shape, self._create(qp, M, l, u))
+            else:
+                slot.solver.update(q=qp.q, l=l, u=u, Px=qp.P[slot.triu], Ax=M.ravel(order="F"))
+            res = slot.solver.solve(raise_error=False)
+        except Exception as err:
+            self._objects.pop(M.shape, None)
+            self.raised(qp, err)
         elapsed_us = (time.perf_counter() - start) * 1e6
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             self.fail(qp, res.info.status)
