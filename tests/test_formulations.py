@@ -570,3 +570,15 @@ class TestMakeLawOfAnObject:
             register_law(int)
         with pytest.raises(DomainError, match=r"register_constraint takes a Constraint subclass with a str kind; got 3"):
             register_constraint(3)
+
+
+def test_the_projector_of_an_active_subnormal_row_is_finite_and_scale_invariant():
+    """decrease at e ~ 1e-311 (long fuzz profile): the active row J^T e is subnormal and
+    pinv(R) was NaN; rows scaled by powers of two give the projector of e at unit scale."""
+    J, h = np.array([[0.12573022, 0.3], [-0.13210486, 0.2]]), np.array([0.0, 1.0])
+    e = np.array([6.40422650e-311, 1.04900117e-311])
+    tiny = get_law("decrease", "wls", "proxsuite").command(J, e, h).projector
+    unit = get_law("decrease", "wls", "proxsuite").command(J, e / np.abs(e).max(), h).projector
+    assert np.all(np.isfinite(tiny))
+    np.testing.assert_allclose(tiny, unit, atol=1e-12)
+    assert np.linalg.matrix_rank(unit, tol=1e-8) == 1  # the decrease row removes one direction

@@ -30,7 +30,8 @@ BAD_SCALARS = [None, "x", "0.5", True, 1j, np.complex128(0.5), np.nan, np.inf, -
                1e60, 1e-320, [0.5], np.array([0.5]), {}, np.float32(0.5), np.int64(2), np.array(0.5)]
 pytestmark = pytest.mark.filterwarnings("ignore:overflow encountered in cast:RuntimeWarning")
 BACKENDS = ["numpy", "proxsuite", "qpsolvers:quadprog"]
-#: hard-constraint tolerance, relative to 1 + |bound|: the solvers' primal tolerance, with margin
+#: hard-constraint tolerance, relative to 1 + |bound| + ||C_i|| ||qdot|| (the rounding scale
+#: of the row, as the backends' verification): the solvers' primal tolerance, with margin
 HARD_TOL = 1e-6
 
 
@@ -262,5 +263,6 @@ def test_inequality_laws(data, name, formulation, backend, draw):
     assert finite((cmd.qdot, cmd.secondary, cmd.projector))
     C, lo, hi = _hard_rows(name, made, J, e, h, context)
     Cq = C @ cmd.qdot
-    assert np.all(Cq >= lo - HARD_TOL * (1 + np.abs(lo))) and np.all(Cq <= hi + HARD_TOL * (1 + np.abs(hi))), \
+    scale = 1 + np.linalg.norm(C, axis=1) * np.linalg.norm(cmd.qdot)
+    assert np.all(Cq >= lo - HARD_TOL * (scale + np.abs(lo))) and np.all(Cq <= hi + HARD_TOL * (scale + np.abs(hi))), \
         (name, formulation, backend, Cq, lo, hi)

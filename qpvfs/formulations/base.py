@@ -127,6 +127,10 @@ def _active_projector(M: np.ndarray, hard: Hard, qdot: np.ndarray, tol: float = 
     scale = tol * (1.0 + np.abs(Cq))
     active = (np.abs(Cq - l) <= scale) | (np.abs(Cq - u) <= scale)
     R = np.vstack([M, C[active]])
+    peak = np.abs(R).max(axis=1, initial=0.0)
+    # rows scaled by powers of two to a peak in [0.5, 1) (exact; I - R^+ R does not change),
+    # zero rows dropped: a subnormal row (J^T e at a tiny e) would make the pinv NaN
+    R = np.ldexp(R[peak > 0.0], -np.frexp(peak[peak > 0.0])[1][:, None])
     return np.eye(M.shape[1]) - np.linalg.pinv(R) @ R
 
 
