@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import expit
 
 from qpvfs.errors import DomainError, ShapeError
 from qpvfs.validation import (
@@ -25,12 +26,15 @@ __all__ = ["adaptive_gain", "border_activation", "switching_weight", "transient"
 def _transient(x: np.ndarray, eps) -> np.ndarray:
     """f_eps of eq. (48) on an array, no input checks (see :func:`transient`).
 
-    Depths below 1e-100 eps are given f = 1, the formula's exact float64 value there,
-    which keeps eps / x finite.
+    Evaluated as the logistic 1 / (1 + exp(-2a)), a = eps/x - 1/(1 - x/eps), which equals
+    1/2 (1 + tanh a) and keeps full relative precision where f is tiny: 1/2 (1 + tanh a)
+    rounds to multiples of 2^-54 (5.5e-17) there, so h flickered between 0 and 5.5e-17
+    near the outer edge of the buffer. Depths below 1e-100 eps are given f = 1, the
+    formula's exact float64 value there, which keeps eps / x finite.
     """
     inside = (x > 1e-100 * eps) & (x < eps)
     xi = np.where(inside, x, 0.5 * eps)  # a safe value where the formula is not used
-    f = 0.5 * (1.0 + np.tanh(eps / xi - 1.0 / (1.0 - xi / eps)))
+    f = expit(2.0 * (eps / xi - 1.0 / (1.0 - xi / eps)))
     return np.where(inside, f, x < eps)
 
 

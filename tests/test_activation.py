@@ -33,6 +33,22 @@ class TestTransient:
         # C-infinity junction: the first step away from each end moves f by far less than a linear ramp.
         assert 1.0 - f[1] < 1e-20 and f[-2] < 1e-20
 
+    def test_full_relative_precision_near_the_outer_edge(self):
+        # 1/2 (1 + tanh a) rounds to multiples of 2^-54 there: h flickered between 0 and
+        # 5.5e-17 (seed000_exp2). f = e^(2a) / (1 + e^(2a)) ~ e^(2a) for a << 0, with
+        # 2a = 2 eps/x - 2/(1 - x/eps) computed here in exact fractions before the exp.
+        from fractions import Fraction
+        from math import exp
+
+        eps = 0.1
+        for x in (0.095, 0.097, 0.099):
+            two_a = float(2 * Fraction(eps) / Fraction(x) - 2 / (1 - Fraction(x) / Fraction(eps)))
+            exact = exp(two_a) / (1.0 + exp(two_a))
+            assert 0.0 < exact < 1e-16
+            assert transient(x, eps) == pytest.approx(exact, rel=1e-12)
+        f = transient(np.linspace(0.09, 0.099, 200), eps)  # f(0.099) ~ 1e-86
+        assert np.all(f > 0) and np.all(np.diff(f) < 0)  # strictly decreasing, no plateau at 0 before underflow
+
     def test_rejects_a_nonpositive_width(self):
         with pytest.raises(DomainError, match="eps must be > 0"):
             transient(0.1, 0.0)

@@ -17,7 +17,7 @@ from qpvfs.simulate import run_scenario, simulate
 # Thresholds of the claims, in one place.
 CLAIM = {
     "jump_ratio": 10.0,  # Exp. 1: acceleration peak of (17), (18) over (43)
-    "border_crossings": 10,  # Exp. 2: times (18) lets the point re-enter the image
+    "border_switches": 10,  # Exp. 2: times (18) switches the point in or out of its inverse
     "event_peak_ratio": 5.0,  # Exp. 3: event acceleration peak of (19), eta = 1e-6, over (43), and over eta = 1e-2
     "arm_peak_ratio": 3.0,  # Exp. 3 on the arms: joint acceleration peak of (19), eta = 1e-6, over (43)
     "decay_band": (0.975, 0.985),  # Case 1: e_{k+1}/e_k of classical, 1 - gain dt = 0.98
@@ -48,21 +48,27 @@ def test_exp1_discontinuous_laws_jump_when_the_point_enters_and_the_continuous_l
     peaks = {}
     for label in ("full_approx", "no_approx", "continuous"):
         scenario, result = _run("seed000_exp1", label, 600)
-        entry = int(np.argmax(result.trajectory["h"][:, 2] > 0))
-        assert result.trajectory["h"][0, 2] == 0.0 and 50 < entry < 500  # enters during the servo
+        h = result.trajectory["h"][:, 2]
+        assert h[0] == 0.0 and 50 < int(np.argmax(h > 0)) < 500  # enters during the servo
         acceleration = _acceleration(scenario, result)
         peaks[label] = acceleration.max()
         if label != "continuous":
-            assert abs(int(np.argmax(acceleration)) + 1 - entry) <= 3  # the jump is at the entry
+            # the jump is where the law's inverse takes the row in: at h > 0 for (17), where
+            # h ||J_i|| passes the pseudo-inverse's rank threshold for (18)
+            entry = int(np.argmax(np.diff(result.trajectory["projector_rank"]) != 0)) + 1
+            assert int(np.argmax(h > 0)) <= entry < int(np.argmax(h > 1e-12))
+            assert abs(int(np.argmax(acceleration)) + 1 - entry) <= 3
     for label in ("full_approx", "no_approx"):
         assert peaks[label] >= CLAIM["jump_ratio"] * peaks["continuous"]
 
 
 def test_exp2_no_approx_oscillates_at_the_border_and_continuous_converges():
+    # (18) takes the point in and out of its inverse (the rank of HJ changes) near the
+    # border, where h ||J_i|| is at the pseudo-inverse's rank threshold; (43) enters once
     _, no_approx = _run("seed000_exp2", "no_approx")
-    h = no_approx.trajectory["h"][:, ::2].min(axis=1)
-    assert np.sum((h[1:] > 0) & (h[:-1] == 0)) >= CLAIM["border_crossings"]
+    assert np.count_nonzero(np.diff(no_approx.trajectory["projector_rank"])) >= CLAIM["border_switches"]
     _, continuous = _run("seed000_exp2", "continuous")
+    assert np.count_nonzero(np.diff(continuous.trajectory["projector_rank"])) <= 2
     h = continuous.trajectory["h"][:, ::2].min(axis=1)
     assert continuous.converged and h.min() > 0.0 and h.min() < 0.5  # in the buffer, never out
 
