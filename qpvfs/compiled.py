@@ -1,0 +1,55 @@
+"""The compiled fast path: numba kernels, and the switch back to the numpy reference.
+
+The hot loop (observe, activation, interaction matrix, law, log, integrate) runs through
+kernels that numba compiles at first use and caches on disk (``cache=True``: next to the
+module in ``__pycache__`` when that is writable, else in numba's user-wide cache, or in
+``NUMBA_CACHE_DIR`` when set, so a read-only site-packages works). The pure numpy code
+they replace stays the reference: ``QPVFS_KERNELS=numpy`` selects it for the process,
+:func:`numpy_reference` for a block of code; the kernels are tested equal to it.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+from qpvfs.errors import DomainError
+
+__all__ = ["KERNELS_ENV", "compiled", "jit", "numpy_reference"]
+
+KERNELS_ENV = "QPVFS_KERNELS"
+"""Environment variable choosing the kernels: ``numba`` (default) or ``numpy``."""
+_CHOICES = ("numba", "numpy")
+
+
+def _from_environment() -> bool:
+    value = os.environ.get(KERNELS_ENV, "numba").strip().lower() or "numba"
+    if value not in _CHOICES:
+        raise DomainError(f"{KERNELS_ENV} must be one of {list(_CHOICES)}; got {value!r}")
+    return value == "numba"
+
+
+_state = {"compiled": _from_environment()}
+
+
+def compiled() -> bool:
+    """True when the compiled kernels are in use, False for the numpy reference."""
+    return _state["compiled"]
+
+
+@contextmanager
+def numpy_reference() -> Iterator[None]:
+    """Run the block on the numpy reference (objects built inside keep that choice)."""
+    before, _state["compiled"] = _state["compiled"], False
+    try:
+        yield
+    finally:
+        _state["compiled"] = before
+
+
+def jit(function: Callable) -> Callable:
+    """``numba.njit`` with the on-disk cache, for the kernels of the fast path."""
+    import numba
+
+    return numba.njit(cache=True, nogil=True)(function)
