@@ -36,6 +36,12 @@ Every error is one line on stderr; --traceback (or {TRACEBACK_ENV}=1) also print
 traceback, for bug reports."""
 
 
+BENCH_DESCRIPTION = """\
+Every row is timed in short batches interleaved with batches of numpy.linalg.svd of an 8x6
+matrix on one core; its ratio (median over the interleaved calibration's median) is what the
+speed targets of issue 11 read. The calibration is printed with numpy's BLAS configuration."""
+
+
 class _UsageError(Exception):
     """A command line argparse refused (exit status 2)."""
 
@@ -49,14 +55,25 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _bench(args: argparse.Namespace) -> None:
-    from qpvfs.bench import run
+    from qpvfs.bench import format_check, missed, run
     from qpvfs.output import out_folder, write_atomic
 
     if args.out.is_dir():
         raise DomainError(f"out {str(args.out)!r}: expected a file name; found a folder")
     out_folder(args.out.parent)
-    write_atomic(args.out, json.dumps(run(out=None), indent=2))
+    if args.report is not None:
+        from qpvfs.bench.report import write_report
+
+        result = write_report(args.report)
+    else:
+        result = run()
+    write_atomic(args.out, json.dumps(result, indent=2))
     print(f"wrote {args.out}")
+    failed = missed(result["targets"])
+    if args.check and failed:
+        print(f"qpvfs bench --check: {len(failed)} target(s) missed: "
+              + "; ".join(format_check(c) for c in failed), file=sys.stderr)
+        sys.exit(EXIT_FAILED)
 
 
 def _report(args: argparse.Namespace) -> list[dict]:
@@ -103,8 +120,16 @@ def _parser() -> argparse.ArgumentParser:
         return commands.add_parser(name, parents=[common], epilog=EPILOG,
                                    formatter_class=argparse.RawDescriptionHelpFormatter, **kwargs)
 
-    bench = add("bench", help="time every operator and law; check the speed targets")
+    bench = add("bench", help="time every operator, law, solver path and closed-loop iteration against a "
+                              "calibration call; check the speed targets",
+                description=BENCH_DESCRIPTION)
     bench.add_argument("--out", type=Path, default=Path("bench.json"), help="JSON file to write (default: %(default)s)")
+    bench.add_argument("--check", action="store_true",
+                       help=f"exit with status {EXIT_FAILED} when a speed target is missed (stretch goals aside), "
+                            "listing the missed ones on stderr; 0 when every one is met")
+    bench.add_argument("--report", type=Path, nargs="?", const=Path("reports/performance"), metavar="DIR",
+                       help="also run the scaling sweeps and write DIR/report.md, its figures and bench.json "
+                            "(default DIR: %(const)s; a few minutes on a 2-core machine)")
     bench.set_defaults(func=_bench)
     report = add("report", help="run comparisons and write their reports (default: all bundled)")
     report.add_argument("comparisons", nargs="*", metavar="COMPARISON",

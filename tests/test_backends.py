@@ -288,20 +288,6 @@ class TestProblemChecks:
             backend.solve(QP(np.eye(2), np.zeros(2)))
 
 
-def test_solver_targets_are_ratios_of_medians():
-    # The timings are a command (qpvfs bench); the arithmetic of its targets is tested here.
-    from qpvfs.bench import solver_targets
-
-    medians = {
-        "target closed_form classical": 40.0, "target wls classical proxsuite": 60.0,
-        "target wls classical qpsolvers:proxqp": 300.0, "qp n=6 proxsuite": 20.0,
-        "qp n=6 qpsolvers:proxqp": 60.0,
-    }
-    checks = solver_targets([{"name": name, "median_us": us} for name, us in medians.items()])
-    assert [(c["ratio"], c["met"]) for c in checks] == [(1.5, True), (5.0, True), (3.0, False)]
-    assert checks[2]["target"].endswith("(qp n=6)")
-
-
 def test_the_documented_example_runs():
     docs = Path(__file__).resolve().parents[1] / "docs" / "backends.md"
     for block in re.findall(r"```python\n(.*?)```", docs.read_text(), flags=re.S):

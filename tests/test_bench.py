@@ -1,28 +1,66 @@
-"""The benchmark's target arithmetic (the timings themselves are a command, not a test)."""
+"""The benchmark's arithmetic: interleaved timing on fake clocks, the targets, ``--check``,
+the fits and the report's writing (the timings themselves are a command, not a test)."""
 
+import json
 import os
 
+import numpy as np
 import pytest
 
-from qpvfs.bench import BENCH_CASES, closed_loop_bench, closed_loop_targets, one_core, targets, time_call
+import qpvfs.bench as bench
+from qpvfs.bench import (BENCH_CASES, TARGETS, Target, check_targets, closed_loop, first_call, missed, one_core,
+                         solvers, time_call)
+from qpvfs.bench.closed_loop import buffer_case
+from qpvfs.cli import EXIT_FAILED, EXIT_OK, main
+from qpvfs.simulate import simulate
 
 
-def test_targets_are_ratios_of_medians():
-    rows = [
-        {"name": "numpy.linalg.pinv", "median_us": 20.0},
-        {"name": "continuous_inverse fast k=8 b=2", "median_us": 90.0},
-        {"name": "continuous_inverse reference k=8 b=2", "median_us": 8100.0},
-    ]
-    first, second = targets(rows)
-    assert first["ratio"] == 4.5 and first["met"]
-    assert second["ratio"] == 90.0 and not second["met"]
+class FakeClock:
+    """A clock that only the timed calls advance: a call of cost c (s) adds ``scale`` c."""
+
+    def __init__(self):
+        self.now, self.scale, self.log = 0.0, 1.0, []
+
+    def __call__(self):
+        return self.now
+
+    def costing(self, cost: float, tag: str):
+        def call():
+            self.now += self.scale * cost
+            self.log.append(tag)
+        return call
 
 
-def test_time_call_counts_calls():
-    calls = []
-    timing = time_call(lambda: calls.append(1), repeats=4)
-    assert timing["n_calls"] == len(calls) - 3  # three calibration calls come first
-    assert 0.0 < timing["median_us"] <= timing["p95_us"]
+def test_time_call_is_the_ratio_of_medians_to_the_interleaved_calibration():
+    clock = FakeClock()
+    timing = time_call(clock.costing(3e-6, "f"), reference=clock.costing(2e-6, "r"), rounds=5, batch_s=1e-3,
+                       clock=clock)
+    assert timing["median_us"] == pytest.approx(3.0) and timing["svd_us"] == pytest.approx(2.0)
+    assert timing["ratio"] == pytest.approx(1.5) and timing["p95_us"] == pytest.approx(3.0)
+    assert timing["n_calls"] == 5 * 333  # 1 ms batches of 3 µs calls
+
+
+def test_time_call_alternates_short_batches_after_each_setup():
+    clock = FakeClock()
+    time_call(clock.costing(2.0**-12, "f"), reference=clock.costing(2.0**-11, "r"), setup=clock.costing(0.0, "s"),
+              rounds=4, batch_s=2.0**-10, clock=clock)  # exact in binary: batches of 4 and 2 calls
+    runs = "".join(clock.log)
+    assert runs == "s" + "fff" + "rrr" + "s" + "ffff" + "rr" + "s" + "rr" + "ffff" + "s" + "ffff" + "rr" + "s" + "rr" \
+        + "ffff"  # setup, 3 single calls each, then 4 rounds: setup, f then r, r then f...
+
+
+def test_interleaving_cancels_a_machine_slowing_down_mid_run():
+    clock = FakeClock()
+    f, r = clock.costing(3e-6, "f"), clock.costing(2e-6, "r")
+
+    def slow_down_after_half():  # the setup of round 8 of 15 makes every call 2x slower
+        clock.log.append("s")
+        if clock.log.count("s") == 9:
+            clock.scale = 2.0
+
+    timing = time_call(f, reference=r, setup=slow_down_after_half, rounds=15, batch_s=1e-3, clock=clock)
+    assert timing["median_us"] == pytest.approx(6.0)  # 8 of 15 batches at the slow speed
+    assert timing["ratio"] == pytest.approx(1.5)
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this OS")
@@ -33,12 +71,92 @@ def test_one_core_pins_then_restores_the_affinity():
     assert os.sched_getaffinity(0) == before
 
 
-def test_closed_loop_bench_rows_and_target():
-    rows = closed_loop_bench()
-    assert [row["name"].split(",")[0] for row in rows[::3]] == [f"closed loop {label}" for *_, label in BENCH_CASES]
-    assert all(row["median_us"] > 0 and row["n_calls"] > 0 for row in rows)
-    fake = [{**row, "median_us": 39.0 if row is rows[0] else 1e3} for row in rows]
-    (check,) = closed_loop_targets(fake)
-    assert check["median_us"] == 39.0 and check["met"]
-    (check,) = closed_loop_targets([{**rows[0], "median_us": 40.0}])
-    assert not check["met"]
+def _rows(**ratios):
+    return [{"name": name, "ratio": ratio} for name, ratio in ratios.items()]
+
+
+def test_targets_compare_ratios_and_speed_ups_with_their_bounds():
+    targets = (Target("a", "x", 0.7), Target("b", "x", 0.35, stretch=True),
+               Target("c", "slow", 2.0, over="fast", at_least=True), Target("d", "absent", 1.0),
+               Target("e", "first", 2.0, key="total_s", unit="s"))
+    rows = _rows(x=0.5, slow=3.0, fast=1.6) + [{"name": "first", "total_s": 2.5}]
+    checks = check_targets(rows, targets)
+    assert [(c["value"], c["met"]) for c in checks] == [(0.5, True), (0.5, False), (1.875, False), (None, False),
+                                                        (2.5, False)]
+    assert [c["target"] for c in missed(checks)] == ["c", "d", "e"]  # the stretch goal is not checked
+    assert bench.format_check(checks[2]) == "c: 1.88 x svd (target >= 2x) missed"
+    assert bench.format_check(checks[4]) == "e: 2.50 s (target <= 2 s) missed"
+
+
+def _fake_run(value: float):
+    """``bench.run`` returning every target's rows at ``value`` (ratios, speed-ups, s)."""
+    def run():
+        rows = [{"name": t.row, "ratio": value, t.key: value} for t in TARGETS]
+        rows += [{"name": t.over, "ratio": 1.0} for t in TARGETS if t.over]
+        return {"rows": rows, "targets": check_targets(rows)}
+    return run
+
+
+@pytest.mark.parametrize(("value", "status"), [(0.3, EXIT_FAILED), (1.0, EXIT_FAILED)])
+def test_check_fails_when_a_target_is_missed(capsys, tmp_path, monkeypatch, value, status):
+    monkeypatch.setattr(bench, "run", _fake_run(value))
+    assert main(["bench", "--check", "--out", str(tmp_path / "b.json")]) == status
+    err = capsys.readouterr().err
+    assert err.startswith("qpvfs bench --check: ") and err.count("\n") == 1
+    expected = [c["target"] for c in missed(check_targets(_fake_run(value)()["rows"]))]
+    assert f"{len(expected)} target(s) missed" in err and all(f"{name}:" in err for name in expected)
+    assert json.loads((tmp_path / "b.json").read_text())["targets"]  # written before the verdict
+    assert main(["bench", "--out", str(tmp_path / "b.json")]) == EXIT_OK  # without --check
+
+
+def test_check_passes_when_every_target_is_met(capsys, tmp_path, monkeypatch):
+    def run():
+        rows = [{"name": t.row, "ratio": t.bound, t.key: t.bound} for t in TARGETS]
+        rows += [{"name": t.over, "ratio": 1.0} for t in TARGETS if t.over]
+        return {"rows": rows, "targets": check_targets(rows)}
+
+    monkeypatch.setattr(bench, "run", run)
+    assert main(["bench", "--check", "--out", str(tmp_path / "b.json")]) == EXIT_OK
+    assert capsys.readouterr().err == ""
+
+
+def _fake_time_call(fn, *, setup=None, **_):
+    if setup is not None:
+        setup()
+    fn()
+    return {"median_us": 1.0, "p95_us": 1.0, "n_calls": 1, "svd_us": 1.0, "ratio": 1.0}
+
+
+def test_every_target_reads_a_row_the_sections_produce(monkeypatch):
+    for module in (closed_loop, solvers):
+        monkeypatch.setattr(module, "time_call", _fake_time_call)
+    monkeypatch.setattr(solvers, "_raw_us", lambda command, backend: 0.0)
+    monkeypatch.setattr(first_call, "_child", lambda env: {"import_s": 0.5, "first_calls_s": 0.1, "total_s": 0.6,
+                                                           "process_s": 0.7})
+    names = {row["name"] for row in closed_loop.closed_loop_bench() + first_call.first_call_bench()
+             + solvers.solver_bench(backends=("proxsuite", "qpsolvers:proxqp"), laws=("classical",))}
+    names |= {"continuous_inverse", "continuous_inverse_reference", "numpy.linalg.pinv"}  # operator_bench's
+    assert {t.row for t in TARGETS} | {t.over for t in TARGETS if t.over} <= names
+    assert len(BENCH_CASES) == 4
+
+
+def test_the_buffer_case_keeps_two_rows_in_the_buffer():
+    scenario = buffer_case()
+    h = simulate(scenario, scenario.run("continuous"), iterations=3000).trajectory["h"]
+    assert np.all(((h > 0) & (h < 1)).sum(axis=1) == 2)
+
+
+def test_first_call_shares_one_fresh_cache_between_the_cold_and_the_warm_child(monkeypatch):
+    seen = []
+
+    class Done:
+        returncode, stderr = 0, ""
+        stdout = json.dumps({"import_s": 0.25, "first_calls_s": 0.5})
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "/users/own/cache")
+    monkeypatch.setattr(first_call.subprocess, "run", lambda argv, env, **_: seen.append(env) or Done())
+    rows = first_call.first_call_bench()
+    assert [row["name"] for row in rows] == ["first call, cold cache", "first call, warm cache"]
+    assert all(row["total_s"] == 0.75 for row in rows)
+    assert seen[0]["NUMBA_CACHE_DIR"] == seen[1]["NUMBA_CACHE_DIR"] != "/users/own/cache"
+    assert not os.path.exists(seen[0]["NUMBA_CACHE_DIR"])  # removed afterwards

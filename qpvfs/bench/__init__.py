@@ -1,39 +1,47 @@
-"""``qpvfs bench``: median cost of every operator, law, solver path and closed-loop
-iteration, and the speed targets.
+"""``qpvfs bench``: the cost of every operator, law, solver path and closed-loop iteration
+as a ratio to a calibration call, and the speed targets of issue 11.
 
-Times are medians over repeated batches of calls in one process, pinned to one core where
-the OS allows it (the machines are shared and noisy: compare figures from one run only).
-Each row is a dict with ``name``, ``median_us``, ``p95_us`` and ``n_calls``; the sections
-live in :mod:`~qpvfs.bench.operators`, :mod:`~qpvfs.bench.solvers` and
-:mod:`~qpvfs.bench.closed_loop`, the timing primitives in :mod:`qpvfs.timing`.
+Every row is timed in short batches interleaved with batches of the calibration,
+``numpy.linalg.svd`` of an 8x6 matrix (:func:`qpvfs.timing.time_call`), in one process
+pinned to one core where the OS allows it; its ``ratio`` (median over the median of the
+interleaved calibration) is what the targets read (:mod:`~qpvfs.bench.targets`). Rows are
+dicts with ``name``, ``median_us``, ``p95_us``, ``n_calls``, ``svd_us`` and ``ratio``; the
+sections live in :mod:`~qpvfs.bench.operators`, :mod:`~qpvfs.bench.solvers`,
+:mod:`~qpvfs.bench.closed_loop` and :mod:`~qpvfs.bench.first_call` (fresh interpreters);
+``qpvfs bench --report`` adds the scaling sweeps of :mod:`~qpvfs.bench.report`.
 """
 
 from __future__ import annotations
 
-import json
 import platform
 from collections.abc import Callable
-from pathlib import Path
 
-from qpvfs.bench.closed_loop import BENCH_CASES, closed_loop_bench, closed_loop_targets
-from qpvfs.bench.operators import K, N, continuous_inverse_scaling, law_bench, operator_bench, targets
-from qpvfs.bench.solvers import solver_bench, solver_targets
-from qpvfs.timing import one_core, time_call
+import numpy as np
+
+from qpvfs.bench.closed_loop import BENCH_CASES, closed_loop_bench
+from qpvfs.bench.first_call import first_call_bench
+from qpvfs.bench.operators import K, N, continuous_inverse_scaling, law_bench, operator_bench
+from qpvfs.bench.solvers import solver_bench
+from qpvfs.bench.targets import TARGETS, Target, check_targets, missed
+from qpvfs.timing import CALIBRATION, environment, one_core, time_call
 
 __all__ = [
     "BENCH_CASES",
     "SECTIONS",
     "TARGETS",
+    "Target",
+    "calibration_summary",
+    "check_targets",
     "closed_loop_bench",
-    "closed_loop_targets",
     "continuous_inverse_scaling",
+    "first_call_bench",
+    "format_check",
     "law_bench",
+    "missed",
     "one_core",
     "operator_bench",
     "run",
     "solver_bench",
-    "solver_targets",
-    "targets",
     "time_call",
 ]
 
@@ -44,9 +52,25 @@ SECTIONS: tuple[tuple[str, Callable[[], list[dict]]], ...] = (
     ("continuous inverse scaling", continuous_inverse_scaling),
     ("solvers", solver_bench),
     ("closed loop", closed_loop_bench),
+    ("first call", first_call_bench),
 )
-#: Functions turning all the rows into the speed targets' checks.
-TARGETS = (targets, solver_targets, closed_loop_targets)
+
+
+def calibration_summary(rows: list[dict]) -> dict:
+    """The calibration over a run: what it is, the median, min and max (µs) of its
+    per-row medians, and the environment it depends on (:func:`qpvfs.timing.environment`)."""
+    svd = np.array([row["svd_us"] for row in rows if "svd_us" in row])
+    return {"call": CALIBRATION, "median_us": float(np.median(svd)), "min_us": float(svd.min()),
+            "max_us": float(svd.max()), "environment": environment()}
+
+
+def format_check(check: dict) -> str:
+    """One target as a line: label, value, bound, met or missed."""
+    sign = ">=" if check["at_least"] else "<="
+    value = "not measured" if check["value"] is None else f"{check['value']:.2f} {check['unit']}"
+    verdict = "met" if check["met"] else "missed"
+    bound = f"{check['bound']:g}{' s' if check['unit'] == 's' else 'x'}"
+    return f"{check['target']}: {value} (target {sign} {bound}) {verdict}{' (stretch)' if check['stretch'] else ''}"
 
 
 def _table(title: str, rows: list[dict]):
@@ -54,52 +78,61 @@ def _table(title: str, rows: list[dict]):
     from rich.table import Table
 
     if rows and "b" in rows[0]:
-        table = Table(title=f"{title}: fast / reference median µs")
+        table = Table(title=f"{title}: fast / reference, x svd")
         bs = sorted({row["b"] for row in rows})
         table.add_column("k")
         for b in bs:
             table.add_column(f"b={b}", justify="right")
-        cell = {(row["k"], row["b"], row["name"].split()[1]): row["median_us"] for row in rows}
+        cell = {(row["k"], row["b"], row["name"].split()[1]): row["ratio"] for row in rows}
         for k in sorted({row["k"] for row in rows}):
-            table.add_row(str(k), *(f"{cell[k, b, 'fast']:.0f} / {cell[k, b, 'reference']:.0f}" for b in bs))
+            table.add_row(str(k), *(f"{cell[k, b, 'fast']:.2f} / {cell[k, b, 'reference']:.0f}" for b in bs))
         return table
-    table = Table(title=f"{title}: µs per call (k={K}, n={N})")
+    if rows and "total_s" in rows[0]:
+        table = Table(title=f"{title}: fresh interpreter, s")
+        for column in ("name", "import qpvfs", "first iterations", "total", "process"):
+            table.add_column(column, justify="left" if column == "name" else "right")
+        for row in rows:
+            table.add_row(row["name"], *(f"{row[key]:.2f}" for key in ("import_s", "first_calls_s", "total_s",
+                                                                       "process_s")))
+        return table
+    table = Table(title=f"{title} (k={K}, n={N} unless named)")
     table.add_column("name")
-    for column in ("median µs", "p95 µs", "calls"):
+    for column in ("x svd", "median µs", "p95 µs", "calls"):
         table.add_column(column, justify="right")
     for row in rows:
-        table.add_row(row["name"], f"{row['median_us']:.1f}", f"{row['p95_us']:.1f}", str(row["n_calls"]))
+        table.add_row(row["name"], f"{row['ratio']:.2f}", f"{row['median_us']:.1f}", f"{row['p95_us']:.1f}",
+                      str(row["n_calls"]))
     return table
 
 
-def run(out: Path | None = Path("bench.json")) -> dict:
-    """Run every section, print the tables and targets, and write them as JSON to ``out``."""
+def run(sections=SECTIONS, console=None) -> dict:
+    """Run ``sections`` pinned to one core, print their tables, the calibration and the
+    targets; returns ``{"machine", "calibration", "rows", "targets"}``."""
     from rich.console import Console
+    from rich.markup import escape
     from rich.progress import Progress
 
-    console = Console()
+    console = console or Console()
     rows: list[dict] = []
     with one_core() as cpu, Progress(console=console, transient=True) as progress:
-        task = progress.add_task("benchmarking", total=len(SECTIONS))
-        for title, section in SECTIONS:
+        task = progress.add_task("benchmarking", total=len(sections))
+        for title, section in sections:
             progress.update(task, description=f"benchmarking {title}")
             rows += [{"section": title, **row} for row in section()]
             progress.advance(task)
-    console.print("pinned to CPU " + str(cpu) if cpu is not None else "not pinned: no CPU affinity on this OS")
-    for title, _ in SECTIONS:
+    for title, _ in sections:
         console.print(_table(title, [row for row in rows if row["section"] == title]))
-    checks = [check for target in TARGETS for check in target(rows)]
+    calibration = calibration_summary(rows)
+    env = calibration["environment"]
+    console.print(escape(f"calibration: {CALIBRATION}: median {calibration['median_us']:.1f} µs "
+                         f"(per-row medians {calibration['min_us']:.1f} to {calibration['max_us']:.1f}); "
+                         f"BLAS {env['blas']['blas']}; OpenBLAS at run time {env['openblas_runtime']}; "
+                         f"environment {env['env']}"))
+    console.print("pinned to CPU " + str(cpu) if cpu is not None else "not pinned: no CPU affinity on this OS")
+    checks = check_targets(rows)
     for check in checks:
-        mark = "[green]met[/green]" if check["met"] else "[red]missed[/red]"
-        figure = f"ratio {check['ratio']:.1f}" if "ratio" in check else f"median {check['median_us']:.1f} µs"
-        console.print(f"{check['target']}: {figure} {mark}")
-    result = {
-        "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine(),
-                    "pinned_cpu": cpu},
-        "rows": rows,
-        "targets": checks,
-    }
-    if out is not None:
-        out.write_text(json.dumps(result, indent=2))
-        console.print(f"wrote {out}")
-    return result
+        style = "green" if check["met"] else ("yellow" if check["stretch"] else "red")
+        console.print(f"[{style}]{escape(format_check(check))}[/{style}]")
+    machine = {"python": platform.python_version(), "cpu": platform.processor() or platform.machine(),
+               "pinned_cpu": cpu}
+    return {"machine": machine, "calibration": calibration, "rows": rows, "targets": checks}

@@ -1,5 +1,5 @@
 """Cost of every operator and closed-form law at k = 8, n = 6, the continuous inverse's
-scaling with k and b, and the operators' speed targets."""
+scaling with k and b."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from qpvfs.activation import adaptive_gain, border_activation, switching_weight,
 from qpvfs.laws import LAWS, get_law
 from qpvfs.timing import time_call
 
-__all__ = ["K", "N", "continuous_inverse_scaling", "law_bench", "operator_bench", "targets"]
+__all__ = ["K", "N", "continuous_inverse_scaling", "law_bench", "operator_bench"]
 
 #: Rows and columns of the task J of every timed call.
 K, N = 8, 6
@@ -72,21 +72,3 @@ def continuous_inverse_scaling(ks=range(4, 11), bs=range(0, 5)) -> list[dict]:
                 timing = time_call(lambda fn=fn: fn(J, h))
                 rows.append({"name": f"continuous_inverse {impl} k={k} b={b}", "k": k, "b": b, **timing})
     return rows
-
-
-def targets(rows: list[dict]) -> list[dict]:
-    """The operators' speed targets, as ratios of medians from the same run."""
-    t = {row["name"]: row["median_us"] for row in rows}
-    fast, ref = t["continuous_inverse fast k=8 b=2"], t["continuous_inverse reference k=8 b=2"]
-    return [
-        {
-            "target": "continuous_inverse (k=8, b=2) <= 5x numpy.linalg.pinv",
-            "ratio": fast / t["numpy.linalg.pinv"],
-            "met": fast / t["numpy.linalg.pinv"] <= 5.0,
-        },
-        {
-            "target": "continuous_inverse (k=8, b=2) >= 100x faster than the reference",
-            "ratio": ref / fast,
-            "met": ref / fast >= 100.0,
-        },
-    ]

@@ -1,11 +1,10 @@
-"""Cost of every law on every formulation and backend, and the solver speed targets.
+"""Cost of every law on every formulation and backend, and the rows of the QP targets.
 
 :func:`solver_bench` times one control iteration (``law.command``) at k = 8, n = 6 with the
 error changing between calls (a cycle of 32 perturbed errors, so that warm starts do not
 see the same problem twice). ``overhead_us`` is the median minus the raw solver time per
 call (the solvers' update + solve, summed over the QPs of one command, measured after the
 timing): qpvfs's own cost.
-:func:`solver_targets` turns the rows into the solver speed targets (ratios of medians).
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ from qpvfs.laws import LAWS, SHORTHANDS, get_law
 from qpvfs.task import Task
 from qpvfs.timing import time_call
 
-__all__ = ["DEFAULT_BACKENDS", "qp_rows", "solver_bench", "solver_targets"]
+__all__ = ["DEFAULT_BACKENDS", "qp_rows", "solver_bench"]
 
 K, N = 8, 6
 #: the backends of the default grid (every persistent one, one per one-shot family)
@@ -135,37 +134,23 @@ def _servo_qps(n: int, count: int = 200) -> list[QP]:
 
 
 def _target_rows(J, errors, context) -> list[dict]:
-    """The targets' rows (h = None, g = None): closed-form and wls classical, and wls
-    classical and visibility (16 image-bound rows) on proxsuite and qpsolvers:proxqp."""
-    rows = [_row("target closed_form classical", lambda: get_law("classical")(J, next(errors)))]
-    for name, backend in itertools.product(("classical", "visibility"),
-                                           ("proxsuite", "qpsolvers:proxqp")):
-        if backend in available_backends():
-            law = get_law(name, "wls", backend, **_PARAMS.get(name, {}))
-            rows.append(_row(f"target wls {name} {backend}",
-                             lambda law=law: law(J, next(errors), context=context),
-                             law.formulation.backend))
+    """The QP targets' rows, the law as the loop calls it (``command_unchecked``; the QP's
+    assembly and the result's verification included): ``classical`` wls on proxsuite and
+    qpsolvers:proxqp at k = 8, n = 6 (h all ones, no g: one QP), and the two-level hqp
+    cascade (task, then the secondary motion g) on a rank-6 task of n = 7 (a 7-DOF arm's
+    L cJc), on the same backends, with the closed form on the same inputs."""
+    ones = np.ones(K)
+    rng = np.random.default_rng(7)
+    J7, g7 = rng.standard_normal((K, 6)) @ rng.standard_normal((6, 7)), rng.standard_normal(7)
+    rows = []
+    for formulation, A, g in (("wls", J, None), ("hqp", J7, g7)):
+        law = get_law("classical")
+        rows.append(_row(f"law classical closed form, inputs of the {formulation} rows",
+                         lambda law=law, A=A, g=g: law.command_unchecked(A, next(errors), ones, g)))
+        for backend in ("proxsuite", "qpsolvers:proxqp"):
+            if backend in available_backends():
+                law = get_law("classical", formulation, backend)
+                rows.append(_row(f"law {formulation} classical {backend}",
+                                 lambda law=law, A=A, g=g: law.command_unchecked(A, next(errors), ones, g, context),
+                                 law.formulation.backend))
     return rows
-
-
-def solver_targets(rows: list[dict]) -> list[dict]:
-    """The issue's speed targets, as ratios of medians from the same run."""
-    t = {row["name"]: row["median_us"] for row in rows}
-    wls, closed = t["target wls classical proxsuite"], t["target closed_form classical"]
-    checks = [{
-        "target": "wls classical on proxsuite <= 2x closed-form classical (k=8, n=6)",
-        "ratio": wls / closed,
-        "met": wls / closed <= 2.0,
-    }]
-    pairs = [(f"wls {name}", f"target wls {name}") for name in ("classical", "visibility")]
-    pairs += [(row["name"][:-10], row["name"][:-10]) for row in rows
-              if row["name"].startswith("qp n=") and row["name"].endswith(" proxsuite")]
-    for label, key in pairs:
-        if f"{key} qpsolvers:proxqp" in t:
-            ratio = t[f"{key} qpsolvers:proxqp"] / t[f"{key} proxsuite"]
-            checks.append({
-                "target": f"persistent proxsuite >= 4x faster than qpsolvers:proxqp ({label})",
-                "ratio": ratio,
-                "met": ratio >= 4.0,
-            })
-    return checks
