@@ -18,12 +18,16 @@ from time import perf_counter
 
 import numpy as np
 
-__all__ = ["BATCH_S", "CALIBRATION", "ROUNDS", "calibration_call", "environment", "one_core", "time_call"]
+__all__ = ["BATCH_S", "CALIBRATION", "ROUNDS", "ROW_BUDGET_S", "calibration_call", "environment", "one_core", "time_call"]
 
-#: Wall time of one batch of calls, s: long enough to swamp the timer, short enough to repeat.
-BATCH_S = 2e-3
-#: Batches of a row (and as many of the calibration) per timing.
-ROUNDS = 15
+#: Wall time of one batch of calls, s: long enough to swamp the timer (~0.1 µs), short enough
+#: that few batches contain a switch to another process (on a loaded 2-core machine, 2 ms
+#: batches were hit half the time, and their median swung by 2x; 0.1 ms ones by 5 %).
+BATCH_S = 1e-4
+#: Batches of a row (and as many of the calibration) per timing, at most.
+ROUNDS = 101
+#: Wall time of a row's rounds, s, at most: slow calls get fewer rounds (3 at least).
+ROW_BUDGET_S = 0.5
 #: What every ratio is relative to.
 CALIBRATION = "numpy.linalg.svd of an 8x6 matrix (full_matrices=True, numpy's default)"
 #: Environment variables that change numpy's or numba's speed, reported with the calibration.
@@ -47,10 +51,11 @@ def time_call(fn: Callable[[], object], *, setup: Callable[[], object] | None = 
     """Per-call time of ``fn`` interleaved with the calibration ``reference`` (default
     :func:`calibration_call`).
 
-    Each of ``rounds`` rounds runs ``setup()`` (untimed: e.g. a closed loop back to its
-    initial state), one batch of ``fn`` and one batch of ``reference``, alternating which
-    goes first; a batch lasts about ``batch_s`` s (its call count is fixed beforehand from
-    the fastest of three single calls). Returns ``{"median_us", "p95_us", "n_calls",
+    Each of ``rounds`` rounds (fewer, 3 at least, when they would outlast
+    :data:`ROW_BUDGET_S`) runs ``setup()`` (untimed: e.g. a closed loop back to its initial
+    state), one batch of ``fn`` and one batch of ``reference``, alternating which goes
+    first; a batch lasts about ``batch_s`` s (its call count is fixed beforehand from the
+    fastest of three single calls). Returns ``{"median_us", "p95_us", "n_calls",
     "svd_us", "ratio"}``: ``fn``'s median and 95th percentile per call (µs), its timed
     calls, the calibration's median per call (µs) and ``median_us / svd_us``.
     """
@@ -60,8 +65,7 @@ def time_call(fn: Callable[[], object], *, setup: Callable[[], object] | None = 
         setup()
     once = [max(min(t.repeat(repeat=3, number=1)), 1e-9) for t in timers]
     numbers = [max(1, int(batch_s / t)) for t in once]
-    if once[0] > 0.05:  # calls slower than 50 ms: 3 rounds
-        rounds = min(rounds, 3)
+    rounds = min(rounds, max(3, int(ROW_BUDGET_S / sum(n * t for n, t in zip(numbers, once)))))
     samples: tuple[list[float], list[float]] = ([], [])
     for i in range(rounds):
         if setup is not None:

@@ -40,6 +40,14 @@ def test_time_call_is_the_ratio_of_medians_to_the_interleaved_calibration():
     assert timing["n_calls"] == 5 * 333  # 1 ms batches of 3 µs calls
 
 
+def test_slow_calls_get_fewer_rounds_within_the_budget():
+    clock = FakeClock()
+    timing = time_call(clock.costing(0.1, "f"), reference=clock.costing(2e-6, "r"), clock=clock)
+    assert timing["n_calls"] == 4 and timing["ratio"] == pytest.approx(0.1 / 2e-6)  # 4 rounds of ~0.1 s in 0.5 s
+    timing = time_call(clock.costing(1.0, "f"), reference=clock.costing(2e-6, "r"), clock=clock)
+    assert timing["n_calls"] == 3  # at least 3 rounds
+
+
 def test_time_call_alternates_short_batches_after_each_setup():
     clock = FakeClock()
     time_call(clock.costing(2.0**-12, "f"), reference=clock.costing(2.0**-11, "r"), setup=clock.costing(0.0, "s"),
@@ -160,3 +168,65 @@ def test_first_call_shares_one_fresh_cache_between_the_cold_and_the_warm_child(m
     assert all(row["total_s"] == 0.75 for row in rows)
     assert seen[0]["NUMBA_CACHE_DIR"] == seen[1]["NUMBA_CACHE_DIR"] != "/users/own/cache"
     assert not os.path.exists(seen[0]["NUMBA_CACHE_DIR"])  # removed afterwards
+
+
+def test_fit_exponent_recovers_a_known_slope():
+    from qpvfs.bench.report import fit_exponent
+
+    sizes = np.array([4.0, 8, 16, 32, 64])
+    assert fit_exponent(sizes, 3.0 * sizes**1.5) == pytest.approx(1.5, abs=1e-12)
+    noisy = 2.0 * sizes**0.5 * np.exp(0.1 * np.random.default_rng(0).standard_normal(sizes.size))
+    lx, ly = np.log(sizes), np.log(noisy)
+    least_squares = np.sum((lx - lx.mean()) * (ly - ly.mean())) / np.sum((lx - lx.mean()) ** 2)
+    assert fit_exponent(sizes, noisy) == pytest.approx(least_squares, abs=1e-12)
+
+
+@pytest.mark.parametrize(("sizes", "costs"), [([8.0], [1.0]), ([8.0, 8.0], [1.0, 2.0]), ([4.0, 8.0], [1.0, 0.0])])
+def test_fit_exponent_refuses_what_has_no_slope(sizes, costs):
+    from qpvfs.bench.report import fit_exponent
+    from qpvfs.errors import DomainError
+
+    with pytest.raises(DomainError, match=r"fit_exponent needs two or more distinct positive sizes"):
+        fit_exponent(sizes, costs)
+
+
+def test_report_on_a_tiny_configuration(tmp_path):
+    from matplotlib.image import imread
+
+    from qpvfs.bench.report import FIGURE_DPI, ReportConfig, fit_exponent, write_report
+
+    out = tmp_path / "performance"
+    out.mkdir()
+    (out / "stale.png").write_text("from an older run")
+    config = ReportConfig(points=(4, 8), dofs=(6, 7, 12), buffer=(0, 1, 2), memory=(20, 40),
+                          timing={"rounds": 1, "batch_s": 1e-4},
+                          sections=(("solvers", lambda: solvers.solver_bench(backends=("proxsuite",),
+                                                                             laws=("classical",))),))
+    result = write_report(out, config)
+    figures = ["cost_vs_buffer.png", "cost_vs_dof.png", "cost_vs_features.png", "formulations.png"]
+    assert sorted(p.name for p in out.iterdir()) == sorted(["bench.json", "report.md", *figures])
+    report = (out / "report.md").read_text()
+    assert all(f"]({png})" in report for png in figures)
+    height, width = imread(out / "cost_vs_features.png").shape[:2]
+    assert (width, height) == (6 * FIGURE_DPI, 4 * FIGURE_DPI)
+    saved = json.loads((out / "bench.json").read_text())
+    sweeps = saved["sweeps"]
+    assert len(sweeps) == 2 * 4 + 3 * 4 + 3 * 3  # (loop + 3 laws) per k and n; 3 laws per b
+    assert {row["size"] for row in sweeps if row["sweep"] == "k"} == {8, 16}  # k = 2 per point
+    law = [row for row in sweeps if row["sweep"] == "n" and row["series"] == "law classical"]
+    assert saved["exponents"]["n"]["law classical"] == pytest.approx(
+        fit_exponent([row["size"] for row in law], [row["ratio"] for row in law]))
+    assert f"| law classical | {saved['exponents']['n']['law classical']:.2f} |" in report
+    assert [m["iterations"] for m in saved["memory"]] == [20, 40] and all(m["peak_bytes"] > 0 for m in saved["memory"])
+    assert result["targets"] == saved["targets"]
+
+
+def test_report_option_defaults_to_reports_performance(tmp_path, monkeypatch):
+    from qpvfs.bench import report
+
+    seen = []
+    monkeypatch.setattr(report, "write_report", lambda out: seen.append(out) or {"targets": []})
+    for argv, expected in ((["--report"], "reports/performance"), (["--report", str(tmp_path / "p")],
+                                                                     str(tmp_path / "p"))):
+        assert main(["bench", *argv, "--out", str(tmp_path / "b.json")]) == EXIT_OK
+        assert str(seen.pop()) == expected

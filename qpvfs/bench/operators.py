@@ -10,13 +10,13 @@ from qpvfs.activation import adaptive_gain, border_activation, switching_weight,
 from qpvfs.laws import LAWS, get_law
 from qpvfs.timing import time_call
 
-__all__ = ["K", "N", "continuous_inverse_scaling", "law_bench", "operator_bench"]
+__all__ = ["K", "N", "continuous_inverse_scaling", "law_bench", "operator_bench", "problem"]
 
 #: Rows and columns of the task J of every timed call.
 K, N = 8, 6
 
 
-def _problem(k: int = K, n: int = N, b: int = 2, seed: int = 0):
+def problem(k: int = K, n: int = N, b: int = 2, seed: int = 0):
     """A seeded task: J (k, n), e (k,), h with b rows in the buffer, one row off, g (n,)."""
     rng = np.random.default_rng(seed)
     J, e, g = rng.standard_normal((k, n)), rng.standard_normal(k), rng.standard_normal(n)
@@ -29,7 +29,7 @@ def _problem(k: int = K, n: int = N, b: int = 2, seed: int = 0):
 
 def operator_bench() -> list[dict]:
     """Every operator at k = 8, n = 6 (b = 2 for the activation-dependent ones)."""
-    J, e, h, _ = _problem()
+    J, e, h, _ = problem()
     s = np.random.default_rng(1).uniform(-0.45, 0.45, K)
     cases = {
         "numpy.linalg.pinv": lambda: np.linalg.pinv(J),
@@ -50,7 +50,7 @@ def operator_bench() -> list[dict]:
 
 def law_bench() -> list[dict]:
     """Every closed-form law at k = 8, n = 6, b = 2, with a secondary task g."""
-    J, e, h, g = _problem()
+    J, e, h, g = problem()
     rows = []
     for name in LAWS:
         law = get_law(name)
@@ -64,7 +64,7 @@ def continuous_inverse_scaling(ks=range(4, 11), bs=range(0, 5)) -> list[dict]:
     rows = []
     for k in ks:
         for b in bs:
-            J, _, h, _ = _problem(k=k, b=b)
+            J, _, h, _ = problem(k=k, b=b)
             for impl, fn in (
                 ("fast", operators.continuous_inverse),
                 ("reference", operators.continuous_inverse_reference),
