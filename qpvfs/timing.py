@@ -55,22 +55,25 @@ def time_call(fn: Callable[[], object], *, setup: Callable[[], object] | None = 
     :data:`ROW_BUDGET_S`) runs ``setup()`` (untimed: e.g. a closed loop back to its initial
     state), one batch of ``fn`` and one batch of ``reference``, alternating which goes
     first; a batch lasts about ``batch_s`` s (its call count is fixed beforehand from the
-    fastest of three single calls). Returns ``{"median_us", "p95_us", "n_calls",
+    fastest of three single calls) and follows one untimed call of its function (after a
+    row of 10 ms calls, a cold calibration batch was 2x slower). Returns ``{"median_us", "p95_us", "n_calls",
     "svd_us", "ratio"}``: ``fn``'s median and 95th percentile per call (µs), its timed
     calls, the calibration's median per call (µs) and ``median_us / svd_us``.
     """
     reference = calibration_call() if reference is None else reference
-    timers = [timeit.Timer(f, timer=clock) for f in (fn, reference)]
+    functions = (fn, reference)
+    timers = [timeit.Timer(f, timer=clock) for f in functions]
     if setup is not None:
         setup()
     once = [max(min(t.repeat(repeat=3, number=1)), 1e-9) for t in timers]
     numbers = [max(1, int(batch_s / t)) for t in once]
-    rounds = min(rounds, max(3, int(ROW_BUDGET_S / sum(n * t for n, t in zip(numbers, once)))))
+    rounds = min(rounds, max(3, int(ROW_BUDGET_S / sum((n + 1) * t for n, t in zip(numbers, once)))))
     samples: tuple[list[float], list[float]] = ([], [])
     for i in range(rounds):
         if setup is not None:
             setup()
         for j in (0, 1) if i % 2 == 0 else (1, 0):
+            functions[j]()  # untimed: the batch starts warm, whatever ran before it
             samples[j].append(_per_call(timers[j], numbers[j]))
     ours, calib = (1e6 * np.array(s) for s in samples)
     median, svd = float(np.median(ours)), float(np.median(calib))

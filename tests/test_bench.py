@@ -11,7 +11,7 @@ import qpvfs.bench as bench
 from qpvfs.bench import (BENCH_CASES, TARGETS, Target, check_targets, closed_loop, first_call, missed, one_core,
                          solvers, time_call)
 from qpvfs.bench.closed_loop import buffer_case
-from qpvfs.cli import EXIT_FAILED, EXIT_OK, main
+from qpvfs.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE, main
 from qpvfs.simulate import simulate
 
 
@@ -42,8 +42,8 @@ def test_time_call_is_the_ratio_of_medians_to_the_interleaved_calibration():
 
 def test_slow_calls_get_fewer_rounds_within_the_budget():
     clock = FakeClock()
-    timing = time_call(clock.costing(0.1, "f"), reference=clock.costing(2e-6, "r"), clock=clock)
-    assert timing["n_calls"] == 4 and timing["ratio"] == pytest.approx(0.1 / 2e-6)  # 4 rounds of ~0.1 s in 0.5 s
+    timing = time_call(clock.costing(0.02, "f"), reference=clock.costing(2e-6, "r"), clock=clock)
+    assert timing["n_calls"] == 12 and timing["ratio"] == pytest.approx(0.02 / 2e-6)  # rounds of 2 x 0.02 s in 0.5 s
     timing = time_call(clock.costing(1.0, "f"), reference=clock.costing(2e-6, "r"), clock=clock)
     assert timing["n_calls"] == 3  # at least 3 rounds
 
@@ -53,15 +53,16 @@ def test_time_call_alternates_short_batches_after_each_setup():
     time_call(clock.costing(2.0**-12, "f"), reference=clock.costing(2.0**-11, "r"), setup=clock.costing(0.0, "s"),
               rounds=4, batch_s=2.0**-10, clock=clock)  # exact in binary: batches of 4 and 2 calls
     runs = "".join(clock.log)
-    assert runs == "s" + "fff" + "rrr" + "s" + "ffff" + "rr" + "s" + "rr" + "ffff" + "s" + "ffff" + "rr" + "s" + "rr" \
-        + "ffff"  # setup, 3 single calls each, then 4 rounds: setup, f then r, r then f...
+    f, r = "f" + "ffff", "r" + "rr"  # each batch after one untimed call
+    assert runs == "s" + "fff" + "rrr" + "s" + f + r + "s" + r + f + "s" + f + r + "s" + r + f
+    # setup, 3 single calls each, then 4 rounds: setup, f then r, r then f...
 
 
 def test_interleaving_cancels_a_machine_slowing_down_mid_run():
     clock = FakeClock()
     f, r = clock.costing(3e-6, "f"), clock.costing(2e-6, "r")
 
-    def slow_down_after_half():  # the setup of round 8 of 15 makes every call 2x slower
+    def slow_down_after_half():  # the setup of round 8 of 15 makes every later call 2x slower
         clock.log.append("s")
         if clock.log.count("s") == 9:
             clock.scale = 2.0
@@ -230,3 +231,17 @@ def test_report_option_defaults_to_reports_performance(tmp_path, monkeypatch):
                                                                      str(tmp_path / "p"))):
         assert main(["bench", *argv, "--out", str(tmp_path / "b.json")]) == EXIT_OK
         assert str(seen.pop()) == expected
+
+
+def test_report_into_a_file_is_refused_before_any_timing(capsys, tmp_path, monkeypatch):
+    monkeypatch.setattr(bench, "run", lambda *args: pytest.fail("timed before checking the folder"))
+    (tmp_path / "file").write_text("keep")
+    assert main(["bench", "--report", str(tmp_path / "file"), "--out", str(tmp_path / "b.json")]) == EXIT_USAGE
+    assert capsys.readouterr().err == f"qpvfs: error: out '{tmp_path / 'file'}': expected a folder; found a file\n"
+    assert (tmp_path / "file").read_text() == "keep"
+
+
+def test_calibration_summary_of_no_timed_row():
+    summary = bench.calibration_summary([{"name": "first call, warm cache", "total_s": 0.5}])
+    assert (summary["median_us"], summary["min_us"], summary["max_us"]) == (None, None, None)
+    assert summary["environment"]["numpy"] == np.__version__

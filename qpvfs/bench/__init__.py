@@ -60,8 +60,8 @@ def calibration_summary(rows: list[dict]) -> dict:
     """The calibration over a run: what it is, the median, min and max (µs) of its
     per-row medians, and the environment it depends on (:func:`qpvfs.timing.environment`)."""
     svd = np.array([row["svd_us"] for row in rows if "svd_us" in row])
-    return {"call": CALIBRATION, "median_us": float(np.median(svd)), "min_us": float(svd.min()),
-            "max_us": float(svd.max()), "environment": environment()}
+    spread = (float(np.median(svd)), float(svd.min()), float(svd.max())) if svd.size else (None, None, None)
+    return {"call": CALIBRATION, **dict(zip(("median_us", "min_us", "max_us"), spread)), "environment": environment()}
 
 
 def format_check(check: dict) -> str:
@@ -124,8 +124,10 @@ def run(sections=SECTIONS, console=None) -> dict:
         console.print(_table(title, [row for row in rows if row["section"] == title]))
     calibration = calibration_summary(rows)
     env = calibration["environment"]
-    console.print(escape(f"calibration: {CALIBRATION}: median {calibration['median_us']:.1f} µs "
-                         f"(per-row medians {calibration['min_us']:.1f} to {calibration['max_us']:.1f}); "
+    timed = "no row timed" if calibration["median_us"] is None else (
+        f"median {calibration['median_us']:.1f} µs (per-row medians {calibration['min_us']:.1f} to "
+        f"{calibration['max_us']:.1f})")
+    console.print(escape(f"calibration: {CALIBRATION}: {timed}; "
                          f"BLAS {env['blas']['blas']}; OpenBLAS at run time {env['openblas_runtime']}; "
                          f"environment {env['env']}"))
     console.print("pinned to CPU " + str(cpu) if cpu is not None else "not pinned: no CPU affinity on this OS")

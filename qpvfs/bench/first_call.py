@@ -1,6 +1,6 @@
 """Cost of the first call, measured in fresh interpreters: ``import qpvfs``, then one
-iteration of every closed-loop case of the bench (which compiles or loads the numba
-kernels and the solvers' extensions they use).
+iteration of every closed-loop case of the bench and one wls QP on proxsuite (which
+compiles or loads the numba kernels and loads the solver's extension).
 
 The numba cache lives in a temporary ``NUMBA_CACHE_DIR``: the first interpreter finds it
 empty (cold: every kernel compiled), the second finds what the first wrote (warm). The
@@ -30,6 +30,9 @@ from qpvfs.simulate import ClosedLoop
 for _, source, label in BENCH_CASES:
     scenario = load_scenario(source) if isinstance(source, str) else source()
     ClosedLoop(scenario, scenario.run(label), iterations=1).step(0)
+import numpy as np
+from qpvfs.laws import get_law
+get_law("classical", "wls", "proxsuite").command(np.eye(8, 6), np.ones(8))
 t2 = time.perf_counter()
 print(json.dumps({"import_s": t1 - t0, "first_calls_s": t2 - t1}))
 """

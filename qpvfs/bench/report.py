@@ -24,7 +24,7 @@ from time import perf_counter
 
 import numpy as np
 
-from qpvfs.bench import SECTIONS, run
+from qpvfs.bench import SECTIONS, calibration_summary, run
 from qpvfs.bench.chain import chain_scenario
 from qpvfs.bench.closed_loop import free_camera_scenario, law_inputs, loop_row
 from qpvfs.bench.operators import problem
@@ -164,9 +164,9 @@ def _series(rows: list[dict], sweep: str) -> dict[str, tuple[np.ndarray, np.ndar
 
 
 _AXES = {
-    "k": ("features k (2 per image point; 4 to 64 points)", "cost_vs_features.png"),
-    "n": ("degrees of freedom n (6-, 7-DOF arms; serial chains beyond)", "cost_vs_dof.png"),
-    "b": ("subsets of the buffer rows 2^b (b = 0 to 8)", "cost_vs_buffer.png"),
+    "k": ("features k (2 per image point)", "cost_vs_features.png"),
+    "n": ("degrees of freedom n (built-in 6-, 7-DOF arms; serial chains beyond)", "cost_vs_dof.png"),
+    "b": ("subsets of the b buffer rows, 2^b", "cost_vs_buffer.png"),
 }
 
 
@@ -281,7 +281,8 @@ def _markdown(result: dict, exponents: dict, table: dict) -> str:
         "",
         "## Calibration",
         "",
-        f"- {CALIBRATION}: median {cal['median_us']:.1f} µs over the rows' interleaved calibrations "
+        f"- {CALIBRATION}: median {cal['median_us']:.1f} µs over the interleaved calibrations of the rows "
+        "and sweeps "
         f"(their medians range from {cal['min_us']:.1f} to {cal['max_us']:.1f} µs)",
         f"- numpy {env['numpy']}, BLAS/LAPACK build: {env['blas']['blas']}",
         f"- OpenBLAS at run time: {env['openblas_runtime']}",
@@ -301,8 +302,9 @@ def _markdown(result: dict, exponents: dict, table: dict) -> str:
     first = [row for row in result["rows"] if "total_s" in row]
     if first:
         lines += ["", "## First call (fresh interpreter, s)", "",
-                  "`import qpvfs`, then one iteration of each closed-loop case of the bench (numba kernels "
-                  "compiled into an empty cache, then loaded from it; interpreter start-up in \"process\").", "",
+                  "`import qpvfs`, then one iteration of each closed-loop case of the bench and one wls QP on "
+                  "proxsuite (numba kernels compiled into an empty cache, then loaded from it; interpreter "
+                  "start-up in \"process\").", "",
                   "| | import qpvfs | first iterations | total | process |", "| --- | ---: | ---: | ---: | ---: |"]
         lines += [f"| {row['name']} | {row['import_s']:.2f} | {row['first_calls_s']:.2f} | {row['total_s']:.2f} | "
                   f"{row['process_s']:.2f} |" for row in first]
@@ -349,14 +351,14 @@ def write_report(out=Path("reports/performance"), config: ReportConfig = DEFAULT
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out = Path(out)
-    out_folder(out.parent)
+    out = out_folder(out)  # a folder (created), writable: checked before the long run
     start = perf_counter()
     result = run(config.sections)
     with one_core():
         sweeps = features_sweep(config) + dof_sweep(config) + buffer_sweep(config)
-    result.update(sweeps=sweeps, memory=memory_sweep(config), wall_s=perf_counter() - start)
-    svd_us = float(np.median([row["svd_us"] for row in sweeps]))
+    result.update(sweeps=sweeps, memory=memory_sweep(config), wall_s=perf_counter() - start,
+                  calibration=calibration_summary(result["rows"] + sweeps))
+    svd_us = result["calibration"]["median_us"]
     exponents, table = {}, _formulation_rows(result["rows"])
     with staged_folder(out) as folder:
         for sweep, (_, png) in _AXES.items():
