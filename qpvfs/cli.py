@@ -128,7 +128,7 @@ def _parser() -> argparse.ArgumentParser:
                        help=f"exit with status {EXIT_FAILED} when a speed target is missed (stretch goals aside), "
                             "listing the missed ones on stderr; 0 when every one is met")
     bench.add_argument("--report", type=Path, nargs="?", const=Path("reports/performance"), metavar="DIR",
-                       help="also run the scaling sweeps and write DIR/report.md, its figures and bench.json "
+                       help="also run the scaling sweeps and write DIR/report.md, its figures and results.json "
                             "(default DIR: %(const)s; a few minutes on a 2-core machine)")
     bench.set_defaults(func=_bench)
     report = add("report", help="run comparisons and write their reports (default: all bundled)")

@@ -18,7 +18,8 @@ from time import perf_counter
 
 import numpy as np
 
-__all__ = ["BATCH_S", "CALIBRATION", "ROUNDS", "ROW_BUDGET_S", "calibration_call", "environment", "one_core", "time_call"]
+__all__ = ["BATCH_S", "CALIBRATION", "ROUNDS", "ROW_BUDGET_S", "SPEED_ENV", "calibration_call", "environment",
+           "one_core", "time_call"]
 
 #: Wall time of one batch of calls, s: long enough to swamp the timer (~0.1 µs), short enough
 #: that few batches contain a switch to another process (on a loaded 2-core machine, 2 ms

@@ -205,12 +205,12 @@ def test_report_on_a_tiny_configuration(tmp_path):
                                                                              laws=("classical",))),))
     result = write_report(out, config)
     figures = ["cost_vs_buffer.png", "cost_vs_dof.png", "cost_vs_features.png", "formulations.png"]
-    assert sorted(p.name for p in out.iterdir()) == sorted(["bench.json", "report.md", *figures])
+    assert sorted(p.name for p in out.iterdir()) == sorted(["report.md", "results.json", *figures])
     report = (out / "report.md").read_text()
     assert all(f"]({png})" in report for png in figures)
     height, width = imread(out / "cost_vs_features.png").shape[:2]
     assert (width, height) == (6 * FIGURE_DPI, 4 * FIGURE_DPI)
-    saved = json.loads((out / "bench.json").read_text())
+    saved = json.loads((out / "results.json").read_text())
     sweeps = saved["sweeps"]
     assert len(sweeps) == 2 * 4 + 3 * 4 + 3 * 3  # (loop + 3 laws) per k and n; 3 laws per b
     assert {row["size"] for row in sweeps if row["sweep"] == "k"} == {8, 16}  # k = 2 per point

@@ -1,5 +1,6 @@
 """``qpvfs bench --report``: the bench, the cost's growth with the work and the memory of
-a long run, written as ``report.md`` with its figures and ``bench.json``.
+a long run, written as ``report.md`` with its figures and ``results.json`` (every row,
+sweep and check).
 
 Sweeps (every figure a ratio to the calibration interleaved with it, fitted exponents =
 least-squares slopes of log cost against log size):
@@ -17,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import subprocess
 import tracemalloc
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +31,7 @@ from qpvfs.bench.chain import chain_scenario
 from qpvfs.bench.closed_loop import free_camera_scenario, law_inputs, loop_row
 from qpvfs.bench.operators import problem
 from qpvfs.bench.solvers import DEFAULT_BACKENDS
+from qpvfs.compiled import compiled
 from qpvfs.errors import DomainError
 from qpvfs.laws import get_law
 from qpvfs.output import inside, out_folder, staged_folder
@@ -276,14 +279,15 @@ def _markdown(result: dict, exponents: dict, table: dict) -> str:
         f"calibration, {CALIBRATION}, timed in short batches interleaved with the row's own batches on one "
         "core: the machine is shared with other jobs and swings by 1.5x or more from minute to minute, so "
         "absolute µs mean little; the ratios repeat within about 10 % from one run to the next (a few rows "
-        "more). Compare ratios within one run. This report was generated before the fast paths of issue 11 were merged: "
-        "it measures the pure numpy code and is regenerated once they are.",
+        "more). Compare ratios within one run.",
+        "",
+        f"Code measured: commit {result['commit'] or 'unknown (not a git checkout)'}, kernels "
+        f"{'numba (compiled)' if result['compiled'] else 'numpy reference'} (`QPVFS_KERNELS`).",
         "",
         "## Calibration",
         "",
         f"- {CALIBRATION}: median {cal['median_us']:.1f} µs over the interleaved calibrations of the rows "
-        "and sweeps "
-        f"(their medians range from {cal['min_us']:.1f} to {cal['max_us']:.1f} µs)",
+        f"and sweeps (their medians range from {cal['min_us']:.1f} to {cal['max_us']:.1f} µs)",
         f"- numpy {env['numpy']}, BLAS/LAPACK build: {env['blas']['blas']}",
         f"- OpenBLAS at run time: {env['openblas_runtime']}",
         f"- SIMD: {env['simd']}",
@@ -312,7 +316,8 @@ def _markdown(result: dict, exponents: dict, table: dict) -> str:
         if sweep not in exponents:
             continue
         lines += ["", f"## Cost against {label.split(' (')[0]}", "", f"![cost against {sweep}]({png})", "",
-                  "| series | fitted exponent | " + " | ".join(f"{sweep}={s:g}" for s in exponents[sweep]["sizes"]) + " |",
+                  "| series | fitted exponent | " + " | ".join(f"{sweep}={x:g}" for x in exponents[sweep]["sizes"])
+                  + " |",
                   "| --- | ---: |" + " ---: |" * len(exponents[sweep]["sizes"])]
         for name, (slope, ratios) in exponents[sweep]["series"].items():
             lines.append(f"| {name} | {slope:.2f} | " + " | ".join(f"{r:.2f}" for r in ratios) + " |")
@@ -343,7 +348,7 @@ def _markdown(result: dict, exponents: dict, table: dict) -> str:
 
 def write_report(out=Path("reports/performance"), config: ReportConfig = DEFAULT) -> dict:
     """Run the bench sections of ``config``, the sweeps and the memory runs; write
-    ``out/report.md``, its figures (PNG, 150 dpi) and ``out/bench.json`` (replacing ``out``
+    ``out/report.md``, its figures (PNG, 150 dpi) and ``out/results.json`` (replacing ``out``
     once everything is written); returns the bench's result with ``sweeps``, ``memory``
     and ``wall_s``."""
     import matplotlib
@@ -357,7 +362,7 @@ def write_report(out=Path("reports/performance"), config: ReportConfig = DEFAULT
     with one_core():
         sweeps = features_sweep(config) + dof_sweep(config) + buffer_sweep(config)
     result.update(sweeps=sweeps, memory=memory_sweep(config), wall_s=perf_counter() - start,
-                  calibration=calibration_summary(result["rows"] + sweeps))
+                  calibration=calibration_summary(result["rows"] + sweeps), commit=_commit(), compiled=compiled())
     svd_us = result["calibration"]["median_us"]
     exponents, table = {}, _formulation_rows(result["rows"])
     with staged_folder(out) as folder:
@@ -379,8 +384,18 @@ def write_report(out=Path("reports/performance"), config: ReportConfig = DEFAULT
         result["exponents"] = {sweep: {name: slope for name, (slope, _) in e["series"].items()}
                                for sweep, e in exponents.items()}
         (folder / "report.md").write_text(_markdown(result, exponents, table))
-        (folder / "bench.json").write_text(json.dumps(result, indent=2, default=_jsonable))
+        (folder / "results.json").write_text(json.dumps(result, indent=2, default=_jsonable))
     return result
+
+
+def _commit() -> str | None:
+    """The git commit of the measured code (a dirty tree marked), or None outside a checkout."""
+    try:
+        done = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent,
+                              capture_output=True, text=True, check=False, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return (done.stdout.strip() or None) if done.returncode == 0 else None
 
 
 def _jsonable(value):
