@@ -281,8 +281,8 @@ def _markdown(result: dict, exponents: dict, table: dict) -> str:
         "absolute µs mean little; the ratios repeat within about 10 % from one run to the next (a few rows "
         "more). Compare ratios within one run.",
         "",
-        f"Code measured: commit {result['commit'] or 'unknown (not a git checkout)'}, kernels "
-        f"{'numba (compiled)' if result['compiled'] else 'numpy reference'} (`QPVFS_KERNELS`).",
+        f"Code measured: commit {result['commit'] or 'unknown (not a git checkout)'}, with the kernel switch "
+        f"`QPVFS_KERNELS` on {'numba' if result['compiled'] else 'numpy (the reference)'}.",
         "",
         "## Calibration",
         "",
