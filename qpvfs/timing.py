@@ -18,6 +18,8 @@ from time import perf_counter
 
 import numpy as np
 
+from qpvfs.validation import check_count, check_positive
+
 __all__ = ["BATCH_S", "CALIBRATION", "ROUNDS", "ROW_BUDGET_S", "SPEED_ENV", "calibration_call", "environment",
            "one_core", "time_call"]
 
@@ -55,12 +57,15 @@ def time_call(fn: Callable[[], object], *, setup: Callable[[], object] | None = 
     Each of ``rounds`` rounds (fewer, 3 at least, when they would outlast
     :data:`ROW_BUDGET_S`) runs ``setup()`` (untimed: e.g. a closed loop back to its initial
     state), one batch of ``fn`` and one batch of ``reference``, alternating which goes
-    first; a batch lasts about ``batch_s`` s (its call count is fixed beforehand from the
+    first. A batch lasts about ``batch_s`` s (its call count is fixed beforehand from the
     fastest of three single calls) and follows one untimed call of its function (after a
-    row of 10 ms calls, a cold calibration batch was 2x slower). Returns ``{"median_us", "p95_us", "n_calls",
-    "svd_us", "ratio"}``: ``fn``'s median and 95th percentile per call (µs), its timed
-    calls, the calibration's median per call (µs) and ``median_us / svd_us``.
+    row of 10 ms calls, a cold calibration batch was 2x slower).
+
+    Returns ``{"median_us", "p95_us", "n_calls", "svd_us", "ratio"}``: ``fn``'s median and
+    95th percentile per call (µs), its timed calls, the calibration's median per call (µs)
+    and ``median_us / svd_us``.
     """
+    rounds, batch_s = check_count("rounds", rounds, 1), check_positive("batch_s", batch_s)
     reference = calibration_call() if reference is None else reference
     functions = (fn, reference)
     timers = [timeit.Timer(f, timer=clock) for f in functions]

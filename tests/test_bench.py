@@ -245,3 +245,23 @@ def test_calibration_summary_of_no_timed_row():
     summary = bench.calibration_summary([{"name": "first call, warm cache", "total_s": 0.5}])
     assert (summary["median_us"], summary["min_us"], summary["max_us"]) == (None, None, None)
     assert summary["environment"]["numpy"] == np.__version__
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [({"rounds": 0}, r"rounds must be an integer >= 1; got 0"),
+                                               ({"batch_s": 0.0}, r"batch_s must be .*0")])
+def test_time_call_refuses_what_would_time_nothing(kwargs, match):
+    from qpvfs.errors import DomainError
+
+    with pytest.raises(DomainError, match=match):
+        time_call(lambda: None, **kwargs)
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [({"points": (4, 0)}, r"points must be an integer >= 1; got 0"),
+                                               ({"buffer": (0, 16)}, r"buffer rows must lie in \[0, 16\)"),
+                                               ({"dofs": (6.0,)}, r"dofs must be an integer >= 1; got 6.0")])
+def test_report_config_refuses_sizes_it_cannot_sweep(kwargs, match):
+    from qpvfs.bench.report import ReportConfig
+    from qpvfs.errors import DomainError
+
+    with pytest.raises(DomainError, match=match):
+        ReportConfig(**kwargs)

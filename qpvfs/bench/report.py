@@ -39,6 +39,7 @@ from qpvfs.robots import pose_to_se3
 from qpvfs.scenario import RobotSpec, load_scenario
 from qpvfs.simulate import ClosedLoop, simulate
 from qpvfs.timing import CALIBRATION, one_core, time_call
+from qpvfs.validation import check_count
 
 __all__ = ["DEFAULT", "FIGURE_DPI", "ReportConfig", "fit_exponent", "write_report"]
 
@@ -65,6 +66,16 @@ class ReportConfig:
     memory: tuple[int, ...] = (10_000, 100_000)
     timing: dict = field(default_factory=dict)
     sections: tuple = SECTIONS
+
+    def __post_init__(self):
+        for name in ("points", "dofs", "memory"):
+            for value in getattr(self, name):
+                check_count(name, value, 1)
+        check_count("buffer_points", self.buffer_points, 1)
+        for b in self.buffer:
+            if not 0 <= check_count("buffer", b) < 2 * self.buffer_points:
+                raise DomainError(f"buffer rows must lie in [0, {2 * self.buffer_points}) (2 buffer_points "
+                                  f"rows); got {b}")
 
 
 DEFAULT = ReportConfig()
