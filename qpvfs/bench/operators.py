@@ -1,5 +1,5 @@
 """Cost of every operator and closed-form law at k = 8, n = 6, the continuous inverse's
-scaling with k and b, and the operators' speed targets."""
+scaling with k and b."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ from qpvfs.activation import adaptive_gain, border_activation, switching_weight,
 from qpvfs.laws import LAWS, get_law
 from qpvfs.timing import time_call
 
-__all__ = ["K", "N", "continuous_inverse_scaling", "law_bench", "operator_bench", "targets"]
+__all__ = ["K", "N", "continuous_inverse_scaling", "law_bench", "operator_bench", "problem"]
 
 #: Rows and columns of the task J of every timed call.
 K, N = 8, 6
 
 
-def _problem(k: int = K, n: int = N, b: int = 2, seed: int = 0):
+def problem(k: int = K, n: int = N, b: int = 2, seed: int = 0):
     """A seeded task: J (k, n), e (k,), h with b rows in the buffer, one row off, g (n,)."""
     rng = np.random.default_rng(seed)
     J, e, g = rng.standard_normal((k, n)), rng.standard_normal(k), rng.standard_normal(n)
@@ -29,7 +29,7 @@ def _problem(k: int = K, n: int = N, b: int = 2, seed: int = 0):
 
 def operator_bench() -> list[dict]:
     """Every operator at k = 8, n = 6 (b = 2 for the activation-dependent ones)."""
-    J, e, h, _ = _problem()
+    J, e, h, _ = problem()
     s = np.random.default_rng(1).uniform(-0.45, 0.45, K)
     cases = {
         "numpy.linalg.pinv": lambda: np.linalg.pinv(J),
@@ -50,7 +50,7 @@ def operator_bench() -> list[dict]:
 
 def law_bench() -> list[dict]:
     """Every closed-form law at k = 8, n = 6, b = 2, with a secondary task g."""
-    J, e, h, g = _problem()
+    J, e, h, g = problem()
     rows = []
     for name in LAWS:
         law = get_law(name)
@@ -64,7 +64,7 @@ def continuous_inverse_scaling(ks=range(4, 11), bs=range(0, 5)) -> list[dict]:
     rows = []
     for k in ks:
         for b in bs:
-            J, _, h, _ = _problem(k=k, b=b)
+            J, _, h, _ = problem(k=k, b=b)
             for impl, fn in (
                 ("fast", operators.continuous_inverse),
                 ("reference", operators.continuous_inverse_reference),
@@ -72,21 +72,3 @@ def continuous_inverse_scaling(ks=range(4, 11), bs=range(0, 5)) -> list[dict]:
                 timing = time_call(lambda fn=fn: fn(J, h))
                 rows.append({"name": f"continuous_inverse {impl} k={k} b={b}", "k": k, "b": b, **timing})
     return rows
-
-
-def targets(rows: list[dict]) -> list[dict]:
-    """The operators' speed targets, as ratios of medians from the same run."""
-    t = {row["name"]: row["median_us"] for row in rows}
-    fast, ref = t["continuous_inverse fast k=8 b=2"], t["continuous_inverse reference k=8 b=2"]
-    return [
-        {
-            "target": "continuous_inverse (k=8, b=2) <= 5x numpy.linalg.pinv",
-            "ratio": fast / t["numpy.linalg.pinv"],
-            "met": fast / t["numpy.linalg.pinv"] <= 5.0,
-        },
-        {
-            "target": "continuous_inverse (k=8, b=2) >= 100x faster than the reference",
-            "ratio": ref / fast,
-            "met": ref / fast >= 100.0,
-        },
-    ]
