@@ -1,0 +1,112 @@
+"""The tables of a sweep, as CSV files in its folder.
+
+- ``samples.csv``: one row per sample x run: sample, run label, law, formulation,
+  backend, status ("converged", "max_iterations", "diverged" or "error"), message,
+  iterations and every reproducible metric of :data:`qpvfs.metrics.METRICS`
+  (``<metric>.<key>``); identical whatever the engine;
+- ``timings.csv``: the machine-dependent columns apart (the law's µs per call, the run's
+  wall time, s);
+- ``summary.csv``: per run, the success rate (converged, no error) with its Wilson
+  interval, the median and 95th percentile of each continuity metric of
+  :data:`CONTINUITY` with seeded bootstrap intervals;
+- ``pairs.csv``: per pair of runs, the paired fraction of samples where each is smoother
+  (:data:`SMOOTHNESS` lower) with its Wilson interval, the sign test's p-value and its
+  Holm adjustment over the pairs.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import zlib
+from itertools import combinations
+from pathlib import Path
+
+import numpy as np
+
+from qpvfs.output import inside, write_atomic
+from qpvfs.sweep.statistics import bootstrap_interval, holm, paired, sign_test, wilson_interval
+
+__all__ = ["CONTINUITY", "SMOOTHNESS", "pair_rows", "summary_rows", "write_csv", "write_tables"]
+
+CONTINUITY = ("continuity.max_jump", "continuity.peak_acceleration", "continuity.event_peak_acceleration",
+              "continuity.oscillations")
+"""The samples.csv columns summarised by their median and 95th percentile."""
+SMOOTHNESS = "continuity.peak_acceleration"
+"""The column compared between runs: the lower, the smoother."""
+_QUANTILES = {"median": np.median, "p95": lambda x, axis=None: np.percentile(x, 95, axis=axis)}
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def write_csv(path: Path, rows: list[dict]) -> Path:
+    """``rows`` as a CSV file (atomically), columns in order of first appearance; floats
+    written exactly (``repr``), a missing value as an empty cell."""
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    text = io.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(columns)
+    writer.writerows([_cell(row.get(key)) for key in columns] for row in rows)
+    return write_atomic(path, text.getvalue())
+
+
+def _values(rows: list[dict], column: str) -> np.ndarray:
+    return np.array([row[column] for row in rows if row["status"] != "error" and row.get(column) is not None],
+                    dtype=float)
+
+
+def summary_rows(plan, rows: list[dict]) -> list[dict]:
+    """One row per run of ``plan``: success rate and the quantiles of :data:`CONTINUITY`,
+    each bootstrap seeded by (seed, run label, column)."""
+    out = []
+    for run in plan.runs:
+        mine = [row for row in rows if row["run"] == run.label]
+        successes = sum(row["status"] == "converged" for row in mine)
+        low, high = wilson_interval(successes, len(mine))
+        entry = {"run": run.label, "law": run.law, "formulation": run.formulation, "backend": run.backend or "",
+                 "samples": len(mine), "errors": sum(row["status"] == "error" for row in mine),
+                 "successes": successes, "success_rate": successes / len(mine),
+                 "success_low": low, "success_high": high}
+        for column in CONTINUITY:
+            x = _values(mine, column)
+            for name, statistic in _QUANTILES.items():
+                seed = np.random.SeedSequence([plan.seed, zlib.crc32(f"{run.label}/{column}/{name}".encode())])
+                interval = bootstrap_interval(x, statistic, seed) if x.size else (None, None)
+                entry[f"{column}.{name}"] = float(statistic(x)) if x.size else None
+                entry[f"{column}.{name}_low"], entry[f"{column}.{name}_high"] = interval
+        out.append(entry)
+    return out
+
+
+def pair_rows(plan, rows: list[dict], column: str = SMOOTHNESS) -> list[dict]:
+    """One row per pair (a, b) of runs of ``plan``, on the samples where neither is an
+    error: fractions where a and b are smoother (``column`` lower), the Wilson interval of
+    a's, the sign test p-value and Holm's adjustment over every pair."""
+    by_run = {run.label: {row["sample"]: row for row in rows if row["run"] == run.label} for run in plan.runs}
+    out = []
+    for a, b in combinations(by_run, 2):
+        both = [i for i, row in by_run[a].items() if row["status"] != "error" and i in by_run[b]
+                and by_run[b][i]["status"] != "error"]
+        wins, losses, ties = paired([by_run[a][i][column] for i in both], [by_run[b][i][column] for i in both])
+        low, high = wilson_interval(wins, len(both)) if both else (None, None)
+        out.append({"run_a": a, "run_b": b, "metric": column, "pairs": len(both),
+                    "a_smoother": wins / len(both) if both else None, "a_smoother_low": low, "a_smoother_high": high,
+                    "b_smoother": losses / len(both) if both else None, "ties": ties,
+                    "p_value": sign_test(wins, losses)})
+    for entry, adjusted in zip(out, holm([entry["p_value"] for entry in out])):
+        entry["p_holm"] = float(adjusted)
+    return out
+
+
+def write_tables(folder: Path, plan, rows: list[dict], timings: list[dict]) -> tuple[list[dict], list[dict]]:
+    """Write samples.csv, timings.csv, summary.csv and pairs.csv; return the summary and pair rows."""
+    summary, pairs = summary_rows(plan, rows), pair_rows(plan, rows)
+    for name, table in (("samples", rows), ("timings", timings), ("summary", summary), ("pairs", pairs)):
+        write_csv(inside(folder, f"{name}.csv"), table)
+    return summary, pairs

@@ -1,0 +1,186 @@
+"""Sweeps run: the same samples.csv serially, on joblib's worker processes and on a Dask
+cluster; resumable from the batches on disk; a failing sample is a row, not a crash."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qpvfs.comparison import load_comparison
+from qpvfs.errors import DomainError, ScenarioError
+from qpvfs.robots import pose_to_se3, se3_to_pose
+from qpvfs.sweep import draw_sample, parse_sweep, plan_sweep, run_sweep
+from qpvfs.sweep import engine
+
+SWEEP = {"samples": 6, "seed": 4, "initial": {"translation": [0.02, 0.02, 0.05], "rotation": [2, 2, 8],
+                                              "rotation_unit": "deg"}}
+TABLES = ("samples.csv", "summary.csv", "pairs.csv")
+
+
+@pytest.fixture(scope="module")
+def comparison(tmp_path_factory):
+    """Exp. 1 over 30 iterations: (18) and (43) in closed form and (43) as an hqp on proxsuite."""
+    path = tmp_path_factory.mktemp("comparisons") / "short.toml"
+    path.write_text('scenario = "seed000_exp1"\niterations = 30\n'
+                    '[[variants]]\nformulation = "hqp"\nbackends = ["proxsuite"]\nruns = ["continuous"]\n')
+    return load_comparison(path)
+
+
+@pytest.fixture(scope="module")
+def plan(comparison):
+    spec = parse_sweep({**SWEEP, "runs": ["no_approx", "continuous", "continuous.hqp.proxsuite"]})
+    return plan_sweep(comparison, spec, batch_size=2)
+
+
+@pytest.fixture(scope="module")
+def serial(plan, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("serial")
+    return run_sweep(plan, folder, jobs=1), folder
+
+
+def _read(folder, names=TABLES):
+    return {name: (Path(folder) / name).read_bytes() for name in names}
+
+
+def test_the_serial_sweep_writes_one_row_per_sample_and_run(serial, plan):
+    result, folder = serial
+    assert [(r["sample"], r["run"]) for r in result.rows] == [(i, run.label) for i in range(6) for run in plan.runs]
+    header = (folder / "samples.csv").read_text().splitlines()[0].split(",")
+    assert header[:8] == ["sample", "run", "law", "formulation", "backend", "status", "message", "iterations"]
+    assert "continuity.peak_acceleration" in header and not any(h.startswith("cost.") or h.endswith("_us") for h in header)
+    timing = (folder / "timings.csv").read_text().splitlines()[0]
+    assert timing == "sample,run,cost.median_us,cost.p95_us,wall_s"
+    assert sorted(p.name for p in (folder / "batches").iterdir()) == ["0.json", "2.json", "4.json"]
+    assert {r["status"] for r in result.rows} == {"max_iterations"} and all(r["iterations"] == 30 for r in result.rows)
+    # the samples differ: each has its own initial pose
+    assert len({r["convergence.final_error"] for r in result.rows if r["run"] == "continuous"}) == 6
+    assert [s["run"] for s in result.summary] == [run.label for run in plan.runs]
+    assert [(p["run_a"], p["run_b"]) for p in result.pairs] == [
+        ("no_approx", "continuous"), ("no_approx", "continuous.hqp.proxsuite"), ("continuous", "continuous.hqp.proxsuite")]
+
+
+def test_a_sample_runs_from_the_drawn_initial_pose(serial, plan, comparison):
+    """Row 3 of (43) is the closed loop from the scenario's pose plus sample 3's offset."""
+    from dataclasses import replace
+
+    from qpvfs.comparison import run_metrics
+    from qpvfs.simulate import simulate
+
+    offset = draw_sample(plan.spec, plan.seed, 3, 2, 30).initial
+    moved = replace(comparison.scenario, initial=pose_to_se3(se3_to_pose(comparison.scenario.initial) + offset))
+    metrics = run_metrics(comparison, simulate(moved, comparison.scenario.run("continuous"), 30))
+    row = next(r for r in serial[0].rows if (r["sample"], r["run"]) == (3, "continuous"))
+    assert row["convergence.final_error"] == metrics["convergence"]["final_error"]
+    assert row["continuity.peak_acceleration"] == metrics["continuity"]["peak_acceleration"]
+
+
+def test_the_summary_counts_and_intervals(serial):
+    result, _ = serial
+    for entry in result.summary:
+        assert (entry["samples"], entry["errors"], entry["successes"], entry["success_rate"]) == (6, 0, 0, 0.0)
+        assert entry["success_low"] == 0.0 and entry["success_high"] == pytest.approx(0.3903, abs=1e-4)  # Wilson 0/6
+        x = [r["continuity.peak_acceleration"] for r in result.rows if r["run"] == entry["run"]]
+        assert entry["continuity.peak_acceleration.median"] == np.median(x)
+        assert min(x) <= entry["continuity.peak_acceleration.median_low"] <= np.median(x)
+        assert np.median(x) <= entry["continuity.peak_acceleration.median_high"] <= max(x)
+    for pair in result.pairs:
+        assert pair["pairs"] == 6 and pair["a_smoother"] + pair["b_smoother"] + pair["ties"] / 6 == pytest.approx(1)
+        assert pair["p_value"] <= pair["p_holm"] <= 1.0
+
+
+def test_joblib_and_a_dask_cluster_write_the_serial_tables(serial, plan, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    run_sweep(plan, tmp_path / "joblib", jobs=2)
+    assert _read(tmp_path / "joblib") == _read(serial[1])
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        seen = []
+        run_sweep(plan, tmp_path / "dask", scheduler=cluster.scheduler_address,
+                  on_batch=lambda done, total: seen.append((done, total)))
+    assert _read(tmp_path / "dask") == _read(serial[1])
+    assert seen == [(0, 6), (2, 6), (4, 6), (6, 6)]
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_an_interrupted_sweep_resumes_to_the_same_files(serial, plan, tmp_path):
+    def stop_after_one_batch(done, total):
+        if done:
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        run_sweep(plan, tmp_path, jobs=1, on_batch=stop_after_one_batch)
+    assert [p.name for p in (tmp_path / "batches").iterdir()] == ["0.json"]
+    assert not (tmp_path / "samples.csv").exists()
+    seen = []
+    run_sweep(plan, tmp_path, jobs=1, on_batch=lambda done, total: seen.append(done))
+    assert seen == [2, 4, 6]  # only the two missing batches ran
+    assert _read(tmp_path) == _read(serial[1])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in serial[1].iterdir())
+
+
+def test_a_sweep_of_other_arguments_does_not_resume_in_its_folder(serial, plan):
+    other = plan_sweep(plan.comparison, plan.spec, seed=5, batch_size=2)
+    with pytest.raises(DomainError, match=r"expected the sweep begun there .*'seed' was 4, now 5"):
+        run_sweep(other, serial[1], jobs=1)
+    batch = serial[1] / "batches" / "2.json"
+    saved = batch.read_text()
+    try:
+        batch.write_text(json.dumps({"samples": [0, 2]}))
+        with pytest.raises(DomainError, match=r"2.json: expected the batch file of samples 2 to 3; found another"):
+            run_sweep(plan, serial[1], jobs=1)
+    finally:
+        batch.write_text(saved)
+
+
+def test_a_failing_sample_is_an_error_row_and_the_sweep_goes_on(comparison, tmp_path):
+    """Offsets of up to 1000 m per axis take about half the initial poses beyond POSE_MAX_TRANSLATION."""
+    spec = parse_sweep({"samples": 8, "seed": 1, "runs": ["continuous"], "initial": {"translation": [1000, 1000, 1000]}})
+    plan = plan_sweep(comparison, spec, batch_size=4)
+    result = run_sweep(plan, tmp_path, jobs=1)
+    x0 = se3_to_pose(comparison.scenario.initial)
+    expected = [bool(np.hypot.reduce((x0 + draw_sample(spec, 1, i, 2, 30).initial)[:3]) > 1e3) for i in range(8)]
+    assert 0 < sum(expected) < 8
+    assert [r["status"] == "error" for r in result.rows] == expected
+    for row in result.rows:
+        if row["status"] == "error":
+            assert row["message"].startswith(f"DomainError: sample {row['sample']}'s initial pose translation must have norm")
+    assert result.summary[0]["errors"] == sum(expected) and result.summary[0]["samples"] == 8
+
+
+def test_a_run_raising_is_an_error_row_of_that_run_only(comparison, tmp_path, monkeypatch):
+    real = engine.simulate
+
+    def flaky(scenario, run, iterations):
+        if run.label == "no_approx":
+            raise RuntimeError("solver exploded\non two lines")
+        return real(scenario, run, iterations)
+
+    monkeypatch.setattr(engine, "simulate", flaky)
+    plan = plan_sweep(comparison, parse_sweep({**SWEEP, "samples": 2, "runs": ["no_approx", "continuous"]}))
+    result = run_sweep(plan, tmp_path, jobs=1)
+    assert [r["status"] for r in result.rows] == ["error", "max_iterations"] * 2
+    assert result.rows[0]["message"] == "RuntimeError: solver exploded on two lines"
+    assert result.pairs[0]["pairs"] == 0 and result.pairs[0]["p_value"] == 1.0
+    assert result.summary[0]["continuity.peak_acceleration.median"] is None
+    line = (tmp_path / "samples.csv").read_text().splitlines()[1]
+    assert line.startswith("0,no_approx,no_approx,closed_form,,error,RuntimeError: solver exploded on two lines")
+
+
+def test_a_plan_refuses_unknown_runs_and_loop_perturbations(comparison):
+    with pytest.raises(ScenarioError, match=r"short: key 'sweep.runs': expected labels of the comparison's runs .*; found \['nope'\]"):
+        plan_sweep(comparison, parse_sweep({**SWEEP, "runs": ["continuous", "nope"]}))
+    with pytest.raises(ScenarioError, match=r"key 'sweep.pixel_noise': expected 0 or false until the closed loop"):
+        plan_sweep(comparison, parse_sweep({"pixel_noise": 0.5}))
+    with pytest.raises(DomainError, match=r"samples must be an integer >= 1; got 0"):
+        plan_sweep(comparison, parse_sweep(SWEEP), samples=0)
+
+
+def test_an_unreachable_scheduler_is_an_input_error(plan, tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(engine, "CONNECT_TIMEOUT", 0.5)
+    with pytest.raises(DomainError, match=r"scheduler 'tcp://127.0.0.1:9': expected a running Dask scheduler"):
+        run_sweep(plan, tmp_path, scheduler="tcp://127.0.0.1:9")
