@@ -1,7 +1,6 @@
 """The [sweep] table, the per-sample draws, the statistics and the `qpvfs sweep` parser."""
 
 import argparse
-import math
 
 import numpy as np
 import pytest

@@ -12,10 +12,11 @@ from qpvfs.errors import DomainError, ScenarioError
 from qpvfs.robots import pose_to_se3, se3_to_pose
 from qpvfs.sweep import draw_sample, parse_sweep, plan_sweep, run_sweep
 from qpvfs.sweep import engine
+from qpvfs.sweep.statistics import holm, sign_test
 
 SWEEP = {"samples": 6, "seed": 4, "initial": {"translation": [0.02, 0.02, 0.05], "rotation": [2, 2, 8],
                                               "rotation_unit": "deg"}}
-TABLES = ("samples.csv", "summary.csv", "pairs.csv")
+TABLES = ("samples.csv", "perturbations.csv", "summary.csv", "pairs.csv")
 
 
 @pytest.fixture(scope="module")
@@ -56,8 +57,11 @@ def test_the_serial_sweep_writes_one_row_per_sample_and_run(serial, plan):
     # the samples differ: each has its own initial pose
     assert len({r["convergence.final_error"] for r in result.rows if r["run"] == "continuous"}) == 6
     assert [s["run"] for s in result.summary] == [run.label for run in plan.runs]
-    assert [(p["run_a"], p["run_b"]) for p in result.pairs] == [
-        ("no_approx", "continuous"), ("no_approx", "continuous.hqp.proxsuite"), ("continuous", "continuous.hqp.proxsuite")]
+    pairs = [("no_approx", "continuous"), ("no_approx", "continuous.hqp.proxsuite"),
+             ("continuous", "continuous.hqp.proxsuite")]
+    assert [(p["metric"], p["run_a"], p["run_b"]) for p in result.pairs] == [
+        (metric, a, b) for metric in ("continuity.peak_acceleration", "continuity.event_peak_acceleration")
+        for a, b in pairs]
 
 
 def test_a_sample_runs_from_the_drawn_initial_pose(serial, plan, comparison):
@@ -71,6 +75,11 @@ def test_a_sample_runs_from_the_drawn_initial_pose(serial, plan, comparison):
     moved = replace(comparison.scenario, initial=pose_to_se3(se3_to_pose(comparison.scenario.initial) + offset))
     metrics = run_metrics(comparison, simulate(moved, comparison.scenario.run("continuous"), 30))
     row = next(r for r in serial[0].rows if (r["sample"], r["run"]) == (3, "continuous"))
+    lines = (serial[1] / "perturbations.csv").read_text().splitlines()
+    assert lines[0] == ("sample,initial.tx,initial.ty,initial.tz,initial.rx,initial.ry,initial.rz,depth_scale.0,"
+                        "depth_scale.1,intrinsics_scale.px,intrinsics_scale.py,intrinsics_scale.u0,"
+                        "intrinsics_scale.v0,delay")
+    assert lines[4] == ",".join(["3", *map(repr, offset.tolist()), *["1.0"] * 6, "0"])
     assert row["convergence.final_error"] == metrics["convergence"]["final_error"]
     assert row["continuity.peak_acceleration"] == metrics["continuity"]["peak_acceleration"]
 
@@ -84,9 +93,16 @@ def test_the_summary_counts_and_intervals(serial):
         assert entry["continuity.peak_acceleration.median"] == np.median(x)
         assert min(x) <= entry["continuity.peak_acceleration.median_low"] <= np.median(x)
         assert np.median(x) <= entry["continuity.peak_acceleration.median_high"] <= max(x)
+    by_sample = {(r["sample"], r["run"]): r for r in result.rows}
     for pair in result.pairs:
-        assert pair["pairs"] == 6 and pair["a_smoother"] + pair["b_smoother"] + pair["ties"] / 6 == pytest.approx(1)
-        assert pair["p_value"] <= pair["p_holm"] <= 1.0
+        a = [by_sample[i, pair["run_a"]][pair["metric"]] for i in range(6)]
+        b = [by_sample[i, pair["run_b"]][pair["metric"]] for i in range(6)]
+        wins, losses = sum(x < y for x, y in zip(a, b)), sum(x > y for x, y in zip(a, b))
+        assert (pair["pairs"], pair["a_smoother"], pair["b_smoother"]) == (6, wins / 6, losses / 6)
+        assert pair["p_value"] == sign_test(wins, losses)
+    for metric in ("continuity.peak_acceleration", "continuity.event_peak_acceleration"):  # one family each
+        family = [p for p in result.pairs if p["metric"] == metric]
+        assert [p["p_holm"] for p in family] == holm([p["p_value"] for p in family]).tolist()
 
 
 def test_joblib_and_a_dask_cluster_write_the_serial_tables(serial, plan, tmp_path):
@@ -177,6 +193,14 @@ def test_a_plan_refuses_unknown_runs_and_loop_perturbations(comparison):
         plan_sweep(comparison, parse_sweep({"pixel_noise": 0.5}))
     with pytest.raises(DomainError, match=r"samples must be an integer >= 1; got 0"):
         plan_sweep(comparison, parse_sweep(SWEEP), samples=0)
+    with pytest.raises(DomainError, match=r"samples must be an integer in \[1, 1000000\]; got 1000001"):
+        plan_sweep(comparison, parse_sweep(SWEEP), samples=1_000_001)
+    with pytest.raises(DomainError, match=r"comparison must be a qpvfs.comparison.Comparison .*; got 'short'"):
+        plan_sweep("short", parse_sweep(SWEEP))
+    with pytest.raises(DomainError, match=r"spec must be a qpvfs.sweep.SweepSpec .*; got \{'samples': 6"):
+        plan_sweep(comparison, SWEEP)
+    with pytest.raises(DomainError, match=r"plan must be a qpvfs.sweep.Plan .*; got None"):
+        run_sweep(None, "out")
 
 
 def test_an_unreachable_scheduler_is_an_input_error(plan, tmp_path, monkeypatch):

@@ -17,6 +17,8 @@ from qpvfs.sweep.engine import SweepResult, plan_sweep, run_sweep
 from qpvfs.sweep.spec import SweepSpec, parse_sweep
 from qpvfs.sweep.tables import SMOOTHNESS
 
+_PEAK = SMOOTHNESS[0]
+
 __all__ = ["add_sweep_parser", "load_sweep", "sweep_command"]
 
 
@@ -78,13 +80,12 @@ def sweep_command(args: argparse.Namespace, console: Console | None = None) -> S
         result = run_sweep(plan, args.out / comparison.name, args.jobs, args.scheduler,
                            lambda done, total: progress.update(task, completed=done))
     table = Table(title=escape(f"{comparison.name}: {plan.samples} samples, seed {plan.seed}"), title_justify="left")
-    for column in ("run", "errors", "converged [95 %]", f"median {SMOOTHNESS.split('.')[-1]} [95 %]"):
+    for column in ("run", "errors", "converged [95 %]", f"median {_PEAK.split('.')[-1]} [95 %]"):
         table.add_column(column, overflow="fold")
     for row in result.summary:
         table.add_row(escape(row["run"]), str(row["errors"]),
                       _interval(row["success_rate"], row["success_low"], row["success_high"], percent=True),
-                      _interval(row[f"{SMOOTHNESS}.median"], row[f"{SMOOTHNESS}.median_low"],
-                                row[f"{SMOOTHNESS}.median_high"]))
+                      _interval(row[f"{_PEAK}.median"], row[f"{_PEAK}.median_low"], row[f"{_PEAK}.median_high"]))
     console.print(table)
     console.print(escape(f"tables: {result.folder}/samples.csv, summary.csv, pairs.csv, timings.csv"))
     return result

@@ -28,14 +28,15 @@ from qpvfs.robots import se3_to_pose
 from qpvfs.scenario import RunSpec
 from qpvfs.simulate import simulate
 from qpvfs.sweep.samples import draw_sample, sample_scenario
-from qpvfs.sweep.spec import SweepSpec
+from qpvfs.sweep.spec import MAX_SAMPLES, SweepSpec
 from qpvfs.sweep.tables import write_tables
 from qpvfs.validation import check_count
 
 __all__ = ["BATCH_SIZE", "CONNECT_TIMEOUT", "Plan", "SweepResult", "plan_sweep", "run_batch", "run_sweep"]
 
-BATCH_SIZE = 8
-"""Samples per batch: the unit of work sent to a worker and of what is written to disk."""
+BATCH_SIZE = 4
+"""Samples per batch: the unit of work sent to a worker and of what is written to disk
+(small, so that two workers finish within a batch of each other)."""
 CONNECT_TIMEOUT = 10.0
 """Seconds to wait for a Dask scheduler to answer."""
 
@@ -75,6 +76,12 @@ def plan_sweep(comparison: Comparison, spec: SweepSpec, samples: int | None = No
                batch_size: int = BATCH_SIZE) -> Plan:
     """The plan of ``spec`` on ``comparison``; ``samples`` and ``seed`` override the spec's.
     Run labels of ``spec.runs`` not in the comparison are a :class:`ScenarioError`."""
+    if not isinstance(comparison, Comparison):
+        raise DomainError(f"comparison must be a qpvfs.comparison.Comparison (load_comparison); got {comparison!r}")
+    if not isinstance(spec, SweepSpec):
+        raise DomainError(f"spec must be a qpvfs.sweep.SweepSpec (parse_sweep); got {spec!r}")
+    if samples is not None and check_count("samples", samples, 1) > MAX_SAMPLES:
+        raise DomainError(f"samples must be an integer in [1, {MAX_SAMPLES}]; got {samples}")
     labels = [run.label for run in comparison.runs]
     unknown = [label for label in spec.runs or () if label not in labels]
     if unknown:
@@ -86,7 +93,7 @@ def plan_sweep(comparison: Comparison, spec: SweepSpec, samples: int | None = No
                             f"offers its perturbation hook (qpvfs.simulate); found {getattr(spec, key)!r}")
     runs = comparison.runs if spec.runs is None else tuple(r for r in comparison.runs if r.label in spec.runs)
     iterations = spec.iterations or comparison.iterations or comparison.scenario.iterations
-    return Plan(comparison, spec, spec.samples if samples is None else check_count("samples", samples, 1),
+    return Plan(comparison, spec, spec.samples if samples is None else samples,
                 spec.seed if seed is None else check_count("seed", seed), runs, iterations,
                 check_count("batch_size", batch_size, 1))
 
@@ -232,7 +239,7 @@ def run_sweep(plan: Plan, out, jobs: int | None = None, scheduler: str | None = 
     ----------
     out : path
         The sweep's folder: ``sweep.json``, ``batches/``, then ``samples.csv``,
-        ``timings.csv``, ``summary.csv``, ``pairs.csv``.
+        ``perturbations.csv``, ``timings.csv``, ``summary.csv``, ``pairs.csv``.
     jobs : int, optional
         Worker processes of joblib (default: every core); 1 runs in this process.
     scheduler : str, optional
@@ -241,6 +248,8 @@ def run_sweep(plan: Plan, out, jobs: int | None = None, scheduler: str | None = 
     on_batch : callable(done, total), optional
         Called with the samples already on disk, then after each batch is written.
     """
+    if not isinstance(plan, Plan):
+        raise DomainError(f"plan must be a qpvfs.sweep.Plan (plan_sweep); got {plan!r}")
     folder = out_folder(out)
     _check_manifest(folder, plan)
     batches_dir = out_folder(folder / "batches")

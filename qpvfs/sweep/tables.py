@@ -4,14 +4,16 @@
   backend, status ("converged", "max_iterations", "diverged" or "error"), message,
   iterations and every reproducible metric of :data:`qpvfs.metrics.METRICS`
   (``<metric>.<key>``); identical whatever the engine;
+- ``perturbations.csv``: one row per sample: its initial-pose offsets (m, rad), depth
+  and intrinsics factors and delay (the pixel noise, drawn per iteration, is left out);
 - ``timings.csv``: the machine-dependent columns apart (the law's µs per call, the run's
   wall time, s);
 - ``summary.csv``: per run, the success rate (converged, no error) with its Wilson
   interval, the median and 95th percentile of each continuity metric of
   :data:`CONTINUITY` with seeded bootstrap intervals;
-- ``pairs.csv``: per pair of runs, the paired fraction of samples where each is smoother
-  (:data:`SMOOTHNESS` lower) with its Wilson interval, the sign test's p-value and its
-  Holm adjustment over the pairs.
+- ``pairs.csv``: per column of :data:`SMOOTHNESS` and pair of runs, the paired fraction of
+  samples where each is strictly smoother (the column lower) with its Wilson interval, the
+  sign test's p-value and its Holm adjustment over the pairs.
 """
 
 from __future__ import annotations
@@ -19,21 +21,26 @@ from __future__ import annotations
 import csv
 import io
 import zlib
+from dataclasses import replace
 from itertools import combinations
 from pathlib import Path
 
 import numpy as np
 
 from qpvfs.output import inside, write_atomic
+from qpvfs.sweep.samples import draw_sample
 from qpvfs.sweep.statistics import bootstrap_interval, holm, paired, sign_test, wilson_interval
 
-__all__ = ["CONTINUITY", "SMOOTHNESS", "pair_rows", "summary_rows", "write_csv", "write_tables"]
+__all__ = ["CONTINUITY", "SMOOTHNESS", "pair_rows", "perturbation_rows", "summary_rows", "write_csv", "write_tables"]
 
 CONTINUITY = ("continuity.max_jump", "continuity.peak_acceleration", "continuity.event_peak_acceleration",
               "continuity.oscillations")
 """The samples.csv columns summarised by their median and 95th percentile."""
-SMOOTHNESS = "continuity.peak_acceleration"
-"""The column compared between runs: the lower, the smoother."""
+SMOOTHNESS = ("continuity.peak_acceleration", "continuity.event_peak_acceleration")
+"""The columns compared between runs (the lower, the smoother): overall and at the
+activation events; each its own family of tests for Holm's adjustment."""
+_INITIAL = ("initial.tx", "initial.ty", "initial.tz", "initial.rx", "initial.ry", "initial.rz")
+_INTRINSICS = ("intrinsics_scale.px", "intrinsics_scale.py", "intrinsics_scale.u0", "intrinsics_scale.v0")
 _QUANTILES = {"median": np.median, "p95": lambda x, axis=None: np.percentile(x, 95, axis=axis)}
 
 
@@ -84,7 +91,7 @@ def summary_rows(plan, rows: list[dict]) -> list[dict]:
     return out
 
 
-def pair_rows(plan, rows: list[dict], column: str = SMOOTHNESS) -> list[dict]:
+def pair_rows(plan, rows: list[dict], column: str) -> list[dict]:
     """One row per pair (a, b) of runs of ``plan``, on the samples where neither is an
     error: fractions where a and b are smoother (``column`` lower), the Wilson interval of
     a's, the sign test p-value and Holm's adjustment over every pair."""
@@ -104,9 +111,26 @@ def pair_rows(plan, rows: list[dict], column: str = SMOOTHNESS) -> list[dict]:
     return out
 
 
+def perturbation_rows(plan) -> list[dict]:
+    """One row per sample of ``plan``: what :func:`~qpvfs.sweep.samples.draw_sample` drew
+    (the streams are independent, so leaving the pixel noise out changes nothing else)."""
+    spec = replace(plan.spec, pixel_noise=0.0)
+    points = len(plan.comparison.scenario.points)
+    out = []
+    for index in range(plan.samples):
+        sample = draw_sample(spec, plan.seed, index, points, plan.iterations)
+        out.append({"sample": index, **dict(zip(_INITIAL, sample.initial.tolist())),
+                    **{f"depth_scale.{j}": x for j, x in enumerate(sample.depth_scale.tolist())},
+                    **dict(zip(_INTRINSICS, sample.intrinsics_scale.tolist())), "delay": sample.delay})
+    return out
+
+
 def write_tables(folder: Path, plan, rows: list[dict], timings: list[dict]) -> tuple[list[dict], list[dict]]:
-    """Write samples.csv, timings.csv, summary.csv and pairs.csv; return the summary and pair rows."""
-    summary, pairs = summary_rows(plan, rows), pair_rows(plan, rows)
-    for name, table in (("samples", rows), ("timings", timings), ("summary", summary), ("pairs", pairs)):
+    """Write samples.csv, perturbations.csv, timings.csv, summary.csv and pairs.csv;
+    return the summary and pair rows."""
+    summary, pairs = summary_rows(plan, rows), [p for column in SMOOTHNESS for p in pair_rows(plan, rows, column)]
+    tables = (("samples", rows), ("perturbations", perturbation_rows(plan)), ("timings", timings),
+              ("summary", summary), ("pairs", pairs))
+    for name, table in tables:
         write_csv(inside(folder, f"{name}.csv"), table)
     return summary, pairs
