@@ -19,8 +19,9 @@ INITIAL = {"translation": [0.02, 0.03, 0.05], "rotation": [2.0, 4.0, 10.0], "rot
 # -- the [sweep] table ---------------------------------------------------------------
 
 def test_a_table_is_parsed_with_its_units_and_defaults():
-    spec = parse_sweep({"samples": 12, "seed": 7, "iterations": 50, "runs": ["a", "b"], "initial": INITIAL})
-    assert (spec.samples, spec.seed, spec.iterations, spec.runs) == (12, 7, 50, ("a", "b"))
+    spec = parse_sweep({"samples": 12, "seed": 7, "iterations": 50, "tolerance": 1e-3, "runs": ["a", "b"],
+                        "initial": INITIAL})
+    assert (spec.samples, spec.seed, spec.iterations, spec.tolerance, spec.runs) == (12, 7, 50, 1e-3, ("a", "b"))
     np.testing.assert_allclose(spec.initial, [0.02, 0.03, 0.05, *np.deg2rad([2.0, 4.0, 10.0])])
     assert spec.loop_perturbations == () and not spec.delay
     loop = parse_sweep({"pixel_noise": 0.5, "delay": True})
@@ -35,6 +36,8 @@ def test_a_table_is_parsed_with_its_units_and_defaults():
     ({"initial": INITIAL, "seed": -1}, r"'sweep.seed': expected an integer >= 0; found -1"),
     ({"initial": INITIAL, "seed": True}, r"'sweep.seed': expected an integer >= 0; found True"),
     ({"initial": INITIAL, "iterations": 0}, r"'sweep.iterations': expected an integer >= 1; found 0"),
+    ({"initial": INITIAL, "tolerance": 0}, r"'sweep.tolerance': expected a number > 0; found 0"),
+    ({"initial": INITIAL, "tolerance": float("inf")}, r"'sweep.tolerance': expected a number > 0; found inf"),
     ({"initial": INITIAL, "runs": []}, r"'sweep.runs': expected a non-empty list of distinct run labels; found \[\]"),
     ({"initial": INITIAL, "runs": ["a", "a"]}, r"'sweep.runs': expected .*distinct.*; found \['a', 'a'\]"),
     ({"initial": {"translation": [0.1, 0.1]}}, r"'sweep.initial.translation': expected a list of 3 numbers"),

@@ -122,15 +122,17 @@ class _Stop(Exception):
     pass
 
 
-def test_an_interrupted_sweep_resumes_to_the_same_files(serial, plan, tmp_path):
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_an_interrupted_sweep_resumes_to_the_same_files(serial, plan, tmp_path, jobs):
+    """Interrupted after its first batch (serially, or on joblib), resumed serially."""
     def stop_after_one_batch(done, total):
         if done:
             raise _Stop
 
     with pytest.raises(_Stop):
-        run_sweep(plan, tmp_path, jobs=1, on_batch=stop_after_one_batch)
-    assert [p.name for p in (tmp_path / "batches").iterdir()] == ["0.json"]
-    assert not (tmp_path / "samples.csv").exists()
+        run_sweep(plan, tmp_path, jobs=jobs, on_batch=stop_after_one_batch)
+    written = sorted(p.name for p in (tmp_path / "batches").iterdir())
+    assert len(written) == 1 and not (tmp_path / "samples.csv").exists()
     seen = []
     run_sweep(plan, tmp_path, jobs=1, on_batch=lambda done, total: seen.append(done))
     assert seen == [2, 4, 6]  # only the two missing batches ran
@@ -184,6 +186,18 @@ def test_a_run_raising_is_an_error_row_of_that_run_only(comparison, tmp_path, mo
     assert result.summary[0]["continuity.peak_acceleration.median"] is None
     line = (tmp_path / "samples.csv").read_text().splitlines()[1]
     assert line.startswith("0,no_approx,no_approx,closed_form,,error,RuntimeError: solver exploded on two lines")
+
+
+def test_the_sweep_tolerance_decides_convergence(comparison, tmp_path):
+    """Over 400 iterations (43) brings ||e|| of these samples from 0.35 to 0.32: below 0.33, not 1e-5."""
+    spec = parse_sweep({**SWEEP, "samples": 2, "iterations": 400, "tolerance": 0.33, "runs": ["continuous"]})
+    plan = plan_sweep(comparison, spec)
+    assert plan.comparison.scenario.tolerance == 0.33 and comparison.scenario.tolerance == 1e-5
+    rows = run_sweep(plan, tmp_path / "loose", jobs=1).rows
+    assert [(r["status"], r["convergence.converged"]) for r in rows] == [("converged", True)] * 2
+    assert all(1e-5 < r["convergence.final_error"] <= 0.33 for r in rows)
+    strict = plan_sweep(comparison, parse_sweep({**SWEEP, "samples": 2, "iterations": 400, "runs": ["continuous"]}))
+    assert {r["status"] for r in run_sweep(strict, tmp_path / "strict", jobs=1).rows} == {"max_iterations"}
 
 
 def test_a_plan_refuses_unknown_runs_and_loop_perturbations(comparison):

@@ -14,8 +14,9 @@ the message; the sweep goes on. The tables are written once every batch is in
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from time import perf_counter
 
@@ -74,7 +75,8 @@ class Plan:
 
 def plan_sweep(comparison: Comparison, spec: SweepSpec, samples: int | None = None, seed: int | None = None,
                batch_size: int = BATCH_SIZE) -> Plan:
-    """The plan of ``spec`` on ``comparison``; ``samples`` and ``seed`` override the spec's.
+    """The plan of ``spec`` on ``comparison`` (with the spec's tolerance, if any);
+    ``samples`` and ``seed`` override the spec's.
     Run labels of ``spec.runs`` not in the comparison are a :class:`ScenarioError`."""
     if not isinstance(comparison, Comparison):
         raise DomainError(f"comparison must be a qpvfs.comparison.Comparison (load_comparison); got {comparison!r}")
@@ -91,6 +93,8 @@ def plan_sweep(comparison: Comparison, spec: SweepSpec, samples: int | None = No
         key = spec.loop_perturbations[0]
         raise ScenarioError(f"{comparison.name}: key 'sweep.{key}': expected 0 or false until the closed loop "
                             f"offers its perturbation hook (qpvfs.simulate); found {getattr(spec, key)!r}")
+    if spec.tolerance is not None:  # the closed loop's status and the metrics read it there
+        comparison = replace(comparison, scenario=replace(comparison.scenario, tolerance=spec.tolerance))
     runs = comparison.runs if spec.runs is None else tuple(r for r in comparison.runs if r.label in spec.runs)
     iterations = spec.iterations or comparison.iterations or comparison.scenario.iterations
     return Plan(comparison, spec, spec.samples if samples is None else samples,
@@ -207,7 +211,14 @@ def _joblib(plan: Plan, pending: list[range], jobs: int | None) -> Iterator[dict
     from joblib import Parallel, delayed
 
     parallel = Parallel(n_jobs=-1 if jobs is None else jobs, backend="loky", return_as="generator_unordered")
-    yield from parallel(delayed(run_batch)(plan, b.start, b.stop) for b in pending)
+    results = parallel(delayed(run_batch)(plan, b.start, b.stop) for b in pending)
+    try:
+        for data in results:  # not ``yield from``: an interruption closes ``results`` below
+            yield data
+    finally:
+        with warnings.catch_warnings():  # joblib warns that closing cancels the batches under way
+            warnings.filterwarnings("ignore", "(?s).*still being processed by the workers", UserWarning)
+            results.close()
 
 
 def _dask(plan: Plan, pending: list[range], address: str) -> Iterator[dict]:

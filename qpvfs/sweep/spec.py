@@ -6,6 +6,7 @@
     samples = 100              # N, default of --samples
     seed = 0                   # S, default of --seed
     iterations = 400           # optional: horizon (default: the comparison's)
+    tolerance = 1e-3           # optional: convergence tolerance on ||e|| (default: the scenario's)
     runs = ["no_approx", "continuous"]   # optional: labels of the runs swept (default: all)
     pixel_noise = 0.5          # px: std of the Gaussian noise on each measured image coordinate, every iteration
     depth_error = 0.1          # relative: each point's depth in L scaled by 1 + U(-a, a), once per sample
@@ -29,7 +30,7 @@ import numpy as np
 
 from qpvfs.errors import ScenarioError
 from qpvfs.robots import POSE_MAX_TRANSLATION
-from qpvfs.scenario.toml import TomlTable
+from qpvfs.scenario.toml import TomlTable, is_number
 
 __all__ = ["LOOP_PERTURBATIONS", "MAX_PIXEL_NOISE", "MAX_SAMPLES", "SweepSpec", "parse_sweep"]
 
@@ -53,6 +54,7 @@ class SweepSpec:
     samples: int = 100
     seed: int = 0
     iterations: int | None = None
+    tolerance: float | None = None
     runs: tuple[str, ...] | None = None
     initial: tuple[float, ...] = (0.0,) * 6
     pixel_noise: float = 0.0
@@ -95,7 +97,7 @@ def parse_sweep(data, source: str = "<dict>") -> SweepSpec:
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: key 'sweep': expected a table; found {data!r}")
     table = TomlTable(data, "sweep.", source)
-    table.check_keys({"samples", "seed", "iterations", "runs", "initial", *LOOP_PERTURBATIONS})
+    table.check_keys({"samples", "seed", "iterations", "tolerance", "runs", "initial", *LOOP_PERTURBATIONS})
     runs = table.get("runs", "a non-empty list of distinct run labels",
                      lambda v: isinstance(v, list) and v and all(isinstance(x, str) for x in v)
                      and len(set(v)) == len(v), None)
@@ -103,6 +105,7 @@ def parse_sweep(data, source: str = "<dict>") -> SweepSpec:
         samples=table.get("samples", f"an integer in [1, {MAX_SAMPLES}]", lambda v: _is_int(v) and 1 <= v <= MAX_SAMPLES, 100),
         seed=table.get("seed", "an integer >= 0", lambda v: _is_int(v) and v >= 0, 0),
         iterations=table.get("iterations", "an integer >= 1", lambda v: _is_int(v) and v >= 1, None),
+        tolerance=table.get("tolerance", "a number > 0", lambda v: is_number(v) and v > 0, None),
         runs=None if runs is None else tuple(runs),
         initial=_initial(table.table("initial", {})),
         pixel_noise=table.number("pixel_noise", 0.0, 0.0, maximum=MAX_PIXEL_NOISE),
