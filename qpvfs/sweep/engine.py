@@ -120,17 +120,15 @@ def _head(index: int, run: RunSpec, status: str, message: str) -> dict:
 
 def _sample_rows(plan: Plan, index: int) -> tuple[list[dict], list[dict]]:
     """The rows (metrics) and timing rows of every run of ``plan`` on sample ``index``."""
-    rows, timings = [], []
     sample = draw_sample(plan.spec, plan.seed, index, len(plan.comparison.scenario.points), plan.iterations)
     try:
-        scenario, failure = sample_scenario(plan.comparison.scenario, sample), None
-    except Exception as err:  # noqa: BLE001 (recorded: every run of the sample is an error row)
-        scenario, failure = None, err
+        scenario = sample_scenario(plan.comparison.scenario, sample)
+    except Exception as err:  # noqa: BLE001 (a pose out of range: every run of the sample is an error row)
+        return [_head(index, run, "error", _one_line(err)) for run in plan.runs], []
+    rows, timings = [], []
     for run in plan.runs:
         start = perf_counter()
         try:
-            if failure is not None:
-                raise failure
             metrics = run_metrics(plan.comparison, simulate(scenario, run, plan.iterations))
         except Exception as err:  # noqa: BLE001 (a failing sample is recorded and the sweep goes on)
             rows.append(_head(index, run, "error", _one_line(err)))
