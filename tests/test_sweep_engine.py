@@ -184,6 +184,10 @@ def test_a_run_raising_is_an_error_row_of_that_run_only(comparison, tmp_path, mo
     assert result.rows[0]["message"] == "RuntimeError: solver exploded on two lines"
     assert result.pairs[0]["pairs"] == 0 and result.pairs[0]["p_value"] == 1.0
     assert result.summary[0]["continuity.peak_acceleration.median"] is None
+    alone = run_sweep(plan_sweep(comparison, parse_sweep({**SWEEP, "samples": 2, "runs": ["continuous"]})),
+                      tmp_path / "alone", jobs=1)
+    assert alone.pairs == [] and (tmp_path / "alone" / "pairs.csv").read_text() == (
+        "run_a,run_b,metric,pairs,a_smoother,a_smoother_low,a_smoother_high,b_smoother,ties,p_value,p_holm\n")
     line = (tmp_path / "samples.csv").read_text().splitlines()[1]
     assert line.startswith("0,no_approx,no_approx,closed_form,,error,RuntimeError: solver exploded on two lines")
 

@@ -39,6 +39,8 @@ CONTINUITY = ("continuity.max_jump", "continuity.peak_acceleration", "continuity
 SMOOTHNESS = ("continuity.peak_acceleration", "continuity.event_peak_acceleration")
 """The columns compared between runs (the lower, the smoother): overall and at the
 activation events; each its own family of tests for Holm's adjustment."""
+_PAIR_COLUMNS = ("run_a", "run_b", "metric", "pairs", "a_smoother", "a_smoother_low", "a_smoother_high",
+                 "b_smoother", "ties", "p_value", "p_holm")
 _INITIAL = ("initial.tx", "initial.ty", "initial.tz", "initial.rx", "initial.ry", "initial.rz")
 _INTRINSICS = ("intrinsics_scale.px", "intrinsics_scale.py", "intrinsics_scale.u0", "intrinsics_scale.v0")
 _QUANTILES = {"median": np.median, "p95": lambda x, axis=None: np.percentile(x, 95, axis=axis)}
@@ -52,10 +54,10 @@ def _cell(value) -> str:
     return repr(value) if isinstance(value, float) else str(value)
 
 
-def write_csv(path: Path, rows: list[dict]) -> Path:
-    """``rows`` as a CSV file (atomically), columns in order of first appearance; floats
-    written exactly (``repr``), a missing value as an empty cell."""
-    columns = list(dict.fromkeys(key for row in rows for key in row))
+def write_csv(path: Path, rows: list[dict], header: tuple[str, ...] = ()) -> Path:
+    """``rows`` as a CSV file (atomically): the ``header`` columns, then the others in order
+    of first appearance; floats written exactly (``repr``), a missing value as an empty cell."""
+    columns = list(dict.fromkeys([*header, *(key for row in rows for key in row)]))
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
     writer.writerow(columns)
@@ -102,10 +104,8 @@ def pair_rows(plan, rows: list[dict], column: str) -> list[dict]:
                 and by_run[b][i]["status"] != "error"]
         wins, losses, ties = paired([by_run[a][i][column] for i in both], [by_run[b][i][column] for i in both])
         low, high = wilson_interval(wins, len(both)) if both else (None, None)
-        out.append({"run_a": a, "run_b": b, "metric": column, "pairs": len(both),
-                    "a_smoother": wins / len(both) if both else None, "a_smoother_low": low, "a_smoother_high": high,
-                    "b_smoother": losses / len(both) if both else None, "ties": ties,
-                    "p_value": sign_test(wins, losses)})
+        out.append(dict(zip(_PAIR_COLUMNS, (a, b, column, len(both), wins / len(both) if both else None, low, high,
+                                             losses / len(both) if both else None, ties, sign_test(wins, losses)))))
     for entry, adjusted in zip(out, holm([entry["p_value"] for entry in out])):
         entry["p_holm"] = float(adjusted)
     return out
@@ -132,5 +132,5 @@ def write_tables(folder: Path, plan, rows: list[dict], timings: list[dict]) -> t
     tables = (("samples", rows), ("perturbations", perturbation_rows(plan)), ("timings", timings),
               ("summary", summary), ("pairs", pairs))
     for name, table in tables:
-        write_csv(inside(folder, f"{name}.csv"), table)
+        write_csv(inside(folder, f"{name}.csv"), table, _PAIR_COLUMNS if name == "pairs" else ())
     return summary, pairs
