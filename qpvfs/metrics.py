@@ -3,7 +3,7 @@
 Three axes, each a small function of the logged arrays:
 
 - continuity: :func:`continuity` (largest command jump, acceleration peak overall and over
-  each buffer transit bounded by :func:`activation_events`), :func:`oscillation_count`;
+  each buffer transit bounded by :func:`activation_events`), :func:`chattering`;
 - convergence: :func:`convergence`;
 - secondary-task freedom: :func:`secondary_freedom`;
 - the robot's limits: :func:`saturation` (iterations where the applied velocity is not the
@@ -32,6 +32,7 @@ from qpvfs.errors import DomainError
 from qpvfs.trajectory import load_trajectory  # noqa: F401 (re-exported)
 
 __all__ = [
+    "CHATTER_STEP",
     "METRICS",
     "REALISED_THRESHOLD",
     "Column",
@@ -39,13 +40,13 @@ __all__ = [
     "Tolerance",
     "Value",
     "activation_events",
+    "chattering",
     "continuity",
     "convergence",
     "cost",
     "load_trajectory",
     "metric_columns",
-    "oscillation_count",
-    "register_metric",
+        "register_metric",
     "saturation",
     "secondary_freedom",
     "summarize",
@@ -54,8 +55,8 @@ __all__ = [
 
 #: ||part of qdot due to g|| / ||g|| above which the secondary task counts as realised.
 REALISED_THRESHOLD = 0.5
-#: Velocity components below this fraction of the run's largest |qdot| have no sign.
-_SIGN_FLOOR = 1e-6
+#: Steps |Δq̇_j| at most this fraction of the run's largest |q̇| component make no chattering reversal.
+CHATTER_STEP = 1e-2
 
 
 def _dt(traj: Mapping[str, np.ndarray]) -> float:
@@ -107,8 +108,11 @@ def _transits(events: list[dict], last: int) -> list[tuple[int, int]]:
 
 
 def continuity(traj: Mapping[str, np.ndarray], window: int = 5) -> dict:
-    """Largest ||delta qdot|| and acceleration peak ||delta qdot|| / dt, overall and per event.
+    """Largest ||Δq̇|| and acceleration peak ||Δq̇|| / dt, overall and per event.
 
+    Computed on the command q̇ in the robot's own coordinates: joint space on arms (rad/s,
+    so the peak is in rad/s²), the camera twist on the free camera ((m/s, rad/s), a norm
+    mixing the two as the papers' figures do); dt is the median step of ``t`` (s).
     An event's peak is the largest acceleration over the buffer transit it bounds (from a
     row's h leaving 0 or 1 to its reaching 0 or 1), widened by ``window`` iterations on each
     side: the rank change of a discontinuous law happens inside the transit, where h is
@@ -125,20 +129,32 @@ def continuity(traj: Mapping[str, np.ndarray], window: int = 5) -> dict:
     return {"max_jump": float(jumps.max()), "peak_acceleration": float(accel.max()), "events": events}
 
 
-def oscillation_count(traj: Mapping[str, np.ndarray]) -> int:
-    """Sign changes of the velocity components while some feature sits in the buffer (0 < h < 1).
+def _event_mask(transits: list[tuple[int, int]], size: int, window: int) -> np.ndarray:
+    """(size,) bool: the iterations of every buffer transit widened by ``window``."""
+    mask = np.zeros(size, dtype=bool)
+    for first, last in transits:
+        mask[max(0, first - window):last + window + 1] = True
+    return mask
 
-    Components smaller than 1e-6 of the run's largest |qdot| count as signless, so that a
-    converged, motionless robot does not count as oscillating.
+
+def chattering(traj: Mapping[str, np.ndarray], window: int = 5) -> dict:
+    """Reversals of the command: (component, iteration) pairs where q̇_j turns back with a step
+    larger than :data:`CHATTER_STEP` times the run's largest |q̇| component on both sides (count, no unit).
+
+    A reversal at iteration i is Δq̇_j(i-1 -> i) and Δq̇_j(i -> i+1) of opposite signs, each
+    larger than that floor. Where a continuous command turns, its steps shrink to 0 (as dt²),
+    so only a command that jumps back and forth is counted, whatever h does. ``total`` counts
+    over the run, ``at_events`` over the buffer transits of :func:`continuity` widened by
+    ``window`` iterations on each side.
     """
     qdot = np.asarray(traj["qdot"], dtype=float)
-    h = np.asarray(traj["h"], dtype=float)
-    floor = _SIGN_FLOOR * np.abs(qdot).max(initial=0.0)
-    sign = np.where(np.abs(qdot) > floor, np.sign(qdot), 0.0)
-    in_buffer = ((h > 0.0) & (h < 1.0)).any(axis=1)
-    both = in_buffer[1:] & in_buffer[:-1]
-    flips = (sign[1:] * sign[:-1] < 0.0) & both[:, None]
-    return int(flips.sum())
+    step = np.diff(qdot, axis=0)
+    big = np.abs(step) > CHATTER_STEP * np.abs(qdot).max(initial=0.0)
+    reversal = (np.sign(step[1:]) * np.sign(step[:-1]) < 0.0) & big[1:] & big[:-1]
+    per_iteration = np.r_[0, reversal.sum(axis=1), 0][: len(qdot)] if len(qdot) else np.zeros(0, int)
+    events = activation_events(traj["h"]) if "h" in traj else []
+    at_events = per_iteration[_event_mask(_transits(events, len(qdot) - 1), len(qdot), window)]
+    return {"total": int(per_iteration.sum()), "at_events": int(at_events.sum())}
 
 
 def convergence(traj: Mapping[str, np.ndarray], tol: float) -> dict:
@@ -160,7 +176,16 @@ def convergence(traj: Mapping[str, np.ndarray], tol: float) -> dict:
 
 
 def secondary_freedom(traj: Mapping[str, np.ndarray], threshold: float = REALISED_THRESHOLD) -> dict:
-    """How much of g survives: ||secondary|| / ||g|| per iteration and the iterations above threshold."""
+    """How much of g survives: the ratio ||secondary|| / ||g|| (no unit; 0 where g = 0), its
+    maximum and mean over the run, and ``iterations_realised``, the iterations where it is
+    above ``threshold``.
+
+    ``projector_rank_min`` / ``_max`` are the extremes of the logged ``projector_rank``: the
+    singular values of the matrix applied to g above ``qpvfs.simulate.PROJECTOR_RANK_TOL``
+    (1e-8). A damped inverse (19) passes η²/(σ²+η²) of g along a direction of singular
+    value σ: that direction counts in the rank however little it lets through, so the rank
+    tells where g can act at all, the ratio how much of it does.
+    """
     secondary = np.linalg.norm(np.asarray(traj["secondary"], dtype=float), axis=1)
     g = np.linalg.norm(np.asarray(traj["g"], dtype=float), axis=1) if "g" in traj else np.zeros_like(secondary)
     ratio = np.divide(secondary, g, out=np.zeros_like(secondary), where=g > 0.0)
@@ -260,20 +285,24 @@ def tolerances() -> dict[tuple[str, str], Tolerance]:
 
 
 def _continuity_summary(traj: Mapping[str, np.ndarray], tol: float, window: int) -> dict:
-    """The scalars of :func:`continuity` and :func:`oscillation_count`."""
-    cont = continuity(traj, window)
+    """The scalars of :func:`continuity` and :func:`chattering`."""
+    cont, chatter = continuity(traj, window), chattering(traj, window)
     return {
         "max_jump": cont["max_jump"],
         "peak_acceleration": cont["peak_acceleration"],
         "event_peak_acceleration": max((ev["peak_acceleration"] for ev in cont["events"]), default=0.0),
         "events": len(cont["events"]),
-        "oscillations": oscillation_count(traj),
+        "chattering": chatter["total"],
+        "chattering_at_events": chatter["at_events"],
     }
 
 
 #: Floats compared to 0.1 %, counts to 2 iterations (floating-point differences between
 #: machines move a switch by an iteration or two), verdicts exactly.
 _FLOAT, _COUNT, _EXACT = Tolerance(1e-3, 1e-9), Tolerance(0.0, 2.0), Tolerance(0.0, 0.0)
+#: Chattering counts: each rank-threshold crossing a machine moves adds or removes a reversal
+#: per component, so 2 % of the count on top of the 2 of any count.
+_CHATTER = Tolerance(2e-2, 2.0)
 
 register_metric(Metric("convergence", lambda traj, tol, window: convergence(traj, tol), (
     Value("converged", tolerance=_EXACT),
@@ -286,7 +315,8 @@ register_metric(Metric("continuity", _continuity_summary, (
     Value("peak_acceleration", "peak accel", _FLOAT),
     Value("event_peak_acceleration", "peak accel at events", _FLOAT),
     Value("events", tolerance=_COUNT),
-    Value("oscillations", "oscillations", _COUNT),
+    Value("chattering", "chattering", _CHATTER),
+    Value("chattering_at_events", "chattering at events", _CHATTER),
 )))
 register_metric(Metric("freedom", lambda traj, tol, window: secondary_freedom(traj), (
     Value("iterations_realised", "iters g realised", _COUNT),

@@ -6,11 +6,11 @@ import pytest
 from qpvfs.errors import DomainError
 from qpvfs.metrics import (
     activation_events,
+    chattering,
     continuity,
     convergence,
     cost,
     load_trajectory,
-    oscillation_count,
     secondary_freedom,
     summarize,
 )
@@ -72,14 +72,46 @@ def test_activation_events_of_a_point_leaving_through_the_buffer():
     ]
 
 
-def test_oscillations_count_only_inside_the_buffer():
-    traj = trajectory(N=10)
-    traj["qdot"][:, 1] = [1, -1, 1, -1, 1, -1, 1, -1, 1, -1]
-    traj["h"][3:7, 0] = 0.5  # in the buffer at iterations 3..6: flips 3->4, 4->5, 5->6
-    assert oscillation_count(traj) == 3
-    traj["qdot"][:, 1] *= 1e-9  # a motionless robot has no sign
-    traj["qdot"][0, 0] = 1.0
-    assert oscillation_count(traj) == 0
+def test_chattering_counts_every_reversal_of_a_command_jumping_back_and_forth():
+    traj = trajectory(N=40)
+    traj["qdot"][:, 0] = np.linspace(0.0, 1.0, 40)  # a smooth ramp up to 1: no reversal
+    traj["qdot"][10:20:2, 1] = 0.5  # spikes at 10, 12, ..., 18: reversals at 10, 11, ..., 18
+    traj["qdot"][30:35, 2] = np.sin(np.linspace(0.0, np.pi, 5))  # one coarse turn at 32, steps of 0.29
+    traj["h"][8:21, 0] = 0.5  # a row in the buffer over iterations 8..20, h exactly 0 elsewhere
+    traj["h"][:8, 0] = traj["h"][21:, 0] = 0.0
+    assert chattering(traj, window=0) == {"total": 9 + 1, "at_events": 9}
+    assert chattering(traj, window=12) == {"total": 10, "at_events": 10}  # the turn at 32 joins the window
+    traj["qdot"][10:20:2, 1] = 0.009  # spikes within 1 % of the largest |qdot|: not chattering
+    traj["qdot"][30:35, 2] *= 0.03  # the turn's steps are now 0.0088
+    assert chattering(traj, window=0) == {"total": 0, "at_events": 0}
+
+
+def test_chattering_does_not_depend_on_h_flickering_at_zero():
+    traj = trajectory(N=30)
+    traj["qdot"][1::2, 3] = 1.0  # a reversal at every iteration 1..28
+    traj["h"][:, 0] = 0.0
+    traj["h"][5:25:2, 0] = 5.5e-17  # h flickers between 0 and 5.5e-17: one transit per flicker
+    counted = chattering(traj, window=0)
+    assert counted == {"total": 28, "at_events": 20}  # iterations 5..24, the flickers' transits
+    traj["h"][5:25:2, 0] = 0.0  # no event left: the run chatters all the same
+    assert chattering(traj, window=0) == {"total": 28, "at_events": 0}
+
+
+@pytest.fixture(scope="module")
+def exp2():
+    from qpvfs.scenario import load_scenario
+    from qpvfs.simulate import simulate
+
+    scenario = load_scenario("seed000_exp2")
+    return {label: simulate(scenario, scenario.run(label)).trajectory
+            for label in ("full_approx", "no_approx", "continuous")}
+
+
+def test_17_and_18_chatter_alike_at_the_border_and_43_does_not(exp2):
+    counts = {label: chattering(traj)["at_events"] for label, traj in exp2.items()}
+    assert counts["continuous"] == 0
+    assert counts["full_approx"] > 100 and counts["no_approx"] > 100
+    assert abs(counts["full_approx"] - counts["no_approx"]) <= 0.05 * counts["no_approx"]
 
 
 def test_convergence_of_an_exponential_decrease():
@@ -188,3 +220,38 @@ def test_the_documented_metric_example_registers_its_column_and_tolerance(monkey
     traj = trajectory(N=11)
     traj["qdot"][:, 0] = 3.0  # 11 iterations at 3 rad/s, dt = DT
     assert summarize(traj, tol=1e-3)["travel"] == {"total": pytest.approx(11 * 3.0 * DT, rel=1e-12)}
+
+
+def test_peak_acceleration_is_in_joint_space_on_an_arm():
+    traj = trajectory(N=20, n=7)
+    traj["t"] = np.arange(20) * 0.04  # dt from t: 0.04 s
+    traj["qdot"][10:, :] = 0.5  # every joint steps by 0.5 rad/s at iteration 10
+    traj["v"] = np.zeros((20, 6))
+    traj["v"][5:, 0] = 9.0  # the camera twist is not what is measured
+    result = continuity(traj, window=0)
+    assert result["peak_acceleration"] == pytest.approx(0.5 * np.sqrt(7) / 0.04)  # rad/s²
+    assert result["max_jump"] == pytest.approx(0.5 * np.sqrt(7))
+
+
+def test_iterations_g_realised_follow_the_ratio_of_a_known_projection():
+    traj = trajectory(N=10)
+    g = np.array([0.3, 0.4, 0.0, 0.0, 0.0, 0.0])  # ||g|| = 0.5
+    traj["g"] = np.tile(g, (10, 1))
+    kept = np.linspace(0.0, 0.9, 10)  # the projector keeps this share of g at each iteration
+    traj["secondary"] = kept[:, None] * g
+    result = secondary_freedom(traj)
+    assert result["iterations_realised"] == int((kept > 0.5).sum()) == 4  # 0.6, 0.7, 0.8, 0.9
+    assert result["realised_ratio_mean"] == pytest.approx(kept.mean())
+    assert secondary_freedom(traj, threshold=0.05)["iterations_realised"] == 9
+
+
+def test_the_projector_rank_counts_the_damped_directions_of_19():
+    from qpvfs.laws import get_law
+    from qpvfs.simulate import PROJECTOR_RANK_TOL
+
+    rng = np.random.default_rng(3)
+    J, e = rng.standard_normal((4, 6)), rng.standard_normal(4)
+    g = np.linalg.pinv(J) @ rng.standard_normal(4)  # g in the task's row space
+    cmd = get_law("dls", eta=1e-3).command(J, e, np.ones(4), g)
+    assert np.linalg.matrix_rank(cmd.projector, tol=PROJECTOR_RANK_TOL) == 6  # every direction counts
+    assert np.linalg.norm(cmd.secondary) < 1e-5 * np.linalg.norm(g)  # while almost nothing of g passes

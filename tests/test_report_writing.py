@@ -55,6 +55,17 @@ def test_finding_names_the_smoothest_converged_run():
                              "g realised longest by b (30 iterations)")
 
 
+def test_finding_names_values_within_one_percent_of_the_best_as_a_tie():
+    def run(peak, realised=0):
+        return {"continuity": {"peak_acceleration": peak}, "convergence": {"converged": True},
+                "freedom": {"iterations_realised": realised}}
+
+    runs = {"wls": run(0.87599), "closed": run(0.876), "far": run(0.8853), "rough": run(33.9), "rough2": run(33.6)}
+    assert finding(runs) == ("5/5 runs converge; of those, smoothest wls (tied within 1% with closed) "
+                             "(peak accel 0.876), roughest rough (tied within 1% with rough2) (33.9, 38.7x)")
+    assert finding({"a": run(0.0), "b": run(0.0)}) == "2/2 runs converge; of those, smoothest a (tied within 1% with b) (peak accel 0)"
+
+
 def test_a_failed_run_is_reported_with_its_message(case1, tmp_path):
     comparison, results = case1
     failed = dataclasses.replace(results[0], status="diverged", message="iteration 3: SolverError [status 2]")

@@ -11,23 +11,39 @@ from qpvfs.report.io import json_text
 from qpvfs.report.tables import columns, csv_text, markdown_table, metrics_rows, page_header
 from qpvfs.simulate import RunResult
 
-__all__ = ["finding", "write_comparison_report"]
+__all__ = ["TIE_RTOL", "finding", "tied", "write_comparison_report"]
+
+
+#: Values within this relative distance of the best are a tie in a finding (1 %).
+TIE_RTOL = 0.01
+
+
+def tied(values: dict[str, float], best: float) -> list[str]:
+    """The labels whose value is within :data:`TIE_RTOL` of ``best`` (relative), in order."""
+    return [label for label, value in values.items() if abs(value - best) <= TIE_RTOL * abs(best)]
+
+
+def _named(labels: list[str]) -> str:
+    return labels[0] + (f" (tied within {TIE_RTOL:.0%} with {', '.join(labels[1:])})" if len(labels) > 1 else "")
 
 
 def finding(runs: dict[str, dict]) -> str:
-    """One line: how many converged; among those, the smoothest, roughest and freest runs."""
+    """One line: how many converged; among those, the smoothest, roughest and freest runs,
+    values within :data:`TIE_RTOL` of the best named together as a tie."""
     converged = {label: m for label, m in runs.items() if m["convergence"]["converged"]}
     text = f"{len(converged)}/{len(runs)} runs converge"
     if not converged:
         return text
     peak = {label: m["continuity"]["peak_acceleration"] for label, m in converged.items()}
-    smooth, rough = min(peak, key=peak.get), max(peak, key=peak.get)
-    text += (f"; of those, smoothest {smooth} (peak accel {peak[smooth]:.3g}), "
-             f"roughest {rough} ({peak[rough]:.3g}, {peak[rough] / max(peak[smooth], 1e-300):.3g}x)")
+    low, high = min(peak.values()), max(peak.values())
+    smooth, rough = tied(peak, low), tied(peak, high)
+    text += f"; of those, smoothest {_named(smooth)} (peak accel {low:.3g})"
+    if rough != smooth:
+        text += f", roughest {_named(rough)} ({high:.3g}, {high / max(low, 1e-300):.3g}x)"
     realised = {label: m["freedom"]["iterations_realised"] for label, m in converged.items()}
-    freest = max(realised, key=realised.get)
-    if realised[freest]:
-        text += f"; g realised longest by {freest} ({realised[freest]} iterations)"
+    most = max(realised.values())
+    if most:
+        text += f"; g realised longest by {_named(tied(realised, most))} ({most} iterations)"
     return text
 
 
@@ -67,9 +83,11 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             f"dt = {comparison.scenario.dt} s, tolerance ‖e‖ < {comparison.scenario.tolerance}.", "",
             f"**Finding.** {document['finding']}.", "",
             "## Metrics", "", markdown_table(header, rows, [None] + [c.format for c in columns()]), "",
-            "Peak accel is max ‖Δq̇‖/dt; at events, over the buffer transits of the features "
+            f"Peak accel is max ‖Δq̇‖/dt, {_accel_unit(comparison)}; at events, over the buffer transits of the features "
             f"(from h leaving 0 or 1 to h reaching 0 or 1), widened by {comparison.window} iterations. "
-            "Oscillations count sign changes of q̇ components while a feature is in the buffer. "
+            "Chattering counts the reversals of q̇: (component, iteration) pairs where q̇_j turns back with "
+            "steps larger than 1 % of the run's largest |q̇| component on both sides (a continuous command's "
+            "steps shrink to 0 where it turns); at events, over the widened buffer transits. "
             "g counts as realised when ‖Pg‖/‖g‖ > 0.5. Saturated: the robot applied less "
             "than the command (velocity or position limits). The cost columns are the law's own "
             "time per iteration on this machine (not reproducible).", "",
@@ -78,6 +96,13 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
         ] + [f"![{name}]({name}.png)\n" for name in figures]
         inside(folder, "report.md").write_text("\n".join(lines))
     return document
+
+
+def _accel_unit(comparison: Comparison) -> str:
+    """The unit of peak accel: joint space on arms, the camera twist on the free camera."""
+    if comparison.scenario.robot.kind == "free_camera":
+        return "with q̇ the camera twist (m/s and rad/s in one norm, as in the papers' figures)"
+    return "in joint space (rad/s²)"
 
 
 def _failures(runs: dict[str, dict]) -> list[str]:
