@@ -65,27 +65,35 @@ def _report(args: argparse.Namespace) -> list[dict]:
     return report(args.comparisons, args.out)
 
 
-def _classify(args: argparse.Namespace) -> None:
+def _classify(args: argparse.Namespace) -> dict:
+    """Print the measured Table I: per formulation, one line per law and Jacobian class with
+    the verdict, the rate and the paper's verdict in full (plain columns, never truncated
+    whatever the width); a differing verdict says so in text ("DIFFERS"), not only in colour."""
     from rich.console import Console
-    from rich.table import Table
+    from rich.markup import escape
 
-    from qpvfs.classify import JACOBIAN_CLASSES
     from qpvfs.report import table1
 
-    console = Console()
-    for key, measured in table1().items():
-        table = Table(title=f"Table I measured, {key}: verdict (rate) / paper")
-        table.add_column("law")
-        for cls in JACOBIAN_CLASSES:
-            table.add_column(cls)
-        for law, row in measured.items():
+    console = Console(highlight=False)
+    measured = table1()
+    header = ["law", "Jacobian class", "measured", "rate ‖Δq̇‖/Δh", "paper", "vs paper"]
+    for key, table_data in measured.items():
+        rows = [[law, cls, cell["verdict"], f"{cell['rate']:.2e}", cell["paper"],
+                 "same" if cell["verdict"] == cell["paper"] else "DIFFERS"]
+                for law, row in table_data.items() if "error" not in row for cls, cell in row.items()]
+        widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+        console.print(f"Table I measured, {key}", style="bold", soft_wrap=True)
+        for row in [header, *rows]:
+            line = escape("  ".join(text.ljust(width) for text, width in zip(row, widths)).rstrip())
+            console.print(f"[red]{line}[/]" if row[-1] == "DIFFERS" else line, soft_wrap=True)
+        for law, row in table_data.items():
             if "error" in row:
-                table.add_row(law, *["not run"] * len(JACOBIAN_CLASSES))
-                continue
-            cells = [f"{'[red]' if c['verdict'] != c['paper'] else ''}{c['verdict'][:5]} ({c['rate']:.1e}) / "
-                     f"{c['paper'][:5]}" for c in row.values()]
-            table.add_row(law, *cells)
-        console.print(table)
+                console.print(escape(f"{law}: not run on {key}: {row['error']}"), soft_wrap=True)
+        console.print()
+    mismatches = sum(c["verdict"] != c["paper"] for t in measured.values() for row in t.values()
+                     if "error" not in row for c in row.values())
+    console.print(f"{mismatches} verdicts differ from the paper's Table I (marked DIFFERS)", soft_wrap=True)
+    return measured
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -108,8 +116,9 @@ def _parser() -> argparse.ArgumentParser:
     bench.set_defaults(func=_bench)
     report = add("report", help="run comparisons and write their reports (default: all bundled)")
     report.add_argument("comparisons", nargs="*", metavar="COMPARISON",
-                        help="bundled comparison names or .toml paths (default: every bundled one, "
-                             "plus the Table I and summary reports)")
+                        help="bundled comparison names or .toml paths of comparison files "
+                             "(docs/comparisons.md), or of scenario files (their runs, default figures); "
+                             "default: every bundled comparison, plus the Table I and summary reports")
     report.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: %(default)s)")
     report.set_defaults(func=_report)
     classify = add("classify", help="measure Table I of seed 000 in every formulation")

@@ -21,8 +21,10 @@ A comparison file ``comparisons/<name>.toml`` reads::
     law = "decrease"
     formulation = "hqp"
 
-Every run of the scenario is kept in closed form; each variant adds one run per listed
-run and backend, labelled ``<label>.<formulation>.<backend>``.
+Every run of the scenario is kept as it is; each variant adds one run per listed run and
+backend, labelled ``<label>.<formulation>.<backend>``. A scenario file given instead is the
+comparison of its own runs with every figure (:func:`scenario_comparison`). The format,
+the figures and what a report holds: ``docs/comparisons.md``.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from qpvfs.errors import QpvfsError
+from qpvfs.errors import QpvfsError, ScenarioError, UnknownNameError
 from qpvfs.metrics import cost, summarize
 from qpvfs.scenario import COMPARISONS_DIR, RunSpec, Scenario, find_scenario, load_scenario, parse_runs
 from qpvfs.simulate import RunResult, simulate
@@ -45,6 +47,7 @@ __all__ = [
     "load_comparison",
     "run_comparison",
     "run_metrics",
+    "scenario_comparison",
 ]
 
 FIGURE_NAMES = ("image", "velocity", "acceleration", "error", "activation", "secondary")
@@ -102,10 +105,36 @@ def _variant_runs(table: TomlTable, scenario: Scenario) -> list[RunSpec]:
     return runs
 
 
+def scenario_comparison(scenario: Scenario) -> Comparison:
+    """The default comparison of a scenario: its runs, every figure, its horizon."""
+    return Comparison(name=scenario.name, description=f"Scenario {scenario.name}: its runs, default figures",
+                      scenario=scenario, runs=scenario.runs, figures=FIGURE_NAMES, iterations=None, window=5)
+
+
 def load_comparison(source) -> Comparison:
-    """A comparison from a bundled name or a ``.toml`` path; errors name the key."""
-    path = find_comparison(source)
+    """A comparison from a bundled name or a ``.toml`` path; errors name the key.
+
+    A scenario file (a bundled scenario name, or a file without a ``scenario`` key that
+    loads as a scenario) gives :func:`scenario_comparison`; any other file without a
+    ``scenario`` key is a :class:`ScenarioError` saying how to write a comparison file.
+    """
+    try:
+        path = find_comparison(source)
+    except UnknownNameError as err:
+        try:
+            scenario_path = find_scenario(source)
+        except UnknownNameError:
+            raise err from None
+        return scenario_comparison(load_scenario(scenario_path))
     data = read_toml(path)
+    if "scenario" not in data:
+        try:
+            return scenario_comparison(load_scenario(path))
+        except QpvfsError as err:
+            raise ScenarioError(
+                f"{path.name}: expected a comparison file (with a 'scenario' key naming the scenario to run, "
+                f"e.g. scenario = \"seed000_exp1\" or a path relative to the file; see docs/comparisons.md) "
+                f"or a scenario file; it is neither ({_one_line(err)})") from None
     top = TomlTable(data, "", path.name)
     top.check_keys({"description", "scenario", "figures", "iterations", "window", "variants", "runs"})
     scenario_name = top.string("scenario")
@@ -130,6 +159,10 @@ def load_comparison(source) -> Comparison:
         iterations=top.get("iterations", "an integer >= 1", is_count, None),
         window=top.get("window", "an integer >= 1", is_count, 5),
     )
+
+
+def _one_line(err: Exception) -> str:
+    return " ".join(str(err).split())
 
 
 def run_comparison(comparison: Comparison, on_run=None) -> list[RunResult]:

@@ -273,9 +273,11 @@ def register_metric(metric: Metric) -> Metric:
     return metric
 
 
-def metric_columns() -> tuple[Column, ...]:
-    """The column of every reported value, in registration order; paths are (metric, key)."""
-    return tuple(Column(v.header, (m.name, v.key), v.format) for m in METRICS.values() for v in m.values if v.header)
+def metric_columns(reproducible: bool = True) -> tuple[Column, ...]:
+    """The column of every reported value of the reproducible metrics (with False: of the
+    others, the timings), in registration order; paths are (metric, key)."""
+    return tuple(Column(v.header, (m.name, v.key), v.format) for m in METRICS.values()
+                 if m.reproducible == reproducible for v in m.values if v.header)
 
 
 def tolerances() -> dict[tuple[str, str], Tolerance]:

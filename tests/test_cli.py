@@ -200,3 +200,67 @@ def test_sigint_stops_a_process_with_130_and_no_partial_file(tmp_path):
     _, err = process.communicate(timeout=60)
     assert process.returncode == EXIT_INTERRUPTED and _one_error_line(err) == "qpvfs: interrupted (Ctrl-C)"
     assert list((tmp_path / "out").iterdir()) == []
+
+
+def _short_scenario(tmp_path: Path, iterations: int = 5) -> Path:
+    path = tmp_path / "my_scenario.toml"
+    path.write_text(f'extends = "{CASE1}"\ndescription = "Case 1, short"\n\n[control]\niterations = {iterations}\n')
+    return path
+
+
+def test_report_accepts_a_scenario_file_with_default_figures(capsys, tmp_path):
+    status, out, err = _run(capsys, "report", str(_short_scenario(tmp_path)), "--out", str(tmp_path / "out"))
+    assert (status, err) == (EXIT_OK, "")
+    folder = tmp_path / "out" / "my_scenario"
+    figures = sorted(p.name for p in folder.glob("*.png"))
+    assert figures == ["acceleration.png", "activation.png", "error.png", "image.png", "velocity.png"]  # no g here
+    assert "| norm | norm | closed_form |" in (folder / "report.md").read_text()
+
+
+def test_report_says_how_to_write_a_comparison_file_for_a_file_that_is_neither(capsys, tmp_path):
+    path = tmp_path / "half.toml"
+    path.write_text('description = "a scenario without its robot"\n')
+    status, _, err = _run(capsys, "report", str(path), "--out", str(tmp_path / "out"))
+    assert status == EXIT_USAGE
+    assert re.match(r"^qpvfs: error: half\.toml: expected a comparison file \(with a 'scenario' key naming the "
+                    r"scenario to run, e\.g\. scenario = \"seed000_exp1\" or a path relative to the file; see "
+                    r"docs/comparisons\.md\) or a scenario file; it is neither \(half\.toml: key 'poses'", _one_error_line(err))
+
+
+def test_report_progress_is_one_line_per_step_with_its_time_when_not_a_terminal(tmp_path, monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    import qpvfs.report.index as index
+
+    scenario = _short_scenario(tmp_path)
+    monkeypatch.setattr(index, "bundled_comparisons", lambda: [(str(scenario), "")])
+    monkeypatch.setattr(index, "write_table1_report", lambda out, env: {"comparison": "table1", "description": "",
+                                                                         "finding": "measured"})
+    buffer = io.StringIO()
+    index.report(None, tmp_path / "out", Console(file=buffer, force_terminal=False, width=300))
+    lines = buffer.getvalue().splitlines()
+    assert lines[0] == "1 comparisons, 5 runs, then Table I and the summary"
+    assert [re.sub(r"\(\d+\.\d s\)", "(T s)", line.split(":")[0]) for line in lines[1:4]] == [
+        "my_scenario (T s)", "table1 (T s)", "summary (T s)"]
+    assert re.fullmatch(r"wrote 3 reports and .*README\.md \(\d+ s\)", lines[4]) and len(lines) == 5
+    timings = (tmp_path / "out" / "timings.md").read_text()
+    assert all(f"| {step} |" in timings for step in ("my_scenario", "table1", "summary", "total"))
+
+
+def test_classify_prints_full_verdicts_and_marks_mismatches_in_text(capsys, monkeypatch):
+    import qpvfs.report
+
+    cell = {"rate": 2.5e11, "verdict": "discontinuous", "paper": "discontinuous"}
+    measured = {"closed_form": {"no_approx": {"fully_redundant": {**cell, "verdict": "continuous", "rate": 0.8}},
+                                "dls": {"non_redundant": cell}},
+                "hqp/proxsuite": {"dls": {"error": "damping below what the backend resolves"}}}
+    monkeypatch.setattr(qpvfs.report, "table1", lambda: measured)
+    status, out, err = _run(capsys, "classify")
+    assert (status, err) == (EXIT_OK, "")
+    lines = out.splitlines()
+    assert re.fullmatch(r"no_approx +fully_redundant +continuous +8\.00e-01 +discontinuous +DIFFERS", lines[2])
+    assert re.fullmatch(r"dls +non_redundant +discontinuous +2\.50e\+11 +discontinuous +same", lines[3])
+    assert "dls: not run on hqp/proxsuite: damping below what the backend resolves" in lines
+    assert lines[-1] == "1 verdicts differ from the paper's Table I (marked DIFFERS)"

@@ -3,6 +3,8 @@
 import dataclasses
 import json
 
+import numpy as np
+
 import pytest
 
 import qpvfs.report.figures
@@ -22,12 +24,33 @@ def test_a_report_holds_its_tables_figures_and_metrics(case1, tmp_path):
     document = write_comparison_report(comparison, results, tmp_path, environment())
     folder = tmp_path / "seed003_case1"
     files = sorted(p.name for p in folder.iterdir())
-    assert files == sorted(["report.md", "metrics.json", "metrics.csv"] + [f"{f}.png" for f in comparison.figures])
+    assert files == sorted(["report.md", "metrics.json", "metrics.csv", "timings.json", "timings.md"]
+                           + [f"{f}.png" for f in comparison.figures])
     text = (folder / "report.md").read_text()
     assert "Versions: qpvfs" in text and "| norm_switched | norm_switched | closed_form |" in text
     assert json.loads((folder / "metrics.json").read_text())["runs"].keys() == document["runs"].keys()
     csv_lines = (folder / "metrics.csv").read_text().splitlines()
     assert len(csv_lines) == 1 + len(results) and csv_lines[0].startswith("run,law,formulation")
+    for number, name in enumerate(comparison.figures, 1):  # each figure followed by its caption
+        assert f"![{name}]({name}.png)\n\n*Figure {number}. " in text
+
+
+def test_regenerating_a_report_changes_only_its_timings(case1, tmp_path):
+    comparison, results = case1
+    env = environment()
+    write_comparison_report(comparison, results, tmp_path / "one", env)
+    slower = [dataclasses.replace(r, trajectory={**r.trajectory, "law_us": 2.0 * r.trajectory["law_us"]})
+              for r in results]
+    write_comparison_report(comparison, slower, tmp_path / "two", {**env, "date": "later", "cpu": "other"})
+    one, two = tmp_path / "one" / "seed003_case1", tmp_path / "two" / "seed003_case1"
+    changed = sorted(p.name for p in one.iterdir() if p.read_bytes() != (two / p.name).read_bytes())
+    assert changed == ["timings.json", "timings.md"]
+    timings = json.loads((two / "timings.json").read_text())
+    assert timings["environment"]["cpu"] == "other" and "later" in (two / "timings.md").read_text()
+    label = results[0].label
+    assert timings["runs"][label]["median_us"] == pytest.approx(2.0 * float(np.median(results[0].trajectory["law_us"])))
+    metrics = (one / "metrics.json").read_text()
+    assert "median_us" not in metrics and env["date"] not in metrics and env["cpu"] not in metrics
 
 
 def test_an_interrupted_report_leaves_the_previous_one_intact(case1, tmp_path, monkeypatch):
@@ -40,7 +63,7 @@ def test_an_interrupted_report_leaves_the_previous_one_intact(case1, tmp_path, m
 
     monkeypatch.setitem(qpvfs.report.figures.FIGURES, "error", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        write_comparison_report(comparison, results, tmp_path, {**environment(), "date": "later"})
+        write_comparison_report(comparison, results, tmp_path, {**environment(), "versions": {"qpvfs": "later"}})
     assert (tmp_path / "seed003_case1" / "report.md").read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["seed003_case1"]  # no staging left
 
@@ -137,9 +160,10 @@ def test_a_registered_metric_is_computed_reported_and_checked(case1, tmp_path, m
     document = json.loads((folder / "metrics.json").read_text())
     assert document["runs"][results[0].label]["effort"]["total"] == pytest.approx(total, rel=1e-15)
     header, first = (folder / "metrics.csv").read_text().splitlines()[:2]
-    assert header.endswith(",p95 µs,effort") and first.endswith(f",{total!r}")
+    assert header.endswith(",iters saturated,effort") and first.endswith(f",{total!r}")
     table = (folder / "report.md").read_text().split("## Metrics")[1]
-    assert " | p95 µs | effort |" in table and f" | {total:.4f} |\n" in table
+    assert " | iters saturated | effort |" in table and f" | {total:.4f} |\n" in table
+    assert "| p95 µs |" in (folder / "timings.md").read_text() and "p95 µs" not in table
 
 
 def test_a_run_with_constraints_records_them_and_keeps_them(tmp_path):
@@ -158,3 +182,68 @@ def test_a_run_with_constraints_records_them_and_keeps_them(tmp_path):
     assert "constraints" not in run_metrics(comparison, results["classical"])
     s = results["classical_in_view"].trajectory["s"]
     assert results["classical_in_view"].status != "diverged" and s.shape[0] == 5
+
+
+def _doc(name, **runs):
+    """A comparison's document: label -> (peak accel, chattering, iterations realised, converged)."""
+    def metrics(law, peak, chatter, realised, converged):
+        return {"law": law, "params": {"gain": 0.5}, "formulation": "closed_form", "backend": "",
+                "convergence": {"converged": converged, "iterations_to_tol": 100 if converged else None},
+                "continuity": {"peak_acceleration": peak, "event_peak_acceleration": peak, "chattering": chatter},
+                "freedom": {"iterations_realised": realised}}
+    return {"comparison": name, "runs": {label: metrics(label, *values) for label, values in runs.items()}}
+
+
+def test_the_summary_normalises_each_comparison_by_its_best_converging_run():
+    from qpvfs.report.summary import SUMMARY_METRICS, normalised
+
+    metric = {m.key: m for m in SUMMARY_METRICS}
+    docs = [_doc("c1", a=(2.0, 0, 0, True), b=(8.0, 40, 0, True), slow=(0.5, 0, 0, False)),
+            _doc("c2", a=(3.0, 0, 30, True), b=(1.0, 0, 60, True))]
+    peak = normalised(docs, metric["peak_acceleration"])
+    key = "{} (gain=0.5) closed_form".format
+    assert peak[key("a")] == {"c1": 1.0, "c2": 3.0}
+    assert peak[key("b")] == {"c1": 4.0, "c2": 1.0}
+    assert peak[key("slow")] == {"c1": 0.25}  # not converging: no reference, below 1
+    chatter = normalised(docs, metric["chattering"])
+    assert chatter[key("a")] == {"c1": 1.0, "c2": 1.0}  # 0 / 0 reads 1 (floored at 1 count)
+    assert chatter[key("b")]["c1"] == 40.0
+    realised = normalised(docs, metric["iterations_realised"])  # higher is better: best / value
+    assert realised[key("a")] == {"c1": 1.0, "c2": 2.0} and realised[key("b")]["c2"] == 1.0
+    assert normalised(docs, metric["iterations_to_tol"])[key("slow")] == {"c1": None}
+
+
+def test_summary_headlines_rank_only_runs_present_in_every_comparison_they_name(tmp_path):
+    from qpvfs.report import environment, write_summary_report
+    from qpvfs.report.summary import headline_groups
+
+    docs = [_doc("c1", a=(2.0, 0, 0, True), b=(8.0, 0, 0, True), lucky=(0.1, 0, 0, True)),
+            _doc("c2", a=(3.0, 0, 0, True), b=(1.0, 0, 0, True)),
+            _doc("c3", a=(1.0, 0, 0, True), b=(1.01, 0, 0, True)),
+            _doc("c4", solo=(1.0, 0, 0, True))]
+    key = "{} (gain=0.5) closed_form".format
+    assert headline_groups(docs) == [(["c1", "c2", "c3"], [key("a"), key("b")])]
+    document = write_summary_report(docs, tmp_path, environment())
+    (headline,) = document["headlines"]
+    # worst ratios over c1..c3 (c1 against lucky's 0.1): a 20, b 80; lucky and solo are not ranked
+    assert headline.startswith("over c1, c2, c3 (2 runs present in all, 2 converging in all); smoothest: "
+                               f"{key('a')}, worst ratio 20 to each comparison's best")
+    assert "lucky" not in headline and "solo" not in headline
+    text = (tmp_path / "summary" / "report.md").read_text()
+    assert f"| {key('lucky')} | 1 | – | – | – |" in text
+    assert (tmp_path / "summary" / "timings.md").is_file()
+
+
+def test_the_documented_comparison_example_loads_as_documented(tmp_path):
+    import re
+    from pathlib import Path
+
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "comparisons.md").read_text()
+    (block,) = re.findall(r"```toml\n(.*?)```", docs, flags=re.S)
+    (tmp_path / "example.toml").write_text(block)
+    comparison = load_comparison(tmp_path / "example.toml")
+    labels = [run.label for run in comparison.runs]
+    scenario = [run.label for run in comparison.scenario.runs]
+    assert labels == scenario + ["clf", "no_approx.hqp.proxsuite", "no_approx.hqp.osqp",
+                                 "continuous.hqp.proxsuite", "continuous.hqp.osqp"]
+    assert (comparison.iterations, comparison.window, comparison.figures[-1]) == (800, 5, "activation")

@@ -3,8 +3,8 @@
 For each comparison, ``DIR/<name>/`` receives ``report.md`` (header, metrics table,
 figures), ``metrics.json``, ``metrics.csv`` and the PNG figures
 (:mod:`~qpvfs.report.comparison`). ``DIR/table1/`` holds the measured Table I
-(:mod:`~qpvfs.report.table_i`), ``DIR/summary/`` the three axes side by side
-(:mod:`~qpvfs.report.summary`), and ``DIR/README.md`` indexes them with one line of
+(:mod:`~qpvfs.report.table_i`), ``DIR/summary/`` every run normalised to the best of each
+comparison (:mod:`~qpvfs.report.summary`), and ``DIR/README.md`` indexes them with one line of
 findings each (:mod:`~qpvfs.report.index`). Tables and their columns (from the metrics
 registry) are in :mod:`~qpvfs.report.tables`, the header's environment in
 :mod:`~qpvfs.report.io`, the figures in :mod:`~qpvfs.report.figures`.
@@ -13,7 +13,7 @@ registry) are in :mod:`~qpvfs.report.tables`, the header's environment in
 from qpvfs.report.comparison import finding, write_comparison_report
 from qpvfs.report.index import report
 from qpvfs.report.io import environment
-from qpvfs.report.summary import summary_rows, write_summary_report
+from qpvfs.report.summary import write_summary_report
 from qpvfs.report.table_i import TABLE_I_FORMULATIONS, table1, write_table1_report
 from qpvfs.report.tables import columns, metrics_rows
 
@@ -25,7 +25,6 @@ __all__ = [
     "finding",
     "metrics_rows",
     "report",
-    "summary_rows",
     "table1",
     "write_comparison_report",
     "write_summary_report",

@@ -8,7 +8,8 @@ from pathlib import Path
 from qpvfs.comparison import Comparison, run_metrics
 from qpvfs.output import inside, staged_folder
 from qpvfs.report.io import json_text
-from qpvfs.report.tables import columns, csv_text, markdown_table, metrics_rows, page_header
+from qpvfs.report.tables import (columns, csv_text, markdown_table, metrics_rows, page_header, timing_columns,
+                                 timings_header)
 from qpvfs.simulate import RunResult
 
 __all__ = ["TIE_RTOL", "finding", "tied", "write_comparison_report"]
@@ -49,58 +50,71 @@ def finding(runs: dict[str, dict]) -> str:
 
 def _figures(comparison: Comparison, results: list[RunResult], folder: Path) -> list[str]:
     """Draw the comparison's figures into ``folder`` as ``<name>.png``; their names."""
-    import matplotlib.pyplot as plt
-
-    from qpvfs.report.figures import FIGURES
+    from qpvfs.report.figures import FIGURES, save
 
     runs = {r.label: r.trajectory for r in results if r.iterations}
-    camera = comparison.scenario.camera
+    camera, arm = comparison.scenario.camera, comparison.scenario.robot.kind != "free_camera"
+    context = {"image": {"bounds": camera.bounds, "eps": camera.eps}, "velocity": {"arm": arm},
+               "acceleration": {"arm": arm}}
     names = []
     for name in comparison.figures:
         if name == "secondary" and comparison.scenario.secondary is None:
             continue
-        fig = FIGURES[name](runs, camera.bounds, camera.eps) if name == "image" else FIGURES[name](runs)
-        fig.savefig(inside(folder, f"{name}.png"), dpi=72)
-        plt.close(fig)
+        save(FIGURES[name](runs, **context.get(name, {})), inside(folder, f"{name}.png"))
         names.append(name)
     return names
 
 
 def write_comparison_report(comparison: Comparison, results: list[RunResult], out: Path, env: dict) -> dict:
-    """Write ``out/<name>/`` for one comparison and return its metrics document."""
+    """Write ``out/<name>/`` for one comparison and return its metrics document (whose runs
+    also hold their ``cost``, which is written to ``timings.json`` and ``timings.md`` only)."""
+    from qpvfs.report.figures import caption
+
     runs = {r.label: run_metrics(comparison, r) for r in results}
     document = {"comparison": comparison.name, "description": comparison.description,
-                "scenario": comparison.scenario.name, "environment": env, "runs": runs,
+                "scenario": comparison.scenario.name, "versions": env["versions"], "runs": runs,
                 "finding": finding(runs)}
+    reproducible = {**document, "runs": {label: {k: v for k, v in m.items() if k != "cost"} for label, m in runs.items()}}
     header, rows = metrics_rows(runs)
+    timing_header, timing_rows = metrics_rows(runs, timing_columns())
+    arm = comparison.scenario.robot.kind != "free_camera"
     with staged_folder(inside(out, comparison.name)) as folder:
         figures = _figures(comparison, results, folder)
-        inside(folder, "metrics.json").write_text(json_text(document))
+        inside(folder, "metrics.json").write_text(json_text(reproducible))
         inside(folder, "metrics.csv").write_text(csv_text(header, rows))
+        inside(folder, "timings.json").write_text(json_text(
+            {"comparison": comparison.name, "environment": env, "runs": {label: m["cost"] for label, m in runs.items()}}))
+        inside(folder, "timings.md").write_text("\n".join(timings_header(f"{comparison.name}: cost per iteration", env) + [
+            "The law's own wall time per iteration on this machine, µs (median and 95th percentile over the run; "
+            "not reproducible across machines). Metrics: [report.md](report.md).", "",
+            markdown_table(timing_header, timing_rows, [None] + [c.format for c in timing_columns()]), ""]))
         lines = page_header(comparison.name, env) + [
             comparison.description, "",
             f"Scenario `{comparison.scenario.name}` ({comparison.scenario.description}); "
             f"dt = {comparison.scenario.dt} s, tolerance ‖e‖ < {comparison.scenario.tolerance}.", "",
             f"**Finding.** {document['finding']}.", "",
             "## Metrics", "", markdown_table(header, rows, [None] + [c.format for c in columns()]), "",
-            f"Peak accel is max ‖Δq̇‖/dt, {_accel_unit(comparison)}; at events, over the buffer transits of the features "
+            f"Peak accel is max ‖Δq̇‖/dt, {_accel_unit(arm)}; at events, over the buffer transits of the features "
             f"(from h leaving 0 or 1 to h reaching 0 or 1), widened by {comparison.window} iterations. "
             "Chattering counts the reversals of q̇: (component, iteration) pairs where q̇_j turns back with "
             "steps larger than 1 % of the run's largest |q̇| component on both sides (a continuous command's "
             "steps shrink to 0 where it turns); at events, over the widened buffer transits. "
             "g counts as realised when ‖Pg‖/‖g‖ > 0.5. Saturated: the robot applied less "
-            "than the command (velocity or position limits). The cost columns are the law's own "
-            "time per iteration on this machine (not reproducible).", "",
+            "than the command (velocity or position limits). Findings treat values within "
+            f"{TIE_RTOL:.0%} of the best as a tie. The law's cost per iteration on the machine that "
+            "ran this report: [timings.md](timings.md).", "",
             *_failures(runs),
             "## Figures", "",
-        ] + [f"![{name}]({name}.png)\n" for name in figures]
+        ]
+        for number, name in enumerate(figures, 1):
+            lines += [f"![{name}]({name}.png)", "", f"*Figure {number}. {caption(name, arm)}*", ""]
         inside(folder, "report.md").write_text("\n".join(lines))
     return document
 
 
-def _accel_unit(comparison: Comparison) -> str:
+def _accel_unit(arm: bool) -> str:
     """The unit of peak accel: joint space on arms, the camera twist on the free camera."""
-    if comparison.scenario.robot.kind == "free_camera":
+    if not arm:
         return "with q̇ the camera twist (m/s and rad/s in one norm, as in the papers' figures)"
     return "in joint space (rad/s²)"
 

@@ -1,13 +1,20 @@
 """Figures in the papers' style, drawn from trajectories with matplotlib (Agg, no screen).
 
 Each function takes ``runs``, a mapping label -> trajectory arrays (see
-:mod:`qpvfs.simulate`), and returns a :class:`matplotlib.figure.Figure`; :data:`FIGURES`
-maps the names used in comparison files to them.
+:mod:`qpvfs.trajectory`), and returns a :class:`matplotlib.figure.Figure`; :data:`FIGURES`
+maps the names used in comparison files to them and :func:`caption` says what each shows.
+Every figure: fonts of at least :data:`MIN_FONT` pt, a unit on every axis, a (colour, line
+style) per series that no other series of the figure shares (up to 20 runs), a layout
+that keeps text apart (constrained layout), saved at :data:`DPI` by :func:`save`. Time
+series share one axis in seconds, cropped by :func:`time_span` to where things happen.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from functools import wraps
+from itertools import product
+from pathlib import Path
 
 import matplotlib
 
@@ -15,181 +22,270 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
+from qpvfs.metrics import activation_events  # noqa: E402
+
 __all__ = [
+    "DPI",
     "FIGURES",
+    "MIN_FONT",
     "acceleration_figure",
     "activation_figure",
+    "caption",
     "error_figure",
     "image_figure",
+    "save",
     "secondary_figure",
+    "styles",
     "sweep_figure",
+    "time_span",
     "velocity_figure",
 ]
 
 Runs = Mapping[str, Mapping[str, np.ndarray]]
 
+#: Resolution of the saved PNGs (dots per inch) and smallest font size (pt).
+DPI, MIN_FONT = 150, 8
+_STYLE = {"font.size": 9, "axes.titlesize": 9, "axes.labelsize": 9, "xtick.labelsize": 8, "ytick.labelsize": 8,
+          "legend.fontsize": 8, "figure.titlesize": 10, "axes.formatter.useoffset": False,
+          "figure.constrained_layout.use": True}
+_COLOURS = [plt.get_cmap("tab10")(i) for i in range(10)]
+_LINESTYLES = ("-", "--", ":", "-.")
 
-def _span(runs: Runs) -> int:
-    """Iterations worth plotting: until every run that gets there has ||e|| below 1e-3 of
-    its start (the whole horizon when none does)."""
-    reached, horizon = [], 1
+
+def styles(count: int) -> list[tuple[tuple, str]]:
+    """``count`` (colour, line style) pairs, all different: the ten tab10 colours solid, then
+    dashed, dotted, dash-dotted (40 pairs; beyond, pairs repeat)."""
+    pairs = [(colour, ls) for ls, colour in product(_LINESTYLES, _COLOURS)]
+    return [pairs[i % len(pairs)] for i in range(count)]
+
+
+def _styled(draw: Callable[..., Figure]) -> Callable[..., Figure]:
+    """Draw within the figures' font sizes and layout."""
+    @wraps(draw)
+    def styled(*args, **kwargs) -> Figure:
+        with plt.rc_context(_STYLE):
+            return draw(*args, **kwargs)
+    return styled
+
+
+def save(fig: Figure, path: Path) -> None:
+    """Write ``fig`` as a PNG at :data:`DPI` and close it."""
+    fig.savefig(path, dpi=DPI, metadata={"Software": None})
+    plt.close(fig)
+
+
+def time_span(runs: Runs) -> float:
+    """The end (s) of the common time axis: 1.5 x the last activation event of any run when
+    there are events, else the time every run that gets there has ||e|| below 1e-3 of its
+    start (the whole horizon when none does); never beyond the longest run."""
+    last_event, settled, horizon = 0, [], 1
     for traj in runs.values():
+        horizon = max(horizon, len(traj["t"]))
+        if "h" in traj:
+            last_event = max([last_event] + [ev["iteration"] for ev in activation_events(traj["h"])])
         norm = np.linalg.norm(np.asarray(traj["e"]), axis=1)
-        horizon = max(horizon, norm.size)
         below = np.flatnonzero(norm < 1e-3 * norm[0]) if norm.size else []
         if len(below):
-            reached.append(int(below[0]) + 1)
-    return max(reached) if reached else horizon
+            settled.append(int(below[0]) + 1)
+    end = int(1.5 * last_event) if last_event else (max(settled) if settled else horizon)
+    t = max((np.asarray(traj["t"]) for traj in runs.values()), key=len)
+    return float(t[min(max(end, 1), len(t) - 1)]) if len(t) > 1 else 1.0
 
 
-def _legend_outside(ax) -> None:
-    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
-
-
-def _grid(count: int, width: float = 4.0, height: float = 3.0):
-    cols = min(count, 3)
+def _grid(count: int, cols: int, width: float, height: float):
+    cols = max(1, min(count, cols))
     rows = -(-count // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows + 0.6), squeeze=False)
     for ax in axes.flat[count:]:
         ax.set_visible(False)
-    return fig, axes.flat
+    return fig, list(axes.flat[:count])
 
 
+def _legend_below(fig: Figure, handles, labels, columns: int | None = None) -> None:
+    fig.legend(handles, labels, loc="outside lower center", ncols=columns or min(len(labels), 4), frameon=False)
+
+
+@_styled
 def image_figure(runs: Runs, bounds, eps) -> Figure:
     """Image-point trajectories (normalised x, y), one panel per run, border and buffer drawn.
 
-    Circles mark the start, crosses the desired positions; the dashed rectangle is the inner
-    edge of the activation buffer of eq. (48).
+    Circles mark the start, crosses the desired positions; the solid rectangle is the image
+    border, the dashed one the inner edge of the activation buffer of eq. (48).
     """
     x_min, x_max, y_min, y_max = bounds
     eps_x, eps_y = eps
-    fig, axes = _grid(len(runs), 3.6, 3.0)
+    fig, axes = _grid(len(runs), 4, 3.0, 2.5)
+    points = max(np.asarray(traj["s"]).shape[1] // 2 for traj in runs.values())
+    colours = [c for c, _ in styles(points)]
     for ax, (label, traj) in zip(axes, runs.items()):
         s, e = np.asarray(traj["s"]), np.asarray(traj["e"])
         s_star = s[0] - e[0]
         ax.add_patch(Rectangle((x_min, y_min), x_max - x_min, y_max - y_min, fill=False, lw=1.2, color="k"))
-        ax.add_patch(
-            Rectangle((x_min + eps_x, y_min + eps_y), x_max - x_min - 2 * eps_x, y_max - y_min - 2 * eps_y,
-                      fill=False, lw=0.8, ls="--", color="0.5")
-        )
+        ax.add_patch(Rectangle((x_min + eps_x, y_min + eps_y), x_max - x_min - 2 * eps_x, y_max - y_min - 2 * eps_y,
+                               fill=False, lw=0.8, ls="--", color="0.5"))
         for p in range(s.shape[1] // 2):
-            line, = ax.plot(s[:, 2 * p], s[:, 2 * p + 1], lw=1.0)
-            ax.plot(s[0, 2 * p], s[0, 2 * p + 1], "o", ms=4, color=line.get_color())
-            ax.plot(s_star[2 * p], s_star[2 * p + 1], "x", ms=6, color=line.get_color())
-        ax.set_title(label, fontsize=9)
+            ax.plot(s[:, 2 * p], s[:, 2 * p + 1], lw=1.0, color=colours[p])
+            ax.plot(s[0, 2 * p], s[0, 2 * p + 1], "o", ms=4, color=colours[p])
+            ax.plot(s_star[2 * p], s_star[2 * p + 1], "x", ms=6, color=colours[p])
+        ax.set_title(label)
         ax.set_aspect("equal")
         ax.invert_yaxis()  # image convention: y grows downwards
-        ax.set_xlabel("x")
-        ax.set_ylabel("y")
-    fig.tight_layout()
+        ax.set_xlabel("x = X/Z (normalised)")
+        ax.set_ylabel("y = Y/Z (normalised)")
+    handles = [Line2D([], [], color=colours[p], lw=1.0) for p in range(points)] + [
+        Line2D([], [], ls="", marker="o", color="k", ms=4), Line2D([], [], ls="", marker="x", color="k", ms=6),
+        Line2D([], [], color="k", lw=1.2), Line2D([], [], color="0.5", lw=0.8, ls="--")]
+    labels = [f"P{p + 1}" for p in range(points)] + ["start", "desired", "image border", "buffer inner edge (48)"]
+    _legend_below(fig, handles, labels, columns=min(len(labels), 6))
     return fig
 
 
-def velocity_figure(runs: Runs) -> Figure:
-    """Camera velocity components per run: translation (cm/s) and rotation (deg/s)."""
-    fig, axes = _grid(len(runs), 4.2, 2.8)
-    span = _span(runs)
-    for ax, (label, traj) in zip(axes, runs.items()):
-        v = np.asarray(traj["v"] if "v" in traj else traj["qdot"])[:span]
-        t = np.asarray(traj["t"])[:span]
-        names = ("vx", "vy", "vz")
-        for c in range(3):
-            ax.plot(t, 100.0 * v[:, c], lw=1.0, label=f"{names[c]} (cm/s)")
-        if v.shape[1] >= 6:
-            for c, name in zip(range(3, 6), ("wx", "wy", "wz")):
-                ax.plot(t, np.degrees(v[:, c]), lw=1.0, ls="--", label=f"{name} (deg/s)")
-        ax.set_title(label, fontsize=9)
-        ax.set_xlabel("t (s)")
-        ax.legend(fontsize=6, ncol=2)
-    fig.tight_layout()
+def _series_panels(runs: Runs, panels, span: float) -> Figure:
+    """One row per run, one column per panel (title, unit, traj -> (names, values (N, c)));
+    components coloured alike in every panel of a column, one legend per column."""
+    fig, axes = plt.subplots(len(runs), len(panels), figsize=(4.2 * len(panels), 1.7 * len(runs) + 0.9),
+                             squeeze=False, sharex=True)
+    legends = {}
+    for row, (label, traj) in enumerate(runs.items()):
+        t = np.asarray(traj["t"])
+        keep = t <= span
+        for col, (title, unit, values) in enumerate(panels):
+            ax = axes[row, col]
+            names, y = values(traj)
+            for (name, column), (colour, ls) in zip(zip(names, np.asarray(y).T), styles(len(names))):
+                line, = ax.plot(t[keep], column[keep], lw=1.0, color=colour, ls=ls)
+                legends.setdefault(col, {}).setdefault(name, line)
+            ax.set_title(f"{label}: {title}")
+            ax.set_ylabel(unit)
+        axes[row, 0].set_xlim(0.0, span)
+    for col in range(len(panels)):
+        axes[-1, col].set_xlabel("t (s)")
+        entries = legends.get(col, {})
+        axes[0, col].legend(list(entries.values()), list(entries), ncols=min(len(entries), 4), loc="lower center",
+                            bbox_to_anchor=(0.5, 1.18), frameon=False)
     return fig
+
+
+@_styled
+def velocity_figure(runs: Runs, arm: bool = False) -> Figure:
+    """Per run: the camera twist ``v`` (translation cm/s, rotation deg/s, in the camera frame)
+    and, on an ``arm``, the joint velocities q̇ (rad/s); the command, before any saturation."""
+    span = time_span(runs)
+    panels = [("camera translation", "cm/s", lambda tr: (("vx", "vy", "vz"), 100.0 * _twist(tr)[:, :3])),
+              ("camera rotation", "deg/s", lambda tr: (("ωx", "ωy", "ωz"), np.degrees(_twist(tr)[:, 3:6])))]
+    if arm:
+        panels.append(("joint velocities", "rad/s",
+                       lambda tr: (tuple(f"q̇{j + 1}" for j in range(np.shape(tr["qdot"])[1])), tr["qdot"])))
+    return _series_panels(runs, panels, span)
+
+
+def _twist(traj) -> np.ndarray:
+    return np.asarray(traj["v"] if "v" in traj else traj["qdot"])
 
 
 def _overlay(runs: Runs, ylabel: str, series, log: bool = False) -> Figure:
-    """One curve per run of ``series(traj) -> (x, y)`` against the iteration."""
-    fig, ax = plt.subplots(figsize=(8.5, 3.2))
-    for label, traj in runs.items():
-        x, y = series(traj)
-        (ax.semilogy if log else ax.plot)(x, y, lw=1.0, label=label)
-    ax.set_xlabel("iteration")
+    """One curve per run of ``series(traj) -> (t, y)`` against time, on the common span."""
+    span = time_span(runs)
+    fig, ax = plt.subplots(figsize=(9.0, 3.6))
+    for (label, traj), (colour, ls) in zip(runs.items(), styles(len(runs))):
+        t, y = series(traj)
+        keep = np.asarray(t) <= span
+        ax.plot(np.asarray(t)[keep], np.asarray(y)[keep], lw=1.1, color=colour, ls=ls, label=label)
+    if log:
+        ax.set_yscale("log")
+    ax.set_xlim(0.0, span)
+    ax.set_xlabel("t (s)")
     ax.set_ylabel(ylabel)
-    _legend_outside(ax)
-    fig.tight_layout()
+    ax.grid(True, which="major", lw=0.4, color="0.85")
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5),
+              ncols=1 if len(runs) <= 12 else 2, frameon=False)
     return fig
 
 
-def acceleration_figure(runs: Runs) -> Figure:
-    """||delta qdot|| / dt per iteration, every run overlaid, log scale, until convergence."""
-    span = _span(runs)
+@_styled
+def acceleration_figure(runs: Runs, arm: bool = False) -> Figure:
+    """||Δq̇|| / dt per iteration (plotted at the iteration it leads to), every run
+    overlaid, log scale; q̇ in joint space on an arm, the camera twist otherwise."""
 
     def series(traj):
-        qdot, t = np.asarray(traj["qdot"])[:span], np.asarray(traj["t"])[:span]
+        qdot, t = np.asarray(traj["qdot"]), np.asarray(traj["t"])
         acc = np.linalg.norm(np.diff(qdot, axis=0), axis=1) / np.diff(t)
-        return np.arange(1, len(t)), np.maximum(acc, 1e-12)
+        return t[1:], np.maximum(acc, 1e-12)
 
-    return _overlay(runs, "||Δq̇|| / dt", series, log=True)
+    unit = "‖Δq̇‖/dt (rad/s², joint space)" if arm else "‖Δq̇‖/dt (m/s² and rad/s²)"
+    return _overlay(runs, unit, series, log=True)
 
 
+@_styled
 def error_figure(runs: Runs) -> Figure:
     """||e|| per iteration, every run overlaid, log scale."""
 
     def series(traj):
-        norm = np.linalg.norm(np.asarray(traj["e"]), axis=1)
-        return np.arange(norm.size), np.maximum(norm, 1e-12)
+        return np.asarray(traj["t"]), np.maximum(np.linalg.norm(np.asarray(traj["e"]), axis=1), 1e-12)
 
-    return _overlay(runs, "||e||", series, log=True)
+    return _overlay(runs, "‖e‖ (normalised image units)", series, log=True)
 
 
+@_styled
 def activation_figure(runs: Runs) -> Figure:
     """The activation h of each image point (one curve per point), one panel per run."""
-    fig, axes = _grid(len(runs), 4.2, 2.4)
+    span = time_span(runs)
+    fig, axes = _grid(len(runs), 3, 3.6, 2.0)
+    points = max(np.asarray(traj["h"]).shape[1] // 2 for traj in runs.values())
+    pairs = styles(points)
     for ax, (label, traj) in zip(axes, runs.items()):
-        h = np.asarray(traj["h"])
+        h, t = np.asarray(traj["h"]), np.asarray(traj["t"])
+        keep = t <= span
         for p in range(h.shape[1] // 2):
-            ax.plot(h[:, 2 * p], lw=1.0, label=f"P{p + 1}")
+            ax.plot(t[keep], h[keep, 2 * p], lw=1.0, color=pairs[p][0], ls=pairs[p][1])
         ax.set_ylim(-0.05, 1.05)
-        ax.set_title(label, fontsize=9)
-        ax.set_xlabel("iteration")
-        ax.legend(fontsize=6, ncol=4)
-    fig.tight_layout()
+        ax.set_xlim(0.0, span)
+        ax.set_title(label)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("h (0 to 1)")
+    _legend_below(fig, [Line2D([], [], color=c, ls=ls) for c, ls in pairs], [f"P{p + 1}" for p in range(points)],
+                  columns=min(points, 8))
     return fig
 
 
+@_styled
 def secondary_figure(runs: Runs) -> Figure:
-    """||part of qdot due to g|| / ||g|| per iteration, every run overlaid, until convergence."""
-    span = _span(runs)
+    """||part of q̇ due to g|| / ||g|| per iteration, every run overlaid."""
 
     def series(traj):
-        sec = np.linalg.norm(np.asarray(traj["secondary"])[:span], axis=1)
-        g = np.linalg.norm(np.asarray(traj["g"])[:span], axis=1) if "g" in traj else np.zeros_like(sec)
-        return np.arange(sec.size), np.divide(sec, g, out=np.zeros_like(sec), where=g > 0)
+        sec = np.linalg.norm(np.asarray(traj["secondary"]), axis=1)
+        g = np.linalg.norm(np.asarray(traj["g"]), axis=1) if "g" in traj else np.zeros_like(sec)
+        return np.asarray(traj["t"]), np.divide(sec, g, out=np.zeros_like(sec), where=g > 0)
 
-    fig = _overlay(runs, "||P g|| / ||g||", series)
+    fig = _overlay(runs, "‖Pg‖/‖g‖ (ratio, 0 to 1)", series)
     fig.axes[0].set_ylim(-0.05, 1.05)
+    fig.axes[0].axhline(0.5, color="0.4", lw=0.8, ls=":")
     return fig
 
 
-def sweep_figure(sweeps: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figure:
-    """Seed 000 Fig. 1: ||qdot(h) - qdot(h=1)|| as one row's h goes from 1 to 0.
-
-    ``sweeps`` maps a label to (hs, qdots) from :func:`qpvfs.classify.activation_sweep`;
-    left panel log-scale h, right panel linear h.
-    """
-    fig, (log_ax, lin_ax) = plt.subplots(1, 2, figsize=(10.0, 3.4))
-    for label, (hs, qdots) in sweeps.items():
+@_styled
+def sweep_figure(sweeps: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str = "") -> Figure:
+    """Seed 000 Fig. 1: ||q̇(h) - q̇(h=1)|| as one row's h goes from 1 to 0, log-log on the
+    left (h > 0), linear h on the right with the value at h = 0 marked by a circle; the gap
+    on a log scale (values below 1e-16 drawn at 1e-16)."""
+    fig, (log_ax, lin_ax) = plt.subplots(1, 2, figsize=(10.0, 3.8))
+    for (label, (hs, qdots)), (colour, ls) in zip(sweeps.items(), styles(len(sweeps))):
         hs, qdots = np.asarray(hs), np.asarray(qdots)
-        gap = np.linalg.norm(qdots - qdots[0], axis=1)
+        gap = np.maximum(np.linalg.norm(qdots - qdots[0], axis=1), 1e-16)
         positive = hs > 0
-        log_ax.semilogx(hs[positive], gap[positive], lw=1.0, label=label)
-        lin_ax.plot(hs, gap, lw=1.0, label=label)
-        lin_ax.plot(0.0, gap[~positive].max(initial=gap[-1]), "o", ms=3, color=lin_ax.lines[-1].get_color())
+        log_ax.loglog(hs[positive], gap[positive], lw=1.1, color=colour, ls=ls, label=label)
+        lin_ax.semilogy(hs, gap, lw=1.1, color=colour, ls=ls, label=label)
+        lin_ax.plot(0.0, gap[~positive].max(initial=gap[-1]), "o", ms=4, color=colour)
     for ax, scale in ((log_ax, "log"), (lin_ax, "linear")):
-        ax.set_xlabel(f"h of the swept row ({scale} scale)")
-        ax.set_ylabel("||q̇(h) - q̇(1)||")
-    lin_ax.legend(fontsize=7)
-    fig.tight_layout()
+        ax.set_xlabel(f"h of the swept row ({scale} scale, no unit)")
+        ax.set_ylabel("‖q̇(h) − q̇(1)‖ (unit-norm data)")
+        ax.grid(True, which="major", lw=0.4, color="0.85")
+    lin_ax.legend(loc="upper right", frameon=False)
+    if title:
+        fig.suptitle(title)
     return fig
 
 
@@ -201,3 +297,28 @@ FIGURES: dict[str, Callable[..., Figure]] = {
     "activation": activation_figure,
     "secondary": secondary_figure,
 }
+
+_CAPTIONS = {
+    "image": "Image-point trajectories in normalised coordinates, one panel per run: circles mark the start, "
+             "crosses the desired positions; the solid rectangle is the image border, the dashed one the inner "
+             "edge of the activation buffer (48): between the two, a point's h is between 0 and 1.",
+    "velocity": "The command, one row per run: the camera twist (translation in cm/s, rotation in deg/s, camera "
+                "frame){joints}. A discontinuous law shows as vertical jumps, chattering as a dense band.",
+    "acceleration": "‖Δq̇‖/dt at each iteration, every run overlaid, log scale ({unit}); a discontinuity is a "
+                    "spike one iteration wide, chattering a comb of spikes. Its maximum is the table's peak accel.",
+    "error": "‖e‖ against time, every run overlaid, log scale; a straight line is the exponential decrease of "
+             "the classical law, a plateau a run that does not converge.",
+    "activation": "The activation h of each image point (both rows of a point share it), one panel per run: 1 in "
+                  "view, 0 out of view or rejected, in between while the point crosses the buffer.",
+    "secondary": "‖Pg‖/‖g‖, the share of the secondary motion g the command realises, every run overlaid; the "
+                 "dotted line is the 0.5 above which an iteration counts as realising g.",
+}
+
+
+def caption(name: str, arm: bool) -> str:
+    """What figure ``name`` shows and how to read it, for a report's caption; the time axis
+    is common to the time series and cropped by :func:`time_span`."""
+    text = _CAPTIONS[name].format(joints=", and the joint velocities (rad/s)" if arm else "",
+                                  unit="rad/s², joint space" if arm else "camera twist, m/s² and rad/s² in one norm")
+    return text + (" Time in seconds, cropped to 1.5 x the last activation event (or to convergence when no "
+                   "feature is activated)." if name not in ("image",) else "")

@@ -8,6 +8,7 @@ previous report only once complete, so an interrupted run leaves the old one int
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,13 +18,18 @@ from qpvfs.report.comparison import write_comparison_report
 from qpvfs.report.io import environment
 from qpvfs.report.summary import write_summary_report
 from qpvfs.report.table_i import write_table1_report
-from qpvfs.report.tables import page_header
+from qpvfs.report.tables import markdown_table, page_header, timings_header
 
 __all__ = ["report"]
 
 
 def report(names: Sequence[str] | None = None, out: Path = Path("reports"), console=None) -> list[dict]:
-    """Run the comparisons ``names`` (default: every bundled one) and write their reports."""
+    """Run the comparisons ``names`` (default: every bundled one) and write their reports.
+
+    Prints one line per step (each comparison, Table I, the summary) with its elapsed time
+    and finding, on a terminal or not (a terminal also shows a progress bar of the runs);
+    the steps' times, the date and the CPU go to ``out/timings.md``.
+    """
     from rich.console import Console
     from rich.markup import escape
     from rich.progress import Progress
@@ -36,27 +42,49 @@ def report(names: Sequence[str] | None = None, out: Path = Path("reports"), cons
     for comparison in comparisons:  # its folder's name, checked before any run
         inside(out, comparison.name)
     env = environment()
-    documents = []
-    with Progress(console=console, transient=True) as progress:
-        task = progress.add_task("comparisons", total=sum(len(c.runs) for c in comparisons))
+    documents, elapsed = [], {}
+    runs = sum(len(c.runs) for c in comparisons)
+    console.print(escape(f"{len(comparisons)} comparisons, {runs} runs" + (", then Table I and the summary" if every else "")))
+
+    def step(name: str, write) -> dict:
+        start = time.perf_counter()
+        document = write()
+        elapsed[name] = time.perf_counter() - start
+        console.print(escape(f"{name} ({elapsed[name]:.1f} s): {document['finding']}"))
+        return document
+
+    with Progress(console=console, transient=True, disable=not console.is_terminal) as progress:
+        task = progress.add_task("comparisons", total=runs)
         for comparison in comparisons:
             def on_run(label, comparison=comparison):
                 progress.update(task, description=f"{comparison.name}: {label}")
                 progress.advance(task)
 
-            results = run_comparison(comparison, on_run)
-            documents.append(write_comparison_report(comparison, results, out, env))
-            console.print(escape(f"{comparison.name}: {documents[-1]['finding']}"))
+            documents.append(step(comparison.name, lambda c=comparison, f=on_run: write_comparison_report(
+                c, run_comparison(c, f), out, env)))
             for label, m in documents[-1]["runs"].items():
                 if m.get("message"):
-                    console.print(f"  [red]{label}[/]: {escape(m['message'])}")
+                    console.print(f"  [red]{escape(label)}[/]: {escape(m['message'])}")
     if every:
-        documents.append(write_table1_report(out, env))
-        documents.append(write_summary_report([d for d in documents if "runs" in d], out, env))
+        documents.append(step("table1", lambda: write_table1_report(out, env)))
+        compared = [d for d in documents if "runs" in d]
+        documents.append(step("summary", lambda: write_summary_report(compared, out, env)))
     entries = _merge_index(out, [(d["comparison"], d["description"], d["finding"]) for d in documents])
     _index(out, entries, env)
-    console.print(f"wrote {len(documents)} reports and {out / 'README.md'}")
+    if every:
+        _timings(out, env, elapsed)
+    console.print(escape(f"wrote {len(documents)} reports and {out / 'README.md'} "
+                         f"({sum(elapsed.values()):.0f} s)"))
     return documents
+
+
+def _timings(out: Path, env: dict, elapsed: dict[str, float]) -> None:
+    """``out/timings.md``: when and where the main job ran, and how long each step took."""
+    lines = timings_header("qpvfs report: elapsed time", env) + [
+        "Wall time of each step of `qpvfs report` on this machine (s).", "",
+        markdown_table(["step", "s"], [[name, f"{s:.1f}"] for name, s in elapsed.items()] +
+                       [["total", f"{sum(elapsed.values()):.1f}"]]), ""]
+    write_atomic(inside(out, "timings.md"), "\n".join(lines))
 
 
 def _merge_index(out: Path, entries: list[tuple[str, str, str]]) -> list[tuple[str, str, str]]:
@@ -75,7 +103,9 @@ def _merge_index(out: Path, entries: list[tuple[str, str, str]]) -> list[tuple[s
 def _index(out: Path, entries: list[tuple[str, str, str]], env: dict) -> None:
     """``out/README.md``: one line per report (name, what it compares, finding)."""
     lines = page_header("qpvfs reports", env) + [
-        "Generated by `qpvfs report`; each folder holds report.md, metrics.json, metrics.csv and figures.", "",
+        "Generated by `qpvfs report`; each folder holds report.md, metrics.json, metrics.csv and figures, "
+        "and the machine-dependent part (law's µs per iteration, date, CPU) in timings.md and timings.json; "
+        "the main job's elapsed time per step is in [timings.md](timings.md).", "",
         "| report | what it compares | finding |", "|---|---|---|",
     ] + [f"| [{name}]({name}/report.md) | {desc} | {text} |" for name, desc, text in entries]
     write_atomic(inside(out, "README.md"), "\n".join(lines) + "\n")

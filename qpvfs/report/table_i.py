@@ -62,11 +62,9 @@ def _table1_markdown(measured: dict) -> list[str]:
 
 def write_table1_report(out: Path, env: dict) -> dict:
     """``out/table1/``: the measured Table I next to the paper's, and the sweep figure (Fig. 1)."""
-    import matplotlib.pyplot as plt
-
     from qpvfs.classify import CONTINUITY_THRESHOLD, TABLE_I, activation_sweep, non_redundant, redundant
     from qpvfs.laws import get_law
-    from qpvfs.report.figures import sweep_figure
+    from qpvfs.report.figures import save, sweep_figure
 
     measured = table1()
     agree = sum(cell["verdict"] == cell["paper"] for table in measured.values() for row in table.values()
@@ -75,7 +73,7 @@ def write_table1_report(out: Path, env: dict) -> dict:
     closed = measured["closed_form"]
     closed_agree = all(cell["verdict"] == cell["paper"] for row in closed.values() for cell in row.values())
     document = {"comparison": "table1", "description": "Seed 000 Table I measured on constructed Jacobians, every formulation",
-                "environment": env, "measured": measured,
+                "versions": env["versions"], "measured": measured,
                 "finding": (f"closed form reproduces Table I {'exactly' if closed_agree else 'with differences'}; "
                             f"{agree}/{total} verdicts agree with the paper over all formulations")}
     rng = np.random.default_rng(0)
@@ -86,11 +84,9 @@ def write_table1_report(out: Path, env: dict) -> dict:
             sweeps = {}
             for law, params in (("no_approx", {}), ("dls", {"eta": 1e-6}), ("continuous", {})):
                 hs = np.concatenate([np.logspace(0, -12, 400), [0.0]])
-                sweeps[f"{law} {params or ''}".strip()] = (hs, activation_sweep(get_law(law, **params), J, e, row, hs))
-            fig = sweep_figure(sweeps)
-            fig.suptitle(f"adding a {name.replace('_', '-')} feature", fontsize=9)
-            fig.savefig(inside(folder, f"sweep_{name}.png"), dpi=72)
-            plt.close(fig)
+                named = ", ".join(f"{k}={v:g}" for k, v in params.items())
+                sweeps[f"{law} ({named})" if named else law] = (hs, activation_sweep(get_law(law, **params), J, e, row, hs))
+            save(sweep_figure(sweeps, f"adding a {name.replace('_', '-')} feature"), inside(folder, f"sweep_{name}.png"))
         inside(folder, "metrics.json").write_text(json_text(document))
         paper = ["| law | " + " | ".join(TABLE_I["no_approx"]) + " |", "|---|" + "---|" * 4]
         paper += [f"| {law} | " + " | ".join(row.values()) + " |" for law, row in TABLE_I.items()]
@@ -103,7 +99,14 @@ def write_table1_report(out: Path, env: dict) -> dict:
             "## The paper's Table I (with (43) continuous everywhere, Theorem 5.1)", "", *paper, "",
             "## Measured", "", *_table1_markdown(measured),
             "## Fig. 1: the sweeps behind the verdicts", "",
-            "![non-redundant](sweep_non_redundant.png)", "", "![redundant](sweep_redundant.png)", "",
+            "![non-redundant](sweep_non_redundant.png)", "",
+            "*Figure 1. Adding a non-redundant feature (a 4 x 6 Jacobian of full row rank): ‖q̇(h) − q̇(1)‖ as the "
+            "swept row's h goes from 1 to 0, left against log h (h > 0), right against linear h with the value "
+            "at h = 0 as a circle; both log in the gap. (18) holds its h = 1 value down to h ≈ 1e-12 and jumps "
+            "at 0; (19) moves where h is about eta; (43) goes linearly to its h = 0 value.*", "",
+            "![redundant](sweep_redundant.png)", "",
+            "*Figure 2. The same sweep on a redundant Jacobian (eq. (11)): the swept row J_A is independent of "
+            "the others, which combine among themselves.*", "",
         ]
         inside(folder, "report.md").write_text("\n".join(lines))
     return document

@@ -9,8 +9,8 @@ from collections.abc import Callable, Sequence
 
 from qpvfs.metrics import Column, metric_columns
 
-__all__ = ["RUN_COLUMNS", "columns", "csv_text", "format_cell", "lookup", "markdown_table", "metrics_rows",
-           "page_header"]
+__all__ = ["RUN_COLUMNS", "columns", "timing_columns", "csv_text", "format_cell", "lookup", "markdown_table", "metrics_rows",
+           "page_header", "timings_header"]
 
 #: The run's own columns of a comparison's metrics table, before the metrics'.
 RUN_COLUMNS = tuple(Column(key, (key,)) for key in ("law", "formulation", "backend", "status", "iterations"))
@@ -19,6 +19,11 @@ RUN_COLUMNS = tuple(Column(key, (key,)) for key in ("law", "formulation", "backe
 def columns() -> tuple[Column, ...]:
     """Columns of a comparison's metrics table: the run's, then every registered metric's."""
     return RUN_COLUMNS + metric_columns()
+
+
+def timing_columns() -> tuple[Column, ...]:
+    """Columns of a comparison's timings table: the run's, then the machine-dependent metrics'."""
+    return RUN_COLUMNS[:3] + metric_columns(reproducible=False)
 
 
 def lookup(metrics: dict, path: Sequence[str]):
@@ -39,9 +44,9 @@ def format_cell(value) -> str:
     return str(value)
 
 
-def metrics_rows(runs: dict[str, dict]) -> tuple[list[str], list[list]]:
-    """Header and raw rows (run label first) of the metrics table."""
-    cols = columns()
+def metrics_rows(runs: dict[str, dict], cols: Sequence[Column] | None = None) -> tuple[list[str], list[list]]:
+    """Header and raw rows (run label first) of the metrics table (``cols``: default :func:`columns`)."""
+    cols = columns() if cols is None else cols
     header = ["run"] + [column.header for column in cols]
     return header, [[label] + [lookup(m, column.path) for column in cols] for label, m in runs.items()]
 
@@ -65,6 +70,12 @@ def csv_text(header: Sequence[str], rows: Sequence[Sequence]) -> str:
 
 
 def page_header(title: str, env: dict) -> list[str]:
-    """The Markdown lines opening a report: title, date and CPU, versions."""
+    """The Markdown lines opening a report: title and versions (no date nor CPU, which are in
+    its timings file, so that a report regenerated on an unchanged tree is unchanged)."""
     versions = ", ".join(f"{k} {v}" for k, v in env["versions"].items())
-    return [f"# {title}", "", f"*{env['date']} — {env['cpu']}*", "", f"Versions: {versions}.", ""]
+    return [f"# {title}", "", f"Versions: {versions}.", ""]
+
+
+def timings_header(title: str, env: dict) -> list[str]:
+    """The Markdown lines opening a timings file: title, date (UTC) and CPU."""
+    return [f"# {title}", "", f"*{env['date']} — {env['cpu']}*", ""]
