@@ -33,7 +33,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from qpvfs.errors import QpvfsError, ScenarioError, UnknownNameError
-from qpvfs.metrics import cost, summarize
+from qpvfs.metrics import summarize, timings
 from qpvfs.scenario import COMPARISONS_DIR, RunSpec, Scenario, find_scenario, load_scenario, parse_runs
 from qpvfs.simulate import RunResult, simulate
 from qpvfs.scenario.toml import TomlTable, find_toml, is_file, read_toml
@@ -176,7 +176,8 @@ def run_comparison(comparison: Comparison, on_run=None) -> list[RunResult]:
 
 
 def run_metrics(comparison: Comparison, result: RunResult) -> dict:
-    """The metrics of one run, JSON-ready; ``cost`` (µs) is the only non-reproducible part."""
+    """The metrics of one run, JSON-ready: the run, then :func:`~qpvfs.metrics.summarize` and
+    :func:`~qpvfs.metrics.timings` (the machine-dependent ones, e.g. ``cost`` in µs)."""
     run = next(r for r in comparison.runs if r.label == result.label)
     return {
         "law": run.law,
@@ -187,6 +188,6 @@ def run_metrics(comparison: Comparison, result: RunResult) -> dict:
         "status": result.status,
         "iterations": result.iterations,
         **summarize(result.trajectory, comparison.scenario.tolerance, comparison.window),
-        "cost": cost(result.trajectory),
+        **timings(result.trajectory, comparison.scenario.tolerance, comparison.window),
         **({"message": result.message} if result.message else {}),
     }

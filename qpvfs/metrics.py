@@ -50,6 +50,7 @@ __all__ = [
     "saturation",
     "secondary_freedom",
     "summarize",
+    "timings",
     "tolerances",
 ]
 
@@ -331,6 +332,13 @@ register_metric(Metric("cost", lambda traj, tol, window: cost(traj), (
     Value("median_us", "median µs"),
     Value("p95_us", "p95 µs"),
 ), reproducible=False))
+
+
+def timings(traj: Mapping[str, np.ndarray], tol: float, window: int = 5) -> dict:
+    """Every machine-dependent metric of :data:`METRICS` (``reproducible=False``: the
+    timings) on one trajectory, by name; the complement of :func:`summarize`."""
+    return {name: METRICS[name].compute(traj, tol, window)
+            for name in sorted(METRICS) if not METRICS[name].reproducible}
 
 
 def summarize(traj: Mapping[str, np.ndarray], tol: float, window: int = 5) -> dict:

@@ -13,6 +13,7 @@ from qpvfs.report.figures import (
     MIN_FONT,
     acceleration_figure,
     caption,
+    convergence_span,
     image_figure,
     save,
     styles,
@@ -67,13 +68,17 @@ def test_acceleration_figure_shows_the_jump_at_its_time(runs):
 
 def test_the_time_axis_is_cropped_to_where_things_happen():
     events = {"a": run(N=400)}  # the last event (point 2 reaches 1) at iteration 25
+    events["a"]["e"] = np.outer(np.exp(-5.0 * events["a"]["t"]), [0.1, 0.2, 0.0, 0.1])  # 1e-3 of e_0 at 1.38 s
     assert time_span(events) == pytest.approx(0.37)  # 1.5 x 25 iterations, in s
+    norm = np.linalg.norm(events["a"]["e"], axis=1)
+    settled = 0.01 * (np.flatnonzero(norm < 1e-3 * norm[0])[0] + 1)  # s, after the events
+    assert convergence_span(events) == pytest.approx(settled) and settled > 0.37
     for name, fig in _every_figure(events).items():
-        if name != "image":
-            assert all(ax.get_xlim() == pytest.approx((0.0, 0.37)) for ax in fig.axes if ax.get_visible()), name
-    quiet = {"a": {**run(N=400), "h": np.ones((400, 4))}}  # no event: up to ||e|| < 1e-3 ||e_0||
-    norm = np.linalg.norm(quiet["a"]["e"], axis=1)
-    assert time_span(quiet) == pytest.approx(0.01 * np.flatnonzero(norm < 1e-3 * norm[0])[0])
+        end = {"image": None, "error": settled}.get(name, 0.37)
+        if end is not None:
+            assert all(ax.get_xlim() == pytest.approx((0.0, end)) for ax in fig.axes if ax.get_visible()), name
+    quiet = {"a": {**events["a"], "h": np.ones((400, 4))}}  # no event: up to ||e|| < 1e-3 ||e_0||
+    assert time_span(quiet) == pytest.approx(settled)
 
 
 def test_twenty_runs_get_twenty_different_styles_and_fonts_stay_readable():

@@ -31,6 +31,9 @@ def test_a_report_holds_its_tables_figures_and_metrics(case1, tmp_path):
     assert json.loads((folder / "metrics.json").read_text())["runs"].keys() == document["runs"].keys()
     csv_lines = (folder / "metrics.csv").read_text().splitlines()
     assert len(csv_lines) == 1 + len(results) and csv_lines[0].startswith("run,law,formulation")
+    header = next(line for line in text.splitlines() if line.startswith("| run |"))
+    assert " every \\|e_i\\| decreasing |" in header  # a | in a header does not split the column
+    assert len(header.replace("\\|", "").split("|")) - 2 == len(csv_lines[0].split(","))
     for number, name in enumerate(comparison.figures, 1):  # each figure followed by its caption
         assert f"![{name}]({name}.png)\n\n*Figure {number}. " in text
 
@@ -48,7 +51,7 @@ def test_regenerating_a_report_changes_only_its_timings(case1, tmp_path):
     timings = json.loads((two / "timings.json").read_text())
     assert timings["environment"]["cpu"] == "other" and "later" in (two / "timings.md").read_text()
     label = results[0].label
-    assert timings["runs"][label]["median_us"] == pytest.approx(2.0 * float(np.median(results[0].trajectory["law_us"])))
+    assert timings["runs"][label]["cost"]["median_us"] == pytest.approx(2.0 * float(np.median(results[0].trajectory["law_us"])))
     metrics = (one / "metrics.json").read_text()
     assert "median_us" not in metrics and env["date"] not in metrics and env["cpu"] not in metrics
 
@@ -69,18 +72,20 @@ def test_an_interrupted_report_leaves_the_previous_one_intact(case1, tmp_path, m
 
 
 def test_finding_names_the_smoothest_converged_run():
-    def run(peak, converged, realised=0):
-        return {"continuity": {"peak_acceleration": peak}, "convergence": {"converged": converged},
-                "freedom": {"iterations_realised": realised}}
+    def run(peak, converged, realised=0, chatter=0):
+        return {"continuity": {"peak_acceleration": peak, "chattering_at_events": chatter},
+                "convergence": {"converged": converged}, "freedom": {"iterations_realised": realised}}
 
-    runs = {"a": run(0.01, False), "b": run(0.5, True, 30), "c": run(5.0, True)}
-    assert finding(runs) == ("2/3 runs converge; of those, smoothest b (peak accel 0.5), roughest c (5, 10x); "
+    runs = {"a": run(0.01, False, chatter=900), "b": run(0.5, True, 30), "c": run(5.0, True, chatter=157),
+            "d": run(4.0, True, chatter=156)}
+    assert finding(runs) == ("3/4 runs converge; of those, smoothest b (peak accel 0.5), roughest c (5, 10x); "
+                             "2 chatter at events, most c (tied within 1% with d) (157 reversals); "
                              "g realised longest by b (30 iterations)")
 
 
 def test_finding_names_values_within_one_percent_of_the_best_as_a_tie():
     def run(peak, realised=0):
-        return {"continuity": {"peak_acceleration": peak}, "convergence": {"converged": True},
+        return {"continuity": {"peak_acceleration": peak, "chattering_at_events": 0}, "convergence": {"converged": True},
                 "freedom": {"iterations_realised": realised}}
 
     runs = {"wls": run(0.87599), "closed": run(0.876), "far": run(0.8853), "rough": run(33.9), "rough2": run(33.6)}

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from qpvfs.comparison import Comparison, run_metrics
+from qpvfs.metrics import METRICS
 from qpvfs.output import inside, staged_folder
 from qpvfs.report.io import json_text
 from qpvfs.report.tables import (columns, csv_text, markdown_table, metrics_rows, page_header, timing_columns,
@@ -29,8 +30,9 @@ def _named(labels: list[str]) -> str:
 
 
 def finding(runs: dict[str, dict]) -> str:
-    """One line: how many converged; among those, the smoothest, roughest and freest runs,
-    values within :data:`TIE_RTOL` of the best named together as a tie."""
+    """One line: how many converged; among those, the smoothest and roughest (peak accel),
+    those chattering at events and the one realising g longest, values within
+    :data:`TIE_RTOL` of the best named together as a tie."""
     converged = {label: m for label, m in runs.items() if m["convergence"]["converged"]}
     text = f"{len(converged)}/{len(runs)} runs converge"
     if not converged:
@@ -41,6 +43,10 @@ def finding(runs: dict[str, dict]) -> str:
     text += f"; of those, smoothest {_named(smooth)} (peak accel {low:.3g})"
     if rough != smooth:
         text += f", roughest {_named(rough)} ({high:.3g}, {high / max(low, 1e-300):.3g}x)"
+    chatter = {label: m["continuity"]["chattering_at_events"] for label, m in converged.items()}
+    if most := max(chatter.values()):
+        text += (f"; {sum(c > 0 for c in chatter.values())} chatter at events, most {_named(tied(chatter, most))} "
+                 f"({most} reversals)")
     realised = {label: m["freedom"]["iterations_realised"] for label, m in converged.items()}
     most = max(realised.values())
     if most:
@@ -67,14 +73,17 @@ def _figures(comparison: Comparison, results: list[RunResult], folder: Path) -> 
 
 def write_comparison_report(comparison: Comparison, results: list[RunResult], out: Path, env: dict) -> dict:
     """Write ``out/<name>/`` for one comparison and return its metrics document (whose runs
-    also hold their ``cost``, which is written to ``timings.json`` and ``timings.md`` only)."""
+    also hold their machine-dependent metrics, e.g. ``cost``, which are written to
+    ``timings.json`` and ``timings.md`` only)."""
     from qpvfs.report.figures import caption
 
     runs = {r.label: run_metrics(comparison, r) for r in results}
     document = {"comparison": comparison.name, "description": comparison.description,
                 "scenario": comparison.scenario.name, "versions": env["versions"], "runs": runs,
                 "finding": finding(runs)}
-    reproducible = {**document, "runs": {label: {k: v for k, v in m.items() if k != "cost"} for label, m in runs.items()}}
+    machine = {name for name, metric in METRICS.items() if not metric.reproducible}
+    reproducible = {**document, "runs": {label: {k: v for k, v in m.items() if k not in machine}
+                                         for label, m in runs.items()}}
     header, rows = metrics_rows(runs)
     timing_header, timing_rows = metrics_rows(runs, timing_columns())
     arm = comparison.scenario.robot.kind != "free_camera"
@@ -83,7 +92,8 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
         inside(folder, "metrics.json").write_text(json_text(reproducible))
         inside(folder, "metrics.csv").write_text(csv_text(header, rows))
         inside(folder, "timings.json").write_text(json_text(
-            {"comparison": comparison.name, "environment": env, "runs": {label: m["cost"] for label, m in runs.items()}}))
+            {"comparison": comparison.name, "environment": env,
+             "runs": {label: {k: m.get(k) for k in sorted(machine)} for label, m in runs.items()}}))
         inside(folder, "timings.md").write_text("\n".join(timings_header(f"{comparison.name}: cost per iteration", env) + [
             "The law's own wall time per iteration on this machine, µs (median and 95th percentile over the run; "
             "not reproducible across machines). Metrics: [report.md](report.md).", "",

@@ -6,7 +6,8 @@ maps the names used in comparison files to them and :func:`caption` says what ea
 Every figure: fonts of at least :data:`MIN_FONT` pt, a unit on every axis, a (colour, line
 style) per series that no other series of the figure shares (up to 20 runs), a layout
 that keeps text apart (constrained layout), saved at :data:`DPI` by :func:`save`. Time
-series share one axis in seconds, cropped by :func:`time_span` to where things happen.
+series share one axis in seconds, cropped by :func:`time_span` to where things happen
+(the error figure's by :func:`convergence_span`, to convergence).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ __all__ = [
     "acceleration_figure",
     "activation_figure",
     "caption",
+    "convergence_span",
     "error_figure",
     "image_figure",
     "save",
@@ -79,20 +81,29 @@ def save(fig: Figure, path: Path) -> None:
 
 def time_span(runs: Runs) -> float:
     """The end (s) of the common time axis: 1.5 x the last activation event of any run when
-    there are events, else the time every run that gets there has ||e|| below 1e-3 of its
-    start (the whole horizon when none does); never beyond the longest run."""
-    last_event, settled, horizon = 0, [], 1
+    there are events, else :func:`convergence_span`; never beyond the longest run."""
+    last_event = max([0] + [ev["iteration"] for traj in runs.values() if "h" in traj
+                            for ev in activation_events(traj["h"])])
+    return _time_at(runs, int(1.5 * last_event)) if last_event else convergence_span(runs)
+
+
+def convergence_span(runs: Runs) -> float:
+    """The end (s) of the error figure's time axis: when every run that gets there has ||e||
+    below 1e-3 of its start (the whole horizon when none does)."""
+    settled, horizon = [], 1
     for traj in runs.values():
-        horizon = max(horizon, len(traj["t"]))
-        if "h" in traj:
-            last_event = max([last_event] + [ev["iteration"] for ev in activation_events(traj["h"])])
         norm = np.linalg.norm(np.asarray(traj["e"]), axis=1)
+        horizon = max(horizon, norm.size)
         below = np.flatnonzero(norm < 1e-3 * norm[0]) if norm.size else []
         if len(below):
             settled.append(int(below[0]) + 1)
-    end = int(1.5 * last_event) if last_event else (max(settled) if settled else horizon)
+    return _time_at(runs, max(settled) if settled else horizon)
+
+
+def _time_at(runs: Runs, iteration: int) -> float:
+    """t (s) at ``iteration`` of the longest run (its last t beyond it)."""
     t = max((np.asarray(traj["t"]) for traj in runs.values()), key=len)
-    return float(t[min(max(end, 1), len(t) - 1)]) if len(t) > 1 else 1.0
+    return float(t[min(max(iteration, 1), len(t) - 1)]) if len(t) > 1 else 1.0
 
 
 def _grid(count: int, cols: int, width: float, height: float):
@@ -186,9 +197,10 @@ def _twist(traj) -> np.ndarray:
     return np.asarray(traj["v"] if "v" in traj else traj["qdot"])
 
 
-def _overlay(runs: Runs, ylabel: str, series, log: bool = False) -> Figure:
-    """One curve per run of ``series(traj) -> (t, y)`` against time, on the common span."""
-    span = time_span(runs)
+def _overlay(runs: Runs, ylabel: str, series, log: bool = False, span: float | None = None) -> Figure:
+    """One curve per run of ``series(traj) -> (t, y)`` against time, up to ``span`` (s;
+    default :func:`time_span`)."""
+    span = time_span(runs) if span is None else span
     fig, ax = plt.subplots(figsize=(9.0, 3.6))
     for (label, traj), (colour, ls) in zip(runs.items(), styles(len(runs))):
         t, y = series(traj)
@@ -221,12 +233,12 @@ def acceleration_figure(runs: Runs, arm: bool = False) -> Figure:
 
 @_styled
 def error_figure(runs: Runs) -> Figure:
-    """||e|| per iteration, every run overlaid, log scale."""
+    """||e|| against time, every run overlaid, log scale, until :func:`convergence_span`."""
 
     def series(traj):
         return np.asarray(traj["t"]), np.maximum(np.linalg.norm(np.asarray(traj["e"]), axis=1), 1e-12)
 
-    return _overlay(runs, "‖e‖ (normalised image units)", series, log=True)
+    return _overlay(runs, "‖e‖ (normalised image units)", series, log=True, span=convergence_span(runs))
 
 
 @_styled
@@ -320,5 +332,7 @@ def caption(name: str, arm: bool) -> str:
     is common to the time series and cropped by :func:`time_span`."""
     text = _CAPTIONS[name].format(joints=", and the joint velocities (rad/s)" if arm else "",
                                   unit="rad/s², joint space" if arm else "camera twist, m/s² and rad/s² in one norm")
-    return text + (" Time in seconds, cropped to 1.5 x the last activation event (or to convergence when no "
-                   "feature is activated)." if name not in ("image",) else "")
+    if name == "error":
+        return text + " Time in seconds, until every converging run has ‖e‖ below 1e-3 of its start."
+    return text + (" Time in seconds, common to the time series, cropped to 1.5 x the last activation event (or "
+                   "to convergence when no feature is activated)." if name != "image" else "")

@@ -53,11 +53,17 @@ def metrics_rows(runs: dict[str, dict], cols: Sequence[Column] | None = None) ->
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence],
                    formats: Sequence[Callable[[object], str] | None] | None = None) -> str:
-    """A Markdown table; ``formats`` holds one cell formatter per column (None: :func:`format_cell`)."""
+    """A Markdown table; ``formats`` holds one cell formatter per column (None: :func:`format_cell`);
+    a ``|`` in a cell is escaped."""
     formats = [f or format_cell for f in formats] if formats else [format_cell] * len(header)
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(f(v) for f, v in zip(formats, row)) + " |" for row in rows]
+    lines = ["| " + " | ".join(map(_escape, header)) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_escape(f(v)) for f, v in zip(formats, row)) + " |" for row in rows]
     return "\n".join(lines)
+
+
+def _escape(cell: str) -> str:
+    """A cell's text with its ``|`` escaped, so that it does not split the Markdown row."""
+    return cell.replace("|", "\\|")
 
 
 def csv_text(header: Sequence[str], rows: Sequence[Sequence]) -> str:
