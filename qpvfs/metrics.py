@@ -12,8 +12,9 @@ Three axes, each a small function of the logged arrays:
 
 Each metric is registered once in :data:`METRICS` (:func:`register_metric`) with its
 function, the values it reports (their report columns and regression tolerances):
-:func:`summarize` gathers the reproducible ones of one trajectory into a JSON-ready dict,
-the report's metrics table takes its columns from :func:`metric_columns`, the regression
+:func:`summarize` gathers the reproducible ones of one trajectory into a JSON-ready dict
+and :func:`timings` the others (machine-dependent: a report's ``timings.json``), the
+report's metrics table takes its columns from :func:`metric_columns`, the regression
 tests their tolerances from :func:`tolerances`.
 Arrays used: ``t`` (N,) s, ``qdot`` and ``qdot_applied`` (N, n), ``e`` and ``h`` (N, k),
 ``secondary`` and ``g`` (N, n), ``projector_rank`` (N,), ``law_us`` (N,) µs; a missing
@@ -160,7 +161,10 @@ def chattering(traj: Mapping[str, np.ndarray], window: int = 5) -> dict:
 
 def convergence(traj: Mapping[str, np.ndarray], tol: float) -> dict:
     """Converged (||e|| <= tol from some iteration to the end of the run), that first
-    iteration, the final ||e|| (None for an empty run), every |e_i| non-increasing."""
+    iteration (``iterations_to_tol``, an index; None when not converged), the final ||e||
+    (``final_error``, in the units of e: normalised image coordinates for points; None for
+    an empty run), and ``components_decreasing``: no |e_i| grows by more than
+    1e-12 + 1e-9 |e_i| from one iteration to the next."""
     e = np.asarray(traj["e"], dtype=float)
     norm = np.linalg.norm(e, axis=1)
     above = np.flatnonzero(~(norm <= tol))  # a NaN is not within tol
@@ -203,8 +207,9 @@ def secondary_freedom(traj: Mapping[str, np.ndarray], threshold: float = REALISE
 
 
 def saturation(traj: Mapping[str, np.ndarray]) -> dict:
-    """Iterations where the robot did not apply the command (``qdot_applied`` differs from
-    ``qdot`` by more than 1e-9 (1 + |qdot|) in some component: a velocity or position limit)."""
+    """``iterations_saturated``: the number of iterations where the robot did not apply the
+    command (``qdot_applied`` differs from ``qdot`` by more than 1e-9 (1 + |qdot|) in some
+    component: a velocity or position limit)."""
     qdot = np.asarray(traj["qdot"], dtype=float)
     applied = np.asarray(traj.get("qdot_applied", qdot), dtype=float)
     limited = np.abs(applied - qdot) > 1e-9 * (1.0 + np.abs(qdot))

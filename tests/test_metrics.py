@@ -255,3 +255,18 @@ def test_the_projector_rank_counts_the_damped_directions_of_19():
     cmd = get_law("dls", eta=1e-3).command(J, e, np.ones(4), g)
     assert np.linalg.matrix_rank(cmd.projector, tol=PROJECTOR_RANK_TOL) == 6  # every direction counts
     assert np.linalg.norm(cmd.secondary) < 1e-5 * np.linalg.norm(g)  # while almost nothing of g passes
+
+
+def test_chattering_and_event_peaks_use_the_same_widened_transit():
+    traj = trajectory(N=60)
+    traj["h"][:, 0] = 0.0
+    traj["h"][20:30, 0] = 0.5  # the transit: iterations 20..30 (h leaves 0 at 20, reaches 0 at 30)
+    # window 3: iterations 17..33; the peak takes the steps arriving there, chattering the turns there
+    for spike, peak_in, turn_in in ((15, False, False), (16, True, False), (17, True, True), (33, True, True),
+                                    (34, False, False)):
+        traj["qdot"][:] = 0.0
+        traj["qdot"][:, 5] = 1.0  # the largest |qdot| sets the 1 % floor
+        traj["qdot"][spike, 0] = 1.0  # a turn at the spike (steps of +1 then -1)
+        events = continuity(traj, window=3)["events"]
+        assert [ev["peak_acceleration"] for ev in events] == [pytest.approx(peak_in / DT)] * 2, spike
+        assert chattering(traj, window=3) == {"total": 1, "at_events": int(turn_in)}, spike

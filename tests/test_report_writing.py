@@ -252,3 +252,17 @@ def test_the_documented_comparison_example_loads_as_documented(tmp_path):
     assert labels == scenario + ["clf", "no_approx.hqp.proxsuite", "no_approx.hqp.osqp",
                                  "continuous.hqp.proxsuite", "continuous.hqp.osqp"]
     assert (comparison.iterations, comparison.window, comparison.figures[-1]) == (800, 5, "activation")
+
+
+def test_headline_groups_keep_every_set_of_comparisons_that_adding_one_would_shrink():
+    from qpvfs.report.summary import headline_groups
+
+    row = (1.0, 0, 0, True)
+    docs = [_doc("c1", a=row, b=row, c=row), _doc("c2", a=row, b=row, c=row), _doc("c3", a=row, b=row, c=row),
+            _doc("c4", a=row, b=row), _doc("c5", c=row, d=row), _doc("c6", c=row, d=row)]
+    key = "{} (gain=0.5) closed_form".format
+    assert headline_groups(docs, least=3) == [(["c1", "c2", "c3", "c4"], [key("a"), key("b")]),
+                                              (["c1", "c2", "c3"], [key("a"), key("b"), key("c")])]
+    assert headline_groups(docs, least=4) == [(["c1", "c2", "c3", "c4"], [key("a"), key("b")])]
+    assert headline_groups(docs, least=2)[-1] == (["c5", "c6"], [key("c"), key("d")])
+    assert headline_groups([_doc("c1", a=row), _doc("c2", b=row)]) == []

@@ -5,7 +5,8 @@ A run is identified across comparisons by its law, parameters, formulation and b
 For each metric of :data:`SUMMARY_METRICS`, the summary is a matrix run x comparison of
 the ratio of the run's value to the best run's of that comparison (1 = the best, 2 =
 twice as bad), both floored at the metric's resolution so that 0 / 0 reads 1. Headlines
-rank only runs present in every comparison they rank (:func:`headline_groups`).
+rank only runs present in every comparison they rank (:func:`headline_groups`), over
+at least :data:`HEADLINE_COMPARISONS` comparisons.
 Timings (µs per iteration) are machine-dependent: they go to ``timings.json`` and
 ``timings.md``.
 """
@@ -23,7 +24,7 @@ from qpvfs.report.comparison import TIE_RTOL, tied
 from qpvfs.report.io import json_text
 from qpvfs.report.tables import format_cell, lookup, markdown_table, page_header, timings_header
 
-__all__ = ["SUMMARY_METRICS", "Normalised", "headline_groups", "normalised", "run_name", "write_summary_report"]
+__all__ = ["HEADLINE_COMPARISONS", "SUMMARY_METRICS", "Normalised", "headline_groups", "normalised", "run_name", "write_summary_report"]
 
 
 @dataclass(frozen=True)
@@ -72,25 +73,34 @@ def normalised(documents: Sequence[dict], metric: Normalised) -> dict[str, dict[
     return matrix
 
 
-def headline_groups(documents: Sequence[dict]) -> list[tuple[list[str], list[str]]]:
-    """(comparisons, runs) groups for the headlines: the largest set of comparisons that at
-    least two runs are all present in (ties: the most runs), those runs; then the same over
-    the comparisons left, until no two runs share two comparisons."""
+#: A headline holds over at least this many comparisons (fewer only when no group is that large).
+HEADLINE_COMPARISONS = 4
+
+
+def headline_groups(documents: Sequence[dict], least: int = HEADLINE_COMPARISONS) -> list[tuple[list[str], list[str]]]:
+    """(comparisons, runs) groups for the headlines: every set of comparisons that two runs
+    or more are all present in and that no larger set shares with the same runs (adding a
+    comparison loses a run), over at least ``least`` comparisons (or the largest groups
+    when none is that large); the largest first, then those with the most runs."""
     where: dict[str, set[str]] = {}
     for document in documents:
         for m in document["runs"].values():
             where.setdefault(run_name(m), set()).add(document["comparison"])
+    sets = {frozenset(places) for places in where.values() if len(places) >= 2}
+    while True:  # close under intersection: a shared subset of two runs' comparisons is a candidate
+        more = {a & b for a in sets for b in sets if len(a & b) >= 2} - sets
+        if not more:
+            break
+        sets |= more
+    runs = {s: sorted(n for n, places in where.items() if s <= places) for s in sets}
+    maximal = [s for s in sets if len(runs[s]) >= 2 and not any(s < t and runs[t] == runs[s] for t in sets)]
+    if not maximal:
+        return []
+    size = min(least, max(map(len, maximal)))
     order = [d["comparison"] for d in documents]
-    pool, groups = set(order), []
-    while True:
-        sets = {frozenset(places & pool) for places in where.values() if len(places & pool) >= 2}
-        scored = [(len(s), len(runs), sorted(s), runs) for s in sets
-                  if len(runs := [n for n, places in where.items() if s <= places]) >= 2]
-        if not scored:
-            return groups
-        _, _, chosen, runs = max(scored, key=lambda x: (x[0], x[1], [-order.index(c) for c in x[2]]))
-        groups.append(([c for c in order if c in chosen], sorted(runs)))
-        pool -= set(chosen)
+    chosen = sorted((s for s in maximal if len(s) >= size),
+                    key=lambda s: (-len(s), -len(runs[s]), sorted(order.index(c) for c in s)))
+    return [([c for c in order if c in s], runs[s]) for s in chosen]
 
 
 def _converged_everywhere(documents: Sequence[dict], comparisons: list[str], run: str) -> bool:
@@ -176,8 +186,9 @@ def write_summary_report(documents: Sequence[dict], out: Path, env: dict) -> dic
             "by the run's. Both terms are floored at the metric's resolution (1e-9 for accelerations, 1 for "
             "counts), so 0 / 0 reads 1. – : the run is not in that comparison; † : it did not converge there; "
             "nc: no value (iterations to tolerance of a run that did not converge). Values compare runs of one "
-            "comparison only; a headline ranks only runs present in every comparison it names, by their worst "
-            f"ratio over them, values within {TIE_RTOL:.0%} tied. Cost per iteration: [timings.md](timings.md).", "",
+            "comparison only; a headline ranks only the runs present in every comparison it names (each set of "
+            f"at least {HEADLINE_COMPARISONS} comparisons that adding one more would leave with fewer runs), "
+            f"converging in all of them, by their worst ratio over them, values within {TIE_RTOL:.0%} tied. Cost per iteration: [timings.md](timings.md).", "",
             "## Headlines", "", *[f"- {h}." for h in headlines], "",
         ]
         for metric in SUMMARY_METRICS:
