@@ -44,7 +44,8 @@ def report(names: Sequence[str] | None = None, out: Path = Path("reports"), cons
     env = environment()
     documents, elapsed = [], {}
     runs = sum(len(c.runs) for c in comparisons)
-    console.print(escape(f"{len(comparisons)} comparisons, {runs} runs" + (", then Table I and the summary" if every else "")))
+    then = ", then Table I and the summary" if every else ""
+    console.print(escape(f"{len(comparisons)} comparisons, {runs} runs{then}"))
 
     def step(name: str, write) -> dict:
         start = time.perf_counter()

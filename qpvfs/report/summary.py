@@ -24,7 +24,8 @@ from qpvfs.report.comparison import TIE_RTOL, tied
 from qpvfs.report.io import json_text
 from qpvfs.report.tables import format_cell, lookup, markdown_table, page_header, timings_header
 
-__all__ = ["HEADLINE_COMPARISONS", "SUMMARY_METRICS", "Normalised", "headline_groups", "normalised", "run_name", "write_summary_report"]
+__all__ = ["HEADLINE_COMPARISONS", "SUMMARY_METRICS", "Normalised", "headline_groups", "normalised", "run_name",
+           "write_summary_report"]
 
 
 @dataclass(frozen=True)
@@ -188,7 +189,8 @@ def write_summary_report(documents: Sequence[dict], out: Path, env: dict) -> dic
             "nc: no value (iterations to tolerance of a run that did not converge). Values compare runs of one "
             "comparison only; a headline ranks only the runs present in every comparison it names (each set of "
             f"at least {HEADLINE_COMPARISONS} comparisons that adding one more would leave with fewer runs), "
-            f"converging in all of them, by their worst ratio over them, values within {TIE_RTOL:.0%} tied. Cost per iteration: [timings.md](timings.md).", "",
+            f"converging in all of them, by their worst ratio over them, values within {TIE_RTOL:.0%} tied. "
+            "Cost per iteration: [timings.md](timings.md).", "",
             "## Headlines", "", *[f"- {h}." for h in headlines], "",
         ]
         for metric in SUMMARY_METRICS:
