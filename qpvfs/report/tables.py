@@ -9,8 +9,8 @@ from collections.abc import Callable, Sequence
 
 from qpvfs.metrics import Column, metric_columns
 
-__all__ = ["RUN_COLUMNS", "columns", "csv_text", "format_cell", "lookup", "markdown_table", "metrics_rows",
-           "page_header"]
+__all__ = ["RUN_COLUMNS", "columns", "timing_columns", "csv_text", "format_cell", "lookup", "markdown_table", "metrics_rows",
+           "page_header", "timings_header"]
 
 #: The run's own columns of a comparison's metrics table, before the metrics'.
 RUN_COLUMNS = tuple(Column(key, (key,)) for key in ("law", "formulation", "backend", "status", "iterations"))
@@ -19,6 +19,11 @@ RUN_COLUMNS = tuple(Column(key, (key,)) for key in ("law", "formulation", "backe
 def columns() -> tuple[Column, ...]:
     """Columns of a comparison's metrics table: the run's, then every registered metric's."""
     return RUN_COLUMNS + metric_columns()
+
+
+def timing_columns() -> tuple[Column, ...]:
+    """Columns of a comparison's timings table: the run's, then the machine-dependent metrics'."""
+    return RUN_COLUMNS[:3] + metric_columns(reproducible=False)
 
 
 def lookup(metrics: dict, path: Sequence[str]):
@@ -39,20 +44,26 @@ def format_cell(value) -> str:
     return str(value)
 
 
-def metrics_rows(runs: dict[str, dict]) -> tuple[list[str], list[list]]:
-    """Header and raw rows (run label first) of the metrics table."""
-    cols = columns()
+def metrics_rows(runs: dict[str, dict], cols: Sequence[Column] | None = None) -> tuple[list[str], list[list]]:
+    """Header and raw rows (run label first) of the metrics table (``cols``: default :func:`columns`)."""
+    cols = columns() if cols is None else cols
     header = ["run"] + [column.header for column in cols]
     return header, [[label] + [lookup(m, column.path) for column in cols] for label, m in runs.items()]
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence],
                    formats: Sequence[Callable[[object], str] | None] | None = None) -> str:
-    """A Markdown table; ``formats`` holds one cell formatter per column (None: :func:`format_cell`)."""
+    """A Markdown table; ``formats`` holds one cell formatter per column (None: :func:`format_cell`);
+    a ``|`` in a cell is escaped."""
     formats = [f or format_cell for f in formats] if formats else [format_cell] * len(header)
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(f(v) for f, v in zip(formats, row)) + " |" for row in rows]
+    lines = ["| " + " | ".join(map(_escape, header)) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_escape(f(v)) for f, v in zip(formats, row)) + " |" for row in rows]
     return "\n".join(lines)
+
+
+def _escape(cell: str) -> str:
+    """A cell's text with its ``|`` escaped, so that it does not split the Markdown row."""
+    return cell.replace("|", "\\|")
 
 
 def csv_text(header: Sequence[str], rows: Sequence[Sequence]) -> str:
@@ -65,6 +76,12 @@ def csv_text(header: Sequence[str], rows: Sequence[Sequence]) -> str:
 
 
 def page_header(title: str, env: dict) -> list[str]:
-    """The Markdown lines opening a report: title, date and CPU, versions."""
+    """The Markdown lines opening a report: title and versions (no date nor CPU, which are in
+    its timings file, so that a report regenerated on an unchanged tree is unchanged)."""
     versions = ", ".join(f"{k} {v}" for k, v in env["versions"].items())
-    return [f"# {title}", "", f"*{env['date']} — {env['cpu']}*", "", f"Versions: {versions}.", ""]
+    return [f"# {title}", "", f"Versions: {versions}.", ""]
+
+
+def timings_header(title: str, env: dict) -> list[str]:
+    """The Markdown lines opening a timings file: title, date (UTC) and CPU."""
+    return [f"# {title}", "", f"*{env['date']} — {env['cpu']}*", ""]
