@@ -1,4 +1,4 @@
-"""The ``qpvfs`` command: ``report``, ``classify``, ``bench``, ``run``, ``scenarios``.
+"""The ``qpvfs`` command: ``report``, ``classify``, ``bench``, ``run``, ``scenarios``, ``sweep``.
 
 Conventions (also in ``qpvfs --help``): exit status 0 on success, 1 when a run failed (a
 closed loop ended "diverged", a solver failed) or on an internal error, 2 on a usage or
@@ -20,6 +20,7 @@ from pathlib import Path
 from qpvfs import __version__
 from qpvfs.commands import add_run_parser, add_scenarios_parser
 from qpvfs.errors import DomainError, QpvfsError, SolverError
+from qpvfs.sweep.command import add_sweep_parser
 
 __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_USAGE", "main"]
 
@@ -150,6 +151,7 @@ def _parser() -> argparse.ArgumentParser:
     classify.set_defaults(func=_classify)
     add_run_parser(commands, parents=[common], epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_scenarios_parser(commands, parents=[common])
+    add_sweep_parser(commands, parents=[common], epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     return parser
 
 

@@ -21,6 +21,8 @@ A comparison file ``comparisons/<name>.toml`` reads::
     law = "decrease"
     formulation = "hqp"
 
+    [sweep]                              # optional: what ``qpvfs sweep`` perturbs (qpvfs.sweep.spec)
+
 Every run of the scenario is kept as it is; each variant adds one run per listed run and
 backend, labelled ``<label>.<formulation>.<backend>``. A scenario file given instead is the
 comparison of its own runs with every figure (:func:`scenario_comparison`). The format,
@@ -136,7 +138,7 @@ def load_comparison(source) -> Comparison:
                 f"e.g. scenario = \"seed000_exp1\" or a path relative to the file; see docs/comparisons.md) "
                 f"or a scenario file; it is neither ({_one_line(err)})") from None
     top = TomlTable(data, "", path.name)
-    top.check_keys({"description", "scenario", "figures", "iterations", "window", "variants", "runs"})
+    top.check_keys({"description", "scenario", "figures", "iterations", "window", "variants", "runs", "sweep"})
     scenario_name = top.string("scenario")
     local = path.parent / scenario_name
     scenario = load_scenario(local if is_file(local) else find_scenario(scenario_name))

@@ -213,9 +213,6 @@ def test_a_comparison_without_a_sweep_table_is_refused():
         load_sweep("seed000_exp1")
 
 
-@pytest.mark.xfail(raises=ScenarioError, strict=True,
-                   reason="qpvfs/comparison.py refuses the key 'sweep': add it to load_comparison's check_keys, "
-                          "then remove this mark")
 def test_the_command_sweeps_a_comparison_file_by_its_sweep_table(tmp_path):
     import io
 

@@ -34,7 +34,7 @@ from qpvfs.sweep.statistics import bootstrap_interval, holm, paired, sign_test, 
 __all__ = ["CONTINUITY", "SMOOTHNESS", "pair_rows", "perturbation_rows", "summary_rows", "write_csv", "write_tables"]
 
 CONTINUITY = ("continuity.max_jump", "continuity.peak_acceleration", "continuity.event_peak_acceleration",
-              "continuity.oscillations")
+              "continuity.chattering", "continuity.chattering_at_events")
 """The samples.csv columns summarised by their median and 95th percentile."""
 SMOOTHNESS = ("continuity.peak_acceleration", "continuity.event_peak_acceleration")
 """The columns compared between runs (the lower, the smoother): overall and at the
