@@ -15,9 +15,12 @@ from time import perf_counter
 import numpy as np
 import pinocchio as pin
 
+from qpvfs.camera import PointFeatures
 from qpvfs.command import Context
+from qpvfs.compiled import compiled
 from qpvfs.errors import QpvfsError
 from qpvfs.output import out_folder
+from qpvfs.robots import Arm, FreeCamera
 from qpvfs.scenario import RunSpec, Scenario
 from qpvfs.trajectory import RunResult, load_trajectory, save_trajectory
 from qpvfs.validation import check_count
@@ -43,7 +46,13 @@ class ClosedLoop:
     """One run of a scenario: robot, features, law, secondary motion and the log buffers.
 
     :meth:`step` is one control iteration, written for speed: validation happens here in
-    the constructor; the log buffers are allocated in chunks that double when full.
+    the constructor; the log buffers are allocated in chunks that double when full. The
+    log is one float array of rows (the quantities at the columns of :func:`log_columns`,
+    read through the views ``log[name]``), the ``behind`` flags, and the rows kept only to
+    derive the trajectory (projector, cMo). The free camera and the arms whose joints
+    integrate as q + dq run the compiled kernels of :mod:`qpvfs.kernels.loop` unless
+    :func:`qpvfs.compiled.compiled` is False when the loop is built; other robots, and the
+    numpy reference, run :meth:`_step_reference`.
     """
 
     def __init__(self, scenario: Scenario, run: RunSpec, iterations: int | None = None):
@@ -54,20 +63,23 @@ class ClosedLoop:
         self._needs_context = self.law.needs_context  # a Context only for a law reading it
         self.secondary_motion = scenario.secondary_motion(self.robot)
         self.iterations = scenario.iterations if iterations is None else check_count("iterations", iterations, 1)
-        N = self._capacity = min(self.iterations, LOG_CHUNK)  # grown on demand (:meth:`_grow`)
+        self._capacity = min(self.iterations, LOG_CHUNK)  # grown on demand (:meth:`_grow`)
         k, p, n = self.features.s.size, self.features.behind.size, self.robot.dof
-        self.log = {
-            "qdot": np.zeros((N, n)), "secondary": np.zeros((N, n)),
-            "e": np.zeros((N, k)), "s": np.zeros((N, k)), "h": np.zeros((N, k)),
-            "error_norm": np.zeros(N), "behind": np.zeros((N, p), dtype=bool),
-            "g": np.zeros((N, n)), "law_us": np.zeros(N), "qdot_applied": np.zeros((N, n)),
-        }
-        # derived once, in :meth:`trajectory`: ranks, theta-u, the free camera's twist (= qdot)
-        self._projectors = np.zeros((N, n, n))
-        self._cMo = np.zeros((N, 4, 4))
         self._joint_space = self.robot.joint_space
-        if self._joint_space:
-            self.log["v"], self.log["q"] = np.zeros((N, 6)), np.zeros((N, self.robot.q.size))
+        self._columns = log_columns(n, k, self.robot.q.size if self._joint_space else 0)
+        # the log: rows of floats, the behind flags, and the rows of the projectors and cMo
+        self._rows = np.zeros((self._capacity, self._columns.pop("width").stop))
+        self._behind = np.zeros((self._capacity, p), dtype=bool)
+        self._derived = np.zeros((self._capacity, n * n + 16))
+        self._views()
+        self._fast = _Kernels(self) if compiled() and _Kernels.supports(self.robot, self.features) else None
+
+    def _views(self) -> None:
+        self.log = {name: self._rows[:, cols] for name, cols in self._columns.items()}
+        self.log["behind"] = self._behind
+        n = self.robot.dof
+        self._projectors = self._derived[:, :n * n].reshape(-1, n, n)
+        self._cMo = self._derived[:, n * n:].reshape(-1, 4, 4)
 
     def step(self, i: int) -> float:
         """Iteration i: observe, command, log in row i, integrate; returns ||e||.
@@ -76,6 +88,30 @@ class ClosedLoop:
         """
         if i == self._capacity:
             self._grow()
+        fast = self._fast
+        if fast is None:
+            return self._step_reference(i)
+        rows, derived, robot = self._rows, self._derived, self.robot
+        if self._joint_space:
+            norm = fast.observe_arm(i, rows, self._behind, derived, fast.const, fast.oR, fast.ot, robot.cJc, fast.work)
+        else:
+            norm = fast.observe(i, rows, self._behind, derived, fast.const, fast.pose, fast.work)
+        g = None if self.secondary_motion is None else self.secondary_motion()
+        start = perf_counter()
+        context = Context(s=fast.s, q=robot.q) if self._needs_context else None
+        cmd = self.law.command_unchecked(fast.J, fast.e, fast.h, g, context)
+        law_us = 1e6 * (perf_counter() - start)
+        if self._joint_space:
+            fast.advance_arm(i, rows, derived, cmd.qdot, cmd.projector, fast.no_g if g is None else g,
+                             cmd.secondary, law_us, self.scenario.dt, robot.cJc, robot.q, fast.limits)
+            robot.update_kinematics()
+        else:
+            fast.advance(i, rows, derived, cmd.qdot, cmd.projector, fast.no_g if g is None else g,
+                         cmd.secondary, law_us, self.scenario.dt, fast.pose)
+        return norm
+
+    def _step_reference(self, i: int) -> float:
+        """:meth:`step` on the numpy reference."""
         robot, features, log = self.robot, self.features, self.log
         cMo = robot.cMo
         features.observe(cMo)
@@ -105,8 +141,8 @@ class ClosedLoop:
 
         def grown(a):
             return np.concatenate([a, np.zeros((rows, *a.shape[1:]), dtype=a.dtype)])
-        self.log = {name: grown(a) for name, a in self.log.items()}
-        self._projectors, self._cMo = grown(self._projectors), grown(self._cMo)
+        self._rows, self._behind, self._derived = grown(self._rows), grown(self._behind), grown(self._derived)
+        self._views()
         self._capacity += rows
 
     def trajectory(self, done: int) -> dict[str, np.ndarray]:
@@ -119,6 +155,53 @@ class ClosedLoop:
         # projectors: singular values in [0, 1], an absolute threshold
         out["projector_rank"] = np.linalg.matrix_rank(self._projectors[:done], tol=PROJECTOR_RANK_TOL)
         return out
+
+
+def log_columns(n: int, k: int, nq: int) -> dict[str, slice]:
+    """Columns of each quantity in a row of the float log, for n commands, k features and nq
+    joint positions (nq = 0: the free camera, no ``v`` nor ``q``); ``width`` spans the row.
+    The kernels of :mod:`qpvfs.kernels.loop` write the same columns."""
+    widths = {"qdot": n, "secondary": n, "g": n, "qdot_applied": n, "e": k, "s": k, "h": k,
+              "error_norm": 1, "law_us": 1, **({"v": 6, "q": nq} if nq else {})}
+    out, at = {}, 0
+    for name, width in widths.items():
+        out[name], at = slice(at, at + width), at + width
+    out["width"] = slice(0, at)
+    return out
+
+
+class _Kernels:
+    """The compiled iteration's state: kernels, packed constants, work buffers and the views
+    of them the law reads (J, e, h, s); built for a free camera or a :meth:`supports`-ed arm."""
+
+    def __init__(self, loop: ClosedLoop):
+        from qpvfs.kernels import loop as kernels
+
+        robot, features = loop.robot, loop.features
+        p, n = features.behind.size, robot.dof
+        wMo = robot.wMo.homogeneous if robot.joint_space else None
+        self.const = kernels.pack_constants(features, wMo)
+        self.work = np.zeros(kernels.work_size(p, n))
+        self.s, self.h, self.e, self.J = kernels.work_views(self.work, p, n, robot.joint_space)
+        self.no_g = np.zeros(0)
+        self.observe, self.observe_arm = kernels.observe, kernels.observe_arm
+        self.advance, self.advance_arm = kernels.advance, kernels.advance_arm
+        if robot.joint_space:
+            placement = robot.data.oMf[robot.frame]  # live views of Pinocchio's frame placement
+            self.oR, self.ot = placement.rotation, placement.translation
+            self.limits = np.array([robot._inv_vmax, robot._lower, robot._upper])
+        else:
+            self.pose = robot.pose
+
+    @staticmethod
+    def supports(robot, features) -> bool:
+        """The free camera, or an :class:`~qpvfs.robots.Arm` whose joints all integrate as
+        q + dq (revolute and prismatic joints of one axis); point features."""
+        if type(features) is not PointFeatures:
+            return False
+        if type(robot) is FreeCamera:
+            return True
+        return type(robot) is Arm and robot.euclidean_joints
 
 
 def _theta_u(R: np.ndarray) -> np.ndarray:

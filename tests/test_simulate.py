@@ -306,22 +306,43 @@ def test_a_solver_failure_at_the_first_iteration_is_a_diverged_run(monkeypatch):
     assert result.trajectory["qdot"].shape == (0, 6)
 
 
-def test_a_non_finite_state_ends_the_run_as_diverged_with_no_nan_logged(monkeypatch):
-    from qpvfs.robots import FreeCamera
+@pytest.mark.parametrize("kernels", ["numba", "numpy"])
+def test_a_non_finite_state_ends_the_run_as_diverged_with_no_nan_logged(monkeypatch, kernels):
+    """A pose turned NaN (here by the law's third call, before the loop integrates) ends the
+    run at the next iteration, on the compiled path and on the numpy reference."""
+    from qpvfs.compiled import compiled, numpy_reference
+    from qpvfs.simulate import ClosedLoop
+
+    if kernels == "numba" and not compiled():
+        pytest.skip("QPVFS_KERNELS=numpy")
 
     scenario = load_scenario("seed003_case1")
-    real = FreeCamera.step
-    calls = []
+    run = scenario.run("classical")
+    real, robots = run.build_law(), []
 
-    def broken(self, qdot, dt):
-        calls.append(1)
-        out = real(self, qdot, dt)
-        if len(calls) == 3:
-            self.cMo = pin.SE3(self.cMo.rotation, np.array([np.nan, 0.0, 1.0]))
-        return out
+    class Breaking:
+        needs_context = False
 
-    monkeypatch.setattr(FreeCamera, "step", broken)
-    result = simulate(scenario, scenario.run("classical"), 10)
+        def command_unchecked(self, J, e, h, g, context=None):
+            if len(robots) == 3:
+                robots[0].cMo = pin.SE3(robots[0].cMo.rotation, np.array([np.nan, 0.0, 1.0]))
+            robots.append(None)
+            return real.command_unchecked(J, e, h, g)
+
+    build = ClosedLoop.__init__
+
+    def init(loop, *args):
+        build(loop, *args)
+        assert (loop._fast is None) == (kernels == "numpy")
+        robots.append(loop.robot)
+
+    monkeypatch.setattr(RunSpec, "build_law", lambda self: Breaking())
+    monkeypatch.setattr(ClosedLoop, "__init__", init)
+    if kernels == "numpy":
+        with numpy_reference():
+            result = simulate(scenario, run, 10)
+    else:
+        result = simulate(scenario, run, 10)
     assert result.status == "diverged" and result.message.startswith("iteration 3: ")
     assert result.iterations in (3, 4) and np.isfinite(result.trajectory["qdot"][:3]).all()
 

@@ -20,6 +20,10 @@ TWIST_DAMPING = 0.05
 """Damping eta (unit of the singular values of cJc) of :meth:`Arm.twist_to_command`."""
 
 
+_EUCLIDEAN_JOINTS = frozenset(
+    f"JointModel{kind}" for kind in ("RX", "RY", "RZ", "RevoluteUnaligned", "PX", "PY", "PZ", "PrismaticUnaligned"))
+
+
 class Arm:
     """A Pinocchio arm with a camera frame fixed on its end effector (eye-in-hand).
 
@@ -76,9 +80,20 @@ class Arm:
     def set_configuration(self, q) -> None:
         """Move to joint positions ``q`` (rad) and update the camera pose and Jacobian."""
         self.q = np.array(q, dtype=float)
+        self.update_kinematics()
+
+    def update_kinematics(self) -> None:
+        """The camera pose ``data.oMf[frame]`` and Jacobian ``cJc`` at ``q`` (changed in place
+        by the compiled loop): Pinocchio's kinematics and joint Jacobians, then the frame's
+        (getFrameJacobian also places the frame)."""
         pin.computeJointJacobians(self.model, self.data, self.q)
-        pin.updateFramePlacement(self.model, self.data, self.frame)
         self.cJc = pin.getFrameJacobian(self.model, self.data, self.frame, pin.LOCAL)
+
+    @property
+    def euclidean_joints(self) -> bool:
+        """True when every joint integrates as q + dq, qdot = (q1 - q0) / dt (revolute and
+        prismatic joints of one axis, nq = nv): the compiled loop integrates q itself."""
+        return all(joint.shortname() in _EUCLIDEAN_JOINTS for joint in self.model.joints[1:])
 
     @property
     def cMo(self) -> pin.SE3:

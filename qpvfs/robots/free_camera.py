@@ -14,7 +14,9 @@ class FreeCamera:
     """A free-flying camera: six DOF, the command is the camera twist in the camera frame.
 
     The camera pose in the object frame oMc is integrated exactly over dt with the SE(3)
-    exponential, oMc <- oMc exp(v dt); equivalently cMo <- exp(-v dt) cMo.
+    exponential, oMc <- oMc exp(v dt); equivalently cMo <- exp(-v dt) cMo. The state is
+    ``pose``, cMo as a (4, 4) homogeneous matrix updated in place (the compiled loop moves
+    it); ``cMo`` reads and sets it as a ``pinocchio.SE3``.
 
     Parameters
     ----------
@@ -28,11 +30,21 @@ class FreeCamera:
 
     def __init__(self, cMo: pin.SE3):
         self._initial = check_se3("cMo", cMo)
+        self.pose = np.empty((4, 4))
         self.reset()
 
     def reset(self) -> None:
         """Back to the initial pose."""
-        self.cMo = pin.SE3(self._initial)
+        self.cMo = self._initial
+
+    @property
+    def cMo(self) -> pin.SE3:
+        """The object pose in the camera frame (a copy of ``pose``)."""
+        return pin.SE3(self.pose)
+
+    @cMo.setter
+    def cMo(self, value: pin.SE3) -> None:
+        self.pose[:] = value.homogeneous
 
     def task_jacobian(self, L: np.ndarray) -> np.ndarray:
         """J = L: the command is the camera twist."""
