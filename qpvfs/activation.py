@@ -9,7 +9,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import expit
 
 from qpvfs.errors import DomainError, ShapeError
 from qpvfs.validation import (
@@ -30,8 +29,11 @@ def _transient(x: np.ndarray, eps) -> np.ndarray:
     1/2 (1 + tanh a) and keeps full relative precision where f is tiny: 1/2 (1 + tanh a)
     rounds to multiples of 2^-54 (5.5e-17) there, so h flickered between 0 and 5.5e-17
     near the outer edge of the buffer. Depths below 1e-100 eps are given f = 1, the
-    formula's exact float64 value there, which keeps eps / x finite.
+    formula's exact float64 value there, which keeps eps / x finite. scipy.special is
+    imported here, on first use (0.1-0.3 s off ``import qpvfs``).
     """
+    from scipy.special import expit
+
     inside = (x > 1e-100 * eps) & (x < eps)
     xi = np.where(inside, x, 0.5 * eps)  # a safe value where the formula is not used
     f = expit(2.0 * (eps / xi - 1.0 / (1.0 - xi / eps)))

@@ -259,3 +259,35 @@ def test_the_rounding_spread_sees_a_servo_that_amplifies_rounding():
         with numpy_reference():
             reference = simulate(scenario, scenario.run(label), ITERATIONS).trajectory
         assert low <= _rounding_spread(scenario, scenario.run(label), reference)["e"] <= high
+
+
+def test_the_kernel_cache_falls_back_to_the_user_cache_when_the_package_is_read_only(tmp_path):
+    """A read-only install (no ``__pycache__`` can be made next to the kernels: here a file
+    stands in its place, which stops root too) caches in numba's user-wide folder
+    ($XDG_CACHE_HOME/numba), and a second process loads the kernel from there. The copy runs
+    with ``-S``, so that an editable install's import hook does not shadow it."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    import sysconfig
+    from pathlib import Path
+
+    import qpvfs
+
+    site = tmp_path / "site"
+    shutil.copytree(Path(qpvfs.__file__).parent, site / "qpvfs", ignore=shutil.ignore_patterns("__pycache__"))
+    (site / "qpvfs" / "kernels" / "__pycache__").write_text("")
+    for path in site.rglob("*"):
+        path.chmod(0o444 if path.is_file() else 0o555)
+    env = {key: value for key, value in os.environ.items() if key != "NUMBA_CACHE_DIR"}
+    env.update(PYTHONPATH=os.pathsep.join([str(site), sysconfig.get_paths()["purelib"]]),
+               XDG_CACHE_HOME=str(tmp_path / "cache"))
+    code = ("import qpvfs.kernels.loop as k; assert k.__file__.startswith(%r); k._exp6(0.0, 0.0, 0.0, 0.1, 0.0, 0.0); "
+            "print(sum(k._exp6.stats.cache_hits.values()), sum(k._exp6.stats.cache_misses.values()))" % str(site))
+    runs = [subprocess.run([sys.executable, "-S", "-c", code], env=env, cwd=tmp_path, capture_output=True, text=True)
+            for _ in range(2)]
+    for path in site.rglob("*"):
+        path.chmod(0o755 if path.is_dir() else 0o644)
+    assert [run.stdout.split() for run in runs] == [["0", "1"], ["1", "0"]], [run.stderr for run in runs]
+    assert list((tmp_path / "cache" / "numba").rglob("loop._exp6-*.nbi"))
