@@ -9,6 +9,7 @@ g), log, integrate qdot over dt. :func:`simulate` returns a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from math import isfinite, sqrt
 from time import perf_counter
 
@@ -49,10 +50,10 @@ class ClosedLoop:
     the constructor; the log buffers are allocated in chunks that double when full. The
     log is one float array of rows (the quantities at the columns of :func:`log_columns`,
     read through the views ``log[name]``), the ``behind`` flags, and the rows kept only to
-    derive the trajectory (projector, cMo). The free camera and the arms whose joints
-    integrate as q + dq run the compiled kernels of :mod:`qpvfs.kernels.loop` unless
-    :func:`qpvfs.compiled.compiled` is False when the loop is built; other robots, and the
-    numpy reference, run :meth:`_step_reference`.
+    derive the trajectory (projector, cMo: not held by the trajectory). The free camera and
+    the arms whose joints integrate as q + dq run the kernels of :mod:`qpvfs.kernels.loop`
+    when :func:`qpvfs.compiled.compiled` is True as the loop is built; other robots, and
+    the numpy reference, run :meth:`_step_reference`.
     """
 
     def __init__(self, scenario: Scenario, run: RunSpec, iterations: int | None = None):
@@ -71,15 +72,17 @@ class ClosedLoop:
         self._rows = np.zeros((self._capacity, self._columns.pop("width").stop))
         self._behind = np.zeros((self._capacity, p), dtype=bool)
         self._derived = np.zeros((self._capacity, n * n + 16))
-        self._views()
         self._fast = _Kernels(self) if compiled() and _Kernels.supports(self.robot, self.features) else None
+        self._views()
 
     def _views(self) -> None:
+        """The log's views, and the iteration writing into the current log arrays."""
         self.log = {name: self._rows[:, cols] for name, cols in self._columns.items()}
         self.log["behind"] = self._behind
         n = self.robot.dof
         self._projectors = self._derived[:, :n * n].reshape(-1, n, n)
         self._cMo = self._derived[:, n * n:].reshape(-1, 4, 4)
+        self._iteration = self._step_reference if self._fast is None else self._fast.iteration(self)
 
     def step(self, i: int) -> float:
         """Iteration i: observe, command, log in row i, integrate; returns ||e||.
@@ -88,27 +91,7 @@ class ClosedLoop:
         """
         if i == self._capacity:
             self._grow()
-        fast = self._fast
-        if fast is None:
-            return self._step_reference(i)
-        rows, derived, robot = self._rows, self._derived, self.robot
-        if self._joint_space:
-            norm = fast.observe_arm(i, rows, self._behind, derived, fast.const, fast.oR, fast.ot, robot.cJc, fast.work)
-        else:
-            norm = fast.observe(i, rows, self._behind, derived, fast.const, fast.pose, fast.work)
-        g = None if self.secondary_motion is None else self.secondary_motion()
-        start = perf_counter()
-        context = Context(s=fast.s, q=robot.q) if self._needs_context else None
-        cmd = self.law.command_unchecked(fast.J, fast.e, fast.h, g, context)
-        law_us = 1e6 * (perf_counter() - start)
-        if self._joint_space:
-            fast.advance_arm(i, rows, derived, cmd.qdot, cmd.projector, fast.no_g if g is None else g,
-                             cmd.secondary, law_us, self.scenario.dt, robot.cJc, robot.q, fast.limits)
-            robot.update_kinematics()
-        else:
-            fast.advance(i, rows, derived, cmd.qdot, cmd.projector, fast.no_g if g is None else g,
-                         cmd.secondary, law_us, self.scenario.dt, fast.pose)
-        return norm
+        return self._iteration(i)
 
     def _step_reference(self, i: int) -> float:
         """:meth:`step` on the numpy reference."""
@@ -171,27 +154,16 @@ def log_columns(n: int, k: int, nq: int) -> dict[str, slice]:
 
 
 class _Kernels:
-    """The compiled iteration's state: kernels, packed constants, work buffers and the views
-    of them the law reads (J, e, h, s); built for a free camera or a :meth:`supports`-ed arm."""
+    """The compiled iteration: the kernels' constant and work vector, the views of it the law
+    reads (J, e, h, s), and :meth:`iteration`; for a free camera or a :meth:`supports`-ed arm."""
 
     def __init__(self, loop: ClosedLoop):
         from qpvfs.kernels import loop as kernels
 
-        robot, features = loop.robot, loop.features
+        self.kernels, robot, features = kernels, loop.robot, loop.features
         p, n = features.behind.size, robot.dof
-        wMo = robot.wMo.homogeneous if robot.joint_space else None
-        self.const = kernels.pack_constants(features, wMo)
-        self.work = np.zeros(kernels.work_size(p, n))
-        self.s, self.h, self.e, self.J = kernels.work_views(self.work, p, n, robot.joint_space)
-        self.no_g = np.zeros(0)
-        self.observe, self.observe_arm = kernels.observe, kernels.observe_arm
-        self.advance, self.advance_arm = kernels.advance, kernels.advance_arm
-        if robot.joint_space:
-            placement = robot.data.oMf[robot.frame]  # live views of Pinocchio's frame placement
-            self.oR, self.ot = placement.rotation, placement.translation
-            self.limits = np.array([robot._inv_vmax, robot._lower, robot._upper])
-        else:
-            self.pose = robot.pose
+        self.buffers = kernels.buffers(features, n, robot.wMo.homogeneous if robot.joint_space else None)
+        self.s, self.h, self.e, self.J = kernels.work_views(self.buffers, p, n, robot.joint_space)
 
     @staticmethod
     def supports(robot, features) -> bool:
@@ -202,6 +174,42 @@ class _Kernels:
         if type(robot) is FreeCamera:
             return True
         return type(robot) is Arm and robot.euclidean_joints
+
+    def iteration(self, loop: ClosedLoop) -> Callable[[int], float]:
+        """:meth:`ClosedLoop.step` without the log's growth, on the loop's current log arrays
+        (made again when they grow): everything it reads is bound here, once."""
+        kernels, robot, buffers, rows, behind, derived = self.kernels, loop.robot, self.buffers, loop._rows, loop._behind, loop._derived
+        command, motion, needs_context, dt = loop.law.command_unchecked, loop.secondary_motion, loop._needs_context, loop.scenario.dt
+        J, e, h, s = self.J, self.e, self.h, self.s
+        if robot.joint_space:
+            observe, advance, update = kernels.observe_arm, kernels.advance_arm, robot.update_kinematics
+            placement = robot.data.oMf[robot.frame]  # live views of Pinocchio's frame placement
+            oR, ot = placement.rotation, placement.translation
+            limits = np.array([robot._inv_vmax, robot._lower, robot._upper])
+
+            def iteration(i: int) -> float:
+                norm = observe(i, rows, behind, derived, buffers, oR, ot, robot.cJc)
+                g = None if motion is None else motion()
+                start = perf_counter()
+                cmd = command(J, e, h, g, Context(s=s, q=robot.q) if needs_context else None)
+                law_us = 1e6 * (perf_counter() - start)
+                advance(i, rows, derived, cmd.qdot, cmd.projector, g, None if g is None else cmd.secondary,
+                        law_us, dt, robot.cJc, robot.q, limits)
+                update()
+                return norm
+        else:
+            observe, advance, pose = kernels.observe, kernels.advance, robot.pose
+
+            def iteration(i: int) -> float:
+                norm = observe(i, rows, behind, derived, buffers, pose)
+                g = None if motion is None else motion()
+                start = perf_counter()
+                cmd = command(J, e, h, g, Context(s=s, q=None) if needs_context else None)
+                law_us = 1e6 * (perf_counter() - start)
+                advance(i, rows, derived, cmd.qdot, cmd.projector, g, None if g is None else cmd.secondary,
+                        law_us, dt, pose)
+                return norm
+        return iteration
 
 
 def _theta_u(R: np.ndarray) -> np.ndarray:

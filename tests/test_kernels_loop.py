@@ -78,9 +78,9 @@ def test_observe_is_the_reference_projection_activation_and_interaction_matrix(r
             features.observe(cMo)
         expected = {"s": features.s.copy(), "h": features.h.copy(), "L": features.interaction().copy()}
         columns, rows, behind, derived = _buffers(p, 6, 0)
-        work = np.zeros(kernels.work_size(p, 6))
-        s, h, e, J = kernels.work_views(work, p, 6, False)
-        norm = kernels.observe(0, rows, behind, derived, kernels.pack_constants(features), cMo.homogeneous.copy(), work)
+        buffers = kernels.buffers(features, 6)
+        s, h, e, J = kernels.work_views(buffers, p, 6, False)
+        norm = kernels.observe(0, rows, behind, derived, buffers, cMo.homogeneous.copy())
         _close(s, expected["s"])
         _close(h, expected["h"])
         _close(J, expected["L"])
@@ -113,11 +113,10 @@ def test_observe_arm_is_the_reference_object_pose_and_task_jacobian(rng, kind):
             features.observe(cMo)
             J_ref = arm.task_jacobian(features.interaction())
         _, rows, behind, derived = _buffers(p, n, n)
-        work = np.zeros(kernels.work_size(p, n))
-        s, h, e, J = kernels.work_views(work, p, n, True)
+        buffers = kernels.buffers(features, n, arm.wMo.homogeneous)
+        s, h, e, J = kernels.work_views(buffers, p, n, True)
         placement = arm.data.oMf[arm.frame]
-        kernels.observe_arm(0, rows, behind, derived, kernels.pack_constants(features, arm.wMo.homogeneous),
-                            placement.rotation, placement.translation, arm.cJc, work)
+        kernels.observe_arm(0, rows, behind, derived, buffers, placement.rotation, placement.translation, arm.cJc)
         _close(derived[0, n * n:].reshape(4, 4), cMo.homogeneous)
         _close(s, features.s)
         _close(J, J_ref)
@@ -130,7 +129,8 @@ def test_advance_moves_the_free_camera_as_its_reference_step(rng):
         qdot, g = rng.normal(size=6) * rng.choice([1e-7, 0.1, 2.0]), rng.normal(size=6)
         P, secondary = rng.normal(size=(6, 6)), rng.normal(size=6)
         applied = camera.step(qdot, 0.04)
-        kernels.advance(i, rows, derived, qdot, P, g if i % 2 else np.zeros(0), secondary, 12.5, 0.04, copy.pose)
+        kernels.advance(i, rows, derived, qdot, P, g if i % 2 else None, secondary if i % 2 else None, 12.5, 0.04,
+                        copy.pose)
         _close(copy.pose, camera.cMo.homogeneous)
         _close(rows[i, columns["qdot_applied"]], applied)
         _close(derived[i, :36], P.ravel())
@@ -153,7 +153,7 @@ def test_advance_arm_scales_and_clamps_as_the_reference_step(rng):
         q_before = arm.q.copy()
         applied = arm.step(qdot, 0.25)
         cJc, q = copy.cJc, copy.q
-        kernels.advance_arm(i, rows, derived, qdot, np.eye(n), np.zeros(0), qdot, 1.0, 0.25, cJc, q, limits)
+        kernels.advance_arm(i, rows, derived, qdot, np.eye(n), None, None, 1.0, 0.25, cJc, q, limits)
         copy.update_kinematics()
         _close(copy.q, arm.q)
         _close(rows[i, columns["qdot_applied"]], applied)

@@ -1,16 +1,19 @@
 """numba kernels of the closed loop around the law: one call before it, one after.
 
-:func:`observe` (and :func:`observe_arm`) project the target at the current pose, form s,
-the activation h of seed 000 eq. (48), L, J = L cVe eJe and e = s - s*, and write the
-iteration's observation into its row of the log. The law then runs in Python. :func:`advance`
-(and :func:`advance_arm`) write the command into the row and integrate it: the free camera
-with the SE(3) exponential (as ``pinocchio.exp6``), an arm's joint positions within its
-limits (its kinematics stay Pinocchio's). Few arguments on purpose, since numba's dispatch
-costs ~70 ns per array: the constants are packed into one vector (:func:`pack_constants`),
-the per-iteration buffers into another (:func:`work_layout`), the log into one float
-array of rows (:func:`log_columns`) and one bool array (``behind``). Each kernel is tested
-equal to the numpy reference of :mod:`qpvfs.camera`, :mod:`qpvfs.activation` and
-:mod:`qpvfs.robots`.
+:func:`observe` (:func:`observe_arm`) projects the target at the current pose, forms s, the
+activation h of seed 000 eq. (48), L (of the interaction mode), J = L cVe eJe and e = s - s*,
+and writes them into the iteration's row of the log. The law runs in Python. :func:`advance`
+(:func:`advance_arm`) writes the command into the row and integrates it: the free camera's
+pose with the SE(3) exponential (:func:`exp6`, as ``pinocchio.exp6``), an arm's joint
+positions within its limits (its kinematics stay Pinocchio's).
+
+Few arguments on purpose, numba's dispatch costing ~70 ns per array: the constants and work
+buffers are one vector (:func:`buffers`), the log one float array of rows (the columns of
+:func:`qpvfs.simulate.log_columns`), the ``behind`` flags and the rows of the projector and
+cMo. The sums follow the numpy reference's rounding where it feeds back into the servo:
+OpenBLAS's FMA chains for the matrix products (projection, L cJc) and Eigen's order for
+Pinocchio's 3x3 products, so that the bundled runs are bitwise equal to the reference on
+this machine; the kernels are tested equal to it to 1e-12 (tests/test_kernels_loop.py).
 """
 
 from __future__ import annotations
@@ -25,8 +28,7 @@ from numba.extending import intrinsic
 from qpvfs.camera import Z_MIN
 from qpvfs.compiled import jit
 
-__all__ = ["advance", "advance_arm", "exp6", "observe", "observe_arm", "pack_constants", "work_size",
-           "work_views"]
+__all__ = ["advance", "advance_arm", "buffers", "exp6", "observe", "observe_arm", "work_views"]
 
 _HEAD = 12  # p, mode, center (2), half (2), bounds (4), eps (2)
 _MODES = {"current": 0, "desired": 1, "mean": 2}
@@ -43,30 +45,34 @@ def _columns(n, k):
     return 0, n, 2 * n, 3 * n, e, e + k, e + 2 * k, e + 3 * k, e + 3 * k + 1, e + 3 * k + 2, e + 3 * k + 8
 
 
-def pack_constants(features, wMo=None) -> np.ndarray:
-    """The kernels' constants in one vector: p, the interaction mode of ``features``
-    (:class:`~qpvfs.camera.PointFeatures`), its full-activation area (|s - center| <= half),
-    the image bounds and buffer widths of (48), the points (p, 3) in the object frame, s*,
-    L* and, for an arm, the object pose wMo (4, 4) in the world."""
-    camera = features.camera
-    head = [features.points.shape[0], _MODES[features.mode], *features._center[:2], *features._half[:2],
-            *camera.bounds, *camera.eps]
+def buffers(features, n: int, wMo=None) -> np.ndarray:
+    """The kernels' constants and work buffers in one vector.
+
+    Constants: p, the interaction mode of ``features`` (:class:`~qpvfs.camera.PointFeatures`),
+    its full-activation area (|s - center| <= half), the image bounds and buffer widths of
+    (48), the points (p, 3) in the object frame, s*, L* and, for an arm (n joints), the object
+    pose wMo (4, 4) in the world. Work (zeros): s, h, e (2p,), depth (p,), L (2p, 6), J (2p, n)
+    and an arm's cMo (4, 4).
+    """
+    camera, p = features.camera, features.points.shape[0]
+    head = [p, _MODES[features.mode], *features._center[:2], *features._half[:2], *camera.bounds, *camera.eps]
     parts = [np.array(head, dtype=float), features.points.ravel(), features.s_star, features.L_star.ravel()]
-    return np.concatenate(parts if wMo is None else [*parts, wMo.ravel()])
+    if wMo is not None:
+        parts.append(wMo.ravel())
+    return np.concatenate([*parts, np.zeros(19 * p + 2 * p * n + 16)])
 
 
-def work_size(p: int, n: int) -> int:
-    """Length of the work vector: s, h, e (2p,), depth (p,), L (2p, 6), J (2p, n), and an
-    arm's cMo (4, 4)."""
-    return 7 * p + 12 * p + 2 * p * n + 16
+def work_views(buffers: np.ndarray, p: int, n: int, joint_space: bool):
+    """The views (s, h, e, J) of :func:`buffers` that the law reads; J is L for the free camera."""
+    k, at = 2 * p, _work_start(p, joint_space)
+    s, h, e = buffers[at:at + k], buffers[at + k:at + 2 * k], buffers[at + 2 * k:at + 3 * k]
+    at += 3 * k + p + (6 * k if joint_space else 0)
+    return s, h, e, buffers[at:at + k * n].reshape(k, n)
 
 
-def work_views(work: np.ndarray, p: int, n: int, joint_space: bool):
-    """The views (s, h, e, J) of the work vector that the law reads; J is L for the free camera."""
-    k = 2 * p
-    s, h, e = work[:k], work[k:2 * k], work[2 * k:3 * k]
-    at = 3 * k + p + (6 * k if joint_space else 0)
-    return s, h, e, work[at:at + k * n].reshape(k, n)
+@jit
+def _work_start(p, joint_space):
+    return _HEAD + 17 * p + (16 if joint_space else 0)
 
 
 @intrinsic
@@ -89,9 +95,11 @@ def _transient(x, eps):
 
 
 @jit
-def _observe(i, rows, behind_log, derived, const, M, work, cJc, joint_space):
-    """Shared body of :func:`observe` and :func:`observe_arm`: M (4, 4) is cMo."""
+def _observe(i, rows, behind_log, derived, const, M, cJc, joint_space):
+    """Shared body of :func:`observe` and :func:`observe_arm`: M (4, 4) is cMo, ``const``
+    the vector of :func:`buffers`."""
     p = int(const[0])
+    work = const[_work_start(p, joint_space):]
     k = 2 * p
     mode = int(const[1])
     n = cJc.shape[1] if joint_space else 6
@@ -109,7 +117,7 @@ def _observe(i, rows, behind_log, derived, const, M, work, cJc, joint_space):
         z = _fma(Z, M[2, 2], _fma(Y, M[2, 1], X * M[2, 0])) + M[2, 3]
         behind = z <= Z_MIN
         behind_log[i, j] = behind
-        depth[j] = max(z, Z_MIN)
+        depth[j] = Z_MIN if z < Z_MIN else z  # NaN stays NaN, as np.maximum
         s[2 * j], s[2 * j + 1] = x / depth[j], y / depth[j]
         hidden |= behind
         for c in range(2):
@@ -157,27 +165,27 @@ def _observe(i, rows, behind_log, derived, const, M, work, cJc, joint_space):
 
 
 @jit
-def observe(i, rows, behind_log, derived, const, M, work):
+def observe(i, rows, behind_log, derived, buffers, M):
     """Free camera, iteration i at the object pose M = cMo (4, 4): fill s, h, e, depth and
-    L (= J) in ``work``; write e, s, h, ||e|| into row i of ``rows``, the points behind into
-    ``behind_log`` and cMo into ``derived``; returns ||e||."""
-    return _observe(i, rows, behind_log, derived, const, M, work, M, False)  # M: no cJc
+    L (= J) in ``buffers``; write e, s, h, ||e|| into row i of ``rows``, the points behind
+    into ``behind_log`` and cMo into ``derived``; returns ||e||."""
+    return _observe(i, rows, behind_log, derived, buffers, M, M, False)  # M: no cJc
 
 
 @jit
-def observe_arm(i, rows, behind_log, derived, const, oR, ot, cJc, work):
+def observe_arm(i, rows, behind_log, derived, buffers, oR, ot, cJc):
     """Arm, iteration i with the camera frame at (oR, ot) in the world and its LOCAL
     Jacobian cJc (6, n): as :func:`observe` with cMo = oMc^-1 wMo and J = L cJc."""
-    p = int(const[0])
-    wMo = const[_HEAD + 17 * p:_HEAD + 17 * p + 16].reshape((4, 4))
-    M = work[work.size - 16:].reshape((4, 4))  # oMc.actInv(wMo) = (R^T wR, R^T (wt - t))
+    p = int(buffers[0])
+    wMo = buffers[_HEAD + 17 * p:_HEAD + 17 * p + 16].reshape((4, 4))
+    M = buffers[buffers.size - 16:].reshape((4, 4))  # oMc.actInv(wMo) = (R^T wR, R^T (wt - t))
     for r in range(3):
         for c in range(3):
             M[r, c] = oR[0, r] * wMo[0, c] + oR[1, r] * wMo[1, c] + oR[2, r] * wMo[2, c]
         M[r, 3] = oR[0, r] * (wMo[0, 3] - ot[0]) + oR[1, r] * (wMo[1, 3] - ot[1]) + oR[2, r] * (wMo[2, 3] - ot[2])
     M[3, :3] = 0.0
     M[3, 3] = 1.0
-    return _observe(i, rows, behind_log, derived, const, M, work, cJc, True)
+    return _observe(i, rows, behind_log, derived, buffers, M, cJc, True)
 
 
 def exp6(nu) -> np.ndarray:
@@ -215,7 +223,7 @@ def _log_command(i, row, derived, cols, qdot, projector, g, secondary, law_us):
         row[cols[0] + c] = qdot[c]
         for m in range(n):
             derived[i, n * c + m] = projector[c, m]
-    if g.size:  # else the rows stay zero
+    if g is not None:  # else the rows stay zero
         for c in range(n):
             row[cols[2] + c], row[cols[1] + c] = g[c], secondary[c]
     row[cols[8]] = law_us
@@ -224,7 +232,7 @@ def _log_command(i, row, derived, cols, qdot, projector, g, secondary, law_us):
 @jit
 def advance(i, rows, derived, qdot, projector, g, secondary, law_us, dt, M):
     """Free camera: log the command of iteration i (qdot, its projector, g and the secondary
-    part when g has entries, law_us, qdot_applied = qdot) and move: cMo <- exp6(-dt qdot) cMo
+    part unless g is None, law_us, qdot_applied = qdot) and move: cMo <- exp6(-dt qdot) cMo
     in place in M (4, 4)."""
     cols, row = _columns(6, (rows.shape[1] - 26) // 3), rows[i]  # width 4 n + 3 k + 2
     _log_command(i, row, derived, cols, qdot, projector, g, secondary, law_us)
