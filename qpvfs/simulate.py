@@ -82,7 +82,7 @@ class ClosedLoop:
         n = self.robot.dof
         self._projectors = self._derived[:, :n * n].reshape(-1, n, n)
         self._cMo = self._derived[:, n * n:].reshape(-1, 4, 4)
-        self._iteration = self._step_reference if self._fast is None else self._fast.iteration(self)
+        self._iteration = None if self._fast is None else self._fast.iteration(self)  # no cycle through self
 
     def step(self, i: int) -> float:
         """Iteration i: observe, command, log in row i, integrate; returns ||e||.
@@ -91,7 +91,8 @@ class ClosedLoop:
         """
         if i == self._capacity:
             self._grow()
-        return self._iteration(i)
+        iteration = self._iteration
+        return self._step_reference(i) if iteration is None else iteration(i)
 
     def _step_reference(self, i: int) -> float:
         """:meth:`step` on the numpy reference."""
@@ -119,14 +120,19 @@ class ClosedLoop:
 
     def _grow(self) -> None:
         """Double the log's rows (up to the horizon): a run stopping at its tolerance, or a
-        generous horizon, holds memory only for the iterations it ran."""
-        rows = min(2 * self._capacity, self.iterations) - self._capacity
-
-        def grown(a):
-            return np.concatenate([a, np.zeros((rows, *a.shape[1:]), dtype=a.dtype)])
-        self._rows, self._behind, self._derived = grown(self._rows), grown(self._behind), grown(self._derived)
+        generous horizon, holds memory only for the iterations it ran. One array at a time,
+        its views dropped first: the peak is the log and its largest array, grown (about
+        1.1 kB per iteration for the free camera and 8 features, 1.4 kB with 7 joints)."""
+        self._capacity = min(2 * self._capacity, self.iterations)
+        self.log = self._projectors = self._cMo = self._iteration = None
+        for name in ("_rows", "_behind", "_derived"):
+            old = getattr(self, name)
+            setattr(self, name, None)
+            new = np.zeros((self._capacity, *old.shape[1:]), dtype=old.dtype)
+            new[:len(old)] = old
+            setattr(self, name, new)
+            del old, new
         self._views()
-        self._capacity += rows
 
     def trajectory(self, done: int) -> dict[str, np.ndarray]:
         """The first ``done`` rows of the log, with the time stamps ``t`` (s)."""

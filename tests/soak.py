@@ -4,7 +4,8 @@ Each case (a bundled scenario and one of its laws, closed form or QP) runs for
 ``--iterations`` iterations (default 10,000, not stopping at the tolerance) ``--repeats``
 times (default 5) under tracemalloc. The traced peak of runs 2..R must stay within
 ``--slack-mb`` (default 1 MB) of run 2's (run 1 fills the caches: solver objects, lazy
-imports), and every logged array must be finite. Run by ``.ci/run`` after the tests::
+imports), and every logged array must be finite. Each line gives the last peak per
+iteration (the log's growth included: ~1.1 kB on the free camera). Run by ``.ci/run`` after the tests::
 
     python tests/soak.py [--iterations N] [--repeats R]
 
@@ -64,7 +65,8 @@ def main(argv=None) -> int:
         drift = max(abs(p - mb[1]) for p in mb[1:]) if len(mb) > 1 else 0.0
         ok = finite and drift <= args.slack_mb
         print(f"{'ok  ' if ok else 'FAIL'} {'/'.join(c or '-' for c in case)}: peaks "
-              f"{', '.join(f'{p:.2f}' for p in mb)} MB (drift {drift:.3f} MB after run 2), "
+              f"{', '.join(f'{p:.2f}' for p in mb)} MB (drift {drift:.3f} MB after run 2, "
+              f"{peaks[-1] / args.iterations:.0f} B per iteration), "
               f"finite={finite}, {time.perf_counter() - start:.1f} s", flush=True)
         if not ok:
             failures.append(case)
