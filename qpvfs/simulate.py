@@ -191,7 +191,7 @@ class _Kernels:
             observe, advance, update = kernels.observe_arm, kernels.advance_arm, robot.update_kinematics
             placement = robot.data.oMf[robot.frame]  # live views of Pinocchio's frame placement
             oR, ot = placement.rotation, placement.translation
-            limits = np.array([robot._inv_vmax, robot._lower, robot._upper])
+            limits = robot.limits
 
             def iteration(i: int) -> float:
                 norm = observe(i, rows, behind, derived, buffers, oR, ot, robot.cJc)

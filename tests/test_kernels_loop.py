@@ -144,7 +144,7 @@ def test_advance_arm_scales_and_clamps_as_the_reference_step(rng):
     copy = _arm(np.random.default_rng(0))
     n = arm.dof
     columns, rows, _, derived = _buffers(4, n, n, 60)
-    limits = np.array([arm._inv_vmax, arm._lower, arm._upper])
+    limits = arm.limits
     scaled = clamped = 0
     for i in range(60):
         copy.set_configuration(arm.q)
@@ -291,3 +291,19 @@ def test_the_kernel_cache_falls_back_to_the_user_cache_when_the_package_is_read_
         path.chmod(0o755 if path.is_dir() else 0o644)
     assert [run.stdout.split() for run in runs] == [["0", "1"], ["1", "0"]], [run.stderr for run in runs]
     assert list((tmp_path / "cache" / "numba").rglob("loop._exp6-*.nbi"))
+
+
+def test_a_log_that_grows_keeps_the_compiled_iteration_on_the_new_rows(monkeypatch):
+    """The compiled iteration binds the log's arrays: when they double, it is made again."""
+    from qpvfs import simulate as module
+
+    monkeypatch.setattr(module, "LOG_CHUNK", 16)
+    for name in ("seed003_case2", "seed003_case2_arm7_posture"):
+        scenario = dataclasses.replace(load_scenario(name), stop_at_tolerance=False)
+        run = scenario.run("large_projection")
+        fast = simulate(scenario, run, 70).trajectory
+        with numpy_reference():
+            reference = simulate(scenario, run, 70).trajectory
+        assert fast["qdot"].shape[0] == 70 and np.abs(fast["qdot"][-1]).max() > 0
+        for key in reference.keys() - {"law_us"}:
+            _close(fast[key], reference[key], err_msg=key)

@@ -90,6 +90,12 @@ class Arm:
         self.cJc = pin.getFrameJacobian(self.model, self.data, self.frame, pin.LOCAL)
 
     @property
+    def limits(self) -> np.ndarray:
+        """(3, nv) as :meth:`step` applies them: 1/vmax per joint (0: no velocity limit), the
+        lower and the upper position limits (rad)."""
+        return np.array([self._inv_vmax, self._lower, self._upper])
+
+    @property
     def euclidean_joints(self) -> bool:
         """True when every joint integrates as q + dq, qdot = (q1 - q0) / dt (revolute and
         prismatic joints of one axis, nq = nv): the compiled loop integrates q itself."""
