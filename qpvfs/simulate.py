@@ -184,9 +184,9 @@ class _Kernels:
     def iteration(self, loop: ClosedLoop) -> Callable[[int], float]:
         """:meth:`ClosedLoop.step` without the log's growth, on the loop's current log arrays
         (made again when they grow): everything it reads is bound here, once."""
-        kernels, robot, buffers, rows, behind, derived = self.kernels, loop.robot, self.buffers, loop._rows, loop._behind, loop._derived
-        command, motion, needs_context, dt = loop.law.command_unchecked, loop.secondary_motion, loop._needs_context, loop.scenario.dt
-        J, e, h, s = self.J, self.e, self.h, self.s
+        kernels, robot, buffers, J, e, h, s = self.kernels, loop.robot, self.buffers, self.J, self.e, self.h, self.s
+        rows, behind, derived, dt = loop._rows, loop._behind, loop._derived, loop.scenario.dt
+        command, motion, needs_context = loop.law.command_unchecked, loop.secondary_motion, loop._needs_context
         if robot.joint_space:
             observe, advance, update = kernels.observe_arm, kernels.advance_arm, robot.update_kinematics
             placement = robot.data.oMf[robot.frame]  # live views of Pinocchio's frame placement
