@@ -9,15 +9,19 @@ g), log, integrate qdot over dt. :func:`simulate` returns a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from math import isfinite, sqrt
 from time import perf_counter
 
 import numpy as np
 import pinocchio as pin
 
+from qpvfs.camera import PointFeatures
 from qpvfs.command import Context
+from qpvfs.compiled import compiled
 from qpvfs.errors import QpvfsError
 from qpvfs.output import out_folder
+from qpvfs.robots import Arm, FreeCamera
 from qpvfs.scenario import RunSpec, Scenario
 from qpvfs.trajectory import RunResult, load_trajectory, save_trajectory
 from qpvfs.validation import check_count
@@ -43,7 +47,13 @@ class ClosedLoop:
     """One run of a scenario: robot, features, law, secondary motion and the log buffers.
 
     :meth:`step` is one control iteration, written for speed: validation happens here in
-    the constructor; the log buffers are allocated in chunks that double when full.
+    the constructor; the log buffers are allocated in chunks that double when full. The
+    log is one float array of rows (the quantities at the columns of :func:`log_columns`,
+    read through the views ``log[name]``), the ``behind`` flags, and the rows kept only to
+    derive the trajectory (projector, cMo: not held by the trajectory). The free camera and
+    the arms whose joints integrate as q + dq run the kernels of :mod:`qpvfs.kernels.loop`
+    when :func:`qpvfs.compiled.compiled` is True as the loop is built; other robots, and
+    the numpy reference, run :meth:`_step_reference`.
     """
 
     def __init__(self, scenario: Scenario, run: RunSpec, iterations: int | None = None):
@@ -54,20 +64,25 @@ class ClosedLoop:
         self._needs_context = self.law.needs_context  # a Context only for a law reading it
         self.secondary_motion = scenario.secondary_motion(self.robot)
         self.iterations = scenario.iterations if iterations is None else check_count("iterations", iterations, 1)
-        N = self._capacity = min(self.iterations, LOG_CHUNK)  # grown on demand (:meth:`_grow`)
+        self._capacity = min(self.iterations, LOG_CHUNK)  # grown on demand (:meth:`_grow`)
         k, p, n = self.features.s.size, self.features.behind.size, self.robot.dof
-        self.log = {
-            "qdot": np.zeros((N, n)), "secondary": np.zeros((N, n)),
-            "e": np.zeros((N, k)), "s": np.zeros((N, k)), "h": np.zeros((N, k)),
-            "error_norm": np.zeros(N), "behind": np.zeros((N, p), dtype=bool),
-            "g": np.zeros((N, n)), "law_us": np.zeros(N), "qdot_applied": np.zeros((N, n)),
-        }
-        # derived once, in :meth:`trajectory`: ranks, theta-u, the free camera's twist (= qdot)
-        self._projectors = np.zeros((N, n, n))
-        self._cMo = np.zeros((N, 4, 4))
         self._joint_space = self.robot.joint_space
-        if self._joint_space:
-            self.log["v"], self.log["q"] = np.zeros((N, 6)), np.zeros((N, self.robot.q.size))
+        self._columns = log_columns(n, k, self.robot.q.size if self._joint_space else 0)
+        # the log: rows of floats, the behind flags, and the rows of the projectors and cMo
+        self._rows = np.zeros((self._capacity, self._columns.pop("width").stop))
+        self._behind = np.zeros((self._capacity, p), dtype=bool)
+        self._derived = np.zeros((self._capacity, n * n + 16))
+        self._fast = _Kernels(self) if compiled() and _Kernels.supports(self.robot, self.features) else None
+        self._views()
+
+    def _views(self) -> None:
+        """The log's views, and the iteration writing into the current log arrays."""
+        self.log = {name: self._rows[:, cols] for name, cols in self._columns.items()}
+        self.log["behind"] = self._behind
+        n = self.robot.dof
+        self._projectors = self._derived[:, :n * n].reshape(-1, n, n)
+        self._cMo = self._derived[:, n * n:].reshape(-1, 4, 4)
+        self._iteration = None if self._fast is None else self._fast.iteration(self)  # no cycle through self
 
     def step(self, i: int) -> float:
         """Iteration i: observe, command, log in row i, integrate; returns ||e||.
@@ -76,6 +91,11 @@ class ClosedLoop:
         """
         if i == self._capacity:
             self._grow()
+        iteration = self._iteration
+        return self._step_reference(i) if iteration is None else iteration(i)
+
+    def _step_reference(self, i: int) -> float:
+        """:meth:`step` on the numpy reference."""
         robot, features, log = self.robot, self.features, self.log
         cMo = robot.cMo
         features.observe(cMo)
@@ -100,14 +120,19 @@ class ClosedLoop:
 
     def _grow(self) -> None:
         """Double the log's rows (up to the horizon): a run stopping at its tolerance, or a
-        generous horizon, holds memory only for the iterations it ran."""
-        rows = min(2 * self._capacity, self.iterations) - self._capacity
-
-        def grown(a):
-            return np.concatenate([a, np.zeros((rows, *a.shape[1:]), dtype=a.dtype)])
-        self.log = {name: grown(a) for name, a in self.log.items()}
-        self._projectors, self._cMo = grown(self._projectors), grown(self._cMo)
-        self._capacity += rows
+        generous horizon, holds memory only for the iterations it ran. One array at a time,
+        its views dropped first: the peak is the log and its largest array, grown (about
+        1.1 kB per iteration for the free camera and 8 features, 1.4 kB with 7 joints)."""
+        self._capacity = min(2 * self._capacity, self.iterations)
+        self.log = self._projectors = self._cMo = self._iteration = None
+        for name in ("_rows", "_behind", "_derived"):
+            old = getattr(self, name)
+            setattr(self, name, None)
+            new = np.zeros((self._capacity, *old.shape[1:]), dtype=old.dtype)
+            new[:len(old)] = old
+            setattr(self, name, new)
+            del old, new
+        self._views()
 
     def trajectory(self, done: int) -> dict[str, np.ndarray]:
         """The first ``done`` rows of the log, with the time stamps ``t`` (s)."""
@@ -119,6 +144,78 @@ class ClosedLoop:
         # projectors: singular values in [0, 1], an absolute threshold
         out["projector_rank"] = np.linalg.matrix_rank(self._projectors[:done], tol=PROJECTOR_RANK_TOL)
         return out
+
+
+def log_columns(n: int, k: int, nq: int) -> dict[str, slice]:
+    """Columns of each quantity in a row of the float log, for n commands, k features and nq
+    joint positions (nq = 0: the free camera, no ``v`` nor ``q``); ``width`` spans the row.
+    The kernels of :mod:`qpvfs.kernels.loop` write the same columns."""
+    widths = {"qdot": n, "secondary": n, "g": n, "qdot_applied": n, "e": k, "s": k, "h": k,
+              "error_norm": 1, "law_us": 1, **({"v": 6, "q": nq} if nq else {})}
+    out, at = {}, 0
+    for name, width in widths.items():
+        out[name], at = slice(at, at + width), at + width
+    out["width"] = slice(0, at)
+    return out
+
+
+class _Kernels:
+    """The compiled iteration: the kernels' constant and work vector, the views of it the law
+    reads (J, e, h, s), and :meth:`iteration`; for a free camera or a :meth:`supports`-ed arm."""
+
+    def __init__(self, loop: ClosedLoop):
+        from qpvfs.kernels import loop as kernels
+
+        self.kernels, robot, features = kernels, loop.robot, loop.features
+        p, n = features.behind.size, robot.dof
+        self.buffers = kernels.buffers(features, n, robot.wMo.homogeneous if robot.joint_space else None)
+        self.s, self.h, self.e, self.J = kernels.work_views(self.buffers, p, n, robot.joint_space)
+
+    @staticmethod
+    def supports(robot, features) -> bool:
+        """The free camera, or an :class:`~qpvfs.robots.Arm` whose joints all integrate as
+        q + dq (revolute and prismatic joints of one axis); point features."""
+        if type(features) is not PointFeatures:
+            return False
+        if type(robot) is FreeCamera:
+            return True
+        return type(robot) is Arm and robot.euclidean_joints
+
+    def iteration(self, loop: ClosedLoop) -> Callable[[int], float]:
+        """:meth:`ClosedLoop.step` without the log's growth, on the loop's current log arrays
+        (made again when they grow): everything it reads is bound here, once."""
+        kernels, robot, buffers, J, e, h, s = self.kernels, loop.robot, self.buffers, self.J, self.e, self.h, self.s
+        rows, behind, derived, dt = loop._rows, loop._behind, loop._derived, loop.scenario.dt
+        command, motion, needs_context = loop.law.command_unchecked, loop.secondary_motion, loop._needs_context
+        if robot.joint_space:
+            observe, advance, update = kernels.observe_arm, kernels.advance_arm, robot.update_kinematics
+            placement = robot.data.oMf[robot.frame]  # live views of Pinocchio's frame placement
+            oR, ot = placement.rotation, placement.translation
+            limits = robot.limits
+
+            def iteration(i: int) -> float:
+                norm = observe(i, rows, behind, derived, buffers, oR, ot, robot.cJc)
+                g = None if motion is None else motion()
+                start = perf_counter()
+                cmd = command(J, e, h, g, Context(s=s, q=robot.q) if needs_context else None)
+                law_us = 1e6 * (perf_counter() - start)
+                advance(i, rows, derived, cmd.qdot, cmd.projector, g, None if g is None else cmd.secondary,
+                        law_us, dt, robot.cJc, robot.q, limits)
+                update()
+                return norm
+        else:
+            observe, advance, pose = kernels.observe, kernels.advance, robot.pose
+
+            def iteration(i: int) -> float:
+                norm = observe(i, rows, behind, derived, buffers, pose)
+                g = None if motion is None else motion()
+                start = perf_counter()
+                cmd = command(J, e, h, g, Context(s=s, q=None) if needs_context else None)
+                law_us = 1e6 * (perf_counter() - start)
+                advance(i, rows, derived, cmd.qdot, cmd.projector, g, None if g is None else cmd.secondary,
+                        law_us, dt, pose)
+                return norm
+        return iteration
 
 
 def _theta_u(R: np.ndarray) -> np.ndarray:
