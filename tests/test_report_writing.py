@@ -244,7 +244,7 @@ def test_the_documented_comparison_example_loads_as_documented(tmp_path):
     from pathlib import Path
 
     docs = (Path(__file__).resolve().parents[1] / "docs" / "comparisons.md").read_text()
-    (block,) = re.findall(r"```toml\n(.*?)```", docs, flags=re.S)
+    block, sweep_block = re.findall(r"```toml\n(.*?)```", docs, flags=re.S)
     (tmp_path / "example.toml").write_text(block)
     comparison = load_comparison(tmp_path / "example.toml")
     labels = [run.label for run in comparison.runs]
@@ -252,6 +252,16 @@ def test_the_documented_comparison_example_loads_as_documented(tmp_path):
     assert labels == scenario + ["clf", "no_approx.hqp.proxsuite", "no_approx.hqp.osqp",
                                  "continuous.hqp.proxsuite", "continuous.hqp.osqp"]
     assert (comparison.iterations, comparison.window, comparison.figures[-1]) == (800, 5, "activation")
+    # the [sweep] section's example, appended to it, is a valid sweep of that comparison
+    from math import radians
+
+    from qpvfs.sweep.command import load_sweep
+
+    (tmp_path / "example.toml").write_text(block + sweep_block)
+    _, spec = load_sweep(tmp_path / "example.toml")
+    assert (spec.samples, spec.seed, spec.iterations, spec.tolerance) == (100, 0, 400, 1e-3)
+    assert spec.runs == ("no_approx", "continuous") and set(spec.runs) <= set(scenario)
+    assert spec.initial == pytest.approx((0.02, 0.02, 0.05, radians(2), radians(2), radians(5)))
 
 
 def test_headline_groups_keep_every_set_of_comparisons_that_adding_one_would_shrink():
