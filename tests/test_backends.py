@@ -1,6 +1,7 @@
 """QP backends: the registry, known solutions, persistence, and the failure paths."""
 
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -15,11 +16,10 @@ from qpvfs.operators import damped_pinv
 ALL = [
     "numpy", "proxsuite", "osqp",
     "qpsolvers:daqp", "qpsolvers:quadprog", "qpsolvers:proxqp", "qpsolvers:osqp",
-    "casadi:qpoases", "casadi:osqp", "casadi:daqp", "casadi:proxqp", "casadi:highs",
-    "casadi:qrqp",
+    "casadi:qpoases", "casadi:osqp", "casadi:daqp", "casadi:proxqp", "casadi:qrqp",
 ]
 #: absolute tolerance on x for each backend with its default settings
-TOL = {"casadi:proxqp": 1e-6, "casadi:highs": 1e-6}
+TOL = {"casadi:proxqp": 1e-6}
 ACTIVE_SET_FREE = {"numpy"}  # backends that need the inequalities inactive
 
 
@@ -127,7 +127,6 @@ class TestSettings:
         ("qpsolvers:proxqp", r"raised TypeError on its first use with the settings \{.*'tolerance': 0.001\}: "
                              r"solve\(\): incompatible function arguments"),
         ("qpsolvers:osqp", r"raised ValueError on its first use .*: Unrecognized settings \['tolerance'\]"),
-        ("casadi:highs", r"raised RuntimeError on its first use .*Error getting option type for 'tolerance'"),
         ("casadi:osqp", r"rejected its settings .*'tolerance': 0.001\}: Error calling OsqpInterface::init "
                         r"for 'qp': Not recognised"),
     ])
@@ -278,8 +277,19 @@ class TestProblemChecks:
     def test_data_at_the_magnitude_limit_pass(self):
         big = np.full(2, MAX_QP_MAGNITUDE)  # their sum of squares overflows: a false alarm
         qp = QP(np.diag(big), big, C=np.eye(2), l=-big, u=big)
-        with np.errstate(over="ignore"):
-            assert qp.check() is qp
+        assert qp.check() is qp  # and no warning (the suite runs it with -W error too)
+
+    @pytest.mark.parametrize("field", ["P", "q", "A", "C"])
+    def test_refusing_data_near_overflow_warns_nothing(self, field):
+        """Squares of 1e200 overflow in the fast check: numpy's "overflow encountered in
+        dot" escaped with the DomainError."""
+        fields = {"P": np.eye(2), "q": np.ones(2), "A": np.ones((1, 2)), "b": np.ones(1),
+                  "C": np.ones((1, 2)), "l": -np.ones(1), "u": np.ones(1)}
+        fields[field] = fields[field] * 1e200
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            with pytest.raises(DomainError, match=rf"QP.{field} must be of magnitude <= 1e\+150"):
+                get_backend("numpy").solve(QP(**fields))
 
     def test_non_finite_x_is_refused(self):
         backend = get_backend("numpy")
@@ -372,7 +382,7 @@ class TestIssue9:
 
     @pytest.mark.parametrize("name", ALL_INSTALLED)
     def test_wls_integer_jacobian_keeps_the_secondary_task(self, name):
-        """casadi:highs returned its start as optimal (1.2 off) on this unconstrained QP."""
+        """casadi:highs (no longer offered) returned its start as optimal, 1.2 off."""
         from qpvfs.laws import get_law
         J = (np.arange(48).reshape(8, 6) % 5 - 2).astype(float)
         e, g = np.arange(8.0) - 3, np.ones(6)
@@ -582,3 +592,84 @@ def test_osqp_failing_to_factor_its_kkt_matrix_is_a_solver_error(monkeypatch):
     assert not backend._objects
     monkeypatch.undo()
     np.testing.assert_allclose(backend.solve(QP(np.eye(2), np.ones(2))).x, -np.ones(2), atol=1e-6)
+
+
+def test_highs_is_not_offered_and_says_why():
+    """HiGHS's QP solver failed on well-posed QPs (long fuzz profile): not listed, and
+    asking for it names the limit and the alternatives."""
+    assert "casadi:highs" not in available_backends()
+    with pytest.raises(BackendError, match=r"backend 'casadi:highs' is not offered: HiGHS 1.13's "
+                                           r"QP solver fails on about 7 in 10,000 .*use casadi:daqp"):
+        get_backend("casadi:highs")
+
+
+#: well-posed QPs on which a backend returned a wrong or unverifiable result (long fuzz
+#: profile), and the backend that failed
+_FUZZ_FOUND = {
+    # qrqp: "converged" after a blocked step, 0.51 outside row 0 (retry resumes from there)
+    "casadi:qrqp": QP(
+        P=np.array([[5.6752953, -0.80703283, 1.63594772], [-0.80703283, 1.34927643, 0.08584729],
+                    [1.63594772, 0.08584729, 1.74158084]]),
+        q=np.array([-7.63548879, 2.48532528, 0.08027891]),
+        A=np.array([[0.07794622, 2.23540681, 0.80493372]]), b=np.array([-3.15868151]),
+        C=np.array([[-0.69669742, -0.44599523, -1.45681903], [-0.04850934, 0.94493955, -1.83982525]]),
+        l=np.array([-np.inf, -2.18608905]), u=np.array([-0.15365864, -0.18608905])),
+    # ProxQP: a duality gap of 1.4e-5 even after its retry at rho = 1e-6 (0.08 off at 1e-12)
+    "proxsuite": QP(
+        P=np.array([[3.23484453, -1.07958045, -0.14739596], [-1.07958045, 2.35977135, 0.9815614],
+                    [-0.14739596, 0.9815614, 1.47268607]]),
+        q=np.array([-0.93898609, 1.16823834, 0.46957813]),
+        C=np.array([[-0.78190846, -0.25719224, 0.00814218], [-0.27560291, 1.29406381, 1.00672432],
+                    [-2.71116248, -1.88901325, -0.17477209]]),
+        l=np.array([-np.inf, -1.40806414, -2.64749169]), u=np.array([-0.48084037, 0.59193586, -0.64749169])),
+    # qpsolvers:proxqp: x = 0.601 returned as verified, the optimum 0.105 (its gap untested)
+    "qpsolvers:proxqp": QP(
+        P=np.array([[0.94340095]]), q=np.array([0.82747547]),
+        C=np.array([[-0.53566937], [0.36159505], [1.30400005]]),
+        l=np.array([-np.inf, -0.96206864, -0.86321024]), u=np.array([-0.05619178, 1.03793136, 1.13678976])),
+}
+
+
+@pytest.mark.parametrize("found_on", sorted(_FUZZ_FOUND))
+@pytest.mark.parametrize("name", backend_params([b for b in ALL if b != "numpy"]))
+def test_well_posed_qps_found_by_the_fuzz_are_solved_by_every_backend(name, found_on):
+    """Each QP has an active row at its optimum (quadprog, exact); every backend returns that
+    optimum to its tolerance (casadi:proxqp 1e-3: it takes no duality-gap setting)."""
+    qp = _FUZZ_FOUND[found_on]
+    exact = get_backend("qpsolvers:quadprog").solve(qp).x
+    assert np.min(np.abs(np.r_[qp.C @ exact - qp.u, qp.C @ exact - qp.l])) < 1e-9
+    np.testing.assert_allclose(get_backend(name).solve(qp).x, exact,
+                               atol=X_TOL_STALLED.get(name, 1e-6) * (1 + np.linalg.norm(exact)))
+
+
+@pytest.mark.parametrize("name, gap", [("proxsuite", "0.128"), ("qpsolvers:proxqp", "0.692")])
+def test_proxqp_retry_tests_its_duality_gap(name, gap):
+    """The cause of the proxsuite and qpsolvers:proxqp failures: ProxQP stops on its primal
+    and dual residuals alone. The gap of ProxQP's duals is verified on both paths (it was
+    not on qpsolvers:proxqp), and the last retry sets ProxQP's own duality-gap test at
+    eps_abs (proxsuite's first retry, fresh at rho = 1e-6, is kept as it was)."""
+    qp, backend = _FUZZ_FOUND[name], get_backend(name)
+    assert backend.complementary
+    with pytest.raises(SolverError, match=rf"a duality gap sum \|z_i\| slack_i = {gap} > "):
+        backend._verified(qp, None, qp.norms())  # the first solve alone
+    if name == "proxsuite":  # the first retry, fresh at rho = 1e-6, still stops early
+        assert backend._forget(1)
+        with pytest.raises(SolverError, match=r"a duality gap sum \|z_i\| slack_i = 1.39e-05 > "):
+            backend._verified(qp, None, qp.norms())
+    last = 2 if name == "proxsuite" else 1
+    assert backend._forget(last)  # with ProxQP's duality-gap test
+    exact = get_backend("qpsolvers:quadprog").solve(qp).x
+    np.testing.assert_allclose(backend._verified(qp, None, qp.norms()).x, exact, atol=1e-8)
+    assert not backend._forget(last + 1)  # no further retry
+
+
+def test_qrqp_retry_resumes_from_its_active_set():
+    """qrqp's first answer is 0.51 outside a row; the retry resumes from it (not a fresh
+    start, which stops at the same point)."""
+    backend, qp = get_backend("casadi:qrqp"), _FUZZ_FOUND["casadi:qrqp"]
+    sol = backend._solve(qp)
+    assert np.max(qp.C @ sol.x - qp.u) > 0.5  # qrqp's own answer: outside row 0
+    backend._forget()
+    assert set(backend._resume) == {"x0", "lam_a0", "lam_x0"}
+    np.testing.assert_allclose(backend._solve(qp).x, get_backend("qpsolvers:quadprog").solve(qp).x,
+                               atol=1e-9)

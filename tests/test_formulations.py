@@ -26,7 +26,6 @@ TOL = {
     "casadi:qpoases": (1e-3, 1e-4),
     "casadi:osqp": (1e-3, 1e-5),
     "casadi:proxqp": (1e-3, 1e-3),
-    "casadi:highs": (1e-5, 1e-5),
 }
 WLS_TOL = {name: TOL.get(name, (1e-6, 1e-6))[0] for name in ALL}
 HQP_TOL = {name: TOL.get(name, (1e-6, 1e-6))[1] for name in ALL}

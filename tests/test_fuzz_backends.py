@@ -8,6 +8,8 @@ the equalities and bounds to the verification's tolerance; a well-posed problem'
 the numpy reference's.
 """
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -21,7 +23,7 @@ from strategies import fuzz_settings, generators
 #: the backends that need every inequality inactive at the optimum (a reference)
 INACTIVE_ONLY = {"numpy"}
 #: absolute tolerance on x of a well-posed problem (||x|| ~ 1, cond(P) <= ~100)
-X_TOL = {"casadi:proxqp": 1e-3, "casadi:highs": 1e-5, "casadi:osqp": 1e-5,
+X_TOL = {"casadi:proxqp": 1e-3, "casadi:osqp": 1e-5,
          "casadi:qpoases": 1e-5}
 KINDS = ["good", "infeasible", "unbounded", "rank_deficient", "huge", "tiny", "nan",
          "non_symmetric", "bad_shape", "bad_type"]
@@ -107,17 +109,24 @@ def problems(draw):
     return kind, QP(**fields), None, active
 
 
+def norm(a: np.ndarray) -> float:
+    """The 2-norm (Frobenius) of ``a``, without overflow or underflow."""
+    peak = np.abs(a).max(initial=0.0)
+    return peak * np.linalg.norm(a / peak) if peak > 0 else 0.0
+
+
 def satisfies_its_constraints(qp: QP, x: np.ndarray, atol: float) -> bool:
     """Whether x meets the equalities and bounds of ``qp`` within the verification's
-    primal tolerance (base module docstring)."""
-    nx = np.linalg.norm(x)
+    primal tolerance (base module docstring); norms at unit scale (x may be 1e200: the
+    optimum of a QP with P ~ 1e-200)."""
+    nx = norm(x)
     ok = True
     if qp.n_eq:
-        tol = atol + PRIMAL_RTOL * (np.linalg.norm(qp.A) * nx + np.linalg.norm(qp.b))
-        ok &= np.linalg.norm(qp.A @ x - qp.b) <= tol
+        tol = atol + PRIMAL_RTOL * (norm(qp.A) * nx + norm(qp.b))
+        ok &= norm(qp.A @ x - qp.b) <= tol
     if qp.n_in:
         Cx = qp.C @ x
-        base = atol + PRIMAL_RTOL * np.linalg.norm(qp.C) * nx
+        base = atol + PRIMAL_RTOL * norm(qp.C) * nx
         with np.errstate(invalid="ignore"):
             ok &= bool(np.all(qp.l - Cx <= base + PRIMAL_RTOL * np.abs(qp.l)))
             ok &= bool(np.all(Cx - qp.u <= base + PRIMAL_RTOL * np.abs(qp.u)))
@@ -132,7 +141,8 @@ def test_bad_and_borderline_qps(name, problem):
     kind, qp, x_ref, active = problem
     backend = get_backend(name)
     try:
-        with np.errstate(over="ignore", invalid="ignore"):
+        with warnings.catch_warnings():  # no numpy warning escapes a check or a solve
+            warnings.simplefilter("error", RuntimeWarning)
             sol = backend.solve(qp)
     except QpvfsError as err:
         assert kind != "good" or (name in INACTIVE_ONLY and active and qp.n_in), err

@@ -7,7 +7,8 @@
 array([-1.,  2.])
 
 Names: ``numpy`` (reference), ``proxsuite``, ``osqp``, ``qpsolvers:<solver>``,
-``casadi:<plugin>``; :func:`available_backends` lists the installed ones.
+``casadi:<plugin>``; :func:`available_backends` lists the installed ones that pass the
+equivalence tests (``casadi:highs`` does not: :data:`qpvfs.backends.casadi_.WITHDRAWN`).
 """
 
 from __future__ import annotations
@@ -73,6 +74,8 @@ def _installed(package: str) -> bool:
 
 
 def _lookup_error(name: str) -> Exception:
+    from qpvfs.backends.casadi_ import WITHDRAWN
+
     family, colon, solver = name.partition(":")
     available = f"available backends: {', '.join(_available())}"
     if name in _PERSISTENT:
@@ -81,6 +84,8 @@ def _lookup_error(name: str) -> Exception:
         package = _FAMILIES.get(family) if colon else None
     if package is None:
         return UnknownNameError(f"unknown backend {name!r}; {available}")
+    if family == "casadi" and solver in WITHDRAWN:
+        return BackendError(f"backend {name!r} is not offered: {WITHDRAWN[solver]}; {available}")
     if not _installed(package):
         return BackendError(f"backend {name!r} needs the package {package!r}: "
                             f"pip install 'qpvfs[{family}]'; {available}")

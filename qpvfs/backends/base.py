@@ -121,23 +121,27 @@ class Backend:
         """Solve ``qp`` and verify the result (module docstring); raise :class:`SolverError`
         (with problem, status and residuals) on failure.
 
-        A persistent backend whose reused (warm-started) solver fails or returns a result
-        that fails the verification solves once more on fresh solver objects, so that its
-        answer does not depend on the call history.
+        A solve that fails, or whose result fails the verification, is retried while a
+        retry can differ (:meth:`_forget`): a persistent backend's reused (warm-started)
+        solver once on fresh solver objects, so that its answer does not depend on the
+        call history; ProxQP and qrqp as their backends say.
         """
-        norms = qp.norms()
-        scales = unit_scales(qp, norms)
-        try:
-            sol = self._solve_scaled(qp, scales)
-            failure = verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
-        except SolverError:
-            if not self._objects:
-                raise
-            failure = "retry"
-        if failure is not None and self._objects:
-            self._forget()
-            sol = self._solve_scaled(qp, scales)
-            failure = verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
+        with np.errstate(over="ignore", invalid="ignore"):  # data or results near overflow
+            norms = qp.norms_quiet()                         # are refused, without a warning
+            scales = unit_scales(qp, norms)
+            attempt = 0
+            while True:
+                try:
+                    return self._verified(qp, scales, norms)
+                except SolverError:
+                    attempt += 1
+                    if not self._forget(attempt):
+                        raise
+
+    def _verified(self, qp: QP, scales: tuple | None, norms: tuple) -> Solution:
+        """One solve of ``qp``, verified: a failure raises :class:`SolverError`."""
+        sol = self._solve_scaled(qp, scales)
+        failure = verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
         if failure is not None:
             self.fail(qp, f"{sol.status} but {failure}")
         return sol
@@ -158,9 +162,13 @@ class Backend:
     def _solve(self, qp: QP) -> Solution:
         raise NotImplementedError
 
-    def _forget(self) -> None:
-        """Drop the solver objects, so that the next solve starts from scratch."""
+    def _forget(self, attempt: int = 1) -> bool:
+        """Prepare retry number ``attempt`` of a failed solve: drop the solver objects, so
+        that the next solve starts from scratch; whether to retry (here: the first time,
+        if objects were kept; a fresh solve would repeat the failed one)."""
+        kept = bool(self._objects)
         self._objects.clear()
+        return attempt == 1 and kept
 
     def fail(self, qp: QP, status: object, cause: Exception | None = None) -> NoReturn:
         """Raise the :class:`SolverError` of a failed solve of ``qp``."""

@@ -5,20 +5,24 @@ first use and called with new values afterwards: the conic function and its plug
 instance are reused instead of being rebuilt at every control iteration. Equalities are
 rows with ``lba = uba``. Settings are passed to the plugin's own options (those in the
 defaults table are checked by kind when the backend is made); casadi's error on an
-unknown or ill-typed one (at creation, or at the first call for highs) becomes a
+unknown or ill-typed one (at creation, or at the first call) becomes a
 :class:`BackendError` naming the settings, a later one a :class:`SolverError`.
-
-HiGHS's QP solver returns its starting point as ``Optimal`` after 0 iterations on some
-problems with fewer constraint rows than variables (31 of 200 random integer least-squares
-problems with 0-3 rows; any unconstrained one with an integer Jacobian of rank < n): the
-``highs`` backend appends the n rows ``-inf <= x <= inf`` (the identity, free), on which it
-solves all of them.
 
 qpOASES hot-starts every call after the first from the previous working set and can
 return a non-optimal point as solved (a ``decrease`` law called with e, then e = 0, then a
 g that already decreases ||e|| returned 8/7 g with a stale multiplier); the verification
 of :meth:`Backend.solve` detects it (the duality gap) and solves again on a fresh
 function.
+
+qrqp stops as converged after a blocked step (step length < 1) when its most violated row
+is already in its active set ("no improvement possible", ``casadi_qp_pr_index``), and
+returns a point 0.3 to 1.1 outside that row as a success (5 of 2000 random well-posed QPs
+with active rows; found by the long fuzz profile). Its retry (:meth:`CasadiBackend._forget`)
+resumes from the returned x and multipliers (``x0``, ``lam_a0``: its active set), from
+which it completes the iterations (the optimum to 1e-15 on all five).
+
+HiGHS (``casadi:highs``) is not offered (:data:`WITHDRAWN`): its QP solver fails on
+well-posed strictly convex QPs in ways no setting or retry removes.
 """
 
 from __future__ import annotations
@@ -39,22 +43,30 @@ except ImportError:  # pragma: no cover - the registry reports it
     casadi = None
 
 #: the plugins' own absolute tolerances: DAQP's primal_tol, qpOASES's termination tolerance
-#: (5e6 eps), qrqp's constr_viol_tol; HiGHS's QP: measured (stationarity to 2.2e-6 on the
-#: wls problems of tests/test_formulations.py, its feasibility tolerances being 1e-7)
-_ATOL = {"daqp": 1e-6, "highs": 1e-6, "qpoases": 1e-9, "qrqp": 1e-8}
+#: (5e6 eps), qrqp's constr_viol_tol
+_ATOL = {"daqp": 1e-6, "qpoases": 1e-9, "qrqp": 1e-8}
 #: the active-set plugins: complementary duals (Backend.complementary)
-_ACTIVE_SET = {"daqp", "highs", "qpoases", "qrqp"}
+_ACTIVE_SET = {"daqp", "qpoases", "qrqp"}
+#: the plugins whose retry resumes from the failed call's point and active set
+_RESUMES = {"qrqp"}
 
 # plugin -> (its quiet options, its default tolerances); licensed plugins are left out
 _PLUGINS = {
     "daqp": ({}, {}),
-    "highs": ({"highs": {"output_flag": False}}, {"qp_regularization_value": 1e-12}),
     "osqp": ({"osqp": {"verbose": False}},
              {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
               "max_iter": 20_000, "sigma": 1e-12, "polishing": False}),
     "proxqp": ({"proxqp": {}}, {"eps_abs": 1e-9, "eps_rel": 0.0}),
     "qpoases": ({"printLevel": "none"}, {}),
     "qrqp": ({"print_iter": False, "print_header": False, "print_info": False}, {}),
+}
+
+#: plugins casadi loads that qpvfs does not offer, and why (get_backend's error says it)
+WITHDRAWN = {
+    "highs": "HiGHS 1.13's QP solver fails on about 7 in 10,000 well-posed strictly convex "
+             "QPs with inequality rows (status 'Not Set' or 'Unbounded', or a NaN x), whatever "
+             "its settings, and returns row duals of an earlier iterate (a stationarity "
+             "residual of 1e-4 at the optimal x); use casadi:daqp, casadi:qpoases or casadi:qrqp",
 }
 
 
@@ -79,29 +91,38 @@ class CasadiBackend(Backend):
         super().__init__(**settings)
         self._options = _options(plugin, quiet, self.settings)
         self._used = False  # until a first call returns, an exception blames the settings
+        self._last: dict = {}  # qrqp: the start at the last call's result (for a retry)
+        self._resume: dict = {}  # the start of the next call
 
     def _solve(self, qp: QP) -> Solution:
         M, lba, uba = qp.stacked()
-        if self.plugin == "highs":  # free identity rows: see the module docstring
-            M, lba, uba = _with_free_rows(M, lba, uba)
         solver = self._objects.get(M.shape)
         if solver is None:
             solver = self._keep(M.shape, self._create(*M.shape))
         start = time.perf_counter()
+        start_at, self._resume = self._resume, {}
         try:
-            out = solver(h=qp.P, g=qp.q, a=M, lba=lba, uba=uba)
-        except Exception as err:  # some plugins (highs) read their options only here
+            out = solver(h=qp.P, g=qp.q, a=M, lba=lba, uba=uba, **start_at)
+        except Exception as err:  # a plugin may read some options only here
             if self._used:
                 self.raised(qp, err)
             raise self.settings_error(err) from err
         elapsed_us = (time.perf_counter() - start) * 1e6
         self._used = True
+        if self.plugin in _RESUMES:
+            self._last = {f"{key}0": np.asarray(out[key]) for key in ("x", "lam_a", "lam_x")}
         stats = solver.stats()
         if not stats.get("success", False):
             self.fail(qp, stats.get("return_status", "failed"))
         lam = np.asarray(out["lam_a"]).ravel()[: qp.n_eq + qp.n_in]
         return Solution(np.asarray(out["x"]).ravel(), lam[: qp.n_eq], lam[qp.n_eq:], "solved",
                         max(int(stats.get("iter_count", 0)), 0), elapsed_us, self.name)
+
+    def _forget(self, attempt: int = 1) -> bool:
+        """Drop the functions before the retry of a failed call; qrqp's retry resumes from
+        the failed call's x and multipliers (module docstring)."""
+        self._resume = self._last
+        return super()._forget(attempt)
 
     def _create(self, m: int, n: int):
         sparsity = {"h": casadi.Sparsity.dense(n, n), "a": casadi.Sparsity.dense(m, n)}
@@ -113,13 +134,6 @@ class CasadiBackend(Backend):
                                  f"{self.settings}: {_reason(err)}")
             error.status = _reason(err)
             raise error from err
-
-
-def _with_free_rows(M: np.ndarray, lba: np.ndarray, uba: np.ndarray):
-    """``[M; I]`` with the bounds ``-inf <= x <= inf`` on the identity rows."""
-    n = M.shape[1]
-    free = np.full(n, np.inf)
-    return np.vstack([M, np.eye(n)]), np.concatenate([lba, -free]), np.concatenate([uba, free])
 
 
 def _options(plugin: str, quiet: dict, settings: dict) -> dict:

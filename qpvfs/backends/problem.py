@@ -93,11 +93,16 @@ class QP:
     def norms(self) -> tuple[float, float, float, float, float]:
         """Check the data (:meth:`check`) and return the Frobenius norms of P, q, A, b and C
         (0 for an absent block), the scales of the verification."""
+        with np.errstate(over="ignore", invalid="ignore"):  # data near overflow: refused, silently
+            return self.norms_quiet()
+
+    def norms_quiet(self) -> tuple[float, float, float, float, float]:
+        """:meth:`norms` for a caller that silences numpy's floating-point warnings
+        (:meth:`qpvfs.backends.Backend.solve`)."""
         squares = self._passes()
         if squares is None:
             self._diagnose()  # raises, or returns on a false alarm: norms without overflow
-            return tuple(0.0 if a is None else float(np.linalg.norm(a))
-                         for a in (self.P, self.q, self.A, self.b, self.C))
+            return tuple(0.0 if a is None else _norm(a) for a in (self.P, self.q, self.A, self.b, self.C))
         return tuple(math.sqrt(v) for v in squares)
 
     def _passes(self) -> tuple[float, ...] | None:
@@ -183,9 +188,22 @@ def _sum(a: np.ndarray):
 
 def _sq(a: np.ndarray) -> float:
     """Sum of the squares of ``a``: at most MAX_QP_MAGNITUDE^2 if every entry is in range
-    (NaN or inf makes it non-finite; a false alarm on many entries near the limit)."""
+    (NaN or inf makes it non-finite; a false alarm on many entries near the limit); NaN
+    where it underflows (below _TINY) on a non-zero ``a``, whose norm :func:`_norm` gives."""
     v = a.ravel()
-    return float(v.dot(v))
+    square = float(v.dot(v))
+    return square if square > _TINY or not (square or v.any()) else math.nan
+
+
+#: sums of squares below it have lost precision to underflow (entries below ~1e-145)
+_TINY = 1e-290
+
+
+def _norm(a: np.ndarray) -> float:
+    """The Frobenius norm of ``a`` computed at unit scale: no underflow or overflow (a P of
+    1e-200 had the norm 0, and its QP was solved as an LP: ProxQP ran 40 s on it)."""
+    peak = float(np.abs(a).max(initial=0.0))
+    return peak * float(np.linalg.norm(a / peak)) if peak > 0.0 else 0.0
 
 
 def _bounds_in_range(l: np.ndarray, u: np.ndarray) -> bool:

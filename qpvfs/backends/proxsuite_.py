@@ -21,6 +21,7 @@ _EMPTY = np.zeros(0)
 #: point iterations still converge to the exact optimum, in a few more iterations
 RETRY_RHO = 1e-6
 
+
 try:
     from proxsuite import proxqp
 
@@ -36,7 +37,8 @@ class ProxsuiteBackend(Backend):
     #: ProxQP's duals are tested for complementarity too: it may report a non-optimal
     #: point as solved (:meth:`_forget`)
     complementary = True
-    _cold = False
+    #: the retry in progress (:meth:`_forget`): 0 none, 1 fresh, 2 fresh with the gap test
+    _cold = 0
     defaults = {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_primal_inf": 1e-12,
                 "eps_dual_inf": 1e-12, "max_iter": 10_000, "rho": 1e-12, "warm_start": True}
 
@@ -50,11 +52,9 @@ class ProxsuiteBackend(Backend):
         solver = self._objects.get(shape)
         start = time.perf_counter()
         if self._cold:  # the retry of a failed solve (:meth:`_forget`): one object, not kept
-            self._cold = False
-            solver = self._create(qp, proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS,
-                                  max(self.settings["rho"], RETRY_RHO))
+            solver, self._cold = self._create(qp, retry=self._cold), 0
         elif solver is None:
-            solver = self._keep(shape, self._create(qp, self._guess(), self.settings["rho"]))
+            solver = self._keep(shape, self._create(qp))
         else:
             solver.update(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u)
         solver.solve()
@@ -68,13 +68,19 @@ class ProxsuiteBackend(Backend):
         z = res.z.copy() if shape[2] else _EMPTY
         return Solution(res.x.copy(), y, z, "solved", info.iter, elapsed_us, self.name)
 
-    def _create(self, qp: QP, guess, rho: float):
+    def _create(self, qp: QP, retry: int = 0):
+        """A ProxQP object for ``qp`` with the settings, or those of retry ``retry``
+        (:meth:`_forget`)."""
         solver = proxqp.dense.QP(qp.n, qp.n_eq, qp.n_in)
         s, opts = solver.settings, self.settings
         for key in ("eps_abs", "eps_rel", "eps_primal_inf", "eps_dual_inf", "max_iter"):
             setattr(s, key, opts[key])
+        for key, value in (duality_gap(opts) if retry == 2 else {}).items():
+            setattr(s, key, value)
         s.verbose = False
-        s.initial_guess = guess
+        s.initial_guess = (proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS if retry
+                           else self._guess())
+        rho = max(opts["rho"], RETRY_RHO) if retry else opts["rho"]
         solver.init(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u, rho=rho)
         return solver
 
@@ -83,10 +89,24 @@ class ProxsuiteBackend(Backend):
         return (proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
                 if self.settings["warm_start"] else proxqp.InitialGuess.NO_INITIAL_GUESS)
 
-    def _forget(self) -> None:
-        """Drop the objects; the retry runs on one fresh object from ProxQP's
-        equality-constrained initial guess with rho >= :data:`RETRY_RHO`. At rho = 1e-12,
+    def _forget(self, attempt: int = 1) -> bool:
+        """Drop the objects; retry ``attempt`` (1 or 2) runs on one fresh object from
+        ProxQP's equality-constrained initial guess with rho >= :data:`RETRY_RHO`, the
+        second with ProxQP's own duality-gap test too (:func:`duality_gap`). At rho = 1e-12,
         ProxQP 0.8 can stop after two or three iterations at a non-optimal point with
         multipliers on inactive rows, reported solved (the duality-gap check catches it)."""
         super()._forget()
-        self._cold = True
+        self._cold = attempt if attempt <= 2 else 0
+        return bool(self._cold)
+
+
+def duality_gap(settings: dict) -> dict:
+    """ProxQP's settings testing its duality gap at its residual tolerances: without them
+    ProxQP stops where the primal and dual residuals are small but multipliers sit on
+    inactive rows, 0.08 to 0.5 off the optimum, also from its equality-constrained guess at
+    rho = 1e-6 (found by the long fuzz profile). Set for the last retry only: the test makes
+    ProxQP declare infeasible the nearly infeasible level-2 QPs of an hqp cascade within
+    hard rows (which hold only to the primal tolerance), and the first retry as it was keeps
+    the committed reports' runs as they were."""
+    return {"check_duality_gap": True, "eps_duality_gap_abs": settings["eps_abs"],
+            "eps_duality_gap_rel": settings["eps_rel"]}

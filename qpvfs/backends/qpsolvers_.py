@@ -17,6 +17,7 @@ import warnings
 import numpy as np
 
 from qpvfs.backends.base import QP, Backend, Solution
+from qpvfs.backends.proxsuite_ import RETRY_RHO, duality_gap
 
 __all__ = ["QpsolversBackend", "qpsolvers_names"]
 
@@ -33,7 +34,10 @@ _DEFAULTS = {  # the persistent backends' tolerances, for a like-for-like compar
 }
 #: the solvers' own absolute feasibility tolerances (DAQP's primal_tol; quadprog is exact)
 _ATOL = {"daqp": 1e-6}
-_ACTIVE_SET = {"daqp", "quadprog", "qpoases"}
+#: the solvers whose duals are tested for complementarity: the active-set ones, and ProxQP
+#: (it returned x 0.5 off the optimum, feasible and stationary with multipliers on inactive
+#: rows, as verified: found by the long fuzz profile)
+_COMPLEMENTARY = {"daqp", "quadprog", "qpoases", "proxqp"}
 
 
 def qpsolvers_names() -> list[str]:
@@ -51,9 +55,10 @@ class QpsolversBackend(Backend):
         self.solver = solver
         self.defaults = _DEFAULTS.get(solver, {})
         self.solver_atol = _ATOL.get(solver, 0.0)
-        self.complementary = solver in _ACTIVE_SET
+        self.complementary = solver in _COMPLEMENTARY
         super().__init__(**settings)
         self._used = False  # until a first solve returns, an exception blames the settings
+        self._retry: dict = {}  # the settings of the retry of a failed solve (:meth:`_forget`)
 
     def _solve(self, qp: QP) -> Solution:
         G, h, rows, signs = _one_sided(qp)
@@ -65,7 +70,8 @@ class QpsolversBackend(Backend):
             start = time.perf_counter()
             problem = qpsolvers.Problem(P, qp.q, G, h, A, qp.b)
             try:
-                sol = qpsolvers.solve_problem(problem, self.solver, **self.settings)
+                settings, self._retry = {**self.settings, **self._retry}, {}
+                sol = qpsolvers.solve_problem(problem, self.solver, **settings)
             except Exception as err:
                 if self._used or isinstance(err, qpsolvers.ProblemError):  # e.g. P not definite
                     self.raised(qp, err)
@@ -79,6 +85,15 @@ class QpsolversBackend(Backend):
             np.add.at(z, rows, signs * sol.z)
         y = sol.y if sol.y is not None and qp.n_eq else np.zeros(qp.n_eq)
         return Solution(np.asarray(sol.x, dtype=float), y, z, "solved", 0, elapsed_us, self.name)
+
+
+    def _forget(self, attempt: int = 1) -> bool:
+        """ProxQP's failed solve is retried once at rho >= RETRY_RHO with its duality-gap
+        test, as on the persistent ``proxsuite`` backend; the other solvers would repeat it."""
+        if self.solver != "proxqp" or attempt > 1:
+            return False
+        self._retry = {"rho": max(self.settings.get("rho", 0.0), RETRY_RHO), **duality_gap(self.settings)}
+        return True
 
 
 def _one_sided(qp: QP):
