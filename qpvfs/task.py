@@ -9,7 +9,7 @@ constraints l <= C qdot <= u that :mod:`qpvfs.constraints` give.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -31,9 +31,19 @@ class Task:
     r: np.ndarray
     damping: float = 0.0
 
+    @cached_property
+    def row_factors(self) -> tuple[np.ndarray, np.ndarray]:
+        """(s, V^T) of the thin SVD M = U diag(s) V^T, computed once per task (and shared
+        with :meth:`without_error`'s task, of the same M)."""
+        _, s, vt = np.linalg.svd(self.M, full_matrices=False)
+        return s, vt
+
     def without_error(self) -> Task:
         """The same task with r = 0: its solution with g is the projected g."""
-        return Task(self.M, np.zeros_like(self.r), self.damping)
+        task = Task(self.M, np.zeros_like(self.r), self.damping)
+        if "row_factors" in self.__dict__:  # already computed: the same M
+            task.__dict__["row_factors"] = self.row_factors
+        return task
 
 
 @dataclass(frozen=True)
@@ -68,6 +78,7 @@ def norm_task(J: np.ndarray, e: np.ndarray, gain: float) -> Task:
     return Task((J.T @ e)[None, :], np.array([-gain * float(e @ e)]))
 
 
+@lru_cache(maxsize=None)
 def empty_task(n: int) -> Task:
-    """The task of no row: its solution is g (or 0 without g)."""
+    """The task of no row: its solution is g (or 0 without g); cached (it has no entry)."""
     return Task(np.zeros((0, n)), np.zeros(0))

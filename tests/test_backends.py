@@ -291,6 +291,15 @@ class TestProblemChecks:
             with pytest.raises(DomainError, match=rf"QP.{field} must be of magnitude <= 1e\+150"):
                 get_backend("numpy").solve(QP(**fields))
 
+    def test_a_huge_wrong_x_is_refused(self):
+        """||x||^2 of an x of 1e200 overflowed: every tolerance became inf and passed a row
+        violated by 1e200 (found with the fuzz's QPs of P ~ 1e-200, optimum ~ 1e186)."""
+        backend = get_backend("numpy")
+        backend._solve = lambda qp: Solution(np.array([1e200, 0.0]), z=np.zeros(1))
+        qp = QP(np.eye(2), np.zeros(2), C=np.array([[1.0, 0.0]]), l=np.array([-np.inf]), u=np.ones(1))
+        with pytest.raises(SolverError, match=r"row 0 of C x is 1e\+200, outside \[-inf, 1\] by 1e\+200"):
+            backend.solve(qp)
+
     def test_non_finite_x_is_refused(self):
         backend = get_backend("numpy")
         backend._solve = lambda qp: Solution(np.array([0.0, np.inf]))
@@ -614,6 +623,13 @@ _FUZZ_FOUND = {
         A=np.array([[0.07794622, 2.23540681, 0.80493372]]), b=np.array([-3.15868151]),
         C=np.array([[-0.69669742, -0.44599523, -1.45681903], [-0.04850934, 0.94493955, -1.83982525]]),
         l=np.array([-np.inf, -2.18608905]), u=np.array([-0.15365864, -0.18608905])),
+    # qrqp: "Failed to calculate search direction" (a singular active set; also on resuming
+    # with the rows it enforces at a zero multiplier)
+    "casadi:qrqp singular": QP(
+        P=np.array([[6.77570134, 1.12639337], [1.12639337, 0.98712029]]),
+        q=np.array([10.16082066, -1.52950775]),
+        C=np.array([[0.23538092, 1.57562603], [0.31664502, 0.51054666], [-1.49311668, 2.25272912]]),
+        l=np.array([-np.inf, -1.38578882, 1.94585856]), u=np.array([2.40534473e-03, 6.14211177e-01, 3.94585856])),
     # ProxQP: a duality gap of 1.4e-5 even after its retry at rho = 1e-6 (0.08 off at 1e-12)
     "proxsuite": QP(
         P=np.array([[3.23484453, -1.07958045, -0.14739596], [-1.07958045, 2.35977135, 0.9815614],

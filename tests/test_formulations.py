@@ -581,3 +581,18 @@ def test_the_projector_of_an_active_subnormal_row_is_finite_and_scale_invariant(
     assert np.all(np.isfinite(tiny))
     np.testing.assert_allclose(tiny, unit, atol=1e-12)
     assert np.linalg.matrix_rank(unit, tol=1e-8) == 1  # the decrease row removes one direction
+
+
+def test_hqp_factors_the_task_once_per_command(monkeypatch):
+    """The main part and the part due to g share the task's M: its SVD (the row space held
+    by level 2) is computed once per command, not once per part, for the same command."""
+    rng = np.random.default_rng(3)
+    J, e, g = rng.standard_normal((4, 6)), rng.standard_normal(4), rng.standard_normal(6)
+    law = get_law("classical", "hqp", "proxsuite")
+    expected = get_law("classical")(J, e, None, g)
+    calls, svd = [], np.linalg.svd
+    monkeypatch.setattr(np.linalg, "svd", lambda *a, **k: calls.append(1) or svd(*a, **k))
+    qdot = law(J, e, None, g)
+    monkeypatch.undo()
+    np.testing.assert_allclose(qdot, expected, atol=1e-6)
+    assert len(calls) == 1  # was 2: once for the main part, once for the part due to g

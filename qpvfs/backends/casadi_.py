@@ -17,9 +17,11 @@ function.
 qrqp stops as converged after a blocked step (step length < 1) when its most violated row
 is already in its active set ("no improvement possible", ``casadi_qp_pr_index``), and
 returns a point 0.3 to 1.1 outside that row as a success (5 of 2000 random well-posed QPs
-with active rows; found by the long fuzz profile). Its retry (:meth:`CasadiBackend._forget`)
-resumes from the returned x and multipliers (``x0``, ``lam_a0``: its active set), from
-which it completes the iterations (the optimum to 1e-15 on all five).
+with active rows; found by the long fuzz profile), or fails on a singular active set
+("Failed to calculate search direction"). Its retry (:meth:`CasadiBackend._forget`) resumes
+from the returned x and multipliers (``x0``, ``lam_a0``: its active set, without the rows
+it enforces with a zero multiplier), from which it completes the iterations: the optimum
+on all 28 such QPs of 20,000 (the full multipliers: 5 failures; x alone: 17).
 
 HiGHS (``casadi:highs``) is not offered (:data:`WITHDRAWN`): its QP solver fails on
 well-posed strictly convex QPs in ways no setting or retry removes.
@@ -110,7 +112,8 @@ class CasadiBackend(Backend):
         elapsed_us = (time.perf_counter() - start) * 1e6
         self._used = True
         if self.plugin in _RESUMES:
-            self._last = {f"{key}0": np.asarray(out[key]) for key in ("x", "lam_a", "lam_x")}
+            self._last = {"x0": np.asarray(out["x"]), **{f"{key}0": _active_set(out[key])
+                                                        for key in ("lam_a", "lam_x")}}
         stats = solver.stats()
         if not stats.get("success", False):
             self.fail(qp, stats.get("return_status", "failed"))
@@ -134,6 +137,17 @@ class CasadiBackend(Backend):
                                  f"{self.settings}: {_reason(err)}")
             error.status = _reason(err)
             raise error from err
+
+
+def _active_set(lam) -> np.ndarray:
+    """qrqp's multipliers without the rows it enforces with a zero multiplier (marked
+    +-DBL_MIN): resuming with them, qrqp can fail again ("Failed to calculate search
+    direction" on a singular active set)."""
+    lam = np.asarray(lam)
+    return np.where(np.abs(lam) <= _DBL_MIN, 0.0, lam)
+
+
+_DBL_MIN = float(np.finfo(float).tiny)
 
 
 def _options(plugin: str, quiet: dict, settings: dict) -> dict:

@@ -15,7 +15,6 @@ symmetric (to :data:`SYMMETRY_RTOL`) and positive semidefinite; only symmetry is
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -23,7 +22,8 @@ import numpy as np
 
 from qpvfs.errors import DomainError, ShapeError
 
-__all__ = ["MAX_QP_MAGNITUDE", "QP", "SYMMETRY_RTOL", "Solution", "UNIT_SCALE_LOG2", "finite", "unit_scales"]
+__all__ = ["MAX_QP_MAGNITUDE", "QP", "SYMMETRY_RTOL", "Solution", "UNIT_SCALE_LOG2", "finite", "safe_norm",
+           "unit_scales"]
 
 _EMPTY = np.zeros(0)
 #: largest ||P - P^T||_F / ||P||_F accepted: far above the rounding of a product M^T W M
@@ -37,9 +37,10 @@ _FIELDS = ("P", "q", "A", "b", "C", "l", "u")
 _F64 = np.dtype(np.float64)
 
 
-@dataclass(frozen=True)
-class QP:
-    """Dense QP data; ``A``/``b`` and ``C``/``l``/``u`` are optional (no rows)."""
+class QP(NamedTuple):
+    """Dense QP data; ``A``/``b`` and ``C``/``l``/``u`` are optional (no rows). Immutable; a
+    named tuple rather than a frozen dataclass: built at every solve, in a fifth of the
+    time (0.5 against 2.5 µs)."""
 
     P: np.ndarray
     q: np.ndarray
@@ -102,7 +103,7 @@ class QP:
         squares = self._passes()
         if squares is None:
             self._diagnose()  # raises, or returns on a false alarm: norms without overflow
-            return tuple(0.0 if a is None else _norm(a) for a in (self.P, self.q, self.A, self.b, self.C))
+            return tuple(0.0 if a is None else safe_norm(a) for a in (self.P, self.q, self.A, self.b, self.C))
         return tuple(math.sqrt(v) for v in squares)
 
     def _passes(self) -> tuple[float, ...] | None:
@@ -189,7 +190,7 @@ def _sum(a: np.ndarray):
 def _sq(a: np.ndarray) -> float:
     """Sum of the squares of ``a``: at most MAX_QP_MAGNITUDE^2 if every entry is in range
     (NaN or inf makes it non-finite; a false alarm on many entries near the limit); NaN
-    where it underflows (below _TINY) on a non-zero ``a``, whose norm :func:`_norm` gives."""
+    where it underflows (below _TINY) on a non-zero ``a``, whose norm :func:`safe_norm` gives."""
     v = a.ravel()
     square = float(v.dot(v))
     return square if square > _TINY or not (square or v.any()) else math.nan
@@ -199,7 +200,7 @@ def _sq(a: np.ndarray) -> float:
 _TINY = 1e-290
 
 
-def _norm(a: np.ndarray) -> float:
+def safe_norm(a: np.ndarray) -> float:
     """The Frobenius norm of ``a`` computed at unit scale: no underflow or overflow (a P of
     1e-200 had the norm 0, and its QP was solved as an LP: ProxQP ran 40 s on it)."""
     peak = float(np.abs(a).max(initial=0.0))

@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from qpvfs.backends.problem import QP, Solution, finite
+from qpvfs.backends.problem import QP, Solution, finite, safe_norm
 
 __all__ = ["ATOL_FACTOR", "DUAL_RTOL", "PRIMAL_RTOL", "verify"]
 
@@ -51,7 +51,7 @@ def verify(qp: QP, sol: Solution, norms: tuple, atol: float, gap: bool) -> str |
     nP, nq, nA, nb, nC = norms
     if x.shape != (qp.n,) or not finite(x):
         return f"a non-finite x (or of shape {x.shape})"
-    nx = math.sqrt(x.dot(x))
+    nx = _length(x)
     Px = P @ x
     r = Px + q
     scale = nP * nx + nq
@@ -63,7 +63,7 @@ def verify(qp: QP, sol: Solution, norms: tuple, atol: float, gap: bool) -> str |
             return f"||A x - b|| = {res:.3g} > {tol:.3g}"
         if y.shape == (qp.n_eq,):
             r += A.T @ y
-            scale += nA * math.sqrt(y.dot(y))
+            scale += nA * _length(y)
     gap_sum = gap_tol = 0.0
     if qp.n_in:
         C, l, u = qp.C, qp.l, qp.u
@@ -79,7 +79,7 @@ def verify(qp: QP, sol: Solution, norms: tuple, atol: float, gap: bool) -> str |
                         f"by {max(lo[i], hi[i]):.3g} > {base + PRIMAL_RTOL * abs(side):.3g}")
         if z.shape == (qp.n_in,):
             r += C.T @ z
-            scale += nC * math.sqrt(z.dot(z))
+            scale += nC * _length(z)
             if gap:
                 gap_sum, gap_tol = _gap(x, Px, q, z, Cx, lo, hi, l, u, atol)
     stat, tol = math.sqrt(r.dot(r)), atol + DUAL_RTOL * scale
@@ -89,6 +89,13 @@ def verify(qp: QP, sol: Solution, norms: tuple, atol: float, gap: bool) -> str |
         return (f"a duality gap sum |z_i| slack_i = {gap_sum:.3g} > {gap_tol:.3g} "
                 f"(an inactive row with z_i != 0)")
     return None
+
+
+def _length(v: np.ndarray) -> float:
+    """||v||, also where its square overflows (an x of 1e186, the optimum of a QP with
+    P ~ 1e-200: the norm was inf, and so every tolerance, which then passed anything)."""
+    square = v.dot(v)
+    return math.sqrt(square) if square < math.inf else safe_norm(v)
 
 
 def _gap(x, Px, q, z, Cx, lo, hi, l, u, atol: float) -> tuple[float, float]:

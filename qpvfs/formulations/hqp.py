@@ -27,7 +27,7 @@ import numpy as np
 
 from qpvfs.backends import Backend
 from qpvfs.formulations.qp import task_qp
-from qpvfs.task import Hard, Task
+from qpvfs.task import Hard, Task, empty_task
 from qpvfs.formulations.wls import damped_projector
 from qpvfs.validation import check_nonnegative
 
@@ -60,8 +60,8 @@ class Hqp:
         """The cascade's qdot for ``task``, secondary motion ``g`` and hard constraints."""
         if task.damping:
             return self.backend.solve(task_qp(task, task.damping, g, hard)).x
-        Vr = self._row_space(task.M)
-        last = Task(np.zeros((0, task.M.shape[1])), np.zeros(0))  # min ||qdot - g||^2
+        Vr = self._row_space(task)
+        last = empty_task(task.M.shape[1])  # min ||qdot - g||^2
         if not Vr.shape[0]:
             return self.backend.solve(task_qp(last, 1.0, g, hard)).x
         if hard is None and not task.r.any():  # min ||M qdot||^2: qdot_1 = 0 exactly
@@ -76,13 +76,15 @@ class Hqp:
         """The matrix the cascade applies to g: I - V_r V_r^T (damped: as ``wls``)."""
         if task.damping:
             return damped_projector(task.M, task.damping)
-        Vr = self._row_space(task.M)
+        Vr = self._row_space(task)
         return np.eye(task.M.shape[1]) - Vr.T @ Vr
 
-    def _row_space(self, M: np.ndarray) -> np.ndarray:
-        """V_r^T (r, n): an orthonormal basis of the row space of M."""
+    def _row_space(self, task: Task) -> np.ndarray:
+        """V_r^T (r, n): an orthonormal basis of the row space of the task's M (its SVD
+        computed once for the task and its r = 0 twin, the part due to g)."""
+        M = task.M
         if not M.shape[0]:
             return M
-        _, s, vt = np.linalg.svd(M, full_matrices=False)
+        s, vt = task.row_factors
         rtol = max(M.shape) * np.finfo(float).eps if self.rtol is None else self.rtol
         return vt[s > rtol * s[0]] if s[0] > 0.0 else vt[:0]
