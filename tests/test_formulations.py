@@ -596,3 +596,22 @@ def test_hqp_factors_the_task_once_per_command(monkeypatch):
     monkeypatch.undo()
     np.testing.assert_allclose(qdot, expected, atol=1e-6)
     assert len(calls) == 1  # was 2: once for the main part, once for the part due to g
+
+
+@pytest.mark.parametrize("k, n", [(0, 3), (1, 6), (8, 6), (3, 7), (40, 20)])
+def test_task_qp_builds_what_solve_built_skips_checking(k, n):
+    """Backend.solve(qp, built=True) skips the type, shape and symmetry checks: task_qp's P
+    is exactly symmetric (a symmetric BLAS product), its norms are those of the full check,
+    and the magnitudes are still checked."""
+    from qpvfs.formulations.qp import task_qp
+    from qpvfs.task import Task
+
+    rng = np.random.default_rng(k + n)
+    M = rng.standard_normal((k, n)) * rng.random(k)[:, None] * 3
+    qp = task_qp(Task(M, rng.standard_normal(k)), 1e-6, rng.standard_normal(n),
+                 (rng.standard_normal((2, n)), -np.ones(2), np.ones(2)))
+    assert np.array_equal(qp.P, qp.P.T) and qp.P.dtype == np.float64
+    assert qp.norms_quiet(built=True) == qp.norms()
+    huge = task_qp(Task(M, 1e80 * np.ones(k)), 1e-6, 1e160 * np.ones(n))
+    with pytest.raises(DomainError, match=r"QP.q must be of magnitude <= 1e\+150"):
+        get_backend("proxsuite").solve(huge, built=True)

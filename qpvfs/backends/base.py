@@ -117,9 +117,11 @@ class Backend:
         qpvfs knows it, else :attr:`solver_atol`."""
         return float(self.settings["eps_abs"]) if "eps_abs" in self.defaults else self.solver_atol
 
-    def solve(self, qp: QP) -> Solution:
+    def solve(self, qp: QP, *, built: bool = False) -> Solution:
         """Solve ``qp`` and verify the result (module docstring); raise :class:`SolverError`
-        (with problem, status and residuals) on failure.
+        (with problem, status and residuals) on failure. ``built``: ``qp`` comes from
+        :func:`qpvfs.formulations.qp.task_qp` (:meth:`QP.norms_quiet`: the checks that hold
+        by construction are skipped; the magnitudes and bounds are checked).
 
         A solve that fails, or whose result fails the verification, is retried while a
         retry can differ (:meth:`_forget`): a persistent backend's reused (warm-started)
@@ -127,7 +129,7 @@ class Backend:
         call history; ProxQP and qrqp as their backends say.
         """
         with np.errstate(over="ignore", invalid="ignore"):  # data or results near overflow
-            norms = qp.norms_quiet()                         # are refused, without a warning
+            norms = qp.norms_quiet(built)                    # are refused, without a warning
             scales = unit_scales(qp, norms)
             attempt = 0
             while True:

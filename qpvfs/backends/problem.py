@@ -97,10 +97,12 @@ class QP(NamedTuple):
         with np.errstate(over="ignore", invalid="ignore"):  # data near overflow: refused, silently
             return self.norms_quiet()
 
-    def norms_quiet(self) -> tuple[float, float, float, float, float]:
+    def norms_quiet(self, built: bool = False) -> tuple[float, float, float, float, float]:
         """:meth:`norms` for a caller that silences numpy's floating-point warnings
-        (:meth:`qpvfs.backends.Backend.solve`)."""
-        squares = self._passes()
+        (:meth:`qpvfs.backends.Backend.solve`); ``built``: the QP comes from
+        :func:`qpvfs.formulations.qp.task_qp`, whose types, shapes and exactly symmetric P
+        hold by construction: only the magnitudes and the bounds are checked."""
+        squares = self._built_squares() if built else self._passes()
         if squares is None:
             self._diagnose()  # raises, or returns on a false alarm: norms without overflow
             return tuple(0.0 if a is None else safe_norm(a) for a in (self.P, self.q, self.A, self.b, self.C))
@@ -141,6 +143,18 @@ class QP(NamedTuple):
                 squares[4] = _sq(C)
         except (AttributeError, IndexError, TypeError):  # None or not an array: diagnosed below
             return None
+        return squares if sum(squares) <= MAX_QP_MAGNITUDE**2 else None  # false on NaN
+
+    def _built_squares(self) -> list[float] | None:
+        """:meth:`_passes` without the type, shape and symmetry checks."""
+        squares = [_sq(self.P), _sq(self.q), 0.0, 0.0, 0.0]
+        if self.A is not None:
+            squares[2:4] = _sq(self.A), _sq(self.b)
+        if self.C is not None:
+            l, u = self.l, self.u
+            if np.count_nonzero(l <= u) != l.shape[0] or not _bounds_in_range(l, u):
+                return None
+            squares[4] = _sq(self.C)
         return squares if sum(squares) <= MAX_QP_MAGNITUDE**2 else None  # false on NaN
 
     def _diagnose(self) -> None:

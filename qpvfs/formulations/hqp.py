@@ -59,18 +59,18 @@ class Hqp:
     def solve(self, task: Task, g: np.ndarray | None, hard: Hard = None) -> np.ndarray:
         """The cascade's qdot for ``task``, secondary motion ``g`` and hard constraints."""
         if task.damping:
-            return self.backend.solve(task_qp(task, task.damping, g, hard)).x
+            return self.backend.solve(task_qp(task, task.damping, g, hard), built=True).x
         Vr = self._row_space(task)
         last = empty_task(task.M.shape[1])  # min ||qdot - g||^2
         if not Vr.shape[0]:
-            return self.backend.solve(task_qp(last, 1.0, g, hard)).x
+            return self.backend.solve(task_qp(last, 1.0, g, hard), built=True).x
         if hard is None and not task.r.any():  # min ||M qdot||^2: qdot_1 = 0 exactly
             first = np.zeros(task.M.shape[1])
         else:
-            first = self.backend.solve(task_qp(task, self.ridge, None, hard)).x
+            first = self.backend.solve(task_qp(task, self.ridge, None, hard), built=True).x
         if Vr.shape[0] == task.M.shape[1]:  # level 1 fixes every direction: nothing left
             return first
-        return self.backend.solve(task_qp(last, 1.0, g, hard, Vr, Vr @ first)).x
+        return self.backend.solve(task_qp(last, 1.0, g, hard, Vr, Vr @ first), built=True).x
 
     def projector(self, task: Task) -> np.ndarray:
         """The matrix the cascade applies to g: I - V_r V_r^T (damped: as ``wls``)."""

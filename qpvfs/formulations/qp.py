@@ -1,4 +1,6 @@
-"""A least-squares task and hard rows as one :class:`qpvfs.backends.QP`."""
+"""A least-squares task and hard rows as one :class:`qpvfs.backends.QP`, solved with
+``Backend.solve(qp, built=True)``: its float64 arrays, shapes and exactly symmetric P
+(M^T M, a symmetric BLAS product, plus a weight on the diagonal) hold by construction."""
 
 from __future__ import annotations
 

@@ -46,7 +46,7 @@ class Wls:
 
     def solve(self, task: Task, g: np.ndarray | None, hard: Hard = None) -> np.ndarray:
         """qdot minimising ||M qdot - r||^2 + eps ||qdot - g||^2 within ``hard``."""
-        return self.backend.solve(task_qp(task, task.damping or self.eps, g, hard)).x
+        return self.backend.solve(task_qp(task, task.damping or self.eps, g, hard), built=True).x
 
     def projector(self, task: Task) -> np.ndarray:
         """The matrix the unconstrained solution applies to g: eps (M^T M + eps I)^-1."""
