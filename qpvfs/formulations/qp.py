@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from qpvfs.backends import QP
-from qpvfs.task import Hard, Task
+from qpvfs.task import Hard, Task, identity
 
 __all__ = ["task_qp"]
 
@@ -16,11 +16,9 @@ def task_qp(task: Task, weight: float, target: np.ndarray | None, hard: Hard = N
             A: np.ndarray | None = None, b: np.ndarray | None = None) -> QP:
     """min ||M qdot - r||^2 + weight ||qdot - target||^2 s.t. A qdot = b and ``hard``
     (target None: 0)."""
-    M = task.M
-    P = M.T @ M
-    P.flat[:: P.shape[0] + 1] += weight  # in place: P + weight I
-    q = M.T @ task.r
-    np.negative(q, out=q)
+    P = task.M.T @ task.M
+    P += weight * identity(P.shape[0])
+    q = -(task.M.T @ task.r)
     if target is not None:
         q -= weight * target
     C, l, u = hard or (None, None, None)
