@@ -21,7 +21,6 @@ _EMPTY = np.zeros(0)
 #: point iterations still converge to the exact optimum, in a few more iterations
 RETRY_RHO = 1e-6
 
-
 try:
     from proxsuite import proxqp
 

@@ -86,13 +86,13 @@ class QpsolversBackend(Backend):
         y = sol.y if sol.y is not None and qp.n_eq else np.zeros(qp.n_eq)
         return Solution(np.asarray(sol.x, dtype=float), y, z, "solved", 0, elapsed_us, self.name)
 
-
     def _forget(self, attempt: int = 1) -> bool:
         """ProxQP's failed solve is retried once at rho >= RETRY_RHO with its duality-gap
         test, as on the persistent ``proxsuite`` backend; the other solvers would repeat it."""
         if self.solver != "proxqp" or attempt > 1:
             return False
-        self._retry = {"rho": max(self.settings.get("rho", 0.0), RETRY_RHO), **duality_gap(self.settings)}
+        rho = max(self.settings.get("rho", 0.0), RETRY_RHO)
+        self._retry = {"rho": rho, **duality_gap(self.settings)}
         return True
 
 
