@@ -26,7 +26,6 @@ TOL = {
     "casadi:qpoases": (1e-3, 1e-4),
     "casadi:osqp": (1e-3, 1e-5),
     "casadi:proxqp": (1e-3, 1e-3),
-    "casadi:highs": (1e-5, 1e-5),
 }
 WLS_TOL = {name: TOL.get(name, (1e-6, 1e-6))[0] for name in ALL}
 HQP_TOL = {name: TOL.get(name, (1e-6, 1e-6))[1] for name in ALL}
@@ -582,3 +581,37 @@ def test_the_projector_of_an_active_subnormal_row_is_finite_and_scale_invariant(
     assert np.all(np.isfinite(tiny))
     np.testing.assert_allclose(tiny, unit, atol=1e-12)
     assert np.linalg.matrix_rank(unit, tol=1e-8) == 1  # the decrease row removes one direction
+
+
+def test_hqp_factors_the_task_once_per_command(monkeypatch):
+    """The main part and the part due to g share the task's M: its SVD (the row space held
+    by level 2) is computed once per command, not once per part, for the same command."""
+    rng = np.random.default_rng(3)
+    J, e, g = rng.standard_normal((4, 6)), rng.standard_normal(4), rng.standard_normal(6)
+    law = get_law("classical", "hqp", "proxsuite")
+    expected = get_law("classical")(J, e, None, g)
+    calls, svd = [], np.linalg.svd
+    monkeypatch.setattr(np.linalg, "svd", lambda *a, **k: calls.append(1) or svd(*a, **k))
+    qdot = law(J, e, None, g)
+    monkeypatch.undo()
+    np.testing.assert_allclose(qdot, expected, atol=1e-6)
+    assert len(calls) == 1  # was 2: once for the main part, once for the part due to g
+
+
+@pytest.mark.parametrize("k, n", [(0, 3), (1, 6), (8, 6), (3, 7), (40, 20)])
+def test_task_qp_builds_what_solve_built_skips_checking(k, n):
+    """Backend.solve(qp, built=True) skips the type, shape and symmetry checks: task_qp's P
+    is exactly symmetric (a symmetric BLAS product), its norms are those of the full check,
+    and the magnitudes are still checked."""
+    from qpvfs.formulations.qp import task_qp
+    from qpvfs.task import Task
+
+    rng = np.random.default_rng(k + n)
+    M = rng.standard_normal((k, n)) * rng.random(k)[:, None] * 3
+    qp = task_qp(Task(M, rng.standard_normal(k)), 1e-6, rng.standard_normal(n),
+                 (rng.standard_normal((2, n)), -np.ones(2), np.ones(2)))
+    assert np.array_equal(qp.P, qp.P.T) and qp.P.dtype == np.float64
+    assert qp.norms_quiet(built=True) == qp.norms()
+    huge = task_qp(Task(M, 1e80 * np.ones(k)), 1e-6, 1e160 * np.ones(n))
+    with pytest.raises(DomainError, match=r"QP.q must be of magnitude <= 1e\+150"):
+        get_backend("proxsuite").solve(huge, built=True)

@@ -15,7 +15,6 @@ symmetric (to :data:`SYMMETRY_RTOL`) and positive semidefinite; only symmetry is
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -23,7 +22,8 @@ import numpy as np
 
 from qpvfs.errors import DomainError, ShapeError
 
-__all__ = ["MAX_QP_MAGNITUDE", "QP", "SYMMETRY_RTOL", "Solution", "UNIT_SCALE_LOG2", "finite", "unit_scales"]
+__all__ = ["MAX_QP_MAGNITUDE", "QP", "SYMMETRY_RTOL", "Solution", "UNIT_SCALE_LOG2", "finite", "safe_norm",
+           "unit_scales"]
 
 _EMPTY = np.zeros(0)
 #: largest ||P - P^T||_F / ||P||_F accepted: far above the rounding of a product M^T W M
@@ -37,9 +37,10 @@ _FIELDS = ("P", "q", "A", "b", "C", "l", "u")
 _F64 = np.dtype(np.float64)
 
 
-@dataclass(frozen=True)
-class QP:
-    """Dense QP data; ``A``/``b`` and ``C``/``l``/``u`` are optional (no rows)."""
+class QP(NamedTuple):
+    """Dense QP data; ``A``/``b`` and ``C``/``l``/``u`` are optional (no rows). Immutable; a
+    named tuple rather than a frozen dataclass: built at every solve, in a fifth of the
+    time (0.5 against 2.5 µs)."""
 
     P: np.ndarray
     q: np.ndarray
@@ -93,11 +94,18 @@ class QP:
     def norms(self) -> tuple[float, float, float, float, float]:
         """Check the data (:meth:`check`) and return the Frobenius norms of P, q, A, b and C
         (0 for an absent block), the scales of the verification."""
-        squares = self._passes()
+        with np.errstate(over="ignore", invalid="ignore"):  # data near overflow: refused, silently
+            return self.norms_quiet()
+
+    def norms_quiet(self, built: bool = False) -> tuple[float, float, float, float, float]:
+        """:meth:`norms` for a caller that silences numpy's floating-point warnings
+        (:meth:`qpvfs.backends.Backend.solve`); ``built``: the QP comes from
+        :func:`qpvfs.formulations.qp.task_qp`, whose types, shapes and exactly symmetric P
+        hold by construction: only the magnitudes and the bounds are checked."""
+        squares = self._built_squares() if built else self._passes()
         if squares is None:
             self._diagnose()  # raises, or returns on a false alarm: norms without overflow
-            return tuple(0.0 if a is None else float(np.linalg.norm(a))
-                         for a in (self.P, self.q, self.A, self.b, self.C))
+            return tuple(0.0 if a is None else safe_norm(a) for a in (self.P, self.q, self.A, self.b, self.C))
         return tuple(math.sqrt(v) for v in squares)
 
     def _passes(self) -> tuple[float, ...] | None:
@@ -135,6 +143,18 @@ class QP:
                 squares[4] = _sq(C)
         except (AttributeError, IndexError, TypeError):  # None or not an array: diagnosed below
             return None
+        return squares if sum(squares) <= MAX_QP_MAGNITUDE**2 else None  # false on NaN
+
+    def _built_squares(self) -> list[float] | None:
+        """:meth:`_passes` without the type, shape and symmetry checks."""
+        squares = [_sq(self.P), _sq(self.q), 0.0, 0.0, 0.0]
+        if self.A is not None:
+            squares[2:4] = _sq(self.A), _sq(self.b)
+        if self.C is not None:
+            l, u = self.l, self.u
+            if np.count_nonzero(l <= u) != l.shape[0] or not _bounds_in_range(l, u):
+                return None
+            squares[4] = _sq(self.C)
         return squares if sum(squares) <= MAX_QP_MAGNITUDE**2 else None  # false on NaN
 
     def _diagnose(self) -> None:
@@ -183,9 +203,22 @@ def _sum(a: np.ndarray):
 
 def _sq(a: np.ndarray) -> float:
     """Sum of the squares of ``a``: at most MAX_QP_MAGNITUDE^2 if every entry is in range
-    (NaN or inf makes it non-finite; a false alarm on many entries near the limit)."""
+    (NaN or inf makes it non-finite; a false alarm on many entries near the limit); NaN
+    where it underflows (below _TINY) on a non-zero ``a``, whose norm :func:`safe_norm` gives."""
     v = a.ravel()
-    return float(v.dot(v))
+    square = float(v.dot(v))
+    return square if square > _TINY or not (square or v.any()) else math.nan
+
+
+#: sums of squares below it have lost precision to underflow (entries below ~1e-145)
+_TINY = 1e-290
+
+
+def safe_norm(a: np.ndarray) -> float:
+    """The Frobenius norm of ``a`` computed at unit scale: no underflow or overflow (a P of
+    1e-200 had the norm 0, and its QP was solved as an LP: ProxQP ran 40 s on it)."""
+    peak = float(np.abs(a).max(initial=0.0))
+    return peak * float(np.linalg.norm(a / peak)) if peak > 0.0 else 0.0
 
 
 def _bounds_in_range(l: np.ndarray, u: np.ndarray) -> bool:
