@@ -648,20 +648,20 @@ def test_well_posed_qps_found_by_the_fuzz_are_solved_by_every_backend(name, foun
 def test_proxqp_retry_tests_its_duality_gap(name, gap):
     """The cause of the proxsuite and qpsolvers:proxqp failures: ProxQP stops on its primal
     and dual residuals alone. The gap of ProxQP's duals is verified on both paths (it was
-    not on qpsolvers:proxqp), and the last retry sets ProxQP's own duality-gap test at
-    eps_abs (proxsuite's first retry, fresh at rho = 1e-6, is kept as it was)."""
+    not on qpsolvers:proxqp), and the first retry sets ProxQP's own duality-gap test at
+    eps_abs (fresh at rho = 1e-6 without it, proxsuite still stopped 1.4e-5 off)."""
     qp, backend = _FUZZ_FOUND[name], get_backend(name)
     assert backend.complementary
     with pytest.raises(SolverError, match=rf"a duality gap sum \|z_i\| slack_i = {gap} > "):
         backend._verified(qp, None, qp.norms())  # the first solve alone
-    if name == "proxsuite":  # the first retry, fresh at rho = 1e-6, still stops early
-        assert backend._forget(1)
+    exact = get_backend("qpsolvers:quadprog").solve(qp).x
+    assert backend._forget(1)  # with ProxQP's duality-gap test
+    np.testing.assert_allclose(backend._verified(qp, None, qp.norms()).x, exact, atol=1e-8)
+    if name == "proxsuite":  # the last retry, fresh at rho = 1e-6 without the gap test, stops early
+        assert backend._forget(2)
         with pytest.raises(SolverError, match=r"a duality gap sum \|z_i\| slack_i = 1.39e-05 > "):
             backend._verified(qp, None, qp.norms())
     last = 2 if name == "proxsuite" else 1
-    assert backend._forget(last)  # with ProxQP's duality-gap test
-    exact = get_backend("qpsolvers:quadprog").solve(qp).x
-    np.testing.assert_allclose(backend._verified(qp, None, qp.norms()).x, exact, atol=1e-8)
     assert not backend._forget(last + 1)  # no further retry
 
 

@@ -36,7 +36,7 @@ class ProxsuiteBackend(Backend):
     #: ProxQP's duals are tested for complementarity too: it may report a non-optimal
     #: point as solved (:meth:`_forget`)
     complementary = True
-    #: the retry in progress (:meth:`_forget`): 0 none, 1 fresh, 2 fresh with the gap test
+    #: the retry in progress (:meth:`_forget`): 0 none, 1 fresh with the gap test, 2 fresh
     _cold = 0
     defaults = {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_primal_inf": 1e-12,
                 "eps_dual_inf": 1e-12, "max_iter": 10_000, "rho": 1e-12, "warm_start": True}
@@ -74,7 +74,7 @@ class ProxsuiteBackend(Backend):
         s, opts = solver.settings, self.settings
         for key in ("eps_abs", "eps_rel", "eps_primal_inf", "eps_dual_inf", "max_iter"):
             setattr(s, key, opts[key])
-        for key, value in (duality_gap(opts) if retry == 2 else {}).items():
+        for key, value in (duality_gap(opts) if retry == 1 else {}).items():
             setattr(s, key, value)
         s.verbose = False
         s.initial_guess = (proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS if retry
@@ -91,7 +91,8 @@ class ProxsuiteBackend(Backend):
     def _forget(self, attempt: int = 1) -> bool:
         """Drop the objects; retry ``attempt`` (1 or 2) runs on one fresh object from
         ProxQP's equality-constrained initial guess with rho >= :data:`RETRY_RHO`, the
-        second with ProxQP's own duality-gap test too (:func:`duality_gap`). At rho = 1e-12,
+        first with ProxQP's own duality-gap test too (:func:`duality_gap`), the second
+        without it (for the QPs the gap test declares infeasible). At rho = 1e-12,
         ProxQP 0.8 can stop after two or three iterations at a non-optimal point with
         multipliers on inactive rows, reported solved (the duality-gap check catches it)."""
         super()._forget()
@@ -103,9 +104,9 @@ def duality_gap(settings: dict) -> dict:
     """ProxQP's settings testing its duality gap at its residual tolerances: without them
     ProxQP stops where the primal and dual residuals are small but multipliers sit on
     inactive rows, 0.08 to 0.5 off the optimum, also from its equality-constrained guess at
-    rho = 1e-6 (found by the long fuzz profile). Set for the last retry only: the test makes
-    ProxQP declare infeasible the nearly infeasible level-2 QPs of an hqp cascade within
-    hard rows (which hold only to the primal tolerance), and the first retry as it was keeps
-    the committed reports' runs as they were."""
+    rho = 1e-6 (found by the long fuzz profile). Set for the first retry only, not for the
+    kept objects nor the last retry: the test makes ProxQP declare infeasible the nearly
+    infeasible level-2 QPs of an hqp cascade within hard rows (which hold only to the primal
+    tolerance); the last retry solves those without it (and is verified as every result)."""
     return {"check_duality_gap": True, "eps_duality_gap_abs": settings["eps_abs"],
             "eps_duality_gap_rel": settings["eps_rel"]}
