@@ -6,7 +6,10 @@ secondary-task motion (default none). Its definition is :meth:`Law.terms`: the w
 least-squares tasks (:class:`qpvfs.task.Term`) whose solutions make up the command; every
 formulation (closed form, ``wls``, ``hqp``) derives the command from them
 (:mod:`qpvfs.formulations`). A law may add a hand-written closed form
-(:meth:`Law.closed_form`, the closed loop's fast path), tested equal to the derived one.
+(:meth:`Law.closed_form`, the closed loop's fast path), tested equal to the derived one,
+and its compiled twin (:attr:`Law.kernel`, a kernel of :mod:`qpvfs.kernels.laws`), tested
+equal to the closed form and used unless the law was built on the numpy reference
+(:mod:`qpvfs.compiled`).
 
 Inputs are checked by :func:`qpvfs.validation.check_task` (real, finite, in the accepted
 range, n >= 1); k = 0 rows (no feature) is a task with nothing to do: every law commands
@@ -21,8 +24,10 @@ from typing import ClassVar
 import numpy as np
 
 from qpvfs.command import Command, guarded_command
+from qpvfs.compiled import compiled
 from qpvfs.errors import DomainError
 from qpvfs.formulations.closed_form import derived_command
+from qpvfs.kernels.laws import OK
 from qpvfs.task import Term
 from qpvfs.validation import check_positive, check_task
 
@@ -34,8 +39,9 @@ class Law:
 
     Subclasses set ``name``, ``equation``, ``defaults`` (parameter -> default value),
     extend :meth:`_check_params` for parameters beyond ``gain``, and implement
-    :meth:`terms`; they may implement :meth:`closed_form` (a fast path). ``damping_param``
-    names the parameter eta of a law whose tasks are damped by eta^2 (law (19)).
+    :meth:`terms`; they may implement :meth:`closed_form` (a fast path) and set
+    :attr:`kernel` with :meth:`_kernel_params` (its compiled twin). ``damping_param`` names
+    the parameter eta of a law whose tasks are damped by eta^2 (law (19)).
     """
 
     name: ClassVar[str]
@@ -46,6 +52,9 @@ class Law:
     needs_context: ClassVar[bool] = False
     #: the optional fast path ``closed_form(J, e, h) -> (main, projector)``: None for none
     closed_form = None
+    #: the compiled closed form, ``kernel(J, e, h, g, *self._kernel_params(), qdot,
+    #: secondary, projector) -> status`` (:mod:`qpvfs.kernels.laws`; a staticmethod): None for none
+    kernel = None
 
     def __init__(self, **params):
         unknown = sorted(set(params) - set(self.defaults))
@@ -56,6 +65,11 @@ class Law:
             )
         self.params = {**self.defaults, **params}
         self._check_params()
+        self._compiled = (self.kernel, self._kernel_params()) if self.kernel is not None and compiled() else None
+
+    def _kernel_params(self) -> tuple:
+        """The parameters :attr:`kernel` takes after (J, e, h, g)."""
+        return (self.gain,)
 
     def _check_params(self) -> None:
         """Check the parameters and set them as attributes (here ``gain``, > 0)."""
@@ -81,6 +95,16 @@ class Law:
         J (k, n), e (k,), h (k,) in [0, 1] and g (n,) or None must be finite float arrays;
         the output is still guarded: a non-finite command raises :class:`QpvfsError`.
         """
+        if self._compiled is not None:
+            kernel, params = self._compiled
+            n = J.shape[1]
+            qdot, secondary, P = np.empty(n), np.empty(n), np.empty((n, n))
+            try:
+                if kernel(J, e, h, _NO_G if g is None else g, *params, qdot, secondary, P) == OK:
+                    return Command(qdot, secondary, P)
+            except np.linalg.LinAlgError:  # gesdd refused a NaN (a diverged state) or did not converge
+                pass
+            # declined (a non-finite command, an overflow...): the reference decides, and raises its error
         if self.closed_form is None:
             return derived_command(self, J, e, h, g)
         main, P = self.closed_form(J, e, h)
@@ -88,6 +112,10 @@ class Law:
 
     def __call__(self, J, e, h=None, g=None, *, context=None) -> np.ndarray:
         return self.command(J, e, h, g).qdot
+
+
+#: the kernels' g of no secondary motion (writable: a read-only array is another numba type)
+_NO_G = np.empty(0)
 
 
 def binary(h: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from qpvfs.errors import BufferTooLargeError
+from qpvfs.kernels import laws as kernels
 from qpvfs.laws.base import Law, binary
 from qpvfs.laws.registry import register_law
 from qpvfs.operators import DEFAULT_MAX_BUFFER, _continuous_inverse, _damped_pinv, _identity, _pinv
@@ -26,7 +27,14 @@ class _InverseLaw(Law):
 
     :meth:`_rows` gives (jac, err), the row weights of J and of e; :meth:`_operators` the
     fast path's inverse M = A^inv V (n, k) and row-space operator N = A^inv A (n, n).
+    ``binary_rows`` says which of (jac, err) are H^ rather than h, for the kernel.
     """
+
+    kernel = staticmethod(kernels.inverse)
+    binary_rows: tuple[bool, bool]
+
+    def _kernel_params(self):
+        return (self.gain, *self.binary_rows, 0.0)
 
     def _rows(self, h: np.ndarray):
         raise NotImplementedError
@@ -51,6 +59,7 @@ class FullApprox(_InverseLaw):
     """Full approximation, seed 000 eq. (17): qdot = -gain (H^ J)^+ H^ e."""
 
     name, equation = "full_approx", "000 (17)"
+    binary_rows = (True, True)
 
     def _rows(self, h):
         hb = binary(h)
@@ -62,6 +71,7 @@ class NoApprox(_InverseLaw):
     """No approximation, seed 000 eq. (18): qdot = -gain (HJ)^+ H e."""
 
     name, equation = "no_approx", "000 (18)"
+    binary_rows = (False, False)
 
     def _rows(self, h):
         return h, h
@@ -76,6 +86,7 @@ class DampedLeastSquares(_InverseLaw):
     """
 
     name, equation = "dls", "000 (19)"
+    binary_rows = (False, False)
     defaults = {"gain": 0.5, "eta": 1e-6}
     damping_param = "eta"
 
@@ -85,6 +96,9 @@ class DampedLeastSquares(_InverseLaw):
 
     def _rows(self, h):
         return h, h
+
+    def _kernel_params(self):
+        return (self.gain, False, False, self.eta)
 
     def terms(self, J, e, h):
         return [Term(row_task(J, e, h, h, self.gain, self.eta**2))]
@@ -100,6 +114,7 @@ class ApproxJacobian(_InverseLaw):
     """Approximated Jacobian, seed 000 eq. (20): qdot = -gain (H^ J)^+ H e."""
 
     name, equation = "approx_jacobian", "000 (20)"
+    binary_rows = (True, False)
 
     def _rows(self, h):
         return binary(h), h
@@ -110,6 +125,7 @@ class ApproxError(_InverseLaw):
     """Approximated error, seed 000 eq. (21): qdot = -gain (HJ)^+ H^ e (ill conditioned)."""
 
     name, equation = "approx_error", "000 (21)"
+    binary_rows = (False, True)
 
     def _rows(self, h):
         return h, binary(h)
@@ -128,10 +144,14 @@ class Continuous(_InverseLaw):
 
     name, equation = "continuous", "000 (43)"
     defaults = {"gain": 0.5, "max_buffer": DEFAULT_MAX_BUFFER}
+    kernel = staticmethod(kernels.continuous)
 
     def _check_params(self):
         super()._check_params()
         self.max_buffer = check_count("max_buffer", self.params["max_buffer"])
+
+    def _kernel_params(self):
+        return self.gain, self.max_buffer
 
     def terms(self, J, e, h):
         buffer = np.flatnonzero((h > 0.0) & (h < 1.0))

@@ -14,6 +14,7 @@ import numpy as np
 
 from qpvfs.activation import _adaptive_gain, _switching_weight
 from qpvfs.errors import DomainError
+from qpvfs.kernels import laws as kernels
 from qpvfs.laws.base import Law, active_task
 from qpvfs.laws.registry import register_law
 from qpvfs.operators import _blend_projectors, _identity, _norm, _norm_direction, _norm_projector, _rank_factors
@@ -51,6 +52,7 @@ class Classical(Law):
 
     name, equation = "classical", "003 (2)"
     defaults = {"gain": 0.5, "gain_schedule": "constant"}
+    kernel = staticmethod(kernels.classical)
 
     def _check_params(self):
         super()._check_params()
@@ -59,6 +61,9 @@ class Classical(Law):
             raise DomainError(
                 f"gain_schedule must be 'constant' or 'norm'; got {self.params['gain_schedule']!r}"
             )
+
+    def _kernel_params(self):
+        return self.gain, self.params["gain_schedule"] == "norm"
 
     def _gain(self, e: np.ndarray) -> float:
         """The gain on the active error He."""
@@ -80,6 +85,7 @@ class Norm(Law):
     """Norm task, seed 003 eq. (8) with (10): qdot = qdot_||e|| + P_||e|| g (unstable at e = 0)."""
 
     name, equation = "norm", "003 (8), (10)"
+    kernel = staticmethod(kernels.norm)
 
     def terms(self, J, e, h):
         return [Term(norm_task(*active_task(J, e, h), self.gain))]
@@ -100,10 +106,16 @@ class _SwitchedLaw(Law):
     defaults = {"gain": 0.5, "e0": 0.1, "e1": 0.3}
     #: whether the main part blends the two tasks (27) or is the classical one alone (29), (31)
     blend_main: ClassVar[bool] = False
+    kernel = staticmethod(kernels.switched)
+    #: the main part for the kernel: kernels.NORM_SWITCHED, LARGE_PROJECTION or ADAPTIVE
+    kind: ClassVar[int]
 
     def _check_params(self):
         super()._check_params()
         self.e0, self.e1 = check_thresholds(self.params["e0"], self.params["e1"])
+
+    def _kernel_params(self):
+        return self.gain, self.e0, self.e1, self.kind
 
     def _beta(self, norm_e: float, lam: float) -> float:
         """The factor of the classical task's gain (1; beta of (30) for (31))."""
@@ -139,6 +151,7 @@ class NormSwitched(_SwitchedLaw):
 
     name, equation = "norm_switched", "003 (27), (24)"
     blend_main = True
+    kind = kernels.NORM_SWITCHED
 
     def _main(self, J, e, norm_e, lam, qdot_e):
         if lam == 0.0:
@@ -151,6 +164,7 @@ class LargeProjection(_SwitchedLaw):
     """Large projection, seed 003 eq. (29): qdot = -gain J^+ e + P_lambda g."""
 
     name, equation = "large_projection", "003 (29)"
+    kind = kernels.LARGE_PROJECTION
 
     def _main(self, J, e, norm_e, lam, qdot_e):
         return qdot_e
@@ -165,6 +179,7 @@ class LargeProjectionAdaptive(_SwitchedLaw):
     """
 
     name, equation = "large_projection_adaptive", "003 (31)"
+    kind = kernels.ADAPTIVE
 
     def _beta(self, norm_e, lam):
         return _adaptive_gain(norm_e, lam)
