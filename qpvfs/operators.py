@@ -12,6 +12,10 @@ are (k,), the inverses are (n, k) and the projectors (n, n). Accepted data: real
 |entries| <= MAX_MAGNITUDE, J zero or max |J| >= MIN_SCALE (:mod:`qpvfs.validation`);
 results are finite, else :class:`~qpvfs.errors.QpvfsError` (a threshold rtol near 0
 keeping a singular value whose inverse overflows).
+
+The public functions run the kernels of :mod:`qpvfs.kernels.linalg` unless the numpy
+reference is selected (:mod:`qpvfs.compiled`); the private ``_pinv``, ``_projector``...
+are the reference.
 """
 
 from __future__ import annotations
@@ -23,7 +27,9 @@ import numpy as np
 from scipy.linalg import lapack
 
 from qpvfs.activation import switching_weight
+from qpvfs.compiled import compiled
 from qpvfs.errors import BufferTooLargeError, DomainError, QpvfsError
+from qpvfs.kernels import linalg as kernels
 from qpvfs.validation import (
     as_activation,
     as_jacobian,
@@ -130,7 +136,24 @@ def pinv(J, rtol: float | None = None) -> np.ndarray:
     matrix has a zero pseudo-inverse.
     """
     rtol = _check_rtol(rtol)
-    return _finite_result("pinv(J)", _pinv(as_jacobian("J", J), rtol), rtol)
+    J = as_jacobian("J", J)
+    return _finite_result("pinv(J)", _compiled_pinv(J, rtol) if compiled() else _pinv(J, rtol), rtol)
+
+
+def _compiled(kernel, reference, out: np.ndarray, *args) -> np.ndarray:
+    """``out`` filled by ``kernel(*args, out)``; the reference's result, or its error, where
+    the kernel declines or LAPACK's gesdd does not converge (the reference then tries gesvd)."""
+    try:
+        if kernel(*args, out) in (None, kernels.OK):
+            return out
+    except np.linalg.LinAlgError:
+        pass
+    return reference()
+
+
+def _compiled_pinv(J: np.ndarray, rtol: float | None) -> np.ndarray:
+    return _compiled(kernels.pinv_into, lambda: _pinv(J, rtol), np.empty(J.shape[::-1]),
+                     J, _default_rtol(J.shape) if rtol is None else rtol)
 
 
 def _finite_result(what: str, out: np.ndarray, rtol: float | None) -> np.ndarray:
@@ -155,7 +178,11 @@ def damped_pinv(J, eta: float) -> np.ndarray:
     """
     J = as_jacobian("J", J)
     eta = check_damping("eta", eta, zero=True)
-    return _pinv(J, None) if eta == 0.0 else _damped_pinv(J, eta)
+    if not compiled():
+        return _pinv(J, None) if eta == 0.0 else _damped_pinv(J, eta)
+    if eta == 0.0:
+        return _compiled_pinv(J, None)
+    return _compiled(kernels.damped_pinv_into, lambda: _damped_pinv(J, eta), np.empty(J.shape[::-1]), J, eta)
 
 
 @lru_cache(maxsize=None)
@@ -212,7 +239,12 @@ def continuous_inverse(J, h=None, *, max_buffer: int = DEFAULT_MAX_BUFFER, rtol=
     J = as_jacobian("J", J)
     h = as_activation("h", h, J.shape[0])
     max_buffer, rtol = check_count("max_buffer", max_buffer), _check_rtol(rtol)
-    return _finite_result("continuous_inverse(J, h)", _continuous_inverse(J, h, max_buffer, rtol), rtol)
+    if compiled():
+        out = _compiled(kernels.continuous_inverse_into, lambda: _continuous_inverse(J, h, max_buffer, rtol),
+                        np.empty(J.shape[::-1]), J, h, max_buffer, _default_rtol(J.shape) if rtol is None else rtol)
+    else:
+        out = _continuous_inverse(J, h, max_buffer, rtol)
+    return _finite_result("continuous_inverse(J, h)", out, rtol)
 
 
 def coupling_matrices(J, rtol=None) -> list[np.ndarray]:
@@ -266,11 +298,18 @@ def continuous_inverse_reference(
 def projector(J, rtol=None) -> np.ndarray:
     """Classical null-space projector P_e = I - J^+ J, seed 003 eq. (2); rank n - rank J."""
     rtol = _check_rtol(rtol)
-    return _finite_result("projector(J)", _projector(as_jacobian("J", J), rtol), rtol)
+    J = as_jacobian("J", J)
+    return _finite_result("projector(J)", _compiled_projector(J, rtol) if compiled() else _projector(J, rtol), rtol)
 
 
 def _projector(J: np.ndarray, rtol) -> np.ndarray:
     return _identity(J.shape[1]) - _pinv(J, rtol) @ J
+
+
+def _compiled_projector(J: np.ndarray, rtol) -> np.ndarray:
+    P = np.empty((J.shape[1], J.shape[1]))
+    kernels.projector_into(_compiled_pinv(J, rtol), J, P)
+    return P
 
 
 #: ||J^T e|| / ||e|| at or below this fraction of ||J||_F counts as zero (see norm_projector).
@@ -330,6 +369,9 @@ def norm_projector(J, e) -> np.ndarray:
     """
     J = as_jacobian("J", J)
     e = as_vector("e", e, J.shape[0])
+    if compiled():
+        n = J.shape[1]
+        return _compiled(kernels.norm_projector_into, lambda: _norm_projector(J, e), np.empty((n, n)), J, e)
     return _norm_projector(J, e)
 
 
@@ -351,4 +393,7 @@ def switched_projector(J, e, e0: float, e1: float, rtol=None) -> np.ndarray:
     e = as_vector("e", e, J.shape[0])
     lam = switching_weight(_norm(e), e0, e1)
     rtol = _check_rtol(rtol)
-    return _finite_result("switched_projector(J, e)", _blend_projectors(J, e, _projector(J, rtol), lam), rtol)
+    if not compiled():
+        return _finite_result("switched_projector(J, e)", _blend_projectors(J, e, _projector(J, rtol), lam), rtol)
+    P_e = _finite_result("switched_projector(J, e)", _compiled_projector(J, rtol), rtol)
+    return _compiled(kernels.blend_into, lambda: _blend_projectors(J, e, P_e, lam), np.empty(P_e.shape), J, e, P_e, lam)

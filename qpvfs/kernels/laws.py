@@ -68,38 +68,26 @@ def _active(J: np.ndarray, e: np.ndarray, h: np.ndarray):
 
 @jit
 def _classical_into(A: np.ndarray, e: np.ndarray, gain: float, main: np.ndarray, P: np.ndarray) -> None:
-    """main <- -gain A^+ e, P <- I - A^+ A, seed 003 eq. (2) (reference: from the SVD cut to
-    its rank, ((e U_r) / S_r) V_r^T and I - V_r V_r^T)."""
+    """main <- -gain A^+ e, P <- I - A^+ A, seed 003 eq. (2) (by the SVD: ((e U_r) / S_r)
+    V_r^T and I - V_r^T V_r, the reference's BLAS products)."""
     k, n = A.shape
     rows = np.empty(k, dtype=np.int64)
     m = _nonzero_rows(A, rows)
     M = np.empty((n, k))
     if m and qr_pinv_into(A, rows, m, default_rtol(k, n), M):
-        for c in range(n):
-            acc = 0.0
-            for i in range(k):
-                acc += M[c, i] * e[i]
-            main[c] = -gain * acc
+        main[:] = np.dot(M, e)
+        main *= -gain
         projector_into(M, A, P)
         return
     main[:] = 0.0
     P[:, :] = 0.0
+    if m:
+        u, s, vt = svd_rank(A, default_rtol(k, n))
+        main[:] = np.dot(np.dot(e, u) / s, vt)
+        main *= -gain
+        P[:, :] = -np.dot(vt.T, vt)
     for r in range(n):
-        P[r, r] = 1.0
-    if m == 0:
-        return
-    u, s, vt = svd_rank(A, default_rtol(k, n))
-    for j in range(s.size):
-        f = 0.0
-        for i in range(k):
-            f += e[i] * u[i, j]
-        f /= s[j]
-        for c in range(n):
-            main[c] += f * vt[j, c]
-            for r in range(n):
-                P[r, c] -= vt[j, r] * vt[j, c]
-    for c in range(n):
-        main[c] *= -gain
+        P[r, r] += 1.0
 
 
 @jit
@@ -192,11 +180,14 @@ def inverse(J, e, h, g, gain, jac_binary, err_binary, eta, qdot, secondary, P) -
         damped_pinv_into(A, eta, A_inv)
     else:
         pinv_into(A, default_rtol(k, n), A_inv)
-    for c in range(n):
-        acc = 0.0
-        for i in range(k):
-            acc += A_inv[c, i] * ((1.0 if h[i] != 0.0 else 0.0) if err_binary else h[i]) * e[i]
-        qdot[c] = -gain * acc
+    M = np.empty((n, k))
+    for i in range(k):
+        weight = (1.0 if h[i] != 0.0 else 0.0) if err_binary else h[i]
+        for c in range(n):
+            M[c, i] = A_inv[c, i] * weight
+    qdot[:] = 0.0
+    if k:
+        qdot[:] = -gain * np.dot(M, e)
     projector_into(A_inv, A, P)
     return _finish(P, g, qdot, secondary)
 
@@ -208,10 +199,8 @@ def continuous(J, e, h, g, gain, max_buffer, qdot, secondary, P) -> int:
     M = np.empty((n, k))
     if continuous_inverse_into(J, h, max_buffer, default_rtol(k, n), M) != OK:
         return DECLINED
-    for c in range(n):
-        acc = 0.0
-        for i in range(k):
-            acc += M[c, i] * e[i]
-        qdot[c] = -gain * acc
+    qdot[:] = 0.0
+    if k:
+        qdot[:] = -gain * np.dot(M, e)
     projector_into(M, J, P)
     return _finish(P, g, qdot, secondary)

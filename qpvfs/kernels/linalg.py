@@ -32,6 +32,7 @@ __all__ = [
     "continuous_inverse_into",
     "damped_pinv_into",
     "default_rtol",
+    "extremes",
     "norm_direction",
     "norm_of",
     "norm_projector_into",
@@ -47,8 +48,24 @@ OK, DECLINED = 0, 1
 EPS = float(np.finfo(float).eps)
 #: Largest certified condition number kappa_F for which the QR replaces the SVD.
 KAPPA_QR = 1e3
+#: The same for the subsets of the continuous inverse: its projector I - J^(+)H J applies
+#: each (H_S J)^+ to the whole J, where the reference's rounding grows as kappa^2 eps
+#: (measured on the scenarios' inputs: 1e-11 at kappa 1e3, 5e-13 below 300).
+KAPPA_QR_SUBSETS = 1e2
 #: qpvfs.operators.NORM_RTOL (not imported: operators imports this module)
 NORM_RTOL = 1e-12
+
+
+@jit
+def extremes(a: np.ndarray):
+    """(min, max) of the entries of a non-empty array, both NaN if one entry is NaN (the
+    range checks of :mod:`qpvfs.validation` in one pass)."""
+    lo = hi = a.flat[0]
+    for x in a.flat:
+        if x != x:
+            return x, x
+        lo, hi = min(lo, x), max(hi, x)
+    return lo, hi
 
 
 @jit
@@ -71,12 +88,13 @@ def _nonzero_rows(A: np.ndarray, rows: np.ndarray) -> int:
 
 
 @jit
-def qr_pinv_into(A: np.ndarray, rows: np.ndarray, m: int, rtol: float, out: np.ndarray) -> bool:
+def qr_pinv_into(A: np.ndarray, rows: np.ndarray, m: int, rtol: float, out: np.ndarray,
+                 kappa_max: float = KAPPA_QR) -> bool:
     """out (n, k) <- A^+ from the QR of the m rows ``rows`` of A (the others are zero).
 
     B = A_r (m >= n) or A_r^T (m < n), p x q with p >= q, is factored as QR by Householder
     reflections; B^+ = R^-1 Q^T. Returns False, ``out`` unspecified, unless the QR is
-    certified (module docstring): the caller then takes the SVD.
+    certified (module docstring, with kappa_F <= ``kappa_max``): the caller then takes the SVD.
     """
     n = A.shape[1]
     tall = m >= n
@@ -122,7 +140,7 @@ def qr_pinv_into(A: np.ndarray, rows: np.ndarray, m: int, rtol: float, out: np.n
             r_norm2 += T[c, r] * T[c, r]
             inv_norm2 += Y[r, c] * Y[r, c]
     kappa = math.sqrt(r_norm2) * math.sqrt(inv_norm2)
-    if not (kappa <= KAPPA_QR and rtol * kappa <= 0.5):  # also false for NaN
+    if not (kappa <= kappa_max and rtol * kappa <= 0.5):  # also false for NaN
         return False
     # row c of B^+ = R^-1 Q^T is Q applied to [row c of R^-1, 0]: reflectors q-1, ..., 0
     for j in range(q - 1, -1, -1):
@@ -146,22 +164,30 @@ def svd_rank(A: np.ndarray, rtol: float):
     """Thin SVD u (k, r), s (r,), vt (r, n) of A cut to its numerical rank r (s > rtol
     s_max), by LAPACK's gesdd as :func:`qpvfs.operators._rank_factors`."""
     u, s, vt = np.linalg.svd(A, full_matrices=False)
+    if s[-1] > rtol * s[0]:
+        return np.ascontiguousarray(u), s, np.ascontiguousarray(vt)
     r = 0
-    while r < s.size and s[r] > rtol * s[0]:
+    while s[r] > rtol * s[0]:
         r += 1
-    return u[:, :r], s[:r], vt[:r]
+    return np.ascontiguousarray(u[:, :r]), s[:r].copy(), np.ascontiguousarray(vt[:r])
+
+
+@jit
+def _scaled_rows_t(vt: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """vt^T / s, (n, r)."""
+    X = np.empty((vt.shape[1], vt.shape[0]))
+    for j in range(vt.shape[0]):
+        for c in range(vt.shape[1]):
+            X[c, j] = vt[j, c] / s[j]
+    return X
 
 
 @jit
 def _svd_pinv_into(A: np.ndarray, rtol: float, out: np.ndarray) -> None:
-    """out <- V_r S_r^-1 U_r^T (the reference :func:`qpvfs.operators._pinv`)."""
+    """out <- (V_r / S_r) U_r^T by BLAS: :func:`qpvfs.operators._pinv` to the last bit
+    (scipy's BLAS and numpy's give the same products here, as the tests check)."""
     u, s, vt = svd_rank(A, rtol)
-    out[:, :] = 0.0
-    for j in range(s.size):
-        for c in range(A.shape[1]):
-            f = vt[j, c] / s[j]
-            for i in range(A.shape[0]):
-                out[c, i] += f * u[i, j]
+    out[:, :] = np.dot(_scaled_rows_t(vt, s), u.T)
 
 
 @jit
@@ -182,73 +208,113 @@ def damped_pinv_into(A: np.ndarray, eta: float, out: np.ndarray) -> None:
     if A.shape[0] == 0:
         return
     u, s, vt = np.linalg.svd(A, full_matrices=False)
+    X = np.empty(u.shape[::-1])  # diag(s / (s^2 + eta^2)) U^T
     for j in range(s.size):
         f = s[j] / (s[j] * s[j] + eta * eta)
-        for c in range(A.shape[1]):
-            for i in range(A.shape[0]):
-                out[c, i] += vt[j, c] * (f * u[i, j])
+        for i in range(A.shape[0]):
+            X[j, i] = f * u[i, j]
+    out[:, :] = np.dot(vt.T, X)
 
 
 @jit
 def projector_into(M: np.ndarray, A: np.ndarray, P: np.ndarray) -> None:
     """P (n, n) <- I - M A, M (n, k), A (k, n): the null-space projector of a task whose
-    inverse is M."""
+    inverse is M (M A by BLAS, as the reference: it cancels where M is large)."""
     n = A.shape[1]
+    P[:, :] = 0.0
+    if A.shape[0]:
+        P[:, :] = -np.dot(M, A)
     for r in range(n):
-        for c in range(n):
-            acc = 0.0
-            for i in range(A.shape[0]):
-                acc += M[r, i] * A[i, c]
-            P[r, c] = (1.0 if r == c else 0.0) - acc
+        P[r, r] += 1.0
 
 
 @jit
-def _subset_pinv_into(J, rows, m, rtol, X) -> None:
-    """X <- (H_S J)^+, H_S the binary activation of the m rows ``rows`` of J."""
-    if m == 0:
-        X[:, :] = 0.0
-    elif not qr_pinv_into(J, rows, m, rtol, X):
-        A = np.zeros(J.shape)
-        for i in range(m):
-            A[rows[i]] = J[rows[i]]
-        _svd_pinv_into(A, rtol, X)
+def _masked(J: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """H_S J for the 0/1 row weights ``inside`` (the reference's product, signed zeros included)."""
+    A = np.empty(J.shape)
+    for i in range(J.shape[0]):
+        for c in range(J.shape[1]):
+            A[i, c] = inside[i] * J[i, c]
+    return A
+
+
+@jit
+def _subsets(h: np.ndarray, max_buffer: int):
+    """The subsets S of the b buffer rows (0 < h < 1) as 0/1 row weights of H_{A u S}
+    (2^b, k), and their weights prod_{i in S} h_i prod_{i not in S} (1 - h_i); None where
+    b > max_buffer."""
+    k = h.size
+    b = 0
+    for i in range(k):
+        b += 0.0 < h[i] < 1.0
+    if b > max_buffer:
+        return None
+    rows = np.empty((1 << b, k))
+    weights = np.ones(1 << b)
+    for mask in range(1 << b):
+        bit = 0
+        for i in range(k):
+            if 0.0 < h[i] < 1.0:
+                inside = (mask >> bit) & 1
+                rows[mask, i] = inside
+                weights[mask] *= h[i] if inside else 1.0 - h[i]
+                bit += 1
+            else:
+                rows[mask, i] = 1.0 if h[i] >= 1.0 else 0.0
+    return rows, weights
+
+
+@jit
+def _weighted_svd_sum_into(J, rows, weights, rtol, out) -> None:
+    """out <- sum_S w_S (H_S J)^+ as :func:`qpvfs.operators._weighted_pinv_sum`: one SVD per
+    subset and one (n, m r) x (m r, k) product, to the last bit."""
+    k, n = J.shape
+    m, r = rows.shape[0], min(k, n)
+    left_t = np.empty((m * r, n))
+    right = np.empty((m * r, k))
+    for S in range(m):
+        u, s, vt = np.linalg.svd(_masked(J, rows[S]), full_matrices=False)
+        for j in range(r):
+            f = weights[S] * (1.0 / s[j] if s[j] > rtol * s[0] else 0.0)
+            for c in range(n):
+                left_t[S * r + j, c] = vt[j, c] * f
+            for i in range(k):
+                right[S * r + j, i] = u[i, j]
+    out[:, :] = np.dot(left_t.T, right)
 
 
 @jit
 def continuous_inverse_into(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol: float, out: np.ndarray) -> int:
     """out (n, k) <- J^(+)H of seed 000 eq. (40) (:func:`qpvfs.operators.continuous_inverse`):
     the sum over the subsets S of the b buffer rows (0 < h < 1) of prod_{i in S} h_i
-    prod_{i not in S} (1 - h_i) (H_{A u S} J)^+; DECLINED when b > max_buffer."""
-    k, n = J.shape
-    buffer = np.empty(k, dtype=np.int64)
-    b = 0
-    for i in range(k):
-        if 0.0 < h[i] < 1.0:
-            buffer[b] = i
-            b += 1
-    if b > max_buffer:
+    prod_{i not in S} (1 - h_i) (H_{A u S} J)^+; DECLINED when b > max_buffer.
+
+    Each (H_S J)^+ by the QR where certified; if one is not, the reference's SVDs for all.
+    """
+    found = _subsets(h, max_buffer)
+    if found is None:
         return DECLINED
-    rows = np.empty(k, dtype=np.int64)
+    rows, weights = found
+    k, n = J.shape
+    index = np.empty(k, dtype=np.int64)
     X = np.empty((n, k))
     out[:, :] = 0.0
-    for mask in range(1 << b):
-        weight, m, bit = 1.0, 0, 0
+    for S in range(rows.shape[0]):
+        m = 0
         for i in range(k):
-            inside = h[i] >= 1.0
-            if bit < b and buffer[bit] == i:
-                inside = (mask >> bit) & 1 == 1
-                weight *= h[i] if inside else 1.0 - h[i]
-                bit += 1
-            if inside:
-                rows[m] = i
+            if rows[S, i] != 0.0:
+                index[m] = i
                 m += 1
-        _subset_pinv_into(J, rows, m, rtol, X)
-        if b == 0:
-            out[:, :] = X
-        else:
+        if m and not qr_pinv_into(J, index, m, rtol, X, KAPPA_QR_SUBSETS):
+            if rows.shape[0] == 1:
+                _svd_pinv_into(_masked(J, rows[0]), rtol, out)
+            else:
+                _weighted_svd_sum_into(J, rows, weights, rtol, out)
+            return OK
+        if m:
             for c in range(n):
                 for i in range(k):
-                    out[c, i] += weight * X[c, i]
+                    out[c, i] += weights[S] * X[c, i]
     return OK
 
 

@@ -1,0 +1,268 @@
+"""The compiled laws and operators (qpvfs.kernels) against their numpy reference.
+
+Every closed-form law and public operator is run on both paths, per call, on seeded random
+inputs and on the inputs the closed loop passes to the law in every bundled scenario; they
+agree to 1e-12 of the size of each result (the projector's size is 1, the secondary part's
+that of g), and raise the same errors.
+"""
+
+import re
+import zlib
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import activations, fuzz_settings, jacobians
+
+from qpvfs import (
+    continuous_inverse,
+    damped_pinv,
+    norm_projector,
+    pinv,
+    projector,
+    switched_projector,
+)
+from qpvfs.compiled import numpy_reference
+from qpvfs.errors import BufferTooLargeError, QpvfsError
+from qpvfs.kernels import linalg
+from qpvfs.laws import LAWS, get_law
+from qpvfs.scenario import bundled_scenarios, load_scenario
+from qpvfs.simulate import ClosedLoop
+
+TOL = 1e-12
+#: iterations recorded per closed-form run of each bundled scenario
+RECORDED = 200
+
+
+def _close(fast, ref, scale=None):
+    """|fast - ref| <= TOL * scale, scale the size of ``ref`` by default."""
+    fast, ref = np.asarray(fast), np.asarray(ref)
+    assert fast.shape == ref.shape
+    scale = np.abs(ref).max(initial=0.0) if scale is None else scale
+    assert np.abs(fast - ref).max(initial=0.0) <= TOL * scale, (fast, ref)
+
+
+def _laws(name, **params):
+    """(compiled, reference) instances of the law ``name``."""
+    with numpy_reference():
+        reference = get_law(name, **params)
+    return get_law(name, **params), reference
+
+
+def assert_same_command(fast_law, ref_law, J, e, h, g):
+    fast, ref = fast_law.command_unchecked(J, e, h, g), ref_law.command_unchecked(J, e, h, g)
+    _close(fast.main, ref.main)
+    _close(fast.projector, ref.projector, 1.0)
+    _close(fast.secondary, ref.secondary, 0.0 if g is None else np.abs(g).max(initial=0.0))
+    np.testing.assert_array_equal(fast.qdot, fast.main + fast.secondary)
+
+
+def _random_case(rng, k, n, kind):
+    """(J, e, h, g): J well conditioned, rank deficient or with zero rows; h with exact 0 and 1
+    and buffer values."""
+    J = rng.standard_normal((k, n))
+    if kind == "rank_deficient" and min(k, n) > 1:
+        r = int(rng.integers(1, min(k, n)))
+        J = rng.standard_normal((k, r)) @ rng.standard_normal((r, n))
+    elif kind == "zero_rows" and k:
+        J[rng.integers(0, k, size=max(1, k // 3))] = 0.0
+    h = rng.choice([0.0, 1.0, 1.0, 1.0, rng.uniform(0.05, 0.95)], size=k)
+    return J, rng.standard_normal(k), h, rng.standard_normal(n)
+
+
+SHAPES = [(8, 6), (4, 6), (16, 7), (6, 6), (12, 6), (3, 7), (5, 1), (1, 1), (0, 6), (2, 2)]
+PARAMS = {"dls": [{"eta": 1e-6}, {"eta": 0.3}], "classical": [{}, {"gain_schedule": "norm"}],
+          "continuous": [{"gain": 0.8}], "norm_switched": [{"e0": 0.5, "e1": 3.0}],
+          "large_projection": [{"e0": 0.5, "e1": 3.0}, {"e0": 10.0, "e1": 20.0}],
+          "large_projection_adaptive": [{"e0": 0.5, "e1": 3.0}]}
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+@pytest.mark.parametrize("kind", ["well_conditioned", "rank_deficient", "zero_rows"])
+def test_each_law_equals_its_reference_on_random_inputs(name, kind):
+    rng = np.random.default_rng(zlib.crc32(f"{name} {kind}".encode()))
+    for params in PARAMS.get(name, [{}]):
+        fast, ref = _laws(name, **params)
+        for k, n in SHAPES:
+            for _ in range(6):
+                J, e, h, g = _random_case(rng, k, n, kind)
+                assert_same_command(fast, ref, J, e, h, g)
+                assert_same_command(fast, ref, J, e, np.ones(k), None)
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+def test_each_law_equals_its_reference_at_binary_and_zero_activation(name, rng):
+    fast, ref = _laws(name)
+    J, e, g = rng.standard_normal((8, 6)), rng.standard_normal(8), rng.standard_normal(6)
+    for h in (np.zeros(8), np.ones(8), np.r_[np.ones(4), np.zeros(4)], np.r_[np.zeros(7), 1.0]):
+        assert_same_command(fast, ref, J, e, h, g)
+    assert_same_command(fast, ref, np.zeros((8, 6)), e, np.ones(8), g)  # a zero task
+    assert_same_command(fast, ref, J, np.zeros(8), np.ones(8), g)  # e = 0
+
+
+def _recorded_inputs():
+    """(scenario, run, law, [(J, e, h, g), ...]) for every closed-form run of every bundled
+    scenario: the first RECORDED iterations of its closed loop."""
+    out = []
+    for name, _ in bundled_scenarios():
+        scenario = load_scenario(name)
+        for run in scenario.runs:
+            if run.formulation != "closed_form":
+                continue
+            loop = ClosedLoop(scenario, run, min(scenario.iterations, RECORDED))
+            calls, inner = [], loop.law.command_unchecked
+
+            def spy(J, e, h, g, context=None, calls=calls, inner=inner):
+                calls.append((J.copy(), e.copy(), h.copy(), None if g is None else g.copy()))
+                return inner(J, e, h, g, context)
+
+            loop.law.command_unchecked = spy
+            try:
+                for i in range(loop.iterations):
+                    loop.step(i)
+            except QpvfsError:
+                pass
+            out.append((name, run, calls))
+    return out
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    return _recorded_inputs()
+
+
+def test_the_recording_covers_every_law_and_the_buffer(recorded):
+    assert {run.law for _, run, _ in recorded} >= set(LAWS) - {"approx_error", "approx_jacobian"}
+    h = np.concatenate([call[2] for _, _, calls in recorded for call in calls])
+    assert ((h > 0) & (h < 1)).any() and (h == 0).any() and (h < 1e-100).any()
+
+
+def test_every_run_law_equals_its_reference_on_its_recorded_inputs(recorded):
+    for name, run, calls in recorded:
+        fast, ref = _laws(run.law, **run.params)
+        for J, e, h, g in calls:
+            assert_same_command(fast, ref, J, e, h, g)
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+def test_every_law_equals_its_reference_on_inputs_recorded_from_other_runs(recorded, name):
+    fast, ref = _laws(name)
+    for _, _, calls in recorded:
+        for J, e, h, g in calls[::10]:
+            assert_same_command(fast, ref, J, e, h, g)
+
+
+def test_the_norm_law_is_its_reference_to_the_last_bit(recorded):
+    # (8) is unstable at e = 0: a run amplifies any rounding difference (the committed
+    # reports of seed 003 hold its metrics), so its kernel takes numpy's BLAS products.
+    fast, ref = _laws("norm")
+    for _, run, calls in recorded:
+        for J, e, h, g in calls:
+            a, b = fast.command_unchecked(J, e, h, g), ref.command_unchecked(J, e, h, g)
+            np.testing.assert_array_equal(a.qdot, b.qdot)
+            np.testing.assert_array_equal(a.projector, b.projector)
+
+
+class TestOperators:
+    @pytest.mark.parametrize(("k", "n"), SHAPES)
+    @pytest.mark.parametrize("kind", ["well_conditioned", "rank_deficient", "zero_rows"])
+    def test_the_public_operators_equal_their_reference(self, k, n, kind):
+        rng = np.random.default_rng(k * 31 + n)
+        for _ in range(5):
+            J, e, h, _ = _random_case(rng, k, n, kind)
+            fast = [pinv(J), damped_pinv(J, 0.1), damped_pinv(J, 0.0), continuous_inverse(J, h),
+                    projector(J), norm_projector(J, e), switched_projector(J, e, 0.5, 3.0),
+                    pinv(J, rtol=0.01)]
+            with numpy_reference():
+                ref = [pinv(J), damped_pinv(J, 0.1), damped_pinv(J, 0.0), continuous_inverse(J, h),
+                       projector(J), norm_projector(J, e), switched_projector(J, e, 0.5, 3.0),
+                       pinv(J, rtol=0.01)]
+            for a, b, scale in zip(fast, ref, [None] * 4 + [1.0] * 3 + [None]):
+                _close(a, b, scale)
+
+    def test_the_qr_is_taken_only_where_it_is_certified(self, rng):
+        def qr(A, rtol=None):
+            rows = np.arange(A.shape[0])
+            out = np.empty((A.shape[1], A.shape[0]))
+            rtol = linalg.default_rtol(*A.shape) if rtol is None else rtol
+            return linalg.qr_pinv_into(A, rows, A.shape[0], rtol, out)
+
+        U, _ = np.linalg.qr(rng.standard_normal((8, 6)))
+        V, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+        for kappa, taken in [(10.0, True), (300.0, True), (3e3, False), (1e20, False)]:
+            A = (U * np.geomspace(1.0, 1.0 / kappa, 6)) @ V.T
+            assert qr(A) is taken and qr(A.T.copy()) is taken
+        A = (U * np.geomspace(1.0, 0.1, 6)) @ V.T
+        assert qr(A, rtol=0.01) and not qr(A, rtol=0.2)  # rtol kappa_F <= 1/2 certifies the rank
+        A[:, 2] = A[:, 0] - A[:, 1]
+        assert not qr(A)
+
+    def test_an_ill_conditioned_task_takes_the_references_svd_to_the_last_bit(self, rng):
+        # rows of h = 1e-200 (the buffer's outer edge) make HJ ill conditioned: the reference's
+        # gesdd and BLAS products, whose rounding decides the rank (the seed 000 reports)
+        J = rng.standard_normal((4, 6)) * np.array([[1.0], [1.0], [1e-200], [1e-200]])
+        e, h = rng.standard_normal(4), np.array([1.0, 0.5, 1e-200, 1.0])
+        with numpy_reference():
+            ref = [pinv(J), projector(J), get_law("no_approx").command(J, e, h).projector]
+        fast = [pinv(J), projector(J), get_law("no_approx").command(J, e, h).projector]
+        for a, b in zip(fast, ref):
+            np.testing.assert_array_equal(a, b)
+
+    def test_the_same_errors(self, rng):
+        J, h = rng.standard_normal((8, 6)), np.r_[np.full(4, 0.5), np.ones(4)]
+        for call in (lambda: continuous_inverse(J, h, max_buffer=3),
+                     lambda: get_law("continuous", max_buffer=3)(J, np.ones(8), h)):
+            with pytest.raises(BufferTooLargeError, match="4 rows have 0 < h < 1, more than max_buffer=3"):
+                call()
+        for kernels in (True, False):  # a kept singular value 1e-320 overflows its inverse
+            with pytest.raises(QpvfsError, match=r"pinv\(J\) is not finite in float64: J has a singular value kept by rtol=0.0"):
+                if kernels:
+                    pinv(np.diag([1.0, 1e-320]), rtol=0.0)
+                else:
+                    with numpy_reference():
+                        pinv(np.diag([1.0, 1e-320]), rtol=0.0)
+
+
+@pytest.mark.parametrize("name", ["norm", "norm_switched", "large_projection"])
+def test_an_overflowing_norm_task_raises_the_references_error(name):
+    # unchecked inputs beyond MAX_MAGNITUDE: the kernel declines, the reference raises
+    fast, ref = _laws(name, e0=0.0, e1=1e-3) if name != "norm" else _laws(name)
+    J, e = np.full((2, 2), 1e200), np.array([1e10, 1.0])
+    with pytest.raises(QpvfsError) as expected:
+        ref.command_unchecked(J, e, np.ones(2), None)
+    with pytest.raises(type(expected.value), match=re.escape(str(expected.value))):
+        fast.command_unchecked(J, e, np.ones(2), None)
+
+
+def test_a_law_built_on_the_reference_keeps_it(monkeypatch, rng):
+    from qpvfs.kernels import laws as kernels
+
+    with numpy_reference():
+        law = get_law("classical")
+
+    def refuse(*args):
+        raise AssertionError("the kernel was called")
+
+    monkeypatch.setattr(type(law), "kernel", staticmethod(refuse))
+    law.command(rng.standard_normal((4, 6)), rng.standard_normal(4))
+    assert get_law("classical")._compiled[0] is refuse and kernels.classical is not refuse
+
+
+@pytest.mark.fuzz
+@fuzz_settings
+@given(jacobians(min_rows=1, max_rows=8), st.data(), st.sampled_from(list(LAWS)))
+def test_fuzz_both_paths_finite_or_the_same_error(J, data, name):
+    k, n = J.shape
+    J = J * data.draw(st.sampled_from([1.0, 1e-40, 1e40]))
+    e = np.asarray(data.draw(st.lists(st.floats(-1e3, 1e3), min_size=k, max_size=k)), dtype=float).reshape(k)
+    h = data.draw(activations(k)).reshape(k)
+    fast, ref = _laws(name)
+    try:
+        expected = ref(J, e, h)
+    except QpvfsError as err:
+        with pytest.raises(type(err), match=re.escape(str(err))):
+            fast(J, e, h)
+        return
+    qdot = fast(J, e, h)
+    assert np.isfinite(qdot).all() and qdot.shape == expected.shape
