@@ -17,7 +17,9 @@ import operator
 
 import numpy as np
 
+from qpvfs.compiled import compiled
 from qpvfs.errors import DomainError, ShapeError
+from qpvfs.kernels.linalg import extremes
 
 __all__ = [
     "MAX_MAGNITUDE",
@@ -71,38 +73,60 @@ def _index(a: np.ndarray, flat: int) -> str:
     return str(tuple(int(i) for i in np.unravel_index(flat, a.shape)))
 
 
-def _finite(name: str, a: np.ndarray) -> np.ndarray:
-    """``a`` if every entry is finite and at most MAX_MAGNITUDE in magnitude."""
-    if a.size and not np.abs(a).max() <= MAX_MAGNITUDE:  # also true for NaN
+def _extremes(a: np.ndarray) -> tuple[float, float]:
+    """(min, max) of an array ((0, 0) if empty), NaN if an entry is NaN: one pass (a kernel,
+    given the flat array: one compiled type whatever the shape and layout)."""
+    if not a.size:
+        return 0.0, 0.0
+    return extremes(a.ravel()) if compiled() else (float(a.min()), float(a.max()))
+
+
+def _largest(name: str, a: np.ndarray) -> float:
+    """max |a| (0 for an empty ``a``) if every entry is finite and at most MAX_MAGNITUDE in
+    magnitude; else the DomainError naming the first bad entry."""
+    lo, hi = _extremes(a)
+    if not (-MAX_MAGNITUDE <= lo and hi <= MAX_MAGNITUDE):  # also true for NaN
         bad = int(np.argmax(~(np.abs(a) <= MAX_MAGNITUDE)))
         x = a.flat[bad]
         if not np.isfinite(x):
             raise DomainError(f"{name} must be finite; found {x} at index {_index(a, bad)}")
         raise DomainError(f"{name} must have entries of magnitude at most {MAX_MAGNITUDE:g} "
                           f"(MAX_MAGNITUDE); found {x:g} at index {_index(a, bad)}")
+    return max(-lo, hi)
+
+
+def _finite(name: str, a: np.ndarray) -> np.ndarray:
+    """``a`` if every entry is finite and at most MAX_MAGNITUDE in magnitude."""
+    _largest(name, a)
     return a
 
 
 def as_matrix(name: str, value, rows: int | None = None, cols: int | None = None) -> np.ndarray:
     """``value`` as a finite 2-D float array, optionally of shape ``(rows, cols)``."""
+    return _finite(name, _matrix(name, value, rows, cols))
+
+
+def _matrix(name: str, value, rows: int | None, cols: int | None) -> np.ndarray:
+    """:func:`as_matrix` without the range check."""
     a = as_float_array(name, value)
     if a.ndim != 2:
         raise ShapeError(f"{name} must be a 2-D matrix; got an array of shape {a.shape}")
     if (rows is not None and a.shape[0] != rows) or (cols is not None and a.shape[1] != cols):
         want = f"({'k' if rows is None else rows}, {'n' if cols is None else cols})"
         raise ShapeError(f"{name} must have shape {want}; got {a.shape}")
-    return _finite(name, a)
+    return a
 
 
 def as_jacobian(name: str, value) -> np.ndarray:
     """A task Jacobian, the matrix the operators invert: :func:`as_matrix` of shape (k, n)
     with n >= 1, zero or with its largest entry at least MIN_SCALE in magnitude. k = 0 rows
     is a task with no feature: every law then commands the projected g, which is g."""
-    J = as_matrix(name, value)
+    J = _matrix(name, value, None, None)
+    top = _largest(name, J)
     if not J.shape[1]:
         raise ShapeError(f"{name} must have at least one column (n >= 1 degrees of freedom); "
                          f"got shape {J.shape}")
-    if J.size and 0.0 < (top := np.abs(J).max()) < MIN_SCALE:
+    if 0.0 < top < MIN_SCALE:
         raise DomainError(f"{name} must be zero or have its largest entry at least {MIN_SCALE:g} "
                           f"in magnitude (MIN_SCALE); its largest is {top:g}")
     return J
@@ -125,7 +149,8 @@ def as_activation(name: str, value, size: int) -> np.ndarray:
     h = as_float_array(name, value)
     if h.ndim != 1 or h.shape[0] != size:
         as_vector(name, h, size)  # raises the shape error
-    if h.size and not (h.min() >= 0.0 and h.max() <= 1.0):  # also false for NaN
+    lo, hi = _extremes(h)
+    if not (lo >= 0.0 and hi <= 1.0):  # also true for NaN
         bad = ~((h >= 0.0) & (h <= 1.0))
         i = int(np.argmax(bad))
         raise DomainError(f"{name} must lie in [0, 1]; found {h[i]} at index {i}")
@@ -146,10 +171,13 @@ def as_mask(name: str, value, size: int) -> np.ndarray:
 
 
 def check_task(J, e, h, g):
-    """A law's inputs checked: J (k, n), e (k,), h (k,) in [0, 1] (None: ones), g (n,) or None."""
+    """A law's inputs checked: J (k, n), e (k,), h (k,) in [0, 1] (None: ones), g (n,) or None;
+    C-contiguous (the layout the compiled laws are specialised for)."""
     J = as_jacobian("J", J)
     k, n = J.shape
-    return J, as_vector("e", e, k), as_activation("h", h, k), None if g is None else as_vector("g", g, n)
+    e, h = as_vector("e", e, k), as_activation("h", h, k)
+    g = None if g is None else np.ascontiguousarray(as_vector("g", g, n))
+    return np.ascontiguousarray(J), np.ascontiguousarray(e), np.ascontiguousarray(h), g
 
 
 def check_real(name: str, value) -> float:
