@@ -19,7 +19,7 @@ import numpy as np
 
 from qpvfs.compiled import compiled
 from qpvfs.errors import DomainError, ShapeError
-from qpvfs.kernels.linalg import extremes
+from qpvfs.kernels.linalg import extremes, task_in_range
 
 __all__ = [
     "MAX_MAGNITUDE",
@@ -49,6 +49,8 @@ MAX_MAGNITUDE = 1e50
 MIN_SCALE = 1e-50
 
 _REAL_KINDS = frozenset("iuf")  # numpy dtype kinds of real numbers (not bool, complex, str)
+_FLOAT = np.dtype(float)
+_EMPTY = np.empty(0)  # an absent h or g, for the kernel
 
 
 def _is_real(x) -> bool:
@@ -58,6 +60,8 @@ def _is_real(x) -> bool:
 def as_float_array(name: str, value) -> np.ndarray:
     """``value`` as a float array of any shape (not checked finite): real numbers only; a
     complex, bool or string entry is refused, never truncated or parsed."""
+    if type(value) is np.ndarray and value.dtype is _FLOAT:  # the common case, as is
+        return value
     try:
         a = np.asarray(value)
         if a.dtype.kind == "O" and all(map(_is_real, a.flat)):
@@ -171,13 +175,27 @@ def as_mask(name: str, value, size: int) -> np.ndarray:
 
 
 def check_task(J, e, h, g):
-    """A law's inputs checked: J (k, n), e (k,), h (k,) in [0, 1] (None: ones), g (n,) or None;
-    C-contiguous (the layout the compiled laws are specialised for)."""
+    """A law's inputs checked: J (k, n), e (k,), h (k,) in [0, 1] (None: ones), g (n,) or None."""
+    if compiled() and _valid_task(J, e, h, g):
+        return J, e, np.ones(J.shape[0]) if h is None else h, g
     J = as_jacobian("J", J)
     k, n = J.shape
-    e, h = as_vector("e", e, k), as_activation("h", h, k)
-    g = None if g is None else np.ascontiguousarray(as_vector("g", g, n))
-    return np.ascontiguousarray(J), np.ascontiguousarray(e), np.ascontiguousarray(h), g
+    return J, as_vector("e", e, k), as_activation("h", h, k), None if g is None else as_vector("g", g, n)
+
+
+def _vector(a, size: int) -> bool:
+    return type(a) is np.ndarray and a.dtype is _FLOAT and a.shape == (size,)
+
+
+def _valid_task(J, e, h, g) -> bool:
+    """Whether float64 arrays J, e, h, g pass :func:`check_task` (one kernel pass); False
+    for anything else, which then goes through the checks that name the fault."""
+    if not (type(J) is np.ndarray and J.dtype is _FLOAT and J.ndim == 2 and J.shape[1]):
+        return False
+    k, n = J.shape
+    return (_vector(e, k) and (h is None or _vector(h, k)) and (g is None or _vector(g, n))
+            and task_in_range(J, e, _EMPTY if h is None else h, _EMPTY if g is None else g,
+                              MAX_MAGNITUDE, MIN_SCALE))
 
 
 def check_real(name: str, value) -> float:

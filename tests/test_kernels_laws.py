@@ -266,3 +266,34 @@ def test_fuzz_both_paths_finite_or_the_same_error(J, data, name):
         return
     qdot = fast(J, e, h)
     assert np.isfinite(qdot).all() and qdot.shape == expected.shape
+
+
+@pytest.mark.parametrize("bad", ["nan_J", "huge_e", "inf_g", "h_above", "h_nan", "tiny_J", "e_shape", "J_int"])
+def test_check_task_fast_path_keeps_the_errors(bad, rng):
+    from qpvfs.validation import check_task
+
+    J, e, h, g = rng.standard_normal((4, 3)), rng.standard_normal(4), np.full(4, 0.5), rng.standard_normal(3)
+    if bad == "nan_J":
+        J[1, 2] = np.nan
+    elif bad == "huge_e":
+        e[3] = 1e60
+    elif bad == "inf_g":
+        g[0] = -np.inf
+    elif bad == "h_above":
+        h[2] = 1.0 + 2**-52
+    elif bad == "h_nan":
+        h[0] = np.nan
+    elif bad == "tiny_J":
+        J = J * 1e-60
+    elif bad == "e_shape":
+        e = e[:3]
+    else:
+        J = np.ones((4, 3), dtype=int)
+    if bad == "J_int":  # valid: converted, through the named checks
+        out = check_task(J, e, h, g)
+        assert out[0].dtype == float and np.array_equal(out[0], J)
+        return
+    with numpy_reference(), pytest.raises(QpvfsError) as expected:
+        check_task(J, e, h, g)
+    with pytest.raises(type(expected.value), match=re.escape(str(expected.value))):
+        check_task(J, e, h, g)

@@ -39,6 +39,7 @@ __all__ = [
     "pinv_into",
     "projector_into",
     "switching_weight",
+    "task_in_range",
 ]
 
 #: Kernel status: done; or declined (too many buffer rows, an overflow): the caller runs
@@ -51,7 +52,7 @@ KAPPA_QR = 1e3
 #: The same for the subsets of the continuous inverse: its projector I - J^(+)H J applies
 #: each (H_S J)^+ to the whole J, where the reference's rounding grows as kappa^2 eps
 #: (measured on the scenarios' inputs: 1e-11 at kappa 1e3, 5e-13 below 300).
-KAPPA_QR_SUBSETS = 1e2
+KAPPA_QR_SUBSETS = 3e2
 #: qpvfs.operators.NORM_RTOL (not imported: operators imports this module)
 NORM_RTOL = 1e-12
 
@@ -66,6 +67,28 @@ def extremes(a: np.ndarray):
             return x, x
         lo, hi = min(lo, x), max(hi, x)
     return lo, hi
+
+
+@jit
+def task_in_range(J, e, h, g, max_magnitude: float, min_scale: float) -> bool:
+    """True when the entries of J, e and g are finite and of magnitude at most
+    ``max_magnitude``, J is zero or its largest |entry| is at least ``min_scale``, and h
+    lies in [0, 1] (:func:`qpvfs.validation.check_task`'s fast path: one pass over the four)."""
+    top = 0.0
+    for x in J.flat:
+        if not abs(x) <= max_magnitude:
+            return False
+        top = max(top, abs(x))
+    if 0.0 < top < min_scale:
+        return False
+    for a in (e, g):
+        for x in a:
+            if not abs(x) <= max_magnitude:
+                return False
+    for x in h:
+        if not 0.0 <= x <= 1.0:
+            return False
+    return True
 
 
 @jit
