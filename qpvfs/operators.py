@@ -37,6 +37,7 @@ from qpvfs.validation import (
     check_count,
     check_damping,
     check_nonnegative,
+    check_thresholds,
 )
 
 __all__ = [
@@ -391,9 +392,11 @@ def switched_projector(J, e, e0: float, e1: float, rtol=None) -> np.ndarray:
     """
     J = as_jacobian("J", J)
     e = as_vector("e", e, J.shape[0])
-    lam = switching_weight(_norm(e), e0, e1)
-    rtol = _check_rtol(rtol)
     if not compiled():
+        lam = switching_weight(_norm(e), e0, e1)
+        rtol = _check_rtol(rtol)
         return _finite_result("switched_projector(J, e)", _blend_projectors(J, e, _projector(J, rtol), lam), rtol)
+    lam = kernels.switching_weight(kernels.norm_of(e), *check_thresholds(e0, e1))  # ||e|| >= 0
+    rtol = _check_rtol(rtol)
     P_e = _finite_result("switched_projector(J, e)", _compiled_projector(J, rtol), rtol)
     return _compiled(kernels.blend_into, lambda: _blend_projectors(J, e, P_e, lam), np.empty(P_e.shape), J, e, P_e, lam)

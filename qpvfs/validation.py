@@ -60,7 +60,7 @@ def _is_real(x) -> bool:
 def as_float_array(name: str, value) -> np.ndarray:
     """``value`` as a float array of any shape (not checked finite): real numbers only; a
     complex, bool or string entry is refused, never truncated or parsed."""
-    if type(value) is np.ndarray and value.dtype is _FLOAT:  # the common case, as is
+    if type(value) is np.ndarray and value.dtype == _FLOAT:  # the common case, as is
         return value
     try:
         a = np.asarray(value)
@@ -184,13 +184,13 @@ def check_task(J, e, h, g):
 
 
 def _vector(a, size: int) -> bool:
-    return type(a) is np.ndarray and a.dtype is _FLOAT and a.shape == (size,)
+    return type(a) is np.ndarray and a.dtype == _FLOAT and a.shape == (size,)
 
 
 def _valid_task(J, e, h, g) -> bool:
     """Whether float64 arrays J, e, h, g pass :func:`check_task` (one kernel pass); False
     for anything else, which then goes through the checks that name the fault."""
-    if not (type(J) is np.ndarray and J.dtype is _FLOAT and J.ndim == 2 and J.shape[1]):
+    if not (type(J) is np.ndarray and J.dtype == _FLOAT and J.ndim == 2 and J.shape[1]):
         return False
     k, n = J.shape
     return (_vector(e, k) and (h is None or _vector(h, k)) and (g is None or _vector(g, n))

@@ -297,3 +297,14 @@ def test_check_task_fast_path_keeps_the_errors(bad, rng):
         check_task(J, e, h, g)
     with pytest.raises(type(expected.value), match=re.escape(str(expected.value))):
         check_task(J, e, h, g)
+
+
+def test_switched_projector_checks_its_thresholds_first(rng):
+    J, e = rng.standard_normal((4, 6)), rng.standard_normal(4)
+    for kernels in (True, False):
+        with pytest.raises(QpvfsError, match=r"e0 must be smaller than e1; got e0=0.5, e1=0.2"):
+            if kernels:
+                switched_projector(J, e, 0.5, 0.2, rtol=-1.0)
+            else:
+                with numpy_reference():
+                    switched_projector(J, e, 0.5, 0.2, rtol=-1.0)
