@@ -9,7 +9,10 @@ about kappa eps (measured: below 4e-16 kappa_F, 4e-13 at the bound). Otherwise (
 deficiency, a row of activation 1e-100, a kept singular value near the cut) the kernels
 take the reference's own SVD, LAPACK's gesdd (numba calls the copy scipy links, as
 :func:`qpvfs.operators._svd` does: the same factors to the last bit) and its rank cut
-sigma > rtol sigma_max. At k = 8, n = 6 the QR costs about 0.3 us, gesdd 3.5 us.
+sigma > rtol sigma_max, with the reference's BLAS products after it (scipy's OpenBLAS,
+which gives numpy's products to the last bit here: tested on every scenario input), so
+that ill-conditioned inputs, whose rounding decides ranks and jumps, see the reference's
+rounding. At k = 8, n = 6 the QR costs about 0.3 us, gesdd 3.5 us.
 
 Every kernel writes into arrays the caller allocates (an (n, k) inverse, an (n, n)
 projector) and takes ``rtol`` as a number (the reference's default is
