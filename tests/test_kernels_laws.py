@@ -110,7 +110,8 @@ def _recorded_inputs():
         for run in scenario.runs:
             if run.formulation != "closed_form":
                 continue
-            loop = ClosedLoop(scenario, run, min(scenario.iterations, RECORDED))
+            with numpy_reference():  # its step reads loop.law.command_unchecked at every call
+                loop = ClosedLoop(scenario, run, min(scenario.iterations, RECORDED))
             calls, inner = [], loop.law.command_unchecked
 
             def spy(J, e, h, g, context=None, calls=calls, inner=inner):
@@ -123,6 +124,7 @@ def _recorded_inputs():
                     loop.step(i)
             except QpvfsError:
                 pass
+            assert calls, f"{name}/{run.label}: no call recorded"
             out.append((name, run, calls))
     return out
 
