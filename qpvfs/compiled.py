@@ -6,6 +6,11 @@ module in ``__pycache__`` when that is writable, else in numba's user-wide cache
 ``NUMBA_CACHE_DIR`` when set, so a read-only site-packages works). The pure numpy code
 they replace stays the reference: ``QPVFS_KERNELS=numpy`` selects it for the process,
 :func:`numpy_reference` for a block of code; the kernels are tested equal to it.
+
+Known limit of numba's cache: a cached kernel is invalidated when its own source file
+changes, not when a kernel it calls from another file does. An install (pip rewrites every
+file) is safe; in a working copy, after editing ``qpvfs/kernels/linalg.py`` alone, delete
+``qpvfs/kernels/__pycache__/*.nb[ic]`` (or set ``NUMBA_CACHE_DIR`` to a fresh folder).
 """
 
 from __future__ import annotations
