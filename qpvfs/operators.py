@@ -118,7 +118,8 @@ def _check_rtol(rtol) -> float | None:
 def _pinv(a: np.ndarray, rtol: float | None) -> np.ndarray:
     """Pseudo-inverse of one (k, n) matrix, no input checks."""
     u, s, vt = _rank_factors(a, rtol)
-    return (vt.T / s) @ u.T
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is raised as an error by the callers
+        return (vt.T / s) @ u.T
 
 
 def _weighted_pinv_sum(stack: np.ndarray, weights: np.ndarray, rtol: float | None) -> np.ndarray:
@@ -339,9 +340,10 @@ def _norm_direction(J: np.ndarray, e: np.ndarray):
     """
     b = _exponent(e)
     e = np.ldexp(e, -b)
-    w = J.T @ e
-    w2 = float(w @ w)
-    floor = (NORM_RTOL * np.linalg.norm(J) * np.linalg.norm(e)) ** 2
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is the DomainError below
+        w = J.T @ e
+        w2 = float(w @ w)
+        floor = (NORM_RTOL * np.linalg.norm(J) * np.linalg.norm(e)) ** 2
     if not w2 < math.inf:  # only a J beyond MAX_MAGNITUDE, on the unchecked path
         raise DomainError(f"e^T J J^T e overflows float64 (|J| up to {np.abs(J).max():.3g}, beyond "
                           f"MAX_MAGNITUDE): rescale the task")
