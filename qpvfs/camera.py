@@ -226,7 +226,8 @@ class PointFeatures:
     Validates once at construction; :meth:`observe` then runs without allocation-heavy
     checks (the closed loop's hot path). After ``observe(cMo)`` the attributes hold:
     ``s`` (2p,) features, ``depth`` (p,) m, ``behind`` (p,) bool, ``h`` (2p,) activation
-    of eq. (48), and :meth:`interaction` fills L (2p, 6) of the chosen ``mode``.
+    of eq. (48), and :meth:`interaction` fills L (2p, 6) of the chosen ``mode``; ``s_star``,
+    ``depth_star`` (m) and ``L_star`` are those at the desired pose.
 
     Parameters
     ----------
@@ -256,11 +257,11 @@ class PointFeatures:
         except AttributeError:
             raise DomainError(f"desired must be a pinocchio.SE3 (the desired object pose); got {desired!r}") from None
         rotation, translation = as_matrix("desired.rotation", rotation, 3, 3), as_vector("desired.translation", translation, 3)
-        self.s_star, depth_star, behind_star = project(self.points @ rotation.T + translation)
+        self.s_star, self.depth_star, behind_star = project(self.points @ rotation.T + translation)
         if behind_star.any():
             raise DomainError(f"every target point must be in front of the camera at the desired pose; "
                               f"points {np.flatnonzero(behind_star).tolist()} are not")
-        self.L_star = point_interaction_matrix(self.s_star, depth_star)
+        self.L_star = point_interaction_matrix(self.s_star, self.depth_star)
         self._L_mean = np.empty_like(self.L_star)
         # full-activation area of eq. (48) as |s - center| <= half, row by row
         x_min, x_max, y_min, y_max = camera.bounds
@@ -273,6 +274,25 @@ class PointFeatures:
         """Project the target at object pose ``cMo`` (``pinocchio.SE3``); update s, depth, behind, h."""
         np.matmul(self._Ph, cMo.homogeneous[:3].T, out=self._image.P)
         self._image.project()
+        self._activate()
+
+    def measure(self, s: np.ndarray, depth: np.ndarray, behind: np.ndarray) -> None:
+        """Set s (2p,), depth (p,) m and behind (p,) as measured instead of observed (the
+        law's view of a perturbed loop, :class:`qpvfs.simulate.Perturbation`); update h.
+        No checks: the caller passes finite arrays of these shapes, depths > 0."""
+        self._image.set_features(s, depth)
+        self.behind[:] = behind
+        self._activate()
+
+    def set_desired(self, s_star: np.ndarray, depth_star: np.ndarray) -> None:
+        """Replace s* (2p,) and the desired depths (p,) m, and L* with them (as :meth:`measure`)."""
+        self.s_star, self.depth_star = s_star, depth_star
+        image = _PointImage(depth_star.size)
+        image.set_features(s_star, depth_star)
+        self.L_star = image.interaction()
+
+    def _activate(self) -> None:
+        """h of eq. (48) from s and behind."""
         np.subtract(self.s, self._center, out=self._offset)
         np.abs(self._offset, out=self._offset)
         np.greater(self._offset, self._half, out=self._outside)

@@ -4,12 +4,15 @@ One iteration i at time t_i = i dt (s): observe the target at the current pose, 
 e = s - s*, h (eq. (48)), J = L cVe eJe, ask the law for qdot (with the secondary motion
 g), log, integrate qdot over dt. :func:`simulate` returns a
 :class:`~qpvfs.trajectory.RunResult`; :func:`run_scenario` writes the trajectory files
-(their arrays are listed in :mod:`qpvfs.trajectory`).
+(their arrays are listed in :mod:`qpvfs.trajectory`). A :class:`Perturbation` (what one
+Monte-Carlo sample of :mod:`qpvfs.sweep` perturbs) changes what the law sees and when its
+command is applied; the task itself, and so the logged s, e and status, stay the true ones.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass, replace
 from math import isfinite, sqrt
 from time import perf_counter
 
@@ -19,16 +22,17 @@ import pinocchio as pin
 from qpvfs.camera import PointFeatures
 from qpvfs.command import Context
 from qpvfs.compiled import compiled
-from qpvfs.errors import QpvfsError
+from qpvfs.errors import DomainError, QpvfsError, ShapeError
 from qpvfs.output import out_folder
 from qpvfs.robots import Arm, FreeCamera
 from qpvfs.scenario import RunSpec, Scenario
 from qpvfs.trajectory import RunResult, load_trajectory, save_trajectory
-from qpvfs.validation import check_count
+from qpvfs.validation import as_matrix, as_vector, check_count
 
 __all__ = [
     "PROJECTOR_RANK_TOL",
     "ClosedLoop",
+    "Perturbation",
     "RunResult",
     "load_trajectory",
     "run_scenario",
@@ -41,6 +45,41 @@ PROJECTOR_RANK_TOL = 1e-8
 """Singular values of the matrix applied to g above this count in ``projector_rank``."""
 LOG_CHUNK = 4096
 """Rows the log starts with; it doubles when full, up to the horizon."""
+SCALE_RANGE = (1e-3, 1e3)
+"""Accepted factors of :attr:`Perturbation.depth_scale` and :attr:`Perturbation.intrinsics_scale`
+(beyond, no calibration error but another camera or target)."""
+MAX_PIXEL_NOISE = 1e4
+"""Largest accepted |entry| of :attr:`Perturbation.pixel_noise`, px (ten image widths)."""
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """What one Monte-Carlo sample perturbs inside the closed loop (:mod:`qpvfs.sweep` draws it).
+
+    At iteration i the law sees the target through a miscalibrated camera: the measured
+    pixels are the true camera's pixels of the true s plus ``pixel_noise[i]``, converted to
+    normalised coordinates by the law's camera (the true one with ``intrinsics_scale``);
+    s* is the true camera's pixels of s* (a desired image taught in pixels) converted the
+    same way; h (eq. (48)) is the law camera's on the measured s; L (and L*) use each
+    point's depth times ``depth_scale``. The robot applies at i the command of i - ``delay``
+    (zero before the first).
+
+    Attributes
+    ----------
+    pixel_noise : array (N, 2p), optional
+        px added to the measured (u_j, v_j) at iteration i (row i, N >= the horizon).
+    depth_scale : array (p,), optional
+        Factors on each point's depth Z in L and Z* in L*, in :data:`SCALE_RANGE`.
+    intrinsics_scale : array (4,), optional
+        Factors on (px, py, u0, v0) of the camera the law uses, in :data:`SCALE_RANGE`.
+    delay : int
+        0 or 1: periods between a command and its application.
+    """
+
+    pixel_noise: np.ndarray | None = None
+    depth_scale: np.ndarray | None = None
+    intrinsics_scale: np.ndarray | None = None
+    delay: int = 0
 
 
 class ClosedLoop:
@@ -53,10 +92,12 @@ class ClosedLoop:
     derive the trajectory (projector, cMo: not held by the trajectory). The free camera and
     the arms whose joints integrate as q + dq run the kernels of :mod:`qpvfs.kernels.loop`
     when :func:`qpvfs.compiled.compiled` is True as the loop is built; other robots, and
-    the numpy reference, run :meth:`_step_reference`.
+    the numpy reference, run :meth:`_step_reference`; so does a loop given a
+    :class:`Perturbation` (it also logs ``s_measured`` and ``e_measured``, the law's s and e).
     """
 
-    def __init__(self, scenario: Scenario, run: RunSpec, iterations: int | None = None):
+    def __init__(self, scenario: Scenario, run: RunSpec, iterations: int | None = None,
+                 perturbation: Perturbation | None = None):
         self.scenario, self.run = scenario, run
         self.robot = scenario.build_robot()
         self.features = scenario.features()
@@ -67,12 +108,15 @@ class ClosedLoop:
         self._capacity = min(self.iterations, LOG_CHUNK)  # grown on demand (:meth:`_grow`)
         k, p, n = self.features.s.size, self.features.behind.size, self.robot.dof
         self._joint_space = self.robot.joint_space
-        self._columns = log_columns(n, k, self.robot.q.size if self._joint_space else 0)
+        self._measure = None if perturbation is None else _Measurement(perturbation, scenario, self.features,
+                                                                         self.iterations, n)
+        self._columns = log_columns(n, k, self.robot.q.size if self._joint_space else 0, perturbation is not None)
         # the log: rows of floats, the behind flags, and the rows of the projectors and cMo
         self._rows = np.zeros((self._capacity, self._columns.pop("width").stop))
         self._behind = np.zeros((self._capacity, p), dtype=bool)
         self._derived = np.zeros((self._capacity, n * n + 16))
-        self._fast = _Kernels(self) if compiled() and _Kernels.supports(self.robot, self.features) else None
+        fast = perturbation is None and compiled() and _Kernels.supports(self.robot, self.features)
+        self._fast = _Kernels(self) if fast else None
         self._views()
 
     def _views(self) -> None:
@@ -95,27 +139,33 @@ class ClosedLoop:
         return self._step_reference(i) if iteration is None else iteration(i)
 
     def _step_reference(self, i: int) -> float:
-        """:meth:`step` on the numpy reference."""
-        robot, features, log = self.robot, self.features, self.log
+        """:meth:`step` on the numpy reference; the law sees ``seen``: the true features, or
+        their measurement under the loop's perturbation."""
+        robot, features, log, measure = self.robot, self.features, self.log, self._measure
         cMo = robot.cMo
         features.observe(cMo)
-        J = robot.task_jacobian(features.interaction())
+        seen = features if measure is None else measure.features(i)
+        J = robot.task_jacobian(seen.interaction())
         e = np.subtract(features.s, features.s_star, out=log["e"][i])
+        e_seen = e if measure is None else np.subtract(seen.s, seen.s_star, out=log["e_measured"][i])
         g = None if self.secondary_motion is None else self.secondary_motion()
         start = perf_counter()
         # J, e, h, g come from validated scenario data and finite projections
-        context = Context(s=features.s, q=robot.q) if self._needs_context else None
-        cmd = self.law.command_unchecked(J, e, features.h, g, context)
+        context = Context(s=seen.s, q=robot.q) if self._needs_context else None
+        cmd = self.law.command_unchecked(J, e_seen, seen.h, g, context)
         log["law_us"][i] = 1e6 * (perf_counter() - start)
         log["qdot"][i], self._projectors[i] = cmd.qdot, cmd.projector
         if g is not None:  # else the rows stay zero
             log["g"][i], log["secondary"][i] = g, cmd.secondary
-        log["s"][i], log["h"][i], log["behind"][i] = features.s, features.h, features.behind
+        log["s"][i], log["h"][i], log["behind"][i] = features.s, seen.h, features.behind
+        if measure is not None:
+            log["s_measured"][i] = seen.s
         self._cMo[i] = cMo.homogeneous
         if self._joint_space:
             log["v"][i], log["q"][i] = robot.camera_twist(cmd.qdot), robot.q
         log["error_norm"][i] = norm = sqrt(e @ e)
-        log["qdot_applied"][i] = robot.step(cmd.qdot, self.scenario.dt)
+        qdot = cmd.qdot if measure is None else measure.delayed(cmd.qdot)
+        log["qdot_applied"][i] = robot.step(qdot, self.scenario.dt)
         return norm
 
     def _grow(self) -> None:
@@ -146,17 +196,78 @@ class ClosedLoop:
         return out
 
 
-def log_columns(n: int, k: int, nq: int) -> dict[str, slice]:
+def log_columns(n: int, k: int, nq: int, measured: bool = False) -> dict[str, slice]:
     """Columns of each quantity in a row of the float log, for n commands, k features and nq
-    joint positions (nq = 0: the free camera, no ``v`` nor ``q``); ``width`` spans the row.
-    The kernels of :mod:`qpvfs.kernels.loop` write the same columns."""
+    joint positions (nq = 0: the free camera, no ``v`` nor ``q``), and, if ``measured``,
+    the law's ``s_measured`` and ``e_measured`` last; ``width`` spans the row. The kernels
+    of :mod:`qpvfs.kernels.loop` write the same columns (never measured)."""
     widths = {"qdot": n, "secondary": n, "g": n, "qdot_applied": n, "e": k, "s": k, "h": k,
-              "error_norm": 1, "law_us": 1, **({"v": 6, "q": nq} if nq else {})}
+              "error_norm": 1, "law_us": 1, **({"v": 6, "q": nq} if nq else {}),
+              **({"s_measured": k, "e_measured": k} if measured else {})}
     out, at = {}, 0
     for name, width in widths.items():
         out[name], at = slice(at, at + width), at + width
     out["width"] = slice(0, at)
     return out
+
+
+class _Measurement:
+    """The law's view of the target under a :class:`Perturbation` (checked here, once):
+    a :class:`~qpvfs.camera.PointFeatures` of the law's camera, set from the true one's at
+    each iteration by :meth:`features`, and the command :meth:`delayed`."""
+
+    def __init__(self, perturbation: Perturbation, scenario: Scenario, truth: PointFeatures, iterations: int, n: int):
+        if not isinstance(perturbation, Perturbation):
+            raise DomainError(f"perturbation must be a qpvfs.simulate.Perturbation; got {perturbation!r}")
+        p, camera = truth.behind.size, scenario.camera
+        noise, depth_scale, k = perturbation.pixel_noise, perturbation.depth_scale, perturbation.intrinsics_scale
+        if noise is not None:
+            noise = as_matrix("perturbation.pixel_noise", noise)
+            if noise.shape[0] < iterations or noise.shape[1] != 2 * p:
+                raise ShapeError(f"perturbation.pixel_noise must have shape (N, {2 * p}) with N >= {iterations} "
+                                 f"(a row per iteration of the horizon, (u, v) per point); got {noise.shape}")
+            largest = float(np.abs(noise).max(initial=0.0))
+            if largest > MAX_PIXEL_NOISE:
+                raise DomainError(f"perturbation.pixel_noise must have entries in [-{MAX_PIXEL_NOISE:g}, "
+                                  f"{MAX_PIXEL_NOISE:g}] px (MAX_PIXEL_NOISE); found {largest:g}")
+        self.law_camera = camera if k is None else replace(
+            camera, **dict(zip(("px", "py", "u0", "v0"), _scales("perturbation.intrinsics_scale", k, 4)
+                                * (camera.px, camera.py, camera.u0, camera.v0))))
+        self._depth_scale = np.ones(p) if depth_scale is None else _scales("perturbation.depth_scale", depth_scale, p)
+        delay = check_count("perturbation.delay", perturbation.delay)
+        if delay > 1:
+            raise DomainError(f"perturbation.delay must be 0 or 1 (periods); got {delay}")
+        self.truth, self._delay, self._pending = truth, delay, np.zeros(n)
+        # pixels u = u0 + px x measured as u + noise, read as x' = (u - u0') / px'
+        focal, law_focal = np.tile([camera.px, camera.py], p), np.tile([self.law_camera.px, self.law_camera.py], p)
+        self._noise = None if noise is None else noise[:iterations] / focal
+        self._gain = focal / law_focal
+        self._offset = np.tile([camera.u0 - self.law_camera.u0, camera.v0 - self.law_camera.v0], p) / law_focal
+        self.seen = PointFeatures(self.law_camera, truth.points, scenario.desired, truth.mode)
+        self.seen.set_desired(self._gain * truth.s_star + self._offset, self._depth_scale * truth.depth_star)
+
+    def features(self, i: int) -> PointFeatures:
+        """The law's features at iteration i, from the true ones just observed."""
+        truth = self.truth
+        s = truth.s if self._noise is None else truth.s + self._noise[i]
+        self.seen.measure(self._gain * s + self._offset, self._depth_scale * truth.depth, truth.behind)
+        return self.seen
+
+    def delayed(self, qdot: np.ndarray) -> np.ndarray:
+        """The command to apply now, given the law's ``qdot`` of this iteration."""
+        if not self._delay:
+            return qdot
+        out, self._pending = self._pending, qdot.copy()
+        return out
+
+
+def _scales(name: str, value, size: int) -> np.ndarray:
+    """``size`` factors in :data:`SCALE_RANGE`."""
+    scale = as_vector(name, value, size)
+    lo, hi = SCALE_RANGE
+    if not np.all((scale >= lo) & (scale <= hi)):
+        raise DomainError(f"{name} must hold factors in [{lo:g}, {hi:g}]; got {scale.tolist()}")
+    return scale
 
 
 class _Kernels:
@@ -223,7 +334,8 @@ def _theta_u(R: np.ndarray) -> np.ndarray:
     return np.array([pin.log3(r) for r in R]).reshape(-1, 3)
 
 
-def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on_step=None) -> RunResult:
+def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on_step=None,
+             perturbation: Perturbation | None = None) -> RunResult:
     """Run the closed loop of ``scenario`` with the law of ``run``.
 
     A run that fails mid-way (a :class:`~qpvfs.errors.QpvfsError` from the law or its
@@ -237,8 +349,10 @@ def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on
         Horizon; default the scenario's ``control.iterations``.
     on_step : callable(done), optional
         Called every 100 iterations and at the end with the iterations done (progress).
+    perturbation : Perturbation, optional
+        What the law sees and when its command applies; the status is the true task's.
     """
-    loop = ClosedLoop(scenario, run, iterations)
+    loop = ClosedLoop(scenario, run, iterations, perturbation)
     status, message, done = "max_iterations", "", 0
     for i in range(loop.iterations):
         try:

@@ -172,10 +172,10 @@ def test_a_failing_sample_is_an_error_row_and_the_sweep_goes_on(comparison, tmp_
 def test_a_run_raising_is_an_error_row_of_that_run_only(comparison, tmp_path, monkeypatch):
     real = engine.simulate
 
-    def flaky(scenario, run, iterations):
+    def flaky(scenario, run, iterations, **options):
         if run.label == "no_approx":
             raise RuntimeError("solver exploded\non two lines")
-        return real(scenario, run, iterations)
+        return real(scenario, run, iterations, **options)
 
     monkeypatch.setattr(engine, "simulate", flaky)
     plan = plan_sweep(comparison, parse_sweep({**SWEEP, "samples": 2, "runs": ["no_approx", "continuous"]}))
@@ -204,11 +204,9 @@ def test_the_sweep_tolerance_decides_convergence(comparison, tmp_path):
     assert {r["status"] for r in run_sweep(strict, tmp_path / "strict", jobs=1).rows} == {"max_iterations"}
 
 
-def test_a_plan_refuses_unknown_runs_and_loop_perturbations(comparison):
+def test_a_plan_refuses_unknown_runs_and_bad_arguments(comparison):
     with pytest.raises(ScenarioError, match=r"short: key 'sweep.runs': expected labels of the comparison's runs .*; found \['nope'\]"):
         plan_sweep(comparison, parse_sweep({**SWEEP, "runs": ["continuous", "nope"]}))
-    with pytest.raises(ScenarioError, match=r"key 'sweep.pixel_noise': expected 0 or false until the closed loop"):
-        plan_sweep(comparison, parse_sweep({"pixel_noise": 0.5}))
     with pytest.raises(DomainError, match=r"samples must be an integer >= 1; got 0"):
         plan_sweep(comparison, parse_sweep(SWEEP), samples=0)
     with pytest.raises(DomainError, match=r"samples must be an integer in \[1, 1000000\]; got 1000001"):

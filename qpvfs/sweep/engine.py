@@ -27,7 +27,7 @@ from qpvfs.metrics import METRICS
 from qpvfs.output import inside, out_folder, write_atomic
 from qpvfs.robots import se3_to_pose
 from qpvfs.scenario import RunSpec
-from qpvfs.simulate import simulate
+from qpvfs.simulate import Perturbation, simulate
 from qpvfs.sweep.samples import draw_sample, sample_scenario
 from qpvfs.sweep.spec import MAX_SAMPLES, SweepSpec
 from qpvfs.sweep.tables import write_tables
@@ -89,10 +89,6 @@ def plan_sweep(comparison: Comparison, spec: SweepSpec, samples: int | None = No
     if unknown:
         raise ScenarioError(f"{comparison.name}: key 'sweep.runs': expected labels of the comparison's runs "
                             f"{labels}; found {unknown}")
-    if spec.loop_perturbations:
-        key = spec.loop_perturbations[0]
-        raise ScenarioError(f"{comparison.name}: key 'sweep.{key}': expected 0 or false until the closed loop "
-                            f"offers its perturbation hook (qpvfs.simulate); found {getattr(spec, key)!r}")
     if spec.tolerance is not None:  # the closed loop's status and the metrics read it there
         comparison = replace(comparison, scenario=replace(comparison.scenario, tolerance=spec.tolerance))
     runs = comparison.runs if spec.runs is None else tuple(r for r in comparison.runs if r.label in spec.runs)
@@ -125,11 +121,14 @@ def _sample_rows(plan: Plan, index: int) -> tuple[list[dict], list[dict]]:
         scenario = sample_scenario(plan.comparison.scenario, sample)
     except Exception as err:  # noqa: BLE001 (a pose out of range: every run of the sample is an error row)
         return [_head(index, run, "error", _one_line(err)) for run in plan.runs], []
+    # without loop perturbations, the unperturbed (compiled) loop
+    perturbation = Perturbation(sample.pixel_noise, sample.depth_scale, sample.intrinsics_scale,
+                                sample.delay) if plan.spec.loop_perturbations else None
     rows, timings = [], []
     for run in plan.runs:
         start = perf_counter()
         try:
-            metrics = run_metrics(plan.comparison, simulate(scenario, run, plan.iterations))
+            metrics = run_metrics(plan.comparison, simulate(scenario, run, plan.iterations, perturbation=perturbation))
         except Exception as err:  # noqa: BLE001 (a failing sample is recorded and the sweep goes on)
             rows.append(_head(index, run, "error", _one_line(err)))
             continue
