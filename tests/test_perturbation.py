@@ -5,13 +5,16 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import fuzz_settings, generators
 
 from qpvfs.camera import point_interaction_matrix
 from qpvfs.comparison import load_comparison
 from qpvfs.compiled import numpy_reference
 from qpvfs.errors import DomainError, ShapeError
 from qpvfs.scenario import load_scenario
-from qpvfs.simulate import ClosedLoop, Perturbation, simulate
+from qpvfs.simulate import MAX_PIXEL_NOISE, SCALE_RANGE, ClosedLoop, Perturbation, simulate
 from qpvfs.sweep import parse_sweep, plan_sweep, run_sweep
 
 SCENARIO = load_scenario("seed000_exp1")  # free camera, L* ("desired")
@@ -147,3 +150,28 @@ def test_a_noisy_sweep_runs_and_is_seeded(short, tmp_path):
         assert [r["status"] for r in result.rows] == ["max_iterations"] * 6
         tables[name] = (tmp_path / name / "samples.csv").read_text()
     assert tables["noisy"] != tables["clean"] and tables["noisy"] == tables["again"]
+
+
+@st.composite
+def perturbations(draw):
+    """Any accepted perturbation: noise up to MAX_PIXEL_NOISE, factors across SCALE_RANGE (log-uniform)."""
+    rng = draw(generators())
+    lo, hi = np.log(SCALE_RANGE)
+    std = draw(st.sampled_from([0.0, 0.5, 50.0, MAX_PIXEL_NOISE / 4]))
+    noise = np.clip(std * rng.standard_normal((N, 2 * P)), -MAX_PIXEL_NOISE, MAX_PIXEL_NOISE)
+    return Perturbation(draw(st.sampled_from([None, noise])), np.exp(rng.uniform(lo, hi, P)),
+                        draw(st.sampled_from([None, np.exp(rng.uniform(lo, hi, 4))])), draw(st.integers(0, 1)))
+
+
+@pytest.mark.fuzz
+@fuzz_settings
+@given(perturbations(), st.sampled_from([CURRENT, SCENARIO]))
+def test_any_accepted_perturbation_gives_a_finite_true_log_or_a_named_divergence(perturbation, scenario):
+    result = simulate(scenario, RUN, 8, perturbation=perturbation)
+    traj, done = result.trajectory, result.iterations
+    assert result.status in ("max_iterations", "converged") or result.message.startswith(f"iteration {done}: ")
+    assert all(np.isfinite(traj[k]).all() for k in ("qdot", "qdot_applied", "s", "e", "s_measured", "h"))
+    s_star = traj["s"][0] - traj["e"][0]
+    assert np.array_equal(traj["e"], traj["s"] - s_star)  # the true task, whatever the law saw
+    if perturbation.delay and done:
+        assert np.array_equal(traj["qdot_applied"][1:], traj["qdot"][:-1]) and not traj["qdot_applied"][0].any()
