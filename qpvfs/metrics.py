@@ -208,9 +208,10 @@ def secondary_freedom(traj: Mapping[str, np.ndarray], threshold: float = REALISE
 
 def saturation(traj: Mapping[str, np.ndarray]) -> dict:
     """``iterations_saturated``: the number of iterations where the robot did not apply the
-    command (``qdot_applied`` differs from ``qdot`` by more than 1e-9 (1 + |qdot|) in some
-    component: a velocity or position limit)."""
-    qdot = np.asarray(traj["qdot"], dtype=float)
+    command sent (``qdot_applied`` differs from it by more than 1e-9 (1 + |qdot|) in some
+    component: a velocity or position limit). The command sent is ``qdot_sent`` where the
+    run logged it (a perturbed run: one period late with a delay), else ``qdot``."""
+    qdot = np.asarray(traj.get("qdot_sent", traj["qdot"]), dtype=float)
     applied = np.asarray(traj.get("qdot_applied", qdot), dtype=float)
     limited = np.abs(applied - qdot) > 1e-9 * (1.0 + np.abs(qdot))
     return {"iterations_saturated": int(limited.any(axis=1).sum())}

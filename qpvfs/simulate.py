@@ -93,7 +93,8 @@ class ClosedLoop:
     the arms whose joints integrate as q + dq run the kernels of :mod:`qpvfs.kernels.loop`
     when :func:`qpvfs.compiled.compiled` is True as the loop is built; other robots, and
     the numpy reference, run :meth:`_step_reference`; so does a loop given a
-    :class:`Perturbation` (it also logs ``s_measured`` and ``e_measured``, the law's s and e).
+    :class:`Perturbation` (it also logs ``s_measured`` and ``e_measured``, the law's s and e,
+    and ``qdot_sent``, the command sent to the robot).
     """
 
     def __init__(self, scenario: Scenario, run: RunSpec, iterations: int | None = None,
@@ -164,8 +165,11 @@ class ClosedLoop:
         if self._joint_space:
             log["v"][i], log["q"][i] = robot.camera_twist(cmd.qdot), robot.q
         log["error_norm"][i] = norm = sqrt(e @ e)
-        qdot = cmd.qdot if measure is None else measure.delayed(cmd.qdot)
-        log["qdot_applied"][i] = robot.step(qdot, self.scenario.dt)
+        if measure is None:
+            log["qdot_applied"][i] = robot.step(cmd.qdot, self.scenario.dt)
+        else:
+            log["qdot_sent"][i] = sent = measure.delayed(cmd.qdot)
+            log["qdot_applied"][i] = robot.step(sent, self.scenario.dt)
         return norm
 
     def _grow(self) -> None:
@@ -199,11 +203,12 @@ class ClosedLoop:
 def log_columns(n: int, k: int, nq: int, measured: bool = False) -> dict[str, slice]:
     """Columns of each quantity in a row of the float log, for n commands, k features and nq
     joint positions (nq = 0: the free camera, no ``v`` nor ``q``), and, if ``measured``,
-    the law's ``s_measured`` and ``e_measured`` last; ``width`` spans the row. The kernels
+    the law's ``s_measured`` and ``e_measured`` and the command sent to the robot,
+    ``qdot_sent`` (``qdot`` one period late with a delay), last; ``width`` spans the row. The kernels
     of :mod:`qpvfs.kernels.loop` write the same columns (never measured)."""
     widths = {"qdot": n, "secondary": n, "g": n, "qdot_applied": n, "e": k, "s": k, "h": k,
               "error_norm": 1, "law_us": 1, **({"v": 6, "q": nq} if nq else {}),
-              **({"s_measured": k, "e_measured": k} if measured else {})}
+              **({"s_measured": k, "e_measured": k, "qdot_sent": n} if measured else {})}
     out, at = {}, 0
     for name, width in widths.items():
         out[name], at = slice(at, at + width), at + width

@@ -15,6 +15,9 @@ holds, one row per iteration:
 - ``v`` (N, 6) camera twist of the command, in the camera frame (m/s, rad/s);
 - ``pose`` (N, 6) object pose in the camera frame (t m, theta-u rad); ``q`` (N, nq) joint
   positions (rad), arms only;
+- perturbed runs only (:class:`qpvfs.simulate.Perturbation`): ``s_measured``,
+  ``e_measured`` (N, k) the law's measured s and e (``s``, ``e`` stay the true ones);
+  ``qdot_sent`` (N, n) the command sent to the robot (``qdot`` one period late with a delay);
 - ``label``, ``law``, ``params`` (JSON), ``status``, ``dt``: the run's metadata.
 """
 

@@ -13,6 +13,7 @@ from qpvfs.camera import point_interaction_matrix
 from qpvfs.comparison import load_comparison
 from qpvfs.compiled import numpy_reference
 from qpvfs.errors import DomainError, ShapeError
+from qpvfs.metrics import saturation
 from qpvfs.scenario import load_scenario
 from qpvfs.simulate import MAX_PIXEL_NOISE, SCALE_RANGE, ClosedLoop, Perturbation, simulate
 from qpvfs.sweep import parse_sweep, plan_sweep, run_sweep
@@ -44,7 +45,8 @@ def test_an_identity_perturbation_is_bitwise_the_unperturbed_loop(reference, per
         traj = simulate(SCENARIO, RUN, N, perturbation=perturbation).trajectory
     assert _same(reference, traj)
     assert np.array_equal(traj["s_measured"], traj["s"]) and np.array_equal(traj["e_measured"], traj["e"])
-    assert "s_measured" not in reference
+    assert "s_measured" not in reference and "qdot_sent" not in reference
+    assert np.array_equal(traj["qdot_sent"], traj["qdot"])  # no delay: the command itself
 
 
 def test_a_delay_applies_the_previous_command():
@@ -54,6 +56,11 @@ def test_a_delay_applies_the_previous_command():
     assert np.abs(traj["qdot"][0]).max() > 0  # a command was withheld at iteration 0
     # the pose at 1 is still the initial one: the robot did not move at 0
     assert np.array_equal(traj["pose"][1], traj["pose"][0])
+    # the command sent is logged, and saturation compares the applied velocity with it
+    # (with qdot, every delayed iteration would count as saturated)
+    assert np.array_equal(traj["qdot_sent"], traj["qdot_applied"])
+    assert saturation(traj) == {"iterations_saturated": 0}
+    assert saturation({k: v for k, v in traj.items() if k != "qdot_sent"})["iterations_saturated"] >= N - 1
 
 
 def test_pixel_noise_moves_the_measured_features_only(reference):
