@@ -7,8 +7,8 @@ and is written atomically to ``DIR/batches/<first sample>.json`` as soon as it c
 A rerun with the same arguments (checked against ``DIR/sweep.json``) runs only the
 batches not on disk, so an interrupted sweep (Ctrl-C, a killed worker) ends with the same
 files as an uninterrupted one. A sample whose run fails is a row of status ``error`` with
-the message; the sweep goes on. The tables are written once every batch is in
-(:mod:`qpvfs.sweep.tables`).
+the message; the sweep goes on. The tables and the report are written once every batch is
+in (:mod:`qpvfs.sweep.tables`, :mod:`qpvfs.sweep.report`).
 """
 
 from __future__ import annotations
@@ -247,7 +247,8 @@ def run_sweep(plan: Plan, out, jobs: int | None = None, scheduler: str | None = 
     ----------
     out : path
         The sweep's folder: ``sweep.json``, ``batches/``, then ``samples.csv``,
-        ``perturbations.csv``, ``timings.csv``, ``summary.csv``, ``pairs.csv``.
+        ``perturbations.csv``, ``timings.csv``, ``summary.csv``, ``pairs.csv``, then
+        ``report.md`` and its figures (:mod:`qpvfs.sweep.report`), rewritten on resume.
     jobs : int, optional
         Worker processes of joblib (default: every core); 1 runs in this process.
     scheduler : str, optional
@@ -286,4 +287,7 @@ def run_sweep(plan: Plan, out, jobs: int | None = None, scheduler: str | None = 
     rows = [row for data in ordered for row in data["rows"]]
     timings = [row for data in ordered for row in data["timings"]]
     summary, pairs = write_tables(folder, plan, rows, timings)
+    from qpvfs.sweep.report import write_report  # here: the workers need not import matplotlib
+
+    write_report(folder, plan, rows, summary, pairs)
     return SweepResult(folder, rows, summary, pairs)
