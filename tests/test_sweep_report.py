@@ -41,9 +41,8 @@ def _pct(cell):
 
 
 def _section(text, run):
-    """The lines of report.md under ``### run``, to the next heading."""
-    lines = text.split(f"### {run}\n", 1)[1].split("\n#", 1)[0]
-    return lines
+    """The text of report.md under ``### run``, to the next heading."""
+    return text.split(f"### {run}\n", 1)[1].split("\n#", 1)[0]
 
 
 def test_report_md_holds_the_numbers_of_summary_and_pairs_csv(serial):
@@ -58,6 +57,7 @@ def test_report_md_holds_the_numbers_of_summary_and_pairs_csv(serial):
         section = _section(text, row["run"])
         rate = f"{_pct(row['success_rate'])} [{_pct(row['success_low'])}, {_pct(row['success_high'])}]"
         assert f"{row['successes']} of {row['samples']} samples converged: {rate}" in section
+        assert "| peak ‖Δq̇‖/dt (m/s² and rad/s² in one norm) |" in section  # the free camera's twist
         assert "0 % [0 %, 49 %]" in section  # Wilson 0/4: [0, z²/(4 + z²)] = [0, 0.4899]
         for column in ("max_jump", "peak_acceleration", "event_peak_acceleration", "chattering"):
             for q in ("median", "p95"):
@@ -135,7 +135,7 @@ def test_the_ecdf_figure_steps_to_one_per_run_on_a_log_axis_when_values_span_dec
     assert ecdf_figure({"a": np.array([0.0, 1e3])}, "x (m)").axes[0].get_xscale() == "linear"  # a 0: no log
 
 
-def test_the_success_figure_draws_each_wilson_interval(serial):
+def test_the_success_figure_draws_each_wilson_interval():
     rows = [{"run": "a", "success_rate": 0.5, "success_low": 0.2, "success_high": 0.8},
             {"run": "b", "success_rate": 1.0, "success_low": 0.7, "success_high": 1.0}]
     fig = success_figure(rows)

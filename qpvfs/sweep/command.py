@@ -87,5 +87,6 @@ def sweep_command(args: argparse.Namespace, console: Console | None = None) -> S
                       _interval(row["success_rate"], row["success_low"], row["success_high"], percent=True),
                       _interval(row[f"{_PEAK}.median"], row[f"{_PEAK}.median_low"], row[f"{_PEAK}.median_high"]))
     console.print(table)
-    console.print(escape(f"report: {result.folder}/report.md; tables: samples.csv, summary.csv, pairs.csv, timings.csv"))
+    console.print(escape(f"report: {result.folder}/report.md (tables: samples.csv, summary.csv, pairs.csv, "
+                         "timings.csv)"))
     return result

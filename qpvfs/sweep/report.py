@@ -132,10 +132,10 @@ def pair_sentence(pair: dict, alpha: float = ALPHA) -> str | None:
     if a == b:
         return None
     if a > b:
-        winner, loser, share, low, high = pair["run_a"], pair["run_b"], a, pair["a_smoother_low"], pair["a_smoother_high"]
-    else:
-        winner, loser, share = pair["run_b"], pair["run_a"], b
-        low, high = wilson_interval(round(b * n), n)
+        winner, loser, share, low, high = (pair["run_a"], pair["run_b"], a, pair["a_smoother_low"],
+                                           pair["a_smoother_high"])
+    else:  # b's own interval, from its count of wins
+        winner, loser, share, (low, high) = pair["run_b"], pair["run_a"], b, wilson_interval(round(b * n), n)
     return (f"{winner} is smoother than {loser} ({_SMOOTHER.get(pair['metric'], pair['metric'])}) in "
             f"{_interval(share, low, high, percent=True)} of {n} paired samples (Holm p = {_g(pair['p_holm'])}).")
 
@@ -146,8 +146,8 @@ def _swept(plan) -> list[str]:
     t, r = spec.initial[:3], np.degrees(spec.initial[3:])
     lines = [f"- samples N = {plan.samples}, seed S = {plan.seed} (sample i drawn from (S, i) alone; every run "
              "sees the same samples)",
-             f"- horizon: {plan.iterations} iterations of dt = {_g(scenario.dt)} s ({_g(plan.iterations * scenario.dt)} s);"
-             f" converged when ‖e‖ <= {_g(scenario.tolerance)} by then",
+             f"- horizon: {plan.iterations} iterations of dt = {_g(scenario.dt)} s "
+             f"({_g(plan.iterations * scenario.dt)} s); converged when ‖e‖ <= {_g(scenario.tolerance)} by then",
              f"- initial pose offsets, uniform in ± (tx, ty, tz) = ({', '.join(map(_g, t))}) m and "
              f"± (θux, θuy, θuz) = ({', '.join(map(_g, r))}) deg",
              "- pixel noise: " + (f"Gaussian, std {_g(spec.pixel_noise)} px on each measured image coordinate, "
@@ -171,8 +171,8 @@ def _run_section(row: dict, units: dict[str, str]) -> list[str]:
     head = (f"{row['successes']} of {row['samples']} samples converged: "
             f"{_interval(row['success_rate'], row['success_low'], row['success_high'], percent=True)} "
             f"(Wilson {100 * CONFIDENCE:g} % interval); {row['errors']} errors.")
-    rows = [[f"{_NAMES[c]} ({units[c]})", _interval(row[f"{c}.median"], row[f"{c}.median_low"], row[f"{c}.median_high"]),
-             _interval(row[f"{c}.p95"], row[f"{c}.p95_low"], row[f"{c}.p95_high"])] for c in CONTINUITY]
+    rows = [[f"{_NAMES[c]} ({units[c]})", *(_interval(row[f"{c}.{q}"], row[f"{c}.{q}_low"], row[f"{c}.{q}_high"])
+                                          for q in ("median", "p95"))] for c in CONTINUITY]
     table = markdown_table(["metric", "median [95 %]", "95th percentile [95 %]"], rows, [str] * 3)
     return [f"### {row['run']}", "", head, "", table, ""]
 
@@ -194,8 +194,8 @@ def report_text(plan, summary: list[dict], pairs: list[dict], figures: Mapping[s
              "## What was swept", "", *_swept(plan), "", _runs_table(plan), "",
              "## Runs", "",
              "Success: status converged (by the horizon, without error). Quantiles over the samples without "
-             f"error, with {100 * CONFIDENCE:g} % percentile-bootstrap intervals; peak ‖Δq̇‖/dt at events is taken "
-             "over the buffer transits of the features; chattering counts the reversals of q̇.", ""]
+             f"error, with {100 * CONFIDENCE:g} % percentile-bootstrap intervals; peak ‖Δq̇‖/dt at events is "
+             "taken over the buffer transits of the features; chattering counts the reversals of q̇.", ""]
     for row in summary:
         lines += _run_section(row, units)
     lines += ["## Paired comparisons", ""]
