@@ -5,7 +5,9 @@
 ``engine.py`` runs the samples in batches, serially, on joblib's worker processes or on a
 Dask distributed cluster, resumable from the batches on disk; ``statistics.py`` holds the
 intervals and tests; ``tables.py`` writes samples.csv, timings.csv, summary.csv and
-pairs.csv; ``command.py`` is ``qpvfs sweep``.
+pairs.csv; ``report.py`` report.md and its figures; ``command.py`` is ``qpvfs sweep``.
+The loop perturbations themselves (noise, depth and intrinsics errors, delay) are
+:class:`qpvfs.simulate.Perturbation`.
 """
 
 from qpvfs.sweep.engine import BATCH_SIZE, Plan, SweepResult, plan_sweep, run_batch, run_sweep
