@@ -79,7 +79,7 @@ def ecdf_figure(values: Mapping[str, np.ndarray], xlabel: str) -> Figure:
     """Empirical CDF of each run's ``values`` (label -> 1-D array; empty for a run without a
     sample), as steps; log x axis when the positive values span more than :data:`DECADES`
     decades."""
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), layout="constrained")
     pooled = np.concatenate([np.asarray(x, dtype=float) for x in values.values()] + [np.zeros(0)])
     for (label, x), (colour, ls) in zip(values.items(), _styles(len(values))):
         x = np.sort(np.asarray(x, dtype=float))
@@ -91,7 +91,7 @@ def ecdf_figure(values: Mapping[str, np.ndarray], xlabel: str) -> Figure:
     ax.set_xlabel(xlabel)
     ax.set_ylabel("fraction of samples (0 to 1)")
     ax.grid(True, which="major", lw=0.4, color="0.85")
-    ax.legend(loc="lower right", frameon=False)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)  # outside: curves span the axes
     return fig
 
 
