@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import subprocess
 import tracemalloc
 from dataclasses import dataclass, field
@@ -35,6 +34,7 @@ from qpvfs.compiled import compiled
 from qpvfs.errors import DomainError
 from qpvfs.laws import get_law
 from qpvfs.output import inside, out_folder, staged_folder
+from qpvfs.report.io import json_text
 from qpvfs.robots import pose_to_se3
 from qpvfs.scenario import RobotSpec, load_scenario
 from qpvfs.simulate import ClosedLoop, simulate
@@ -395,7 +395,7 @@ def write_report(out=Path("reports/performance"), config: ReportConfig = DEFAULT
         result["exponents"] = {sweep: {name: slope for name, (slope, _) in e["series"].items()}
                                for sweep, e in exponents.items()}
         (folder / "report.md").write_text(_markdown(result, exponents, table))
-        (folder / "results.json").write_text(json.dumps(result, indent=2, default=_jsonable))
+        (folder / "results.json").write_text(json_text(result))
     return result
 
 
@@ -408,11 +408,4 @@ def _commit() -> str | None:
         return None
     return (done.stdout.strip() or None) if done.returncode == 0 else None
 
-
-def _jsonable(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {value!r}")
 
