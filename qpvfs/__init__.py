@@ -14,6 +14,7 @@ from qpvfs.errors import (
     ShapeError,
     SolverError,
     UnknownNameError,
+    WorkerError,
 )
 from qpvfs.operators import (
     continuous_inverse,
@@ -37,6 +38,7 @@ __all__ = [
     "ShapeError",
     "SolverError",
     "UnknownNameError",
+    "WorkerError",
     "__version__",
     "adaptive_gain",
     "border_activation",

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from qpvfs import __version__
 from qpvfs.commands import add_run_parser, add_scenarios_parser
-from qpvfs.errors import DomainError, QpvfsError, SolverError
+from qpvfs.errors import DomainError, QpvfsError, SolverError, WorkerError
 from qpvfs.sweep.command import add_sweep_parser
 
 __all__ = ["EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_USAGE", "main"]
@@ -193,9 +193,9 @@ def _status(error: BaseException) -> tuple[int, str]:
         return EXIT_INTERRUPTED, "qpvfs: interrupted (Ctrl-C)"
     if isinstance(error, _UsageError):
         return EXIT_USAGE, _one_line(error)
-    if isinstance(error, QpvfsError) and not isinstance(error, SolverError):
+    if isinstance(error, QpvfsError) and not isinstance(error, (SolverError, WorkerError)):
         return EXIT_USAGE, f"qpvfs: error: {_one_line(error)}"
-    if isinstance(error, (SolverError, OSError)):  # a solve failed; the disk filled up...
+    if isinstance(error, (SolverError, WorkerError, OSError)):  # a solve failed; a worker died; the disk filled up...
         return EXIT_FAILED, f"qpvfs: error: {_one_line(error)}"
     return EXIT_FAILED, (f"qpvfs: internal error: {type(error).__name__}: {_one_line(error)} "
                          "(please report it with the output of --traceback)")

@@ -17,6 +17,7 @@ __all__ = [
     "ShapeError",
     "SolverError",
     "UnknownNameError",
+    "WorkerError",
 ]
 
 
@@ -49,6 +50,11 @@ class ScenarioError(QpvfsError, ValueError):
 
 class BackendError(QpvfsError):
     """A solver backend is unknown, not installed or misconfigured."""
+
+
+class WorkerError(QpvfsError, RuntimeError):
+    """A worker process of a parallel sweep died (killed, out of memory, a crash); what
+    the sweep had written stays on disk, and rerunning the command resumes it."""
 
 
 class SolverError(QpvfsError, RuntimeError):

@@ -118,17 +118,24 @@ def continuity(traj: Mapping[str, np.ndarray], window: int = 5) -> dict:
     An event's peak is the largest acceleration over the buffer transit it bounds (from a
     row's h leaving 0 or 1 to its reaching 0 or 1), widened by ``window`` iterations on each
     side: the rank change of a discontinuous law happens inside the transit, where h is
-    tiny but not 0, rather than at its ends.
+    tiny but not 0, rather than at its ends. ``noise_floor`` is the median acceleration
+    over the steps outside every widened transit (None if there is none): the run's own
+    background (under pixel noise, the noise's), against which a peak at an event is
+    read.
     """
     qdot = np.asarray(traj["qdot"], dtype=float)
     jumps = np.linalg.norm(np.diff(qdot, axis=0), axis=1) if len(qdot) > 1 else np.zeros(1)
     accel = jumps / _dt(traj)
     events = activation_events(traj["h"]) if "h" in traj else []
-    for event, (first, last) in zip(events, _transits(events, len(qdot) - 1)):
+    transits = _transits(events, len(qdot) - 1)
+    for event, (first, last) in zip(events, transits):
         lo, hi = max(0, first - window - 1), min(accel.size, last + window)
         event["transit"] = [first, last]
         event["peak_acceleration"] = float(accel[lo:hi].max()) if hi > lo else 0.0
-    return {"max_jump": float(jumps.max()), "peak_acceleration": float(accel.max()), "events": events}
+    inside = _event_mask(transits, len(qdot), window)
+    quiet = accel[~(inside[:-1] | inside[1:])] if len(qdot) > 1 else np.zeros(0)
+    return {"max_jump": float(jumps.max()), "peak_acceleration": float(accel.max()), "events": events,
+            "noise_floor": float(np.median(quiet)) if quiet.size else None}
 
 
 def _event_mask(transits: list[tuple[int, int]], size: int, window: int) -> np.ndarray:
@@ -294,12 +301,17 @@ def tolerances() -> dict[tuple[str, str], Tolerance]:
 
 
 def _continuity_summary(traj: Mapping[str, np.ndarray], tol: float, window: int) -> dict:
-    """The scalars of :func:`continuity` and :func:`chattering`."""
+    """The scalars of :func:`continuity` and :func:`chattering`; ``event_peak_over_floor`` is the
+    largest peak at an event over the noise floor (no unit; None without an event or a floor)."""
     cont, chatter = continuity(traj, window), chattering(traj, window)
+    event_peak = max((ev["peak_acceleration"] for ev in cont["events"]), default=0.0)
+    floor = cont["noise_floor"]
     return {
         "max_jump": cont["max_jump"],
         "peak_acceleration": cont["peak_acceleration"],
-        "event_peak_acceleration": max((ev["peak_acceleration"] for ev in cont["events"]), default=0.0),
+        "event_peak_acceleration": event_peak,
+        "noise_floor": floor,
+        "event_peak_over_floor": event_peak / floor if cont["events"] and floor else None,
         "events": len(cont["events"]),
         "chattering": chatter["total"],
         "chattering_at_events": chatter["at_events"],
@@ -323,6 +335,8 @@ register_metric(Metric("continuity", _continuity_summary, (
     Value("max_jump", "max ‖Δq̇‖", _FLOAT),
     Value("peak_acceleration", "peak accel", _FLOAT),
     Value("event_peak_acceleration", "peak accel at events", _FLOAT),
+    Value("noise_floor", tolerance=_FLOAT),
+    Value("event_peak_over_floor", tolerance=_FLOAT),
     Value("events", tolerance=_COUNT),
     Value("chattering", "chattering", _CHATTER),
     Value("chattering_at_events", "chattering at events", _CHATTER),

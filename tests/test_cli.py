@@ -264,3 +264,16 @@ def test_classify_prints_full_verdicts_and_marks_mismatches_in_text(capsys, monk
     assert re.fullmatch(r"dls +non_redundant +discontinuous +2\.50e\+11 +discontinuous +same", lines[3])
     assert "dls: not run on hqp/proxsuite: damping below what the backend resolves" in lines
     assert lines[-1] == "1 verdicts differ from the paper's Table I (marked DIFFERS)"
+
+
+def test_a_dead_sweep_worker_is_a_failed_run_not_an_input_error(capsys, monkeypatch):
+    from qpvfs.errors import WorkerError
+    from qpvfs.sweep import command
+
+    def died(*args, **kwargs):
+        raise WorkerError("a joblib worker process died while running a batch; the 4 of 8 samples done are kept")
+
+    monkeypatch.setattr(command, "run_sweep", died)
+    status, _, err = _run(capsys, "sweep", "seed000_exp1")
+    assert status == EXIT_FAILED and _one_error_line(err) == (
+        "qpvfs: error: a joblib worker process died while running a batch; the 4 of 8 samples done are kept")

@@ -50,6 +50,25 @@ def test_an_event_peak_covers_the_whole_buffer_transit():
     assert result["peak_acceleration"] == pytest.approx(3.0 / DT)
 
 
+def test_the_noise_floor_is_the_median_acceleration_away_from_the_transits():
+    """Noise of amplitude a flips q̇_0 every step (|Δq̇| = 2a), a jump J sits mid-transit;
+    the floor is 2a/dt whatever J, and the event peak reads (J + 2a)/dt over it."""
+    a, jump = 1e-3, 0.5
+    traj = trajectory(N=200)
+    traj["qdot"][:, 0] = a * (-1.0) ** np.arange(200)
+    traj["qdot"][100:, 1] = jump
+    traj["h"][:90, 0] = 0.0
+    traj["h"][90:110, 0] = np.linspace(0.05, 0.95, 20)  # transit over 90..110
+    result = continuity(traj, window=5)
+    assert result["noise_floor"] == pytest.approx(2 * a / DT)
+    summary = summarize(traj, tol=1e-3, window=5)["continuity"]
+    assert summary["noise_floor"] == pytest.approx(2 * a / DT)
+    assert summary["event_peak_over_floor"] == pytest.approx(np.hypot(jump, 2 * a) / (2 * a))
+    traj["qdot"][:, 0] = 0.0  # no background at all: no floor, no ratio
+    summary = summarize(traj, tol=1e-3, window=5)["continuity"]
+    assert summary["noise_floor"] == 0.0 and summary["event_peak_over_floor"] is None
+
+
 def test_a_transit_open_at_either_end_of_the_run():
     traj = trajectory(N=30)
     traj["h"][:, 0] = np.r_[np.full(10, 0.5), np.ones(10), np.linspace(0.9, 0.1, 10)]  # starts and ends in the buffer

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from qpvfs.errors import DomainError, ScenarioError
+from qpvfs.errors import DomainError, ScenarioError, UnknownNameError
 from qpvfs.robots import se3_to_pose
 from qpvfs.scenario import load_scenario
 from qpvfs.sweep import draw_sample, parse_sweep, sample_scenario
@@ -183,6 +183,11 @@ def test_bootstrap_interval_of_the_95th_percentile_covers_it():
 
 def test_paired_counts_wins_losses_and_ties():
     assert paired([1, 2, 3, 4], [2, 2, 1, 5]) == (2, 1, 1)
+    # within atol + rtol max(|a|, |b|): a tie (1.0005 vs 1: 5e-4 <= 1e-3 * 1.0005)
+    assert paired([1.0, 1.0005, 1.0, 3.0], [1.0005, 1.0, 1.002, 1.0], rtol=1e-3) == (1, 1, 2)
+    assert paired([0.0, 1e-10], [1e-10, 0.0], atol=1e-9) == (0, 0, 2)
+    with pytest.raises(DomainError, match="rtol must be >= 0; got -1"):
+        paired([1.0], [2.0], rtol=-1)
 
 
 # -- qpvfs sweep -----------------------------------------------------------------------
@@ -209,8 +214,8 @@ def test_the_parser_refuses_bad_options(argv):
 
 
 def test_a_comparison_without_a_sweep_table_is_refused():
-    with pytest.raises(ScenarioError, match=r"seed000_exp1.toml: key 'sweep': expected a \[sweep\] table"):
-        load_sweep("seed000_exp1")
+    with pytest.raises(ScenarioError, match=r"seed003_case1.toml: key 'sweep': expected a \[sweep\] table"):
+        load_sweep("seed003_case1")
 
 
 def test_the_command_sweeps_a_comparison_file_by_its_sweep_table(tmp_path):
@@ -228,3 +233,17 @@ def test_the_command_sweeps_a_comparison_file_by_its_sweep_table(tmp_path):
     assert [line.split(",")[:2] for line in lines[1:]] == [["0", "continuous"], ["1", "continuous"], ["2", "continuous"]]
     assert result.summary[0]["samples"] == 3
     assert "0 % [0, 56]" in console.file.getvalue()  # Wilson interval of 0/3: [0, 0.5615]
+
+
+def test_a_sweep_only_comparison_is_found_by_name_and_an_unknown_one_lists_the_sweeps():
+    from qpvfs.sweep.command import bundled_sweeps, find_sweep
+
+    assert find_sweep("seed000_exp2_delay").parent.name == "sweeps"
+    assert find_sweep("seed000_exp1").parent.name == "comparisons"
+    comparison, spec = load_sweep("seed000_exp2_delay")
+    assert comparison.scenario.name == "seed000_exp2" and spec.delay
+    assert {"seed000_exp1", "seed000_exp2", "seed000_exp2_delay", "seed000_exp3", "seed003_case2",
+            "seed000_exp1_short"} <= set(bundled_sweeps())
+    assert "seed003_case1" not in bundled_sweeps()  # no [sweep] table
+    with pytest.raises(UnknownNameError, match=r"no comparison file 'nope'; bundled sweeps: seed000_exp1, "):
+        find_sweep("nope")

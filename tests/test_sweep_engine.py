@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from qpvfs.comparison import load_comparison
-from qpvfs.errors import DomainError, ScenarioError
+from qpvfs.errors import DomainError, ScenarioError, WorkerError
 from qpvfs.robots import pose_to_se3, se3_to_pose
 from qpvfs.sweep import draw_sample, parse_sweep, plan_sweep, run_sweep
 from qpvfs.sweep import engine
-from qpvfs.sweep.statistics import holm, sign_test
+from qpvfs.sweep.statistics import holm, sign_test, wilson_interval
 
 SWEEP = {"samples": 6, "seed": 4, "initial": {"translation": [0.02, 0.02, 0.05], "rotation": [2, 2, 8],
                                               "rotation_unit": "deg"}}
@@ -60,8 +60,8 @@ def test_the_serial_sweep_writes_one_row_per_sample_and_run(serial, plan):
     pairs = [("no_approx", "continuous"), ("no_approx", "continuous.hqp.proxsuite"),
              ("continuous", "continuous.hqp.proxsuite")]
     assert [(p["metric"], p["run_a"], p["run_b"]) for p in result.pairs] == [
-        (metric, a, b) for metric in ("continuity.peak_acceleration", "continuity.event_peak_acceleration")
-        for a, b in pairs]
+        (metric, a, b) for metric in ("continuity.peak_acceleration", "continuity.event_peak_acceleration",
+                                      "continuity.event_peak_over_floor") for a, b in pairs]
 
 
 def test_a_sample_runs_from_the_drawn_initial_pose(serial, plan, comparison):
@@ -95,10 +95,17 @@ def test_the_summary_counts_and_intervals(serial):
         assert np.median(x) <= entry["continuity.peak_acceleration.median_high"] <= max(x)
     by_sample = {(r["sample"], r["run"]): r for r in result.rows}
     for pair in result.pairs:
+        if pair["metric"] == "continuity.event_peak_over_floor":  # no event within 30 iterations: no value
+            assert {r[pair["metric"]] for r in result.rows} == {None}
+            assert (pair["pairs"], pair["a_smoother"], pair["b_smoother_high"], pair["p_value"]) == (0, None, None, 1.0)
+            continue
         a = [by_sample[i, pair["run_a"]][pair["metric"]] for i in range(6)]
         b = [by_sample[i, pair["run_b"]][pair["metric"]] for i in range(6)]
-        wins, losses = sum(x < y for x, y in zip(a, b)), sum(x > y for x, y in zip(a, b))
+        tie = [abs(x - y) <= 1e-9 + 1e-3 * max(abs(x), abs(y)) for x, y in zip(a, b)]  # the metric's tolerance
+        wins = sum(x < y and not t for x, y, t in zip(a, b, tie))
+        losses = sum(x > y and not t for x, y, t in zip(a, b, tie))
         assert (pair["pairs"], pair["a_smoother"], pair["b_smoother"]) == (6, wins / 6, losses / 6)
+        assert (pair["b_smoother_low"], pair["b_smoother_high"]) == wilson_interval(losses, 6)
         assert pair["p_value"] == sign_test(wins, losses)
     for metric in ("continuity.peak_acceleration", "continuity.event_peak_acceleration"):  # one family each
         family = [p for p in result.pairs if p["metric"] == metric]
@@ -187,7 +194,8 @@ def test_a_run_raising_is_an_error_row_of_that_run_only(comparison, tmp_path, mo
     alone = run_sweep(plan_sweep(comparison, parse_sweep({**SWEEP, "samples": 2, "runs": ["continuous"]})),
                       tmp_path / "alone", jobs=1)
     assert alone.pairs == [] and (tmp_path / "alone" / "pairs.csv").read_text() == (
-        "run_a,run_b,metric,pairs,a_smoother,a_smoother_low,a_smoother_high,b_smoother,ties,p_value,p_holm\n")
+        "run_a,run_b,metric,pairs,a_smoother,a_smoother_low,a_smoother_high,b_smoother,b_smoother_low,"
+        "b_smoother_high,ties,p_value,p_holm\n")
     line = (tmp_path / "samples.csv").read_text().splitlines()[1]
     assert line.startswith("0,no_approx,no_approx,closed_form,,error,RuntimeError: solver exploded on two lines")
 
@@ -224,3 +232,26 @@ def test_an_unreachable_scheduler_is_an_input_error(plan, tmp_path, monkeypatch)
     monkeypatch.setattr(engine, "CONNECT_TIMEOUT", 0.5)
     with pytest.raises(DomainError, match=r"scheduler 'tcp://127.0.0.1:9': expected a running Dask scheduler"):
         run_sweep(plan, tmp_path, scheduler="tcp://127.0.0.1:9")
+
+
+_run_batch = engine.run_batch
+
+
+def _die(plan, first, stop):
+    """A batch whose worker process is killed (as by the OOM killer) unless it is the first."""
+    import os
+    import signal
+
+    if first > 0:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _run_batch(plan, first, stop)
+
+
+def test_a_killed_worker_stops_the_sweep_with_what_is_kept_and_a_rerun_resumes(serial, plan, tmp_path, monkeypatch):
+    monkeypatch.setattr(engine, "run_batch", _die)
+    with pytest.raises(WorkerError, match=r"a joblib worker process died .*SIGKILL.*; the [02] of 6 samples done are "
+                                          r"kept in .*: rerun the same command to resume"):
+        run_sweep(plan, tmp_path, jobs=2)
+    monkeypatch.undo()
+    run_sweep(plan, tmp_path, jobs=1)
+    assert _read(tmp_path) == _read(serial[1])

@@ -64,12 +64,15 @@ def test_report_md_holds_the_numbers_of_summary_and_pairs_csv(serial):
                 key = f"continuity.{column}.{q}"
                 assert f"{_g(row[key])} [{_g(row[key + '_low'])}, {_g(row[key + '_high'])}]" in section, key
     pairs = _csv(folder / "pairs.csv")
-    assert len(pairs) == 2
-    for p in pairs:
+    assert [p["metric"] for p in pairs] == ["continuity.peak_acceleration", "continuity.event_peak_acceleration",
+                                            "continuity.event_peak_over_floor"]
+    for p in pairs[:2]:
         line = (f"| {p['run_a']} | {p['run_b']} | {p['pairs']} | {_pct(p['a_smoother'])} [{_pct(p['a_smoother_low'])}, "
-                f"{_pct(p['a_smoother_high'])}] | {_pct(p['b_smoother'])} | {p['ties']} | {_g(p['p_value'])} | "
-                f"{_g(p['p_holm'])} |")
+                f"{_pct(p['a_smoother_high'])}] | {_pct(p['b_smoother'])} [{_pct(p['b_smoother_low'])}, "
+                f"{_pct(p['b_smoother_high'])}] | {p['ties']} | {_g(p['p_value'])} | {_g(p['p_holm'])} |")
         assert line in text
+    # no event within 30 iterations: no ratio to the noise floor, no pair, an empty row
+    assert "| no_approx | continuous | 0 | – | – | 0 | 1 | 1 |" in text
     assert "![peak_acceleration.png](peak_acceleration.png)" in text and "*Figure 2. Success rate" in text
     assert (folder / "peak_acceleration.png").stat().st_size > 0 and (folder / "success.png").stat().st_size > 0
 
@@ -86,9 +89,11 @@ def test_report_md_is_the_same_on_joblib_and_rewritten_on_resume(serial, plan, t
 
 
 def _pair(a_smoother, b_smoother, p_holm, pairs=100, low=0.93, high=0.99, metric="continuity.peak_acceleration"):
+    b_low, b_high = wilson_interval(round(b_smoother * pairs), pairs) if pairs else (None, None)
     return {"run_a": "continuous", "run_b": "no_approx", "metric": metric, "pairs": pairs, "a_smoother": a_smoother,
-            "a_smoother_low": low, "a_smoother_high": high, "b_smoother": b_smoother,
-            "ties": round(pairs * (1 - a_smoother - b_smoother)), "p_value": p_holm / 2, "p_holm": p_holm}
+            "a_smoother_low": low, "a_smoother_high": high, "b_smoother": b_smoother, "b_smoother_low": b_low,
+            "b_smoother_high": b_high, "ties": round(pairs * (1 - a_smoother - b_smoother)), "p_value": p_holm / 2,
+            "p_holm": p_holm}
 
 
 def test_a_significant_pair_has_its_sentence_and_a_non_significant_one_none():

@@ -1,7 +1,8 @@
 """The bundled folders and finding their files by name.
 
 ``comparisons/`` holds the comparison files (:mod:`qpvfs.comparison`),
-``comparisons/scenarios/`` the scenario files; ``reports/`` (not here) the generated output.
+``comparisons/scenarios/`` the scenario files, ``comparisons/sweeps/`` the comparison files
+made for ``qpvfs sweep`` alone (``qpvfs report`` does not run them); ``reports/`` (not here) the generated output.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from pathlib import Path
 
 from qpvfs.scenario.toml import find_toml, read_extended
 
-__all__ = ["COMPARISONS_DIR", "SCENARIOS_DIR", "bundled_scenarios", "find_scenario"]
+__all__ = ["COMPARISONS_DIR", "SCENARIOS_DIR", "SWEEPS_DIR", "bundled_scenarios", "find_scenario"]
 
 
 def _comparisons_dir() -> Path:
@@ -24,6 +25,8 @@ COMPARISONS_DIR = _comparisons_dir()
 checkout) or ``qpvfs/comparisons`` (an installed wheel)."""
 SCENARIOS_DIR = COMPARISONS_DIR / "scenarios"
 """The bundled scenario files: ``comparisons/scenarios/``."""
+SWEEPS_DIR = COMPARISONS_DIR / "sweeps"
+"""The bundled comparison files that only ``qpvfs sweep`` runs: ``comparisons/sweeps/``."""
 
 
 def find_scenario(name) -> Path:

@@ -11,7 +11,8 @@ from rich.progress import Progress
 from rich.table import Table
 
 from qpvfs.comparison import Comparison, find_comparison, load_comparison
-from qpvfs.errors import ScenarioError
+from qpvfs.errors import ScenarioError, UnknownNameError
+from qpvfs.scenario.files import COMPARISONS_DIR, SWEEPS_DIR
 from qpvfs.scenario.toml import read_toml
 from qpvfs.sweep.engine import SweepResult, plan_sweep, run_sweep
 from qpvfs.sweep.spec import SweepSpec, parse_sweep
@@ -19,7 +20,7 @@ from qpvfs.sweep.tables import SMOOTHNESS
 
 _PEAK = SMOOTHNESS[0]
 
-__all__ = ["add_sweep_parser", "load_sweep", "sweep_command"]
+__all__ = ["add_sweep_parser", "bundled_sweeps", "find_sweep", "load_sweep", "sweep_command"]
 
 
 def _count(minimum: int):
@@ -35,7 +36,8 @@ def add_sweep_parser(subparsers, **kwargs) -> argparse.ArgumentParser:
     [--out DIR]`` (``kwargs`` go to ``add_parser``)."""
     parser = subparsers.add_parser("sweep", help="run a comparison on perturbed copies of its scenario "
                                                  "(its [sweep] table) and write their statistics", **kwargs)
-    parser.add_argument("comparison", help="a bundled comparison name (comparisons/) or a .toml path")
+    parser.add_argument("comparison", help="a bundled comparison with a [sweep] table (comparisons/, "
+                                           "comparisons/sweeps/) or a .toml path")
     parser.add_argument("--samples", type=_count(1), metavar="N", help="samples (default: the [sweep] table's)")
     parser.add_argument("--seed", type=_count(0), metavar="S",
                         help="seed; sample i is drawn from (S, i) alone (default: the [sweep] table's)")
@@ -50,9 +52,28 @@ def add_sweep_parser(subparsers, **kwargs) -> argparse.ArgumentParser:
     return parser
 
 
+def bundled_sweeps() -> list[str]:
+    """The names of the bundled comparisons with a ``[sweep]`` table (``comparisons/``) and
+    of the sweep-only ones (``comparisons/sweeps/``), sorted."""
+    main = [p.stem for p in COMPARISONS_DIR.glob("*.toml") if "sweep" in read_toml(p)]
+    return sorted(main + [p.stem for p in SWEEPS_DIR.glob("*.toml")])
+
+
+def find_sweep(source) -> Path:
+    """The path of a sweep's comparison file: ``source`` itself if it is a file, else the
+    bundled comparison of that name, else the bundled sweep-only one (``comparisons/sweeps/``)."""
+    try:
+        return find_comparison(source)
+    except UnknownNameError:
+        if (SWEEPS_DIR / f"{Path(source).stem}.toml").is_file():
+            return SWEEPS_DIR / f"{Path(source).stem}.toml"
+        raise UnknownNameError(f"no comparison file {str(source)!r}; bundled sweeps: {', '.join(bundled_sweeps())}") \
+            from None
+
+
 def load_sweep(source) -> tuple[Comparison, SweepSpec]:
-    """The comparison ``source`` (a bundled name or a ``.toml`` path) and its ``[sweep]`` table."""
-    path = find_comparison(source)
+    """The comparison ``source`` (:func:`find_sweep`) and its ``[sweep]`` table."""
+    path = find_sweep(source)
     data = read_toml(path)
     if "sweep" not in data:
         raise ScenarioError(f"{path.name}: key 'sweep': expected a [sweep] table (what the sweep perturbs); "

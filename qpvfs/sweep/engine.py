@@ -7,13 +7,15 @@ and is written atomically to ``DIR/batches/<first sample>.json`` as soon as it c
 A rerun with the same arguments (checked against ``DIR/sweep.json``) runs only the
 batches not on disk, so an interrupted sweep (Ctrl-C, a killed worker) ends with the same
 files as an uninterrupted one. A sample whose run fails is a row of status ``error`` with
-the message; the sweep goes on. The tables and the report are written once every batch is
+the message; the sweep goes on. A worker process that dies (killed, out of memory) stops the
+sweep with a :class:`~qpvfs.errors.WorkerError` saying how many samples are kept. The tables and the report are written once every batch is
 in (:mod:`qpvfs.sweep.tables`, :mod:`qpvfs.sweep.report`).
 """
 
 from __future__ import annotations
 
 import json
+import re
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
@@ -22,7 +24,7 @@ from time import perf_counter
 
 from qpvfs import __version__
 from qpvfs.comparison import Comparison, run_metrics
-from qpvfs.errors import DomainError, ScenarioError
+from qpvfs.errors import DomainError, ScenarioError, WorkerError
 from qpvfs.metrics import METRICS
 from qpvfs.output import inside, out_folder, write_atomic
 from qpvfs.robots import se3_to_pose
@@ -206,12 +208,17 @@ def _serial(plan: Plan, pending: list[range]) -> Iterator[dict]:
 
 def _joblib(plan: Plan, pending: list[range], jobs: int | None) -> Iterator[dict]:
     from joblib import Parallel, delayed
+    from joblib.externals.loky.process_executor import TerminatedWorkerError
 
     parallel = Parallel(n_jobs=-1 if jobs is None else jobs, backend="loky", return_as="generator_unordered")
     results = parallel(delayed(run_batch)(plan, b.start, b.stop) for b in pending)
     try:
         for data in results:  # not ``yield from``: an interruption closes ``results`` below
             yield data
+    except TerminatedWorkerError as err:
+        codes = re.search(r"exit codes of the workers are (\{[^}]*\})", str(err))
+        raise WorkerError("a joblib worker process died while running a batch (killed, out of memory or a "
+                          f"crash; exit codes {codes.group(1) if codes else 'unknown'})") from None
     finally:
         with warnings.catch_warnings():  # joblib warns that closing cancels the batches under way
             warnings.filterwarnings("ignore", "(?s).*still being processed by the workers", UserWarning)
@@ -220,7 +227,7 @@ def _joblib(plan: Plan, pending: list[range], jobs: int | None) -> Iterator[dict
 
 def _dask(plan: Plan, pending: list[range], address: str) -> Iterator[dict]:
     try:
-        from distributed import Client, as_completed
+        from distributed import Client, KilledWorker, as_completed
     except ImportError:
         raise DomainError(f"scheduler {address!r}: needs dask.distributed (pip install 'qpvfs[dask]')") from None
     if not isinstance(address, str) or not address:
@@ -235,6 +242,8 @@ def _dask(plan: Plan, pending: list[range], address: str) -> Iterator[dict]:
         try:
             for future in as_completed(futures):
                 yield future.result()
+        except KilledWorker as err:  # the scheduler gave the batch up after it killed several workers
+            raise WorkerError(f"Dask workers died while running a batch ({_one_line(err)})") from None
         finally:
             client.cancel(futures)
 
@@ -275,14 +284,18 @@ def run_sweep(plan: Plan, out, jobs: int | None = None, scheduler: str | None = 
             results = _serial(plan, pending)
         else:
             results = _joblib(plan, pending, jobs)
-        for data in results:
-            first, stop = data["samples"]
-            text = json.dumps(data)
-            write_atomic(_batch_path(batches_dir, plan, range(first, stop)), text)
-            done[first] = json.loads(text)  # the tables read what a resumed sweep reads
-            count += stop - first
-            if on_batch is not None:
-                on_batch(count, plan.samples)
+        try:
+            for data in results:
+                first, stop = data["samples"]
+                text = json.dumps(data)
+                write_atomic(_batch_path(batches_dir, plan, range(first, stop)), text)
+                done[first] = json.loads(text)  # the tables read what a resumed sweep reads
+                count += stop - first
+                if on_batch is not None:
+                    on_batch(count, plan.samples)
+        except WorkerError as err:
+            raise WorkerError(f"{err}; the {count} of {plan.samples} samples done are kept in {folder}: rerun the "
+                              "same command to resume") from None
     ordered = [done[b.start] for b in batches]
     rows = [row for data in ordered for row in data["rows"]]
     timings = [row for data in ordered for row in data["timings"]]

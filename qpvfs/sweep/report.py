@@ -22,11 +22,12 @@ import numpy as np
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
+from qpvfs.metrics import REALISED_THRESHOLD, tolerances
 from qpvfs.output import inside, write_atomic
 from qpvfs.report.figures import DPI, _styled, styles
 from qpvfs.report.tables import markdown_table
-from qpvfs.sweep.statistics import CONFIDENCE, wilson_interval
-from qpvfs.sweep.tables import CONTINUITY, SMOOTHNESS
+from qpvfs.sweep.statistics import CONFIDENCE
+from qpvfs.sweep.tables import SMOOTHNESS, SUMMARISED
 
 __all__ = ["ALPHA", "DECADES", "ecdf_figure", "pair_sentence", "report_text", "success_figure", "write_report"]
 
@@ -37,10 +38,14 @@ DECADES = 2.0
 _PEAK = "continuity.peak_acceleration"
 _NAMES = {"continuity.max_jump": "max ‖Δq̇‖", "continuity.peak_acceleration": "peak ‖Δq̇‖/dt",
           "continuity.event_peak_acceleration": "peak ‖Δq̇‖/dt at events",
-          "continuity.chattering": "chattering", "continuity.chattering_at_events": "chattering at events"}
+          "continuity.noise_floor": "noise floor (median ‖Δq̇‖/dt away from events)",
+          "continuity.event_peak_over_floor": "peak at events / noise floor",
+          "continuity.chattering": "chattering", "continuity.chattering_at_events": "chattering at events",
+          "freedom.iterations_realised": "iterations g realised", "freedom.realised_ratio_max": "max ‖Pg‖/‖g‖"}
 _LINESTYLES = ("-", "--", ":", "-.")
 _SMOOTHER = {"continuity.peak_acceleration": "peak acceleration",
-             "continuity.event_peak_acceleration": "peak acceleration at the activation events"}
+             "continuity.event_peak_acceleration": "peak acceleration at the activation events",
+             "continuity.event_peak_over_floor": "peak acceleration at the events over the run's noise floor"}
 
 
 def _styles(count: int) -> list[tuple[tuple, str]]:
@@ -50,11 +55,13 @@ def _styles(count: int) -> list[tuple[tuple, str]]:
 
 
 def _units(arm: bool) -> dict[str, str]:
-    """The unit of each column of :data:`CONTINUITY`: joint space on an arm, the camera twist otherwise."""
+    """The unit of each column of :data:`SUMMARISED`: joint space on an arm, the camera twist otherwise."""
     speed, accel = ("rad/s", "rad/s²") if arm else ("m/s and rad/s in one norm", "m/s² and rad/s² in one norm")
     return {"continuity.max_jump": speed, "continuity.peak_acceleration": accel,
-            "continuity.event_peak_acceleration": accel, "continuity.chattering": "count",
-            "continuity.chattering_at_events": "count"}
+            "continuity.event_peak_acceleration": accel, "continuity.noise_floor": accel,
+            "continuity.event_peak_over_floor": "ratio", "continuity.chattering": "count",
+            "continuity.chattering_at_events": "count", "freedom.iterations_realised": "count",
+            "freedom.realised_ratio_max": "ratio"}
 
 
 def _g(value) -> str:
@@ -131,11 +138,8 @@ def pair_sentence(pair: dict, alpha: float = ALPHA) -> str | None:
     n, a, b = pair["pairs"], pair["a_smoother"], pair["b_smoother"]
     if a == b:
         return None
-    if a > b:
-        winner, loser, share, low, high = (pair["run_a"], pair["run_b"], a, pair["a_smoother_low"],
-                                           pair["a_smoother_high"])
-    else:  # b's own interval, from its count of wins
-        winner, loser, share, (low, high) = pair["run_b"], pair["run_a"], b, wilson_interval(round(b * n), n)
+    winner, loser, side = (pair["run_a"], pair["run_b"], "a") if a > b else (pair["run_b"], pair["run_a"], "b")
+    share, low, high = (pair[f"{side}_smoother{end}"] for end in ("", "_low", "_high"))
     return (f"{winner} is smoother than {loser} ({_SMOOTHER.get(pair['metric'], pair['metric'])}) in "
             f"{_interval(share, low, high, percent=True)} of {n} paired samples (Holm p = {_g(pair['p_holm'])}).")
 
@@ -172,17 +176,23 @@ def _run_section(row: dict, units: dict[str, str]) -> list[str]:
             f"{_interval(row['success_rate'], row['success_low'], row['success_high'], percent=True)} "
             f"(Wilson {100 * CONFIDENCE:g} % interval); {row['errors']} errors.")
     rows = [[f"{_NAMES[c]} ({units[c]})", *(_interval(row[f"{c}.{q}"], row[f"{c}.{q}_low"], row[f"{c}.{q}_high"])
-                                          for q in ("median", "p95"))] for c in CONTINUITY]
+                                          for q in ("median", "p95"))] for c in SUMMARISED]
     table = markdown_table(["metric", "median [95 %]", "95th percentile [95 %]"], rows, [str] * 3)
     return [f"### {row['run']}", "", head, "", table, ""]
 
 
+def _tolerance(column: str) -> str:
+    """The tie tolerance of ``column`` in words."""
+    tol = tolerances()[tuple(column.split(".", 1))]
+    return f"{_g(100 * tol.rtol)} % + {_g(tol.atol)}"
+
+
 def _pairs_table(pairs: list[dict]) -> str:
-    rows = [[p["run_a"], p["run_b"], p["pairs"], _interval(p["a_smoother"], p["a_smoother_low"], p["a_smoother_high"],
-                                                          percent=True),
-             _percent(p["b_smoother"]), p["ties"], _g(p["p_value"]), _g(p["p_holm"])] for p in pairs]
-    return markdown_table(["a", "b", "pairs", "a smoother [95 %]", "b smoother", "ties", "sign-test p", "Holm p"],
-                          rows, [str] * 8)
+    rows = [[p["run_a"], p["run_b"], p["pairs"],
+             *(_interval(p[f"{x}_smoother"], p[f"{x}_smoother_low"], p[f"{x}_smoother_high"], percent=True)
+               for x in "ab"), p["ties"], _g(p["p_value"]), _g(p["p_holm"])] for p in pairs]
+    return markdown_table(["a", "b", "pairs", "a smoother [95 %]", "b smoother [95 %]", "ties", "sign-test p",
+                           "Holm p"], rows, [str] * 8)
 
 
 def report_text(plan, summary: list[dict], pairs: list[dict], figures: Mapping[str, str]) -> str:
@@ -195,7 +205,10 @@ def report_text(plan, summary: list[dict], pairs: list[dict], figures: Mapping[s
              "## Runs", "",
              "Success: status converged (by the horizon, without error). Quantiles over the samples without "
              f"error, with {100 * CONFIDENCE:g} % percentile-bootstrap intervals; peak ‖Δq̇‖/dt at events is "
-             "taken over the buffer transits of the features; chattering counts the reversals of q̇.", ""]
+             "taken over the buffer transits of the features, the noise floor is the median ‖Δq̇‖/dt away from "
+             "them (under pixel noise, the noise's own), and their ratio reads an event's peak against that "
+             "background; chattering counts the reversals of q̇; g realised: ‖part of q̇ due to g‖ >= "
+             f"{REALISED_THRESHOLD:g} ‖g‖.", ""]
     for row in summary:
         lines += _run_section(row, units)
     lines += ["## Paired comparisons", ""]
@@ -205,9 +218,10 @@ def report_text(plan, summary: list[dict], pairs: list[dict], figures: Mapping[s
             continue
         found = [s for s in map(pair_sentence, family) if s]
         lines += [f"### {_SMOOTHER[metric]}", "",
-                  f"On the samples where neither run is an error: the fraction where a is strictly smoother (lower "
-                  f"{_NAMES[metric]}) with its Wilson interval, the exact sign test (ties dropped) and Holm's "
-                  f"adjustment over the {len(family)} pairs.", "", _pairs_table(family), "",
+                  f"On the samples where both runs have a value (no error): the fraction where each is smoother "
+                  f"(lower {_NAMES[metric]}, by more than {_tolerance(metric)}: closer values are a tie) with its "
+                  f"Wilson interval, the exact sign test (ties dropped) and Holm's adjustment over the "
+                  f"{len(family)} pairs.", "", _pairs_table(family), "",
                   *(found or [f"No pair differs at {100 * ALPHA:g} % after Holm's adjustment."]), ""]
     if not pairs:
         lines += ["One run: nothing to compare.", ""]

@@ -5,7 +5,8 @@
 - :func:`bootstrap_interval`: percentile bootstrap interval of a statistic (the median,
   the 95th percentile), seeded;
 - :func:`sign_test`: exact two-sided sign test of paired samples (ties dropped);
-- :func:`holm`: Holm's step-down adjustment of p-values over a family of tests.
+- :func:`holm`: Holm's step-down adjustment of p-values over a family of tests;
+- :func:`paired`: wins, losses and ties of paired values, within a tolerance.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 from scipy.stats import binom, norm
 
 from qpvfs.errors import DomainError
-from qpvfs.validation import as_vector, check_count
+from qpvfs.validation import as_vector, check_count, check_nonnegative
 
 __all__ = ["CONFIDENCE", "RESAMPLES", "bootstrap_interval", "holm", "paired", "sign_test", "wilson_interval"]
 
@@ -82,9 +83,12 @@ def holm(p_values) -> np.ndarray:
     return out
 
 
-def paired(a, b) -> tuple[int, int, int]:
+def paired(a, b, rtol: float = 0.0, atol: float = 0.0) -> tuple[int, int, int]:
     """(wins, losses, ties) of ``a`` against ``b``, paired values where lower is better
-    (a win: a < b)."""
+    (a win: a < b); values within ``atol + rtol max(|a|, |b|)`` of each other are a tie
+    (a difference rounding can make or undo is no evidence either way)."""
     a = as_vector("a", a)
     b = as_vector("b", b, a.size)
-    return int((a < b).sum()), int((a > b).sum()), int((a == b).sum())
+    tie = np.abs(a - b) <= check_nonnegative("atol", atol) + check_nonnegative("rtol", rtol) * np.maximum(
+        np.abs(a), np.abs(b))
+    return int(((a < b) & ~tie).sum()), int(((a > b) & ~tie).sum()), int(tie.sum())

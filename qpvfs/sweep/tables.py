@@ -9,11 +9,11 @@
 - ``timings.csv``: the machine-dependent columns apart (the law's µs per call, the run's
   wall time, s);
 - ``summary.csv``: per run, the success rate (converged, no error) with its Wilson
-  interval, the median and 95th percentile of each continuity metric of
-  :data:`CONTINUITY` with seeded bootstrap intervals;
+  interval, the median and 95th percentile of each metric of :data:`SUMMARISED` (the
+  continuity metrics, then the secondary task's freedom) with seeded bootstrap intervals;
 - ``pairs.csv``: per column of :data:`SMOOTHNESS` and pair of runs, the paired fraction of
-  samples where each is strictly smoother (the column lower) with its Wilson interval, the
-  sign test's p-value and its Holm adjustment over the pairs.
+  samples where each is smoother (the column lower beyond the regression tolerance), each
+  with its Wilson interval, the sign test's p-value and its Holm adjustment over the pairs.
 """
 
 from __future__ import annotations
@@ -27,20 +27,26 @@ from pathlib import Path
 
 import numpy as np
 
+from qpvfs.metrics import tolerances
 from qpvfs.output import inside, write_atomic
 from qpvfs.sweep.samples import draw_sample
 from qpvfs.sweep.statistics import bootstrap_interval, holm, paired, sign_test, wilson_interval
 
-__all__ = ["CONTINUITY", "SMOOTHNESS", "pair_rows", "perturbation_rows", "summary_rows", "write_csv", "write_tables"]
+__all__ = ["CONTINUITY", "SMOOTHNESS", "SUMMARISED", "pair_rows", "perturbation_rows", "summary_rows", "write_csv", "write_tables"]
 
 CONTINUITY = ("continuity.max_jump", "continuity.peak_acceleration", "continuity.event_peak_acceleration",
-              "continuity.chattering", "continuity.chattering_at_events")
-"""The samples.csv columns summarised by their median and 95th percentile."""
-SMOOTHNESS = ("continuity.peak_acceleration", "continuity.event_peak_acceleration")
-"""The columns compared between runs (the lower, the smoother): overall and at the
-activation events; each its own family of tests for Holm's adjustment."""
+              "continuity.noise_floor", "continuity.event_peak_over_floor", "continuity.chattering",
+              "continuity.chattering_at_events")
+"""The continuity columns of samples.csv summarised by their median and 95th percentile."""
+SUMMARISED = (*CONTINUITY, "freedom.iterations_realised", "freedom.realised_ratio_max")
+"""Every samples.csv column summarised: continuity, then the secondary task's freedom."""
+SMOOTHNESS = ("continuity.peak_acceleration", "continuity.event_peak_acceleration",
+              "continuity.event_peak_over_floor")
+"""The columns compared between runs (the lower, the smoother): overall, at the activation
+events, and at the events relative to the run's noise floor (the fair comparison under
+pixel noise); each its own family of tests for Holm's adjustment."""
 _PAIR_COLUMNS = ("run_a", "run_b", "metric", "pairs", "a_smoother", "a_smoother_low", "a_smoother_high",
-                 "b_smoother", "ties", "p_value", "p_holm")
+                 "b_smoother", "b_smoother_low", "b_smoother_high", "ties", "p_value", "p_holm")
 _INITIAL = ("initial.tx", "initial.ty", "initial.tz", "initial.rx", "initial.ry", "initial.rz")
 _INTRINSICS = ("intrinsics_scale.px", "intrinsics_scale.py", "intrinsics_scale.u0", "intrinsics_scale.v0")
 _QUANTILES = {"median": np.median, "p95": lambda x, axis=None: np.percentile(x, 95, axis=axis)}
@@ -71,7 +77,7 @@ def _values(rows: list[dict], column: str) -> np.ndarray:
 
 
 def summary_rows(plan, rows: list[dict]) -> list[dict]:
-    """One row per run of ``plan``: success rate and the quantiles of :data:`CONTINUITY`,
+    """One row per run of ``plan``: success rate and the quantiles of :data:`SUMMARISED`,
     each bootstrap seeded by (seed, run label, column)."""
     out = []
     for run in plan.runs:
@@ -82,7 +88,7 @@ def summary_rows(plan, rows: list[dict]) -> list[dict]:
                  "samples": len(mine), "errors": sum(row["status"] == "error" for row in mine),
                  "successes": successes, "success_rate": successes / len(mine),
                  "success_low": low, "success_high": high}
-        for column in CONTINUITY:
+        for column in SUMMARISED:
             x = _values(mine, column)
             for name, statistic in _QUANTILES.items():
                 seed = np.random.SeedSequence([plan.seed, zlib.crc32(f"{run.label}/{column}/{name}".encode())])
@@ -94,18 +100,22 @@ def summary_rows(plan, rows: list[dict]) -> list[dict]:
 
 
 def pair_rows(plan, rows: list[dict], column: str) -> list[dict]:
-    """One row per pair (a, b) of runs of ``plan``, on the samples where neither is an
-    error: fractions where a and b are smoother (``column`` lower), the Wilson interval of
-    a's, the sign test p-value and Holm's adjustment over every pair."""
-    by_run = {run.label: {row["sample"]: row for row in rows if row["run"] == run.label} for run in plan.runs}
+    """One row per pair (a, b) of runs of ``plan``, on the samples where both have a value
+    of ``column`` (no error): fractions where a and b are smoother (``column`` lower), each
+    with its Wilson interval, the sign test p-value and Holm's adjustment over every pair.
+    Values within the column's regression tolerance (:func:`qpvfs.metrics.tolerances`: what
+    two machines may differ by) are a tie."""
+    tolerance = tolerances()[tuple(column.split(".", 1))]
+    by_run = {run.label: {row["sample"]: row for row in rows if row["run"] == run.label
+                          and row["status"] != "error" and row.get(column) is not None} for run in plan.runs}
     out = []
     for a, b in combinations(by_run, 2):
-        both = [i for i, row in by_run[a].items() if row["status"] != "error" and i in by_run[b]
-                and by_run[b][i]["status"] != "error"]
-        wins, losses, ties = paired([by_run[a][i][column] for i in both], [by_run[b][i][column] for i in both])
-        low, high = wilson_interval(wins, len(both)) if both else (None, None)
-        out.append(dict(zip(_PAIR_COLUMNS, (a, b, column, len(both), wins / len(both) if both else None, low, high,
-                                             losses / len(both) if both else None, ties, sign_test(wins, losses)))))
+        both = [i for i in by_run[a] if i in by_run[b]]
+        wins, losses, ties = paired([by_run[a][i][column] for i in both], [by_run[b][i][column] for i in both],
+                                    tolerance.rtol, tolerance.atol)
+        fractions = [(k / len(both), *wilson_interval(k, len(both))) if both else (None,) * 3 for k in (wins, losses)]
+        out.append(dict(zip(_PAIR_COLUMNS, (a, b, column, len(both), *fractions[0], *fractions[1], ties,
+                                             sign_test(wins, losses)))))
     for entry, adjusted in zip(out, holm([entry["p_value"] for entry in out])):
         entry["p_holm"] = float(adjusted)
     return out
