@@ -137,6 +137,13 @@ def test_wilson_interval_matches_the_textbook(k, n, low, high):
     assert wilson_interval(k, n) == pytest.approx((low, high), abs=5e-5)
 
 
+@pytest.mark.parametrize("n", [1, 7, 100, 263, 10**6])
+def test_wilson_interval_is_exactly_closed_at_0_and_1(n):
+    """At k = 0 the low bound is 0, at k = n the high bound 1: not 3.5e-18 or 1 - 1e-16."""
+    assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
+    assert wilson_interval(0, n)[1] == pytest.approx(1 - wilson_interval(n, n)[0], abs=1e-15)
+
+
 def test_wilson_interval_widens_with_the_confidence_and_refuses_bad_counts():
     l95, h95 = wilson_interval(7, 10)
     l99, h99 = wilson_interval(7, 10, 0.99)

@@ -43,7 +43,8 @@ def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> t
     p, z2 = k / n, z * z
     center = (p + z2 / (2 * n)) / (1 + z2 / n)
     half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return float(max(0.0, center - half)), float(min(1.0, center + half))
+    # at k = 0 (k = n) the bound is exactly 0 (1): center = half there, up to rounding
+    return 0.0 if k == 0 else float(max(0.0, center - half)), 1.0 if k == n else float(min(1.0, center + half))
 
 
 def bootstrap_interval(values, statistic, seed, resamples: int = RESAMPLES,
