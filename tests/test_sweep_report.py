@@ -9,7 +9,7 @@ from matplotlib.colors import to_rgba
 
 from qpvfs.report.figures import MIN_FONT
 from qpvfs.sweep import parse_sweep, plan_sweep, run_sweep
-from qpvfs.sweep.report import ecdf_figure, pair_sentence, report_text, success_figure
+from qpvfs.sweep.report import ecdf_figure, headline, pair_sentence, report_text, success_figure, write_index
 from qpvfs.sweep.statistics import wilson_interval
 from test_sweep_engine import SWEEP, comparison  # noqa: F401 (the fixture)
 
@@ -153,3 +153,37 @@ def test_the_success_figure_draws_each_wilson_interval():
     np.testing.assert_allclose(segments, [[20.0, 80.0], [70.0, 100.0]])
     assert bars[0].lines[2][0].get_linestyle() != bars[1].lines[2][0].get_linestyle()
     assert min(t.get_fontsize() for t in _texts(fig)) >= MIN_FONT
+
+
+def _summary_row(run, successes, realised=None):
+    low, high = wilson_interval(successes, 100)
+    return {"run": run, "samples": 100, "success_rate": successes / 100, "success_low": low, "success_high": high,
+            "freedom.iterations_realised.median": realised, "freedom.iterations_realised.median_low": realised,
+            "freedom.iterations_realised.median_high": realised}
+
+
+def test_the_headline_names_the_run_smoother_than_every_other_with_its_smallest_share():
+    summary = [_summary_row("continuous", 95), _summary_row("no_approx", 100), _summary_row("full_approx", 100)]
+    events = "continuity.event_peak_acceleration"
+    pairs = [{**_pair(0.97, 0.03, 1e-20, metric=events)},  # continuous vs no_approx
+             {**_pair(0.90, 0.10, 1e-10, low=0.82, high=0.95, metric=events), "run_b": "full_approx"},
+             {**_pair(0.5, 0.5, 1.0, metric=events), "run_a": "no_approx", "run_b": "full_approx"}]
+    line = headline(summary, pairs)
+    assert line == ("converged: continuous 95 % [88.8 %, 97.8 %], no_approx 100 % [96.3 %, 100 %], full_approx 100 % "
+                    "[96.3 %, 100 %]; smoothest (peak acceleration at the activation events): continuous, smoother than "
+                    "each other run in at least 90 % [82 %, 95 %] of the paired samples (Holm p <= 1e-10)")
+    pairs[1]["p_holm"] = 0.2  # no longer significant against full_approx: no run dominates at the events,
+    assert "no run is smoother than all others" in headline(summary, pairs)  # nor overall (no such pairs)
+    summary[1] = _summary_row("no_approx", 100, realised=38.0)
+    assert headline(summary, pairs).endswith("g realised longest by no_approx (median 38 [38, 38] iterations)")
+
+
+def test_the_index_has_one_line_per_finished_sweep(serial, tmp_path):
+    import shutil
+
+    shutil.copytree(serial[1], tmp_path / "a")
+    shutil.copytree(serial[1], tmp_path / "b")
+    (tmp_path / "b" / "pairs.csv").unlink()  # unfinished: left out
+    text = write_index(tmp_path).read_text(encoding="utf-8")
+    rows = [line for line in text.splitlines() if line.startswith("| [")]
+    assert rows == [f"| [a](a/report.md) | 4 | {headline(serial[0].summary, serial[0].pairs)} |"]

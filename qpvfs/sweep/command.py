@@ -15,6 +15,7 @@ from qpvfs.errors import ScenarioError, UnknownNameError
 from qpvfs.scenario.files import COMPARISONS_DIR, SWEEPS_DIR
 from qpvfs.scenario.toml import read_toml
 from qpvfs.sweep.engine import SweepResult, plan_sweep, run_sweep
+from qpvfs.sweep.report import write_index
 from qpvfs.sweep.spec import SweepSpec, parse_sweep
 from qpvfs.sweep.tables import SMOOTHNESS
 
@@ -91,8 +92,9 @@ def _interval(value, low, high, percent: bool = False) -> str:
 
 
 def sweep_command(args: argparse.Namespace, console: Console | None = None) -> SweepResult:
-    """Run (or resume) the sweep into ``OUT/<comparison>/`` and print each run's success
-    rate and median peak acceleration with their 95 % intervals."""
+    """Run (or resume) the sweep into ``OUT/<comparison>/``, print each run's success rate
+    and median peak acceleration with their 95 % intervals, and rewrite ``OUT/README.md``,
+    the index of every sweep in ``OUT``."""
     console = console or Console()
     comparison, spec = load_sweep(args.comparison)
     plan = plan_sweep(comparison, spec, args.samples, args.seed)
@@ -108,6 +110,7 @@ def sweep_command(args: argparse.Namespace, console: Console | None = None) -> S
                       _interval(row["success_rate"], row["success_low"], row["success_high"], percent=True),
                       _interval(row[f"{_PEAK}.median"], row[f"{_PEAK}.median_low"], row[f"{_PEAK}.median_high"]))
     console.print(table)
+    index = write_index(args.out)
     console.print(escape(f"report: {result.folder}/report.md (tables: samples.csv, summary.csv, pairs.csv, "
-                         "timings.csv)"))
+                         f"timings.csv); index of the sweeps in {args.out}: {index}"))
     return result
