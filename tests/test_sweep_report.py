@@ -172,6 +172,10 @@ def test_the_headline_names_the_run_smoother_than_every_other_with_its_smallest_
     assert line == ("converged: continuous 95 % [88.8 %, 97.8 %], no_approx 100 % [96.3 %, 100 %], full_approx 100 % "
                     "[96.3 %, 100 %]; smoothest (peak acceleration at the activation events): continuous, smoother than "
                     "each other run in at least 90 % [82 %, 95 %] of the paired samples (Holm p <= 1e-10)")
+    twin = {**_pair(0.0, 0.02, 1.0, metric=events), "run_b": "continuous.hqp.proxsuite", "ties": 98}
+    assert headline(summary, [*pairs, twin]) == line.replace(
+        "at the activation events): continuous, ",
+        "at the activation events): continuous (tied with continuous.hqp.proxsuite in 98 % of the samples), ")
     pairs[1]["p_holm"] = 0.2  # no longer significant against full_approx: no run dominates at the events,
     assert "no run is smoother than all others" in headline(summary, pairs)  # nor overall (no such pairs)
     summary[1] = _summary_row("no_approx", 100, realised=38.0)

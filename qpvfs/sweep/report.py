@@ -257,24 +257,26 @@ def write_report(folder: Path, plan, rows: list[dict], summary: list[dict], pair
 
 def _dominant(pairs: list[dict], metric: str, alpha: float) -> str | None:
     """The sentence naming the run smoother than every other one on ``metric`` (each pair
-    significant at ``alpha`` after Holm), with its smallest share; None if there is none."""
-    family = [p for p in pairs if p["metric"] == metric]
-    runs = list(dict.fromkeys(r for p in family for r in (p["run_a"], p["run_b"])))
-    for run in runs:
-        wins = []
+    significant at ``alpha`` after Holm) but those it ties with in most samples (its twin
+    formulations), with its smallest share; None if there is none."""
+    family = [p for p in pairs if p["metric"] == metric and p["pairs"]]
+    for run in dict.fromkeys(r for p in family for r in (p["run_a"], p["run_b"])):
+        wins, twins = [], []
         for p in family:
-            side = "a" if p["run_a"] == run else "b" if p["run_b"] == run else None
-            if side is None:
+            if run not in (p["run_a"], p["run_b"]):
                 continue
-            other = "b" if side == "a" else "a"
-            if p["p_holm"] is None or p["p_holm"] > alpha or not p["pairs"] or \
-                    p[f"{side}_smoother"] <= p[f"{other}_smoother"]:
+            side, other = ("a", "b") if p["run_a"] == run else ("b", "a")
+            if p["ties"] / p["pairs"] > 0.5:
+                twins.append(f"{p[f'run_{other}']} in {_percent(p['ties'] / p['pairs'])}")
+            elif p["p_holm"] <= alpha and p[f"{side}_smoother"] > p[f"{other}_smoother"]:
+                wins.append((p[f"{side}_smoother"], p[f"{side}_smoother_low"], p[f"{side}_smoother_high"], p["p_holm"]))
+            else:
                 break
-            wins.append((p[f"{side}_smoother"], p[f"{side}_smoother_low"], p[f"{side}_smoother_high"], p["p_holm"]))
         else:
             if wins:
                 share, low, high, _ = min(wins)
-                return (f"smoothest ({_SMOOTHER[metric]}): {run}, smoother than each other run in at least "
+                tied = f" (tied with {', '.join(twins)} of the samples)" if twins else ""
+                return (f"smoothest ({_SMOOTHER[metric]}): {run}{tied}, smoother than each other run in at least "
                         f"{_interval(share, low, high, percent=True)} of the paired samples "
                         f"(Holm p <= {_g(max(w[3] for w in wins))})")
     return None
