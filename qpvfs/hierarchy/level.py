@@ -1,0 +1,70 @@
+"""One level of a stack of tasks: its Jacobian, error, per-row and whole-task activations.
+
+A :class:`Level` is checked when it is built, like every other input
+(:mod:`qpvfs.validation`); a stack checks that its levels agree (same n, the context its
+constraints read) at each call.
+"""
+
+from __future__ import annotations
+
+from qpvfs.constraints import make_constraint
+from qpvfs.errors import DomainError
+from qpvfs.validation import as_activation, as_jacobian, as_vector, check_positive, check_real
+
+__all__ = ["Level", "check_unit"]
+
+
+def check_unit(name: str, value) -> float:
+    """A real scalar in [0, 1]."""
+    x = check_real(name, value)
+    if not 0.0 <= x <= 1.0:
+        raise DomainError(f"{name} must lie in [0, 1]; got {x}")
+    return x
+
+
+class Level:
+    """One prioritised task: min ||J qdot + gain e||^2 over the rows with h > 0.
+
+    Parameters
+    ----------
+    J : (k, n) task Jacobian (k = 0: a level of constraints only).
+    e : (k,) task error (unit of the task); the level asks for J qdot = -gain e.
+    h : (k,) per-row activations in [0, 1] (features entering and leaving); default ones.
+    activation : the whole task's activation in [0, 1] (task insertion and removal).
+    gain : 1/s, > 0; None uses the stack's gain.
+    constraints : hard rows (:mod:`qpvfs.constraints` objects or ``{"kind": ...}`` dicts),
+        read with this level's (J, e, h) and the call's context; they hold on this level and
+        every level below, whatever the activation (QP formulations only).
+
+    Attributes are read-only; the arrays are the checked float64 arrays.
+    """
+
+    __slots__ = ("J", "activation", "constraints", "e", "gain", "h")
+
+    def __init__(self, J, e, h=None, activation=1.0, gain=None, constraints=()):
+        J = as_jacobian("J", J)
+        k = J.shape[0]
+        if not isinstance(constraints, (list, tuple)):
+            raise DomainError(f"constraints must be a list or tuple of constraints; got {constraints!r}")
+        values = {"J": J, "e": as_vector("e", e, k), "h": as_activation("h", h, k),
+                  "activation": check_unit("activation", activation),
+                  "gain": None if gain is None else check_positive("gain", gain),
+                  "constraints": tuple(make_constraint(c) for c in constraints)}
+        for key, value in values.items():
+            object.__setattr__(self, key, value)
+
+    def __setattr__(self, key, value):
+        raise AttributeError(f"Level is read-only; build a new Level (got {key} = ...)")
+
+    def __reduce__(self):
+        return (Level, (self.J, self.e, self.h, self.activation, self.gain, self.constraints))
+
+    def __repr__(self) -> str:
+        k, n = self.J.shape
+        return (f"Level(k={k}, n={n}, activation={self.activation}, gain={self.gain}, "
+                f"constraints={[c.kind for c in self.constraints]})")
+
+    @property
+    def weights(self):
+        """(k,) activation * h: each row's weight."""
+        return self.activation * self.h
