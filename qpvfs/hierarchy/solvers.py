@@ -17,7 +17,7 @@ from qpvfs.formulations.base import FEASIBILITY_TOL, _active_projector
 from qpvfs.formulations.closed_form import ClosedForm
 from qpvfs.formulations.qp import task_qp
 from qpvfs.formulations.wls import Wls, damped_projector
-from qpvfs.task import Task, empty_task
+from qpvfs.task import Task
 
 __all__ = ["KERNEL_TOL", "Cascade", "DaqpNative", "closed_form", "weighted_closed_form", "weighted_wls"]
 
@@ -48,28 +48,40 @@ def _merge(hard, rows):
     return tuple(np.concatenate(pair) for pair in zip(hard, rows))
 
 
-def _shifted(hard, qdot: np.ndarray):
-    """``hard`` on the update z = x - qdot: l - C qdot <= C z <= u - C qdot."""
-    if hard is None:
-        return None
+def _active(hard, qdot: np.ndarray, tol: float = 1e-7) -> bool:
+    """Whether a hard row is active at ``qdot`` (within tol (1 + |C qdot|))."""
     C, l, u = hard
     Cq = C @ qdot
-    return C, l - Cq, u - Cq
+    scale = tol * (1.0 + np.abs(Cq))
+    return bool(np.any((np.abs(Cq - l) <= scale) | (np.abs(Cq - u) <= scale)))
 
 
-def _feasible(hard, qdot: np.ndarray) -> bool:
+def _including(C, l, u, y0):
+    """(C, l, u) with each bound that y0 misses by rounding only (FEASIBILITY_TOL) moved to
+    C y0: a command on several bounds stays exactly feasible (an active-set solver refuses a
+    degenerate active set infeasible by 1e-17)."""
+    v = C @ y0
+    tol = FEASIBILITY_TOL * (1.0 + np.abs(v))
+    return C, np.where((v < l) & (l - v <= tol), v, l), np.where((v > u) & (v - u <= tol), v, u)
+
+
+def _within_rows(hard, qdot: np.ndarray) -> np.ndarray:
+    """Each hard row holds at ``qdot`` to FEASIBILITY_TOL (1 + |C qdot|)."""
     C, l, u = hard
     Cq = C @ qdot
     slack = FEASIBILITY_TOL * (1.0 + np.abs(Cq))
-    return bool(np.all((Cq >= l - slack) & (Cq <= u + slack)))
+    return (Cq >= l - slack) & (Cq <= u + slack)
 
 
-def _fixed(P: np.ndarray) -> np.ndarray | None:
-    """The directions the levels above fix fully, rows (m, n): eigenvalues of P at most
-    :data:`KERNEL_TOL` (P is symmetric); None for none."""
+def _feasible(hard, qdot: np.ndarray) -> bool:
+    return bool(np.all(_within_rows(hard, qdot)))
+
+
+def _free(P: np.ndarray) -> np.ndarray:
+    """(n, m) orthonormal basis of the directions the levels above leave (eigenvalues of the
+    symmetric P above :data:`KERNEL_TOL`); those they fix fully are its complement."""
     w, U = np.linalg.eigh(0.5 * (P + P.T))
-    kernel = U[:, w <= KERNEL_TOL].T
-    return kernel if kernel.shape[0] else None
+    return U[:, w > KERNEL_TOL]
 
 
 class Cascade:
@@ -89,65 +101,113 @@ class Cascade:
 
     @staticmethod
     def _row_space(M: np.ndarray, eta: float):
-        """(rank of M, N_M = M^+ M (damped: M^dagger M), rows spanning null(M) or None)."""
+        """(V, N_M, null): rows spanning the row space of M, N_M = M^+ M (damped: M^dagger M)
+        and the rows spanning null(M) (None for none, and for eta > 0: the QP is then
+        strictly convex)."""
         n = M.shape[1]
         _, s, vt = np.linalg.svd(M, full_matrices=True)
         rank = int(np.count_nonzero(s > max(M.shape) * _EPS * s[0])) if s.size and s[0] > 0.0 else 0
         if eta:
             gain = np.zeros(n)
             gain[: s.size] = s * s / (s * s + eta * eta)
-            return rank, (vt.T * gain) @ vt, None
+            return vt[:rank], (vt.T * gain) @ vt, None
         V = vt[:rank]
-        return rank, V.T @ V, (vt[rank:] if rank < n else None)
+        return V, V.T @ V, (vt[rank:] if rank < n else None)
 
     def __call__(self, method, levels, gains, g, hards, n):
         P, qdot, hard = np.eye(n), np.zeros(n), None
         ridge = method.eta**2 if method.eta else self.ridge
-        for level, gain, rows in zip(levels, gains, hards):
+        for i, (level, gain, rows) in enumerate(zip(levels, gains, hards)):
             hard = _merge(hard, rows)
             if not level.J.shape[0]:
                 continue
             pieces = method.pieces(level.J @ P, _residual(level, gain, qdot), level)
-            fixed, shifted = (None, None) if hard is None else (_fixed(P), _shifted(hard, qdot))
+            free = None if hard is None else _free(P)
             dq, N = np.zeros(n), np.zeros((n, n))
             for w, M, t in pieces:
-                rank, N_M, null = self._row_space(M, method.eta)
-                if not rank:
+                V, N_M, null = self._row_space(M, method.eta)
+                if not V.shape[0]:
                     continue  # M = 0: nothing to solve, nothing held
-                dq += w * self._update(M, t, null, ridge, shifted, fixed)
+                try:
+                    dq += w * (self._update(M, t, null, ridge) if hard is None
+                               else self._within(M, t, null, ridge, hard, free, qdot))
+                except SolverError as err:
+                    raise _infeasible(err, f"levels[{i}]") from err
                 N += w * N_M
             qdot, P = qdot + dq, P - N
         return self._last(qdot, P, g, hard)
 
-    def _update(self, M, t, null, ridge, hard, fixed):
-        """The level's update z: min ||M z - t||^2 + ||N z||^2, N the rows spanning null(M)
-        (so that z = M^+ t, from a well-conditioned QP on any solver); with hard rows,
-        min ||M z - t||^2 + ridge ||z||^2 within them, holding the ``fixed`` directions."""
-        if hard is None:
-            task = Task(M, t) if null is None else Task(np.vstack([M, null]), np.r_[t, np.zeros(null.shape[0])])
-            return self.backend.solve(task_qp(task, ridge, None), built=True).x
-        b = None if fixed is None else np.zeros(fixed.shape[0])
-        return self.backend.solve(task_qp(Task(M, t), ridge, None, hard, fixed, b), built=True).x
+    def _update(self, M, t, null, ridge):
+        """z = M^+ t: min ||M z - t||^2 + ||N z||^2, N the rows spanning null(M) (a
+        well-conditioned QP on any solver)."""
+        task = Task(M, t) if null is None else Task(np.vstack([M, null]), np.r_[t, np.zeros(null.shape[0])])
+        return self.backend.solve(task_qp(task, ridge, None), built=True).x
+
+    def _reduced(self, M, t, weight, hard, B, x0):
+        """argmin ||M x - t||^2 + weight ||x - x0||^2 over x = x0 + B y within ``hard``, B (n, m)
+        orthonormal. Solved as a QP in the coordinates B^T x of the free directions, the
+        fixed part f = x0 - B B^T x0 a constant: no equality holds the fixed directions (a
+        command the solver left a tolerance outside a bound in one of them does not make the
+        QP infeasible), and the QP keeps the scale of x (its verification too). A row with
+        C B = 0 is what f makes it: outside its bounds (beyond FEASIBILITY_TOL), a SolverError."""
+        C, l, u = hard
+        f = x0 - B @ (B.T @ x0)
+        CB, Cf = C @ B, C @ f
+        keep = np.abs(CB).max(axis=1, initial=0.0) > 1e-12 * (1.0 + np.abs(C).max(axis=1, initial=0.0))
+        if not _feasible((C[~keep], l[~keep], u[~keep]), f):
+            bad = int(np.flatnonzero(~keep)[~_within_rows((C[~keep], l[~keep], u[~keep]), f)][0])
+            raise SolverError(f"hard row {bad} is {Cf[bad]:.6g}, outside [{l[bad]:.6g}, {u[bad]:.6g}], and the "
+                              f"levels above fix it", status="infeasible")
+        if not B.shape[1]:
+            return f
+        y0 = B.T @ x0
+        rows = _including(CB[keep], (l - Cf)[keep], (u - Cf)[keep], y0) if keep.any() else None
+        qp = task_qp(Task(M @ B, t - M @ f), weight, y0, rows)
+        return f + B @ self.backend.solve(qp, built=True).x
+
+    def _within(self, M, t, null, ridge, hard, B, qdot):
+        """The cascade's level within the hard rows, on x = qdot + B y: the well-conditioned
+        QP of :meth:`_update`, whose answer stands when no hard row is active at it (it is
+        then the level's optimum); else min ||M x - (t + M qdot)||^2 + ridge ||x - qdot||^2
+        (null(M) resolved to the ridge, as the hqp formulation's level 1). Returns x - qdot."""
+        target = t + M @ qdot
+        if null is not None:
+            x = self._reduced(np.vstack([M, null]), np.r_[target, null @ qdot], ridge, hard, B, qdot)
+            if not _active(hard, x):
+                return x - qdot
+        return self._reduced(M, target, ridge, hard, B, qdot) - qdot
 
     def _last(self, qdot, P, g, hard):
         """The part due to g: P_L g, or with hard rows the QP min ||z - P_L g||^2 within
-        them, holding the fully fixed directions (also run without g when the levels'
+        them in the directions the levels leave (also run without g when the levels'
         command leaves the rows)."""
         if hard is None:
             return qdot, None if g is None else P @ g, P
-        fixed, n = _fixed(P), qdot.shape[0]
-        b = None if fixed is None else np.zeros(fixed.shape[0])
+        B, n = _free(P), qdot.shape[0]
+        eye = np.eye(n)
 
         def last(target):
-            qp = task_qp(empty_task(n), 1.0, target, _shifted(hard, qdot), fixed, b)
-            return self.backend.solve(qp, built=True).x
+            try:
+                return self._reduced(eye, qdot + target, 0.0, hard, B, qdot) - qdot
+            except SolverError as err:
+                raise _infeasible(err, "the part due to g") from err
 
         if not _feasible(hard, qdot):
             qdot = qdot + last(np.zeros(n))
         secondary = None if g is None else last(P @ g)
         total = qdot if secondary is None else qdot + secondary
-        held = np.zeros((0, n)) if fixed is None else fixed
-        return qdot, secondary, lambda: _active_projector(held, hard, total)
+        return qdot, secondary, lambda: _active_projector(eye - B @ B.T, hard, total)
+
+
+def _infeasible(err: SolverError, where: str) -> SolverError:
+    """The cascade's error at ``where``: a level's hard rows may not hold with the levels above fixed."""
+    return SolverError(f"hqp stack, {where}: {err} (the hard rows of this level and the levels above may not hold "
+                       f"with what the levels above fixed)", status=err.status, problem=err.problem)
+
+
+#: daqp's exit flags of a solution: optimal, optimal with soft slack, no freedom left for
+#: the levels below (the solution of the levels above)
+_DAQP_SOLVED = (1, 2, 3)
 
 
 class DaqpNative:
@@ -161,8 +221,9 @@ class DaqpNative:
     """
 
     name = "daqp"
-    #: daqp's settings: tight primal tolerance, soft-constraint weight and no proximal term
-    settings = {"primal_tol": 1e-12, "rho_soft": 1e-12, "eps_prox": 0.0}
+    #: daqp's settings: a tight primal tolerance (its default soft weight rho_soft = 1e-6;
+    #: 1e-12 made it stop short of a level's optimum under an inequality level)
+    settings = {"primal_tol": 1e-12}
 
     def _solve(self, blocks, target: np.ndarray) -> np.ndarray:
         import daqp
@@ -177,7 +238,7 @@ class DaqpNative:
         breaks = np.cumsum([0] + [C.shape[0] for C, _, _ in rows]).astype(np.int32)
         x, _, flag, info = daqp.solve(None, None, A, upper, lower, np.zeros(A.shape[0], dtype=np.int32),
                                       breaks, **self.settings)
-        if flag not in (1, 2) or not np.all(np.isfinite(x)):
+        if flag not in _DAQP_SOLVED or not np.all(np.isfinite(x)):
             raise SolverError(f"daqp's hierarchical QP failed on {len(rows)} levels of {A.shape[0]} rows, "
                               f"n={A.shape[1]}: exit flag {flag}", status=flag)
         return target + x
