@@ -10,7 +10,6 @@ from scipy.linalg import null_space
 from test_backends import ALL, backend_params
 from test_formulations import HQP_TOL, WLS_TOL
 
-from qpvfs.backends import available_backends
 from qpvfs.classify import CONTINUITY_THRESHOLD, SWEEP, max_rate
 from qpvfs.command import Context
 from qpvfs.constraints import JointLimits, Visibility
@@ -20,7 +19,6 @@ from qpvfs.laws import get_law
 
 N = 7
 RECURSIVE = ["classical", "continuous", "intermediate"]
-EXACT = ["numpy", "qpsolvers:quadprog", "qpsolvers:daqp", "casadi:qpoases"]
 
 
 def lexicographic(levels, g, gain=0.5):
@@ -126,8 +124,9 @@ def test_intermediate_keeps_the_dofs_of_a_level_at_activation_zero():
 
 # --- continuity ---------------------------------------------------------------------------
 
-def _two_levels(rng, h=None, activation=1.0):
-    """A 2-row top level and a 3-row level below with its last row swept (non redundant)."""
+def _two_levels(rng):
+    """A 2-row top level, and the unit rows and error of a 3-row level below (5 <= n rows:
+    the swept row is non redundant)."""
     top = Level(rng.standard_normal((2, N)), rng.standard_normal(2))
     J = rng.standard_normal((3, N))
     return top, (J / np.linalg.norm(J, axis=1, keepdims=True), rng.standard_normal(3))
