@@ -450,3 +450,15 @@ def test_the_documented_example_runs_and_means_what_it_says():
     peaks = namespace["peaks"]
     assert peaks["continuous"] < 0.2 * peaks["classical"]
     assert set(peaks) == {"classical", "continuous", "intermediate", "weighted"}
+
+
+def test_the_bench_rows_give_each_method_against_its_closed_form_at_depth_one():
+    from qpvfs.bench import SECTIONS
+    from qpvfs.bench.hierarchy import CASES, DEPTHS, hierarchy_bench
+
+    assert ("hierarchy", hierarchy_bench) in SECTIONS
+    rows = hierarchy_bench(cases=CASES[:1] + CASES[7:8], timing={"rounds": 1, "batch_s": 1e-5})
+    assert [row["name"] for row in rows] == [f"stack {name} depth={d}" for name in ("classical closed_form",
+                                                                                  "classical hqp daqp") for d in DEPTHS]
+    assert rows[0]["x_depth1"] == 1.0 and all(row["x_depth1"] == row["ratio"] / rows[0]["ratio"] for row in rows)
+    assert {row["sweep"] for row in rows} == {"depth"} and [row["size"] for row in rows[:4]] == list(DEPTHS)

@@ -7,7 +7,8 @@ pinned to one core where the OS allows it; its ``ratio`` (median over the median
 interleaved calibration) is what the targets read (:mod:`~qpvfs.bench.targets`). Rows are
 dicts with ``name``, ``median_us``, ``p95_us``, ``n_calls``, ``svd_us`` and ``ratio``; the
 sections live in :mod:`~qpvfs.bench.operators`, :mod:`~qpvfs.bench.solvers`,
-:mod:`~qpvfs.bench.closed_loop` and :mod:`~qpvfs.bench.first_call` (fresh interpreters);
+:mod:`~qpvfs.bench.closed_loop`, :mod:`~qpvfs.bench.hierarchy` (stacks of tasks) and
+:mod:`~qpvfs.bench.first_call` (fresh interpreters);
 ``qpvfs bench --report`` adds the scaling sweeps of :mod:`~qpvfs.bench.report`.
 """
 
@@ -20,6 +21,7 @@ import numpy as np
 
 from qpvfs.bench.closed_loop import BENCH_CASES, closed_loop_bench
 from qpvfs.bench.first_call import first_call_bench
+from qpvfs.bench.hierarchy import depth_table, hierarchy_bench
 from qpvfs.bench.operators import K, N, continuous_inverse_scaling, law_bench, operator_bench
 from qpvfs.bench.solvers import solver_bench
 from qpvfs.bench.targets import TARGETS, Target, check_targets, missed
@@ -36,6 +38,7 @@ __all__ = [
     "continuous_inverse_scaling",
     "first_call_bench",
     "format_check",
+    "hierarchy_bench",
     "law_bench",
     "missed",
     "one_core",
@@ -52,6 +55,7 @@ SECTIONS: tuple[tuple[str, Callable[[], list[dict]]], ...] = (
     ("continuous inverse scaling", continuous_inverse_scaling),
     ("solvers", solver_bench),
     ("closed loop", closed_loop_bench),
+    ("hierarchy", hierarchy_bench),
     ("first call", first_call_bench),
 )
 
@@ -87,6 +91,8 @@ def _table(title: str, rows: list[dict]):
         for k in sorted({row["k"] for row in rows}):
             table.add_row(str(k), *(f"{cell[k, b, 'fast']:.2f} / {cell[k, b, 'reference']:.0f}" for b in bs))
         return table
+    if rows and "x_depth1" in rows[0]:
+        return depth_table(title, rows)
     if rows and "total_s" in rows[0]:
         table = Table(title=f"{title}: fresh interpreter, s")
         for column in ("name", "import qpvfs", "first iterations", "total", "process"):

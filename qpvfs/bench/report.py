@@ -9,6 +9,7 @@ least-squares slopes of log cost against log size):
 - the degrees of freedom n: the built-in 6- and 7-DOF arms and serial chains of more joints
   (:mod:`~qpvfs.bench.chain`), classical + posture task;
 - the buffer rows b of law (43), whose continuous inverse sums 2^b subsets;
+- the depth of a stack of tasks (the rows of the bench's hierarchy section);
 - closed form, wls and hqp on each backend (the bench's solver grid);
 - the peak memory (tracemalloc) of long runs: the log grows with the run.
 """
@@ -181,6 +182,7 @@ _AXES = {
     "k": ("features k (2 per image point)", "cost_vs_features.png"),
     "n": ("degrees of freedom n (built-in 6-, 7-DOF arms; serial chains beyond)", "cost_vs_dof.png"),
     "b": ("subsets of the b buffer rows, 2^b", "cost_vs_buffer.png"),
+    "depth": ("stack depth (levels of 2 rows, n = 7)", "cost_vs_depth.png"),
 }
 
 
@@ -276,6 +278,9 @@ _NOTES = {
     "b": "Law (43) on a seeded task (k = 16, n = 6, b rows in the buffer, one row off, with g). The exponent "
          "against 2^b is 1 when the subsets the continuous inverse (40) sums dominate the cost, below 1 while "
          "the fixed cost does.",
+    "depth": "A stack of tasks (qpvfs.hierarchy, docs/hierarchy.md): depth levels of 2 rows (one in the buffer, the "
+             "last level at activation 0.7, with g), each method in closed form and on its QP formulations (the bench "
+             "section 'hierarchy').",
 }
 
 
@@ -377,8 +382,9 @@ def write_report(out=Path("reports/performance"), config: ReportConfig = DEFAULT
     svd_us = result["calibration"]["median_us"]
     exponents, table = {}, _formulation_rows(result["rows"])
     with staged_folder(out) as folder:
+        depth = [row for row in result["rows"] if row.get("sweep") == "depth"]  # the hierarchy section's
         for sweep, (_, png) in _AXES.items():
-            series = _series(sweeps, sweep)
+            series = _series(sweeps + depth, sweep)
             if not series:
                 continue
             sizes = next(iter(series.values()))[0]
