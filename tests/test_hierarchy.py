@@ -327,9 +327,11 @@ def test_daqp_native_and_weighted_wls_keep_the_inequalities():
     # unit rows: the limits leave level 2 unrealised, where daqp weighs rows by 1 / |row|^2
     levels = [Level(lv.J / np.linalg.norm(lv.J, axis=1, keepdims=True), lv.e, constraints=lv.constraints)
               for lv in levels]
-    native = get_stack("classical", "hqp", "daqp")(levels, context=context)
-    cascade = get_stack("classical", "hqp", "qpsolvers:daqp")(levels, context=context)
-    np.testing.assert_allclose(native, cascade, atol=1e-7)
+    g = rng.standard_normal(N)
+    native = get_stack("classical", "hqp", "daqp").command(levels, g, context=context)
+    cascade = get_stack("classical", "hqp", "qpsolvers:daqp").command(levels, g, context=context)
+    np.testing.assert_allclose(native.qdot, cascade.qdot, atol=1e-7)
+    np.testing.assert_allclose(native.projector, cascade.projector, atol=1e-7)  # active bounds included
     weighted = get_stack("weighted", "wls", "qpsolvers:quadprog")(levels, context=context)
     assert np.abs(weighted).max() <= 0.05 * (1 + 1e-9)
 
@@ -396,6 +398,9 @@ def test_bad_parameters_are_named_errors():
     for kwargs, error, message in cases:
         with pytest.raises(error, match=message):
             get_stack(**kwargs)
+    with pytest.raises(DomainError, match=r"method 'continuous' has no parameter 'ridge'; its parameters are "
+                                          r"\['eta', 'max_buffer'\]"):
+        METHODS["continuous"](ridge=1e-9)
 
 
 def test_bad_levels_and_calls_are_named_errors():

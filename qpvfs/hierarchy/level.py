@@ -9,13 +9,15 @@ from __future__ import annotations
 
 from qpvfs.constraints import make_constraint
 from qpvfs.errors import DomainError
-from qpvfs.validation import as_activation, as_jacobian, as_vector, check_positive, check_real
+from qpvfs.validation import check_positive, check_real, check_task
 
 __all__ = ["Level", "check_unit"]
 
 
 def check_unit(name: str, value) -> float:
     """A real scalar in [0, 1]."""
+    if type(value) is float and 0.0 <= value <= 1.0:  # the common case, as is (not NaN)
+        return value
     x = check_real(name, value)
     if not 0.0 <= x <= 1.0:
         raise DomainError(f"{name} must lie in [0, 1]; got {x}")
@@ -42,16 +44,16 @@ class Level:
     __slots__ = ("J", "activation", "constraints", "e", "gain", "h")
 
     def __init__(self, J, e, h=None, activation=1.0, gain=None, constraints=()):
-        J = as_jacobian("J", J)
-        k = J.shape[0]
+        J, e, h, _ = check_task(J, e, h, None)  # one kernel pass on float64 arrays
         if not isinstance(constraints, (list, tuple)):
             raise DomainError(f"constraints must be a list or tuple of constraints; got {constraints!r}")
-        values = {"J": J, "e": as_vector("e", e, k), "h": as_activation("h", h, k),
-                  "activation": check_unit("activation", activation),
-                  "gain": None if gain is None else check_positive("gain", gain),
-                  "constraints": tuple(make_constraint(c) for c in constraints)}
-        for key, value in values.items():
-            object.__setattr__(self, key, value)
+        init = object.__setattr__
+        init(self, "J", J)
+        init(self, "e", e)
+        init(self, "h", h)
+        init(self, "activation", check_unit("activation", activation))
+        init(self, "gain", None if gain is None else check_positive("gain", gain))
+        init(self, "constraints", tuple(map(make_constraint, constraints)) if constraints else ())
 
     def __setattr__(self, key, value):
         raise AttributeError(f"Level is read-only; build a new Level (got {key} = ...)")

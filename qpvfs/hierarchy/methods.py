@@ -83,6 +83,15 @@ def damped_continuous_inverse(J: np.ndarray, h: np.ndarray, eta: float, buffer: 
     return np.einsum("s,sji,sj,skj->ik", weights, vt, s / (s * s + eta * eta), u)
 
 
+def _params(method, params: dict) -> dict:
+    """The method's parameters over its defaults; an unknown one is a DomainError."""
+    unknown = sorted(set(params) - set(method.defaults))
+    if unknown:
+        raise DomainError(f"method {method.name!r} has no parameter {unknown[0]!r}; its parameters are "
+                          f"{sorted(method.defaults)}")
+    return {**method.defaults, **params}
+
+
 class Method:
     """Base class: the parameters, checked once; one level's closed form and QP pieces.
 
@@ -96,7 +105,7 @@ class Method:
     defaults: ClassVar[dict] = {"eta": 0.0}
 
     def __init__(self, **params):
-        self.params = {**self.defaults, **params}
+        self.params = _params(self, params)
         self.eta = check_damping("eta", self.params["eta"], zero=True)
 
     def __repr__(self) -> str:
@@ -189,7 +198,7 @@ class Weighted:
     defaults = {"factor": 1e-3, "damping": 1e-6}
 
     def __init__(self, **params):
-        self.params = {**self.defaults, **params}
+        self.params = _params(self, params)
         self.factor = check_positive("factor", self.params["factor"])
         if self.factor > 1.0:
             raise DomainError(f"factor must lie in (0, 1] (level i weighs factor^(i-1)); got {self.factor}")

@@ -255,7 +255,12 @@ class DaqpNative:
         main = self._solve(blocks, np.zeros(n))
         secondary = None if g is None else self._solve(blocks, g) - main
         tasks = np.vstack([level.weights[:, None] * level.J for level in levels])
-        return main, secondary, lambda: np.eye(n) - np.linalg.pinv(tasks) @ tasks
+        hard = None
+        for rows in hards:
+            hard = _merge(hard, rows)
+        if hard is None:
+            return main, secondary, lambda: np.eye(n) - np.linalg.pinv(tasks) @ tasks
+        return main, secondary, lambda: _active_projector(tasks, hard, main if g is None else main + secondary)
 
 
 _CLOSED_FORM = ClosedForm()
