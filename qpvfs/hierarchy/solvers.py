@@ -9,6 +9,8 @@ the rows of level i hold on levels i..L and on the part due to g.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from qpvfs.backends import Backend
@@ -19,7 +21,7 @@ from qpvfs.formulations.qp import task_qp
 from qpvfs.formulations.wls import Wls, damped_projector
 from qpvfs.task import Task
 
-__all__ = ["KERNEL_TOL", "Cascade", "DaqpNative", "closed_form", "weighted_closed_form", "weighted_wls"]
+__all__ = ["KERNEL_TOL", "Cascade", "DaqpNative", "WeightedWls", "closed_form", "weighted_closed_form"]
 
 #: an eigenvalue of P_{i-1} at most this counts as a direction the levels above fix fully
 KERNEL_TOL = 1e-10
@@ -46,6 +48,11 @@ def _merge(hard, rows):
     if rows is None or hard is None:
         return hard if rows is None else rows
     return tuple(np.concatenate(pair) for pair in zip(hard, rows))
+
+
+def _merged(hards):
+    """Every level's hard rows stacked (None for none)."""
+    return functools.reduce(_merge, hards, None)
 
 
 def _active(hard, qdot: np.ndarray, tol: float = 1e-7) -> bool:
@@ -88,11 +95,11 @@ class Cascade:
     """``hqp``: each level as QPs on ``backend``, one per piece of the method (the level's
     least-squares problem min ||M z - t||^2 on its projected Jacobian, z the level's update).
 
-    Without hard rows, the directions of null(M) are penalised as much as M's own (z = M^+ t,
-    the closed form, from a well-conditioned QP whatever the solver). With hard rows, z moves in every direction the
-    levels above leave (those they fix fully are held, the equality of a lexicographic
-    cascade) and within the rows of this level and the levels above; ``ridge`` (unit of
-    M^T M) makes the QP strictly convex. ``eta`` > 0 (the damped variant) is the ridge
+    Without hard rows, the directions of null(M) are penalised as much as M's own: z = M^+ t,
+    the closed form, from a well-conditioned QP whatever the solver. With hard rows (those
+    of this level and the levels above), x = qdot_{i-1} + z moves in the directions the
+    levels above leave, those they fix fully held (:meth:`_within`); ``ridge`` (unit of
+    M^T M) makes that QP strictly convex. ``eta`` > 0 (the damped variant) is the ridge
     eta^2: the QP's solution is then the damped inverse's, exactly.
     """
 
@@ -220,7 +227,6 @@ class DaqpNative:
     infeasible hard level is relaxed by daqp (least-squares violation), not an error.
     """
 
-    name = "daqp"
     #: daqp's settings: a tight primal tolerance (its default soft weight rho_soft = 1e-6;
     #: 1e-12 made it stop short of a level's optimum under an inequality level)
     settings = {"primal_tol": 1e-12}
@@ -236,7 +242,7 @@ class DaqpNative:
         lower = np.concatenate([l for _, l, _ in rows]) - At
         upper = np.concatenate([u for _, _, u in rows]) - At
         breaks = np.cumsum([0] + [C.shape[0] for C, _, _ in rows]).astype(np.int32)
-        x, _, flag, info = daqp.solve(None, None, A, upper, lower, np.zeros(A.shape[0], dtype=np.int32),
+        x, _, flag, _ = daqp.solve(None, None, A, upper, lower, np.zeros(A.shape[0], dtype=np.int32),
                                       breaks, **self.settings)
         if flag not in _DAQP_SOLVED or not np.all(np.isfinite(x)):
             raise SolverError(f"daqp's hierarchical QP failed on {len(rows)} levels of {A.shape[0]} rows, "
@@ -254,10 +260,7 @@ class DaqpNative:
             blocks.append((level.J[keep], d, d))
         main = self._solve(blocks, np.zeros(n))
         secondary = None if g is None else self._solve(blocks, g) - main
-        tasks = np.vstack([level.weights[:, None] * level.J for level in levels])
-        hard = None
-        for rows in hards:
-            hard = _merge(hard, rows)
+        tasks, hard = np.vstack([level.weights[:, None] * level.J for level in levels]), _merged(hards)
         if hard is None:
             return main, secondary, lambda: np.eye(n) - np.linalg.pinv(tasks) @ tasks
         return main, secondary, lambda: _active_projector(tasks, hard, main if g is None else main + secondary)
@@ -273,16 +276,14 @@ def weighted_closed_form(method, levels, gains, g, hards, n):
     return _CLOSED_FORM.solve(task, None), None if g is None else P @ g, P
 
 
-class weighted_wls:  # noqa: N801 (a solver, called like the functions beside it)
+class WeightedWls:
     """The weighted task as one ``wls`` QP on ``backend``, within every level's hard rows."""
 
     def __init__(self, backend: Backend):
         self.formulation = Wls(backend)
 
     def __call__(self, method, levels, gains, g, hards, n):
-        task, hard = method.task(levels, gains), None
-        for rows in hards:
-            hard = _merge(hard, rows)
+        task, hard = method.task(levels, gains), _merged(hards)
         main = self.formulation.solve(task, None, hard)
         if hard is None:
             secondary = None if g is None else self.formulation.solve(task.without_error(), g)

@@ -11,7 +11,7 @@ from qpvfs.errors import BackendError, DomainError, ShapeError, UnknownNameError
 from qpvfs.formulations import DEFAULT_BACKEND, RESOLUTION_FACTOR
 from qpvfs.hierarchy.level import Level
 from qpvfs.hierarchy.methods import METHODS
-from qpvfs.hierarchy.solvers import Cascade, DaqpNative, closed_form, weighted_closed_form, weighted_wls
+from qpvfs.hierarchy.solvers import Cascade, DaqpNative, WeightedWls, closed_form, weighted_closed_form
 from qpvfs.validation import as_vector, check_nonnegative, check_positive
 
 __all__ = ["NATIVE_BACKEND", "Stack", "get_stack", "valid_pairs"]
@@ -125,7 +125,7 @@ def get_stack(method: str, formulation: str = "closed_form", backend=None, gain:
     shown["backend"] = backend.name
     if formulation == "wls":
         _check_resolution(built.damping, backend)
-        return Stack(built, formulation, weighted_wls(backend), gain, backend.name, shown)
+        return Stack(built, formulation, WeightedWls(backend), gain, backend.name, shown)
     own["ridge"] = check_nonnegative("ridge", own["ridge"])
     return Stack(built, formulation, Cascade(backend, own["ridge"]), gain, backend.name, shown)
 
