@@ -3,12 +3,16 @@
 One ``proxsuite.proxqp.dense.QP`` per dimension triple (n, n_eq, n_in), created on first
 use and then only updated; each solve warm-starts from the previous result of the same
 object (``WARM_START_WITH_PREVIOUS_RESULT``). A varying feature set that comes back to
-an earlier size reuses the earlier object.
+an earlier size reuses the earlier object. ProxQP is its portable build (:func:`portable_proxqp`):
+a solve's result depends only on its inputs and the object's history, not on the heap.
 """
 
 from __future__ import annotations
 
+import importlib
+import sys
 import time
+import types
 
 import numpy as np
 
@@ -21,9 +25,34 @@ _EMPTY = np.zeros(0)
 #: point iterations still converge to the exact optimum, in a few more iterations
 RETRY_RHO = 1e-6
 
-try:
+
+def portable_proxqp():
+    """``proxsuite.proxqp`` of ProxQP's portable build, rather than the AVX2 or AVX-512 build
+    that ``import proxsuite`` picks on a CPU that has them (unless proxsuite is imported already:
+    one build per process).
+
+    The vectorised builds of ProxQP 0.8 round according to where malloc puts an object's
+    storage, whose alignment they do not raise above malloc's 16 bytes (their LDL^T factor's
+    ``SimdAlignedSystemAlloc::min_align`` is the smaller of 16 and the vector width): a fresh
+    object given the same QP returns one of two results, by the address modulo 32 bytes, that
+    is by the allocation history of the process. The portable build's 16-byte packets need no
+    more than malloc guarantees; it is also faster at qpvfs's sizes (n = 7, 0-6 equalities:
+    9-13 against 11-18 µs per update and solve)."""
+    if "proxsuite" not in sys.modules:
+        # proxsuite's __init__ asks proxsuite.instructionset which build to load
+        cpu = sys.modules["proxsuite.instructionset"] = types.ModuleType("proxsuite.instructionset")
+        cpu.has_AVX512F = cpu.has_AVX2 = lambda: False
+        try:
+            importlib.import_module("proxsuite")
+        finally:
+            del sys.modules["proxsuite.instructionset"]  # the real module loads on demand
     from proxsuite import proxqp
 
+    return proxqp
+
+
+try:
+    proxqp = portable_proxqp()
     _SOLVED = proxqp.QPSolverOutput.PROXQP_SOLVED  # looked up once: the lookup costs 1 µs
 except ImportError:  # pragma: no cover - the registry reports it
     proxqp = None
