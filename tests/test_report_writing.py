@@ -130,6 +130,18 @@ def test_the_index_skips_what_is_not_a_report(tmp_path):
     assert _merge_index(tmp_path, []) == [("ok", "", "f")]
 
 
+def test_the_index_links_the_sweeps_only_when_their_index_is_there(tmp_path):
+    from qpvfs.report.index import _index
+
+    link = "[sweeps/README.md](sweeps/README.md)"
+    _index(tmp_path, [("a", "d", "f")], {"versions": {"qpvfs": "0"}})
+    assert link not in (tmp_path / "README.md").read_text()
+    (tmp_path / "sweeps").mkdir()
+    (tmp_path / "sweeps" / "README.md").write_text("# qpvfs sweeps\n")
+    _index(tmp_path, [("a", "d", "f")], {"versions": {"qpvfs": "0"}})
+    assert (tmp_path / "README.md").read_text().rstrip().endswith(f"`qpvfs sweep`): {link}.")
+
+
 def test_a_comparison_file_that_is_not_utf8_is_named(tmp_path):
     path = tmp_path / "c.toml"
     path.write_bytes(b'description = "\xe9"\nscenario = "seed003_case1"\n')
