@@ -63,7 +63,7 @@ def test_twist_secondary_task_converts_deg_per_second():
         ("poses.rotation_unit", "grad", r"key 'poses\.rotation_unit': expected one of \['deg', 'rad'\]; found 'grad'"),
         ("poses.initial", [0, 0, 1], r"key 'poses\.initial': expected a list of 6 numbers; found \[0, 0, 1\]"),
         ("target.points", [[0, 0]], r"key 'target\.points': expected a list of \[X, Y, Z\] points"),
-        ("robot.kind", "drone", r"key 'robot\.kind': expected one of \['free_camera', 'arm6', 'arm7', 'urdf'\]; found 'drone'"),
+        ("robot.kind", "drone", r"key 'robot\.kind': expected one of \['free_camera', 'arm6', 'arm7', 'urdf', 'model'\]; found 'drone'"),
         ("camera.px", True, r"key 'camera\.px': expected a number; found True"),
         ("camera.buffer_px", 400.0, r"table 'camera': buffer_px must be at most half the image size"),
         ("runs.0.law", "pid", r"key 'runs\[0\]\.law': expected one of \[.*'continuous'.*\]; found 'pid'"),

@@ -19,7 +19,7 @@ from qpvfs.errors import DomainError, QpvfsError, ScenarioError
 from qpvfs.constraints import CONSTRAINTS
 from qpvfs.laws import LAWS, law_names
 from qpvfs.output import LABEL_RULE, is_label
-from qpvfs.robots import ARMS, POSE_MAX_TRANSLATION, pose_to_se3
+from qpvfs.robots import ARMS, MODELS, POSE_MAX_TRANSLATION, pose_to_se3
 from qpvfs.scenario.files import find_scenario
 from qpvfs.scenario.specs import RobotSpec, RunSpec, Scenario, SecondarySpec
 from qpvfs.scenario.toml import TomlTable, is_file, is_number, read_extended
@@ -30,13 +30,14 @@ MAX_DT = 10.0
 """Longest accepted control period ``control.dt``, s."""
 """The ``kind`` of a run's ``constraints`` entry (:mod:`qpvfs.constraints`)."""
 
-_ROBOT_KINDS = ("free_camera", *ARMS, "urdf")
+_ROBOT_KINDS = ("free_camera", *ARMS, "urdf", "model")
 _SECONDARY_KINDS = ("twist", "joint", "posture")
 _ANGULAR_UNITS = ("deg", "rad")
 _ROBOT_KEYS = {
     "free_camera": (),
     **{arm: ("q0",) for arm in ARMS},
     "urdf": ("q0", "urdf", "camera_frame", "camera_placement"),
+    "model": ("name", "q0", "camera_frame", "camera_placement"),
 }
 _SECONDARY_KEYS = {"twist": ("g", "angular_unit"), "joint": ("g",), "posture": ("gain", "q_ref")}
 
@@ -56,7 +57,7 @@ def _pose(table: TomlTable, key: str, unit: str = "rad", required: bool = True) 
 
 
 def _robot(table: TomlTable, base: Path | None) -> RobotSpec:
-    table.check_keys({"kind", *_ROBOT_KEYS["urdf"]})
+    table.check_keys({"kind", *_ROBOT_KEYS["urdf"], *_ROBOT_KEYS["model"]})
     kind = table.string("kind", _ROBOT_KINDS)
     allowed = ["kind", *_ROBOT_KEYS[kind]]
     extra = sorted(table.data.keys() - set(allowed))
@@ -69,12 +70,14 @@ def _robot(table: TomlTable, base: Path | None) -> RobotSpec:
     urdf = None if urdf is None else (base / urdf if base else Path(urdf))
     if urdf is not None and not is_file(urdf):
         raise table.fail("urdf", "an existing URDF file", str(urdf))
+    model = kind == "model"
     return RobotSpec(
         kind=kind,
         q0=table.vector("q0", default=None),
         urdf=urdf,
-        camera_frame=table.string("camera_frame", default="camera"),
+        camera_frame=table.string("camera_frame", default=None if model else "camera"),
         camera_placement=table.vector("camera_placement", 6, default=None),
+        name=table.string("name", tuple(MODELS)) if model else None,
     )
 
 
@@ -213,7 +216,8 @@ def _check_build(scenario: Scenario, source: str) -> None:
     try:
         robot = scenario.build_robot()
     except (QpvfsError, ValueError) as err:  # pinocchio raises ValueError on a bad URDF
-        key = next((k for k in ("q0", "camera_frame") if str(err).startswith(k)), "urdf")
+        fallback = "name" if scenario.robot.kind == "model" else "urdf"
+        key = next((k for k in ("q0", "camera_frame") if str(err).startswith(k)), fallback)
         raise ScenarioError(f"{source}: key 'robot.{key}': {err}") from None
     try:
         scenario.features()

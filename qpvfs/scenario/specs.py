@@ -14,20 +14,22 @@ from qpvfs.camera import Camera, PointFeatures
 from qpvfs.errors import DomainError, ScenarioError, UnknownNameError
 from qpvfs.laws import get_law
 from qpvfs.output import LABEL_RULE, is_label
-from qpvfs.robots import ARMS, Arm, FreeCamera, Robot
+from qpvfs.robots import ARMS, Arm, FreeCamera, Robot, model_arm
 
 __all__ = ["RobotSpec", "RunSpec", "Scenario", "SecondarySpec"]
 
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """``[robot]``: kind, arm initial configuration (rad), URDF path and camera frame."""
+    """``[robot]``: kind, arm initial configuration (rad), URDF path or model name, camera
+    frame (None: the model's default, ``kind = "model"``) and placement."""
 
     kind: str = "free_camera"
     q0: tuple[float, ...] | None = None
     urdf: Path | None = None
-    camera_frame: str = "camera"
+    camera_frame: str | None = "camera"
     camera_placement: tuple[float, ...] | None = None
+    name: str | None = None
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,8 @@ class Scenario:
             return FreeCamera(self.initial)
         if spec.kind == "urdf":
             return Arm.from_urdf(spec.urdf, spec.camera_frame, spec.q0, self.initial, spec.camera_placement)
+        if spec.kind == "model":
+            return model_arm(spec.name, spec.q0, self.initial, spec.camera_frame, spec.camera_placement)
         model, home = ARMS[spec.kind]()
         return Arm(model, "camera", home if spec.q0 is None else spec.q0, self.initial)
 
