@@ -89,7 +89,7 @@ def test_bad_parameters(name, params, match):
 @pytest.mark.parametrize("kwargs, match", [
     ({"name": ["x"]}, r"unknown law \['x'\]; available laws: full_approx"),
     ({"name": None}, "unknown law None; available laws"),
-    ({"name": "classical", "formulation": 5}, "unknown formulation 5; available: closed_form, hqp, wls"),
+    ({"name": "classical", "formulation": 5}, "unknown formulation 5; available: closed_form, hqp, wls, pink"),
     ({"name": "classical", "formulation": ["wls"]}, r"unknown formulation \['wls'\]"),
     ({"name": "classical", "formulation": np.array(["wls", "hqp"])}, "unknown formulation array"),
 ])

@@ -25,6 +25,7 @@ from qpvfs.formulations.base import FormulatedLaw
 from qpvfs.formulations.closed_form import ClosedForm
 from qpvfs.formulations.hqp import Hqp
 from qpvfs.formulations.wls import Wls
+from qpvfs.peers import Pink
 
 __all__ = [
     "DEFAULT_BACKEND",
@@ -38,8 +39,8 @@ __all__ = [
     "make_law",
 ]
 
-#: the QP formulations by name
-FORMULATIONS = {"hqp": Hqp, "wls": Wls}
+#: the QP formulations by name; ``pink`` is a peer library solving the whole law (qpvfs.peers)
+FORMULATIONS = {"hqp": Hqp, "wls": Wls, "pink": Pink}
 DEFAULT_BACKEND = "proxsuite"
 
 #: A damping eps below this multiple of an iterative backend's eps_abs is not resolved: the
@@ -100,4 +101,6 @@ def make_law(law, formulation: str, backend: str | Backend | None = None, *, con
     if not isinstance(backend, Backend):
         backend = get_backend(DEFAULT_BACKEND if backend is None else backend)
     _check_damping(law.name if name is None else name, law, formulation, backend, own)
+    if getattr(cls, "peer", False):
+        return cls.law(law, backend, constraints, name=name, **own)
     return FormulatedLaw(law, cls(backend, **own), constraints, name=name, params=shown_params)
