@@ -198,3 +198,10 @@ def test_the_documented_model_example_loads():
     pin.framesForwardKinematics(robot.model, robot.data, robot.q)
     hand = robot.data.oMf[robot.model.getFrameId("panda_hand")]
     np.testing.assert_allclose(robot.data.oMf[robot.frame].translation, hand.act(np.array([0.05, 0.0, 0.02])))
+
+
+def test_each_arm_gets_its_own_copy_of_the_model():
+    """model_arm adds its camera frame to a copy: the parsed model stays as loaded."""
+    frames = robot_model("panda")[0].nframes
+    model_arm("panda", None, START, "panda_hand", [0.1, 0, 0, 0, 0, 0])
+    assert robot_model("panda")[0].nframes == frames and not robot_model("panda")[0].existFrame("camera")
