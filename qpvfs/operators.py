@@ -122,12 +122,15 @@ def _pinv(a: np.ndarray, rtol: float | None) -> np.ndarray:
         return (vt.T / s) @ u.T
 
 
-def _weighted_pinv_sum(stack: np.ndarray, weights: np.ndarray, rtol: float | None) -> np.ndarray:
-    """sum_s weights[s] stack[s]^+ for a stack (m, k, n), as one (n, m r) x (m r, k) product."""
+def _weighted_pinv_sum(stack: np.ndarray, weights: np.ndarray, rtol: float | None):
+    """(sum_s w_s X_s, I - sum_s w_s X_s A_s) for a stack A (m, k, n), X_s = A_s^+ and w the
+    ``weights`` (summing to 1), each as one (n, m r) x (m r, ...) product; X_s A_s is
+    V_s V_s^T over the kept singular values (not the product: see :func:`_continuous_operators`)."""
     u, s_inv, vt = _inverse_factors(stack, rtol)
     m, r, n = vt.shape
     left = (vt * (weights[:, None] * s_inv)[:, :, None]).reshape(m * r, n).T
-    return left @ u.transpose(0, 2, 1).reshape(m * r, -1)
+    kept = (vt * (weights[:, None] * (s_inv != 0.0))[:, :, None]).reshape(m * r, n).T
+    return left @ u.transpose(0, 2, 1).reshape(m * r, -1), _identity(n) - kept @ vt.reshape(m * r, n)
 
 
 def pinv(J, rtol: float | None = None) -> np.ndarray:
@@ -193,8 +196,9 @@ def _subset_table(b: int) -> np.ndarray:
     return ((np.arange(2**b)[:, None] >> np.arange(b)) & 1).astype(bool)
 
 
-def _continuous_inverse(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol) -> np.ndarray:
-    """J^(+)H without input checks (see :func:`continuous_inverse`)."""
+def _continuous_subsets(J: np.ndarray, h: np.ndarray, max_buffer: int):
+    """The subsets of :func:`continuous_inverse`: the stack (2^b, k, n) of H_{A u S} J and
+    their weights (2^b,), summing to 1."""
     buffer = np.flatnonzero((h > 0.0) & (h < 1.0))
     b = buffer.size
     if b > max_buffer:
@@ -202,15 +206,33 @@ def _continuous_inverse(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol) -> 
             f"continuous_inverse: {b} rows have 0 < h < 1, more than max_buffer={max_buffer}; "
             f"the cost grows as 2^b pseudo-inverses (raise max_buffer to allow it)"
         )
-    full = (h >= 1.0).astype(float)
-    if b == 0:
-        return _pinv(full[:, None] * J, rtol)
     subsets = _subset_table(b)
     hb = h[buffer]
     weights = np.where(subsets, hb, 1.0 - hb).prod(axis=1)
-    rows = np.repeat(full[None, :], subsets.shape[0], axis=0)
+    rows = np.repeat((h >= 1.0).astype(float)[None, :], subsets.shape[0], axis=0)
     rows[:, buffer] = subsets
-    return _weighted_pinv_sum(rows[:, :, None] * J, weights, rtol)
+    return rows[:, :, None] * J, weights
+
+
+def _continuous_inverse(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol) -> np.ndarray:
+    """J^(+)H without input checks (see :func:`continuous_inverse`)."""
+    stack, weights = _continuous_subsets(J, h, max_buffer)
+    if weights.size == 1:
+        return _pinv(stack[0], rtol)
+    return _weighted_pinv_sum(stack, weights, rtol)[0]
+
+
+def _continuous_operators(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol):
+    """(J^(+)H, I - J^(+)H J) without input checks, the projector of law (43) as
+    sum_S w_S (I - (H_S J)^+ H_S J) = I - sum_S w_S V_S V_S^T (the weights sum to 1, and
+    (H_S J)^+ J = (H_S J)^+ H_S J): within about eps of the exact one however ill
+    conditioned the subsets, where I - J^(+)H J rounds to about kappa^2 eps."""
+    stack, weights = _continuous_subsets(J, h, max_buffer)
+    if weights.size > 1:
+        return _weighted_pinv_sum(stack, weights, rtol)
+    u, s, vt = _rank_factors(stack[0], rtol)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is raised by the caller
+        return (vt.T / s) @ u.T, _identity(J.shape[1]) - vt.T @ vt
 
 
 def continuous_inverse(J, h=None, *, max_buffer: int = DEFAULT_MAX_BUFFER, rtol=None):

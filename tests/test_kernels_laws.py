@@ -183,33 +183,58 @@ class TestOperators:
             for a, b, scale in zip(fast, ref, [None] * 4 + [1.0] * 3 + [None]):
                 _close(a, b, scale)
 
-    def test_the_qr_is_taken_only_where_it_is_certified(self, rng):
-        def qr(A, rtol=None):
-            rows = np.arange(A.shape[0])
-            out = np.empty((A.shape[1], A.shape[0]))
-            rtol = linalg.default_rtol(*A.shape) if rtol is None else rtol
-            return linalg.qr_pinv_into(A, rows, A.shape[0], rtol, out)
+    def test_each_factorisation_is_taken_only_where_it_is_certified(self, rng):
+        def paths(A, rtol=None):
+            """(QR certified, QR or Jacobi SVD certified), and the latter's A^+ and projector."""
+            k, n = A.shape
+            p, q = max(k, n), min(k, n)
+            rtol = linalg.default_rtol(k, n) if rtol is None else rtol
+            T, tau = np.empty((q, p)), np.empty(q)
+            linalg._householder(A, np.arange(k), k, T, tau)
+            by_qr = linalg._r_inverse(T, q, rtol, np.zeros((q, p)))
+            out, P = np.zeros((n, k)), np.zeros((n, n))
+            return by_qr, linalg.factored_pinv_into(A, np.arange(k), k, rtol, 1.0, out, P), out, P
 
         U, _ = np.linalg.qr(rng.standard_normal((8, 6)))
         V, _ = np.linalg.qr(rng.standard_normal((6, 6)))
-        for kappa, taken in [(10.0, True), (300.0, True), (3e3, False), (1e20, False)]:
-            A = (U * np.geomspace(1.0, 1.0 / kappa, 6)) @ V.T
-            assert qr(A) is taken and qr(A.T.copy()) is taken
+        eps = np.finfo(float).eps
+        cases = [  # singular values, QR certified, QR or Jacobi certified
+            (np.geomspace(1.0, 1e-1, 6), True, True), (np.geomspace(1.0, 1 / 300, 6), True, True),
+            (np.geomspace(1.0, 1 / 3e3, 6), False, False),  # kappa beyond KAPPA_QR: gesdd
+            (np.r_[np.geomspace(1.0, 1e-2, 5), eps / 10], False, True),  # rank 5, clearly cut
+            (np.r_[np.geomspace(1.0, 1e-2, 5), 0.0], False, True),
+            (np.r_[np.geomspace(1.0, 1e-2, 5), 3 * 8 * eps], False, False),  # near the cut: gesdd
+            (np.r_[np.geomspace(1.0, 1e-2, 4), 1e-30, 0.0], False, True),  # rank 4
+            (np.geomspace(1.0, 1e-20, 6), False, False),
+        ]
+        for s, qr, factored in cases:
+            for A in ((U * s) @ V.T, ((U * s) @ V.T).T.copy()):
+                by_qr, certified, X, P = paths(A)
+                assert (by_qr, certified) == (qr, factored), s
+                if certified:  # the reference's A^+ and P = A^+ A to 1e-12
+                    with numpy_reference():
+                        _close(X, pinv(A))
+                        _close(P, np.eye(A.shape[1]) - projector(A), 1.0)
         A = (U * np.geomspace(1.0, 0.1, 6)) @ V.T
-        assert qr(A, rtol=0.01) and not qr(A, rtol=0.2)  # rtol kappa_F <= 1/2 certifies the rank
-        A[:, 2] = A[:, 0] - A[:, 1]
-        assert not qr(A)
+        assert paths(A, 0.01)[0] and not paths(A, 0.2)[1]  # rtol kappa_F <= 1/2 certifies the rank
+        A[:, 2] = 0.0  # a zero column: no QR, the Jacobi SVD of rank 5
+        assert paths(A)[:2] == (False, True)
 
-    def test_an_ill_conditioned_task_takes_the_references_svd_to_the_last_bit(self, rng):
-        # rows of h = 1e-200 (the buffer's outer edge) make HJ ill conditioned: the reference's
-        # gesdd and BLAS products, whose rounding decides the rank (the seed 000 reports)
-        J = rng.standard_normal((4, 6)) * np.array([[1.0], [1.0], [1e-200], [1e-200]])
-        e, h = rng.standard_normal(4), np.array([1.0, 0.5, 1e-200, 1.0])
+    @pytest.mark.parametrize("scale", [1e-200, 1e-15])
+    def test_rows_near_the_cut_take_the_references_svd_to_the_last_bit(self, rng, scale):
+        # rows of h near 0 (the buffer's outer edge) put singular values near the rank cut,
+        # where the reference's gesdd rounding decides the rank: its gesdd and BLAS products;
+        # rows far below the cut (1e-200) are cut by the Jacobi SVD too: the same rank
+        J = rng.standard_normal((4, 6)) * np.array([[1.0], [1.0], [scale], [scale]])
+        e, h = rng.standard_normal(4), np.array([1.0, 0.5, scale, 1.0])
         with numpy_reference():
             ref = [pinv(J), projector(J), get_law("no_approx").command(J, e, h).projector]
         fast = [pinv(J), projector(J), get_law("no_approx").command(J, e, h).projector]
         for a, b in zip(fast, ref):
-            np.testing.assert_array_equal(a, b)
+            if scale == 1e-15:
+                np.testing.assert_array_equal(a, b)
+            else:
+                _close(a, b, None if a.shape == (6, 4) else 1.0)
 
     def test_the_same_errors(self, rng):
         J, h = rng.standard_normal((8, 6)), np.r_[np.full(4, 0.5), np.ones(4)]

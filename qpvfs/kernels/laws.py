@@ -21,14 +21,14 @@ from qpvfs.kernels.linalg import (
     OK,
     _nonzero_rows,
     blend_into,
-    continuous_inverse_into,
+    continuous_operators_into,
     damped_pinv_into,
     default_rtol,
+    factored_pinv_into,
     norm_direction,
     norm_of,
     pinv_into,
     projector_into,
-    qr_pinv_into,
     svd_rank,
     switching_weight,
 )
@@ -68,19 +68,24 @@ def _active(J: np.ndarray, e: np.ndarray, h: np.ndarray):
 
 @jit
 def _classical_into(A: np.ndarray, e: np.ndarray, gain: float, main: np.ndarray, P: np.ndarray) -> None:
-    """main <- -gain A^+ e, P <- I - A^+ A, seed 003 eq. (2) (by the SVD: ((e U_r) / S_r)
-    V_r^T and I - V_r^T V_r, the reference's BLAS products)."""
+    """main <- -gain A^+ e, P <- I - A^+ A, seed 003 eq. (2): by the QR where certified (P
+    from its Q), else by the SVD as the reference (((e U_r) / S_r) V_r^T and I - V_r^T V_r,
+    its BLAS products)."""
     k, n = A.shape
     rows = np.empty(k, dtype=np.int64)
     m = _nonzero_rows(A, rows)
-    M = np.empty((n, k))
-    if m and qr_pinv_into(A, rows, m, default_rtol(k, n), M):
-        main[:] = np.dot(M, e)
-        main *= -gain
-        projector_into(M, A, P)
+    M = np.zeros((n, k))
+    P[:, :] = 0.0
+    if m and factored_pinv_into(A, rows, m, default_rtol(k, n), 1.0, M, P):
+        for c in range(n):
+            acc = 0.0
+            for i in range(m):
+                acc += M[c, rows[i]] * e[rows[i]]
+            main[c] = -gain * acc
+            for r in range(n):
+                P[c, r] = (1.0 if c == r else 0.0) - P[c, r]
         return
     main[:] = 0.0
-    P[:, :] = 0.0
     if m:
         u, s, vt = svd_rank(A, default_rtol(k, n))
         main[:] = np.dot(np.dot(e, u) / s, vt)
@@ -197,10 +202,9 @@ def continuous(J, e, h, g, gain, max_buffer, qdot, secondary, P) -> int:
     """Seed 000 eq. (43): qdot = -gain J^(+)H e + (I - J^(+)H J) g."""
     k, n = J.shape
     M = np.empty((n, k))
-    if continuous_inverse_into(J, h, max_buffer, default_rtol(k, n), M) != OK:
+    if continuous_operators_into(J, h, max_buffer, default_rtol(k, n), M, P) != OK:
         return DECLINED
     qdot[:] = 0.0
     if k:
         qdot[:] = -gain * np.dot(M, e)
-    projector_into(M, J, P)
     return _finish(P, g, qdot, secondary)

@@ -33,9 +33,11 @@ __all__ = [
     "OK",
     "blend_into",
     "continuous_inverse_into",
+    "continuous_operators_into",
     "damped_pinv_into",
     "default_rtol",
     "extremes",
+    "factored_pinv_into",
     "norm_direction",
     "norm_of",
     "norm_projector_into",
@@ -52,10 +54,11 @@ OK, DECLINED = 0, 1
 EPS = float(np.finfo(float).eps)
 #: Largest certified condition number kappa_F for which the QR replaces the SVD.
 KAPPA_QR = 1e3
-#: The same for the subsets of the continuous inverse: its projector I - J^(+)H J applies
-#: each (H_S J)^+ to the whole J, where the reference's rounding grows as kappa^2 eps
-#: (measured on the scenarios' inputs: 1e-11 at kappa 1e3, 5e-13 below 300).
-KAPPA_QR_SUBSETS = 3e2
+#: A singular value counts as cut, certified, at or below rtol sigma_max / CUT_MARGIN
+#: (the reference's gesdd computes it to about eps sigma_max: the cut is max(k, n) eps).
+CUT_MARGIN = 8.0
+#: Sweeps of the Jacobi SVD before it gives up (QR-preconditioned, it takes 2 to 5).
+JACOBI_SWEEPS = 12
 #: qpvfs.operators.NORM_RTOL (not imported: operators imports this module)
 NORM_RTOL = 1e-12
 
@@ -114,35 +117,31 @@ def _nonzero_rows(A: np.ndarray, rows: np.ndarray) -> int:
 
 
 @jit
-def qr_pinv_into(A: np.ndarray, rows: np.ndarray, m: int, rtol: float, out: np.ndarray,
-                 kappa_max: float = KAPPA_QR) -> bool:
-    """out (n, k) <- A^+ from the QR of the m rows ``rows`` of A (the others are zero).
-
-    B = A_r (m >= n) or A_r^T (m < n), p x q with p >= q, is factored as QR by Householder
-    reflections; B^+ = R^-1 Q^T. Returns False, ``out`` unspecified, unless the QR is
-    certified (module docstring, with kappa_F <= ``kappa_max``): the caller then takes the SVD.
-    """
+def _householder(A, rows, m, T, tau) -> None:
+    """Householder QR of B = A_r (m >= n) or A_r^T (m < n), p x q with p >= q, A_r the m
+    rows ``rows`` of A: T[j] (q, p) holds R's column j down to the diagonal and the
+    reflector v_j below it (v_j[j] = 1 implicit), tau[j] its factor (0: no reflection, a
+    column already zero)."""
     n = A.shape[1]
     tall = m >= n
     p, q = (m, n) if tall else (n, m)
-    T = np.empty((q, p))  # T[j] is column j of B, then the reflector v_j below R's row j
     for j in range(q):
         for i in range(p):
             T[j, i] = A[rows[i], j] if tall else A[rows[j], i]
-    tau = np.empty(q)
     for j in range(q):
         norm2 = 0.0
         for i in range(j, p):
             norm2 += T[j, i] * T[j, i]
+        tau[j] = 0.0
         if norm2 == 0.0:
-            return False
+            continue
         x0 = T[j, j]
         alpha = -math.sqrt(norm2) if x0 >= 0.0 else math.sqrt(norm2)
         v0 = x0 - alpha
         tau[j] = -v0 / alpha
         for i in range(j + 1, p):
             T[j, i] /= v0
-        T[j, j] = alpha  # R[j, j]; v_j[j] = 1 is implicit
+        T[j, j] = alpha
         for c in range(j + 1, q):
             d = T[c, j]
             for i in range(j + 1, p):
@@ -151,11 +150,18 @@ def qr_pinv_into(A: np.ndarray, rows: np.ndarray, m: int, rtol: float, out: np.n
             T[c, j] -= d
             for i in range(j + 1, p):
                 T[c, i] -= d * T[j, i]
-    # R[r, c] = T[c, r] for r <= c; Y[c, :q] <- row c of R^-1 (back substitution)
-    Y = np.zeros((q, p))
-    r_norm2 = 0.0
-    inv_norm2 = 0.0
-    for c in range(q - 1, -1, -1):
+
+
+@jit
+def _r_inverse(T, q, rtol, Y) -> bool:
+    """Y[:q, :q] (zeros on entry) <- R^-1 from :func:`_householder`'s T, by back
+    substitution; True when certified: kappa_F = ||R||_F ||R^-1||_F <= KAPPA_QR and
+    rtol kappa_F <= 1/2 (module docstring)."""
+    for c in range(q):
+        if T[c, c] == 0.0:
+            return False
+    r_norm2 = inv_norm2 = 0.0
+    for c in range(q - 1, -1, -1):  # R[r, c] = T[c, r] for r <= c
         Y[c, c] = 1.0 / T[c, c]
         for r in range(c - 1, -1, -1):
             acc = 0.0
@@ -166,11 +172,16 @@ def qr_pinv_into(A: np.ndarray, rows: np.ndarray, m: int, rtol: float, out: np.n
             r_norm2 += T[c, r] * T[c, r]
             inv_norm2 += Y[r, c] * Y[r, c]
     kappa = math.sqrt(r_norm2) * math.sqrt(inv_norm2)
-    if not (kappa <= kappa_max and rtol * kappa <= 0.5):  # also false for NaN
-        return False
-    # row c of B^+ = R^-1 Q^T is Q applied to [row c of R^-1, 0]: reflectors q-1, ..., 0
+    return kappa <= KAPPA_QR and rtol * kappa <= 0.5  # also false for NaN
+
+
+@jit
+def _apply_q(T, tau, p, q, Y) -> None:
+    """Row c of Y (., p) <- Q [Y[c, :q], 0]: the reflectors q-1, ..., 0 of :func:`_householder`."""
     for j in range(q - 1, -1, -1):
-        for c in range(q):
+        if tau[j] == 0.0:
+            continue
+        for c in range(Y.shape[0]):
             d = Y[c, j]
             for i in range(j + 1, p):
                 d += T[j, i] * Y[c, i]
@@ -178,10 +189,155 @@ def qr_pinv_into(A: np.ndarray, rows: np.ndarray, m: int, rtol: float, out: np.n
             Y[c, j] -= d
             for i in range(j + 1, p):
                 Y[c, i] -= d * T[j, i]
-    out[:, :] = 0.0
+
+
+@jit
+def _jacobi(T, q, W, V, s) -> bool:
+    """SVD R = V^T diag(s) U^T of the q x q triangle R of :func:`_householder` by one-sided
+    Jacobi rotations on the rows of R (QR-preconditioned: a few sweeps): W <- V R, whose
+    row j is s_j u_j^T; V orthogonal. Rows of norm below eps ||R||_F / 64 are left as they
+    are (s_j that small is cut by :func:`_kept_floor`). False when the sweeps do not converge."""
+    for j in range(q):
+        for c in range(q):
+            W[j, c] = T[c, j] if c >= j else 0.0
+            V[j, c] = 1.0 if c == j else 0.0
+    frobenius2 = 0.0
+    for j in range(q):
+        acc = 0.0
+        for c in range(q):
+            acc += W[j, c] * W[j, c]
+        s[j] = acc
+        frobenius2 += acc
+    tol = math.sqrt(q) * EPS
+    negligible = (EPS / 64.0) ** 2 * frobenius2  # rows below: zero, left alone (< eps s_max / 8)
+    if not (0.0 < negligible and frobenius2 < math.inf):  # squares underflowing or overflowing
+        return False
+    for _ in range(JACOBI_SWEEPS):
+        rotated = False
+        for i in range(q - 1):
+            for j in range(i + 1, q):
+                if s[i] <= negligible or s[j] <= negligible:
+                    continue
+                d = 0.0
+                for c in range(q):
+                    d += W[i, c] * W[j, c]
+                if not abs(d) > tol * math.sqrt(s[i] * s[j]):
+                    continue
+                rotated = True
+                zeta = (s[j] - s[i]) / (2.0 * d)  # the rotation orthogonalising rows i and j
+                if abs(zeta) < 1e150:
+                    t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                else:
+                    t = 0.5 / zeta
+                cs = 1.0 / math.sqrt(1.0 + t * t)
+                sn = cs * t
+                a = b = 0.0
+                for c in range(q):
+                    wi, wj = W[i, c], W[j, c]
+                    W[i, c] = x = cs * wi - sn * wj
+                    W[j, c] = y = sn * wi + cs * wj
+                    a += x * x
+                    b += y * y
+                    vi, vj = V[i, c], V[j, c]
+                    V[i, c] = cs * vi - sn * vj
+                    V[j, c] = sn * vi + cs * vj
+                s[i], s[j] = a, b
+        if not rotated:
+            for j in range(q):  # the norms again, scaled: a negligible row's square may underflow
+                s[j] = norm_of(W[j])
+            return True
+    return False
+
+
+@jit
+def _kept_floor(s, q, rtol) -> float:
+    """The floor above which the reference's cut s > rtol s_max keeps a singular value,
+    certified: max(2 rtol, 1 / KAPPA_QR) s_max, provided every s_j is at least that (kept)
+    or at most rtol s_max / CUT_MARGIN (cut); -1 when one lies between."""
+    top = 0.0
+    for j in range(q):
+        top = max(top, s[j])
+    floor = max(2.0 * rtol, 1.0 / KAPPA_QR) * top
+    for j in range(q):
+        if not (s[j] >= floor or s[j] <= rtol * top / CUT_MARGIN):
+            return -1.0
+    return floor if top > 0.0 else -1.0
+
+
+@jit
+def _scatter_into(A, rows, m, Y, weight, out) -> None:
+    """out (n, k) += weight B^+ from the rows of Y = B^+ (q, p) (:func:`_householder`'s layout)."""
+    n = A.shape[1]
+    tall = m >= n
     for i in range(m):
         for c in range(n):
-            out[c, rows[i]] = Y[c, i] if tall else Y[i, c]
+            out[c, rows[i]] += weight * (Y[c, i] if tall else Y[i, c])
+
+
+@jit
+def _column_space_into(T, tau, p, q, E, weight, Pi) -> None:
+    """Pi (p, p) += weight sum_j (Q e_j)(Q e_j)^T over the rows e_j of E (., p), padded
+    vectors of length q on entry (overwritten)."""
+    _apply_q(T, tau, p, q, E)
+    for r in range(p):
+        for c in range(p):
+            acc = 0.0
+            for j in range(E.shape[0]):
+                acc += E[j, r] * E[j, c]
+            Pi[r, c] += weight * acc
+
+
+@jit
+def factored_pinv_into(A, rows, m, rtol, weight, out, Pi) -> bool:
+    """out (n, k) += weight A^+ and, unless Pi is empty, Pi (n, n) += weight A^+ A (the
+    projector onto A's row space), for A whose nonzero rows are the m ``rows``: by the QR
+    B = QR (:func:`_householder`) where certified (A^+ from R^-1 Q^T, the projector I for a
+    tall A, Q_1 Q_1^T for a wide one: error about eps whatever kappa), else by the Jacobi
+    SVD of R (:func:`_jacobi`) where its rank is certified (:func:`_kept`; the projector
+    from the singular vectors). False, nothing added, otherwise: the caller takes gesdd."""
+    n = A.shape[1]
+    tall = m >= n
+    p, q = (m, n) if tall else (n, m)
+    T, tau, Y = np.empty((q, p)), np.empty(q), np.zeros((q, p))
+    _householder(A, rows, m, T, tau)
+    if _r_inverse(T, q, rtol, Y):
+        _apply_q(T, tau, p, q, Y)
+        _scatter_into(A, rows, m, Y, weight, out)
+        if Pi.size and tall:
+            for r in range(n):
+                Pi[r, r] += weight
+        elif Pi.size:
+            E = np.zeros((q, p))
+            for j in range(q):
+                E[j, j] = 1.0
+            _column_space_into(T, tau, p, q, E, weight, Pi)
+        return True
+    W, V, s = np.empty((q, q)), np.empty((q, q)), np.empty(q)
+    if not _jacobi(T, q, W, V, s):
+        return False
+    floor = _kept_floor(s, q, rtol)
+    if floor < 0.0:
+        return False
+    # B = (Q V^T) S U^T, so B^+ = sum_j u_j (Q v_j)^T / s_j with v_j row j of V, u_j = W[j] / s_j
+    Y[:, :] = 0.0
+    E = np.zeros((q, p))  # rows: the kept v_j (the wide case's column space)
+    at = 0
+    for j in range(q):
+        if s[j] >= floor:
+            f = 1.0 / (s[j] * s[j])
+            for c in range(q):
+                E[at, c] = V[j, c]
+                for x in range(q):
+                    Y[c, x] += W[j, c] * V[j, x] * f
+            if Pi.size and tall:
+                for a in range(n):
+                    for b in range(n):
+                        Pi[a, b] += weight * W[j, a] * W[j, b] * f
+            at += 1
+    _apply_q(T, tau, p, q, Y)
+    _scatter_into(A, rows, m, Y, weight, out)
+    if Pi.size and not tall:
+        _column_space_into(T, tau, p, q, E[:at], weight, Pi)
     return True
 
 
@@ -221,9 +377,8 @@ def pinv_into(A: np.ndarray, rtol: float, out: np.ndarray) -> None:
     """out (n, k) <- A^+, singular values at or below rtol sigma_max cut (a zero A: 0)."""
     rows = np.empty(A.shape[0], dtype=np.int64)
     m = _nonzero_rows(A, rows)
-    if m == 0:
-        out[:, :] = 0.0
-    elif not qr_pinv_into(A, rows, m, rtol, out):
+    out[:, :] = 0.0
+    if m and not factored_pinv_into(A, rows, m, rtol, 1.0, out, np.empty((0, 0))):  # no projector
         _svd_pinv_into(A, rtol, out)
 
 
@@ -291,31 +446,53 @@ def _subsets(h: np.ndarray, max_buffer: int):
 
 
 @jit
-def _weighted_svd_sum_into(J, rows, weights, rtol, out) -> None:
-    """out <- sum_S w_S (H_S J)^+ as :func:`qpvfs.operators._weighted_pinv_sum`: one SVD per
-    subset and one (n, m r) x (m r, k) product, to the last bit."""
+def _weighted_svd_sum_into(J, rows, weights, rtol, out, P) -> None:
+    """(out, P) <- (sum_S w_S (H_S J)^+, I - sum_S w_S V_S V_S^T) as
+    :func:`qpvfs.operators._weighted_pinv_sum` (one gesdd per subset, one (n, m r) product
+    for each): the reference to the last bit."""
     k, n = J.shape
     m, r = rows.shape[0], min(k, n)
     left_t = np.empty((m * r, n))
+    kept_t = np.empty((m * r, n))
+    vts = np.empty((m * r, n))
     right = np.empty((m * r, k))
     for S in range(m):
         u, s, vt = np.linalg.svd(_masked(J, rows[S]), full_matrices=False)
         for j in range(r):
-            f = weights[S] * (1.0 / s[j] if s[j] > rtol * s[0] else 0.0)
+            keep = s[j] > rtol * s[0]
+            f = weights[S] * (1.0 / s[j] if keep else 0.0)
             for c in range(n):
                 left_t[S * r + j, c] = vt[j, c] * f
+                kept_t[S * r + j, c] = vt[j, c] * (weights[S] * keep)
+                vts[S * r + j, c] = vt[j, c]
             for i in range(k):
                 right[S * r + j, i] = u[i, j]
     out[:, :] = np.dot(left_t.T, right)
+    P[:, :] = -np.dot(kept_t.T, vts)
+    for c in range(n):
+        P[c, c] += 1.0
 
 
 @jit
-def continuous_inverse_into(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol: float, out: np.ndarray) -> int:
-    """out (n, k) <- J^(+)H of seed 000 eq. (40) (:func:`qpvfs.operators.continuous_inverse`):
-    the sum over the subsets S of the b buffer rows (0 < h < 1) of prod_{i in S} h_i
-    prod_{i not in S} (1 - h_i) (H_{A u S} J)^+; DECLINED when b > max_buffer.
+def _single_svd_into(A, rtol, out, P) -> None:
+    """(out, P) <- (A^+, I - V_r V_r^T) by one gesdd, as the reference's b = 0 case."""
+    u, s, vt = svd_rank(A, rtol)
+    out[:, :] = np.dot(_scaled_rows_t(vt, s), u.T)
+    P[:, :] = -np.dot(vt.T, vt)
+    for c in range(A.shape[1]):
+        P[c, c] += 1.0
 
-    Each (H_S J)^+ by the QR where certified; if one is not, the reference's SVDs for all.
+
+@jit
+def continuous_operators_into(J, h, max_buffer: int, rtol: float, out, P) -> int:
+    """(out (n, k), P (n, n)) <- (J^(+)H, I - J^(+)H J) of seed 000 eq. (40)
+    (:func:`qpvfs.operators._continuous_operators`): out is the sum over the subsets S of
+    the b buffer rows (0 < h < 1) of w_S (H_{A u S} J)^+, w_S = prod_{i in S} h_i
+    prod_{i not in S} (1 - h_i), and P = I - sum_S w_S (H_S J)^+ H_S J; DECLINED when b >
+    max_buffer.
+
+    Each subset by the QR where certified (its projector from Q, within eps); if one is
+    not, the reference's SVDs for all.
     """
     found = _subsets(h, max_buffer)
     if found is None:
@@ -323,25 +500,32 @@ def continuous_inverse_into(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol:
     rows, weights = found
     k, n = J.shape
     index = np.empty(k, dtype=np.int64)
-    X = np.empty((n, k))
     out[:, :] = 0.0
+    P[:, :] = 0.0
     for S in range(rows.shape[0]):
         m = 0
         for i in range(k):
             if rows[S, i] != 0.0:
                 index[m] = i
                 m += 1
-        if m and not qr_pinv_into(J, index, m, rtol, X, KAPPA_QR_SUBSETS):
+        if m and not factored_pinv_into(J, index, m, rtol, weights[S], out, P):
             if rows.shape[0] == 1:
-                _svd_pinv_into(_masked(J, rows[0]), rtol, out)
+                _single_svd_into(_masked(J, rows[0]), rtol, out, P)
             else:
-                _weighted_svd_sum_into(J, rows, weights, rtol, out)
+                _weighted_svd_sum_into(J, rows, weights, rtol, out, P)
             return OK
-        if m:
-            for c in range(n):
-                for i in range(k):
-                    out[c, i] += weights[S] * X[c, i]
+    for r in range(n):  # P held sum_S w_S (H_S J)^+ H_S J
+        for c in range(n):
+            P[r, c] = (1.0 if r == c else 0.0) - P[r, c]
     return OK
+
+
+@jit
+def continuous_inverse_into(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol: float, out: np.ndarray) -> int:
+    """out (n, k) <- J^(+)H of seed 000 eq. (40) (:func:`qpvfs.operators.continuous_inverse`),
+    by :func:`continuous_operators_into`; DECLINED when b > max_buffer."""
+    n = J.shape[1]
+    return continuous_operators_into(J, h, max_buffer, rtol, out, np.empty((n, n)))
 
 
 @jit

@@ -15,7 +15,7 @@ from qpvfs.errors import BufferTooLargeError
 from qpvfs.kernels import laws as kernels
 from qpvfs.laws.base import Law, binary
 from qpvfs.laws.registry import register_law
-from qpvfs.operators import DEFAULT_MAX_BUFFER, _continuous_inverse, _damped_pinv, _identity, _pinv
+from qpvfs.operators import DEFAULT_MAX_BUFFER, _continuous_operators, _damped_pinv, _identity, _pinv
 from qpvfs.task import Term, row_task
 from qpvfs.validation import check_count, check_damping
 
@@ -138,8 +138,8 @@ class Continuous(_InverseLaw):
     Its terms are the 2^b tasks (H_S J, H_S e) over the subsets S of the b buffer rows
     (0 < h < 1), H_S the binary activation of the rows with h = 1 plus S, weighted by
     prod_{i in S} h_i prod_{i not in S} (1 - h_i) (multilinear in h). g is projected by
-    I - J^(+)H J, a convex blend of the active tasks' null-space projectors. ``max_buffer``
-    caps b (cost 2^b pseudo-inverses).
+    I - J^(+)H J, the convex blend of the active tasks' null-space projectors (evaluated as
+    that blend). ``max_buffer`` caps b (cost 2^b pseudo-inverses).
     """
 
     name, equation = "continuous", "000 (43)"
@@ -169,6 +169,6 @@ class Continuous(_InverseLaw):
             terms.append(Term(row_task(J, e, rows, rows, self.gain), weight, weight))
         return terms
 
-    def _operators(self, J, h):
-        M = _continuous_inverse(J, h, self.max_buffer, None)
-        return M, M @ J
+    def closed_form(self, J, e, h):
+        M, P = _continuous_operators(J, h, self.max_buffer, None)
+        return -self.gain * (M @ e), P
