@@ -262,6 +262,71 @@ def test_an_overflowing_norm_task_raises_the_references_error(name):
         fast.command_unchecked(J, e, np.ones(2), None)
 
 
+EPS = np.finfo(float).eps
+
+
+def _kappa(A):
+    """sigma_1 / sigma_r of A over its numerical rank r (1 for a zero A)."""
+    s = np.linalg.svd(A, compute_uv=False)
+    s = s[s > 1e-13 * s.max(initial=0.0)]
+    return s[0] / s[-1] if s.size else 1.0
+
+
+def _conditioned(rng, k, n, kappa, rank):
+    """J (k, n) of singular values from 1 down to 1 / kappa (the first ``rank`` of them), scaled."""
+    q = min(k, n)
+    U, _ = np.linalg.qr(rng.standard_normal((k, q)))
+    V, _ = np.linalg.qr(rng.standard_normal((n, q)))
+    s = np.geomspace(1.0, 1.0 / kappa, q) * 10.0 ** rng.uniform(-3, 3)
+    s[rank:] = 0.0
+    return (U * s) @ V.T
+
+
+@pytest.mark.parametrize(("k", "n"), [(8, 6), (4, 6), (8, 7), (6, 6), (3, 7), (12, 6)])
+def test_the_agreement_with_the_reference_grows_as_kappa_eps(k, n):
+    # where the kernels factorise on their own (QR, Jacobi SVD: certified, kappa_F <= KAPPA_QR)
+    # they agree with the reference's gesdd to (64 + 8 kappa) eps of each result's size (of
+    # gain |X| |e|_1 for a main part -gain X e), kappa
+    # = sigma_1 / sigma_r of the matrix factorised (the worst subset of (43)); the damped
+    # inverse to 64 (1 + kappa_eta) eps, kappa_eta = sigma_1 / sqrt(sigma_min^2 + eta^2) <=
+    # KAPPA_DAMPED; elsewhere they are the reference. 1e-12 holds up to kappa ~ 550 by this
+    # bound, and up to KAPPA_QR as measured (at most 4.3 kappa eps beyond kappa = 100).
+    rng = np.random.default_rng(k * 100 + n)
+    laws = {name: _laws(name) for name in ("classical", "continuous", "no_approx")}
+    for _ in range(150):
+        kappa = 10.0 ** rng.uniform(0.0, 4.0)
+        rank = min(k, n) if rng.uniform() < 0.6 else int(rng.integers(1, min(k, n) + 1))
+        J, e = _conditioned(rng, k, n, kappa, rank), rng.standard_normal(k)
+        h = np.ones(k)
+        h[rng.choice(k, 2, replace=False)] = rng.uniform(0.05, 0.95, 2)
+        subsets = [J[(h >= 1.0) | np.isin(np.arange(k), np.flatnonzero(h < 1.0)[list(bits)])]
+                   for bits in ([], [0], [1], [0, 1])]
+        kappas = {"J": _kappa(J), "HJ": _kappa(h[:, None] * J), "subsets": max(map(_kappa, subsets))}
+        eta = float(np.linalg.norm(J, 2)) * 10.0 ** rng.uniform(-2.0, 0.0)
+        s = np.linalg.svd(J, compute_uv=False)
+        kappa_eta = s[0] / np.hypot(s[-1], eta)
+
+        def check(fast, ref, bound, scale=None):
+            scale = np.abs(ref).max(initial=0.0) if scale is None else scale
+            assert np.abs(fast - ref).max(initial=0.0) <= bound * EPS * scale
+
+        with numpy_reference():
+            ref = [pinv(J), projector(J), continuous_inverse(J, h), damped_pinv(J, eta)]
+        fast = [pinv(J), projector(J), continuous_inverse(J, h), damped_pinv(J, eta)]
+        check(fast[0], ref[0], 64 + 8 * kappas["J"])
+        check(fast[1], ref[1], 64 + 8 * kappas["J"], 1.0)
+        check(fast[2], ref[2], 64 + 8 * kappas["subsets"])
+        check(fast[3], ref[3], 64 * (1 + kappa_eta))
+        with numpy_reference():  # the main part -gain X e errs by about |delta X| |e|
+            inverses = {"classical": pinv(h[:, None] * J), "no_approx": pinv(h[:, None] * J), "continuous": ref[2]}
+        for name, (fast_law, ref_law) in laws.items():
+            a, b = fast_law.command_unchecked(J, e, h, None), ref_law.command_unchecked(J, e, h, None)
+            kappa_law = kappas["subsets" if name == "continuous" else "HJ"]
+            size = ref_law.gain * np.abs(inverses[name]).max() * np.abs(e).sum()
+            check(a.main, b.main, 64 + 8 * kappa_law, size)
+            check(a.projector, b.projector, 64 + 8 * kappa_law, 1.0)
+
+
 def test_a_law_built_on_the_reference_keeps_it(monkeypatch, rng):
     from qpvfs.kernels import laws as kernels
 

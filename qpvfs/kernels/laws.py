@@ -204,7 +204,9 @@ def continuous(J, e, h, g, gain, max_buffer, qdot, secondary, P) -> int:
     M = np.empty((n, k))
     if continuous_operators_into(J, h, max_buffer, default_rtol(k, n), M, P) != OK:
         return DECLINED
-    qdot[:] = 0.0
-    if k:
-        qdot[:] = -gain * np.dot(M, e)
+    for c in range(n):
+        acc = 0.0
+        for i in range(k):
+            acc += M[c, i] * e[i]
+        qdot[c] = -gain * acc
     return _finish(P, g, qdot, secondary)

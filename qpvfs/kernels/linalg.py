@@ -57,6 +57,10 @@ KAPPA_QR = 1e3
 #: A singular value counts as cut, certified, at or below rtol sigma_max / CUT_MARGIN
 #: (the reference's gesdd computes it to about eps sigma_max: the cut is max(k, n) eps).
 CUT_MARGIN = 8.0
+#: Largest kappa_eta = s_max / sqrt(s_min^2 + eta^2) for which the Jacobi SVD replaces
+#: gesdd in the damped inverse (measured against it: within 70 kappa_eta eps, 2e-13 at the
+#: bound; 1.4e-12 up to 100).
+KAPPA_DAMPED = 30.0
 #: Sweeps of the Jacobi SVD before it gives up (QR-preconditioned, it takes 2 to 5).
 JACOBI_SWEEPS = 12
 #: qpvfs.operators.NORM_RTOL (not imported: operators imports this module)
@@ -383,11 +387,45 @@ def pinv_into(A: np.ndarray, rtol: float, out: np.ndarray) -> None:
 
 
 @jit
+def _jacobi_damped_into(A, rows, m, eta, out) -> bool:
+    """out (n, k) <- A^dagger = sum_j v_j s_j / (s_j^2 + eta^2) u_j^T by the Jacobi SVD of
+    the QR of A's m nonzero rows ``rows`` (out zero on entry), where certified:
+    kappa_eta = s_max / sqrt(s_min^2 + eta^2) <= KAPPA_DAMPED, s_min over the min(k, n)
+    singular values of A (0 when its zero rows make it rank deficient). False otherwise."""
+    n = A.shape[1]
+    tall = m >= n
+    p, q = (m, n) if tall else (n, m)
+    T, tau, Y = np.empty((q, p)), np.empty(q), np.zeros((q, p))
+    W, V, s = np.empty((q, q)), np.empty((q, q)), np.empty(q)
+    _householder(A, rows, m, T, tau)
+    if not _jacobi(T, q, W, V, s):
+        return False
+    # the reference's SVD of all of A has min(k, n) singular values: those beyond q are zero
+    # rows' rounding (about eps s_max), which it amplifies by 1 / eta^2; certify with them
+    top, low = s.max(), s.min() if q == min(A.shape) else 0.0
+    if not top <= KAPPA_DAMPED * math.sqrt(low * low + eta * eta):
+        return False
+    # B = (Q V^T) S U^T: B^dagger = sum_j u_j (Q v_j)^T s_j / (s_j^2 + eta^2), u_j = W[j] / s_j
+    for j in range(q):
+        f = 1.0 / (s[j] * s[j] + eta * eta)
+        for c in range(q):
+            for x in range(q):
+                Y[c, x] += W[j, c] * V[j, x] * f
+    _apply_q(T, tau, p, q, Y)
+    _scatter_into(A, rows, m, Y, 1.0, out)
+    return True
+
+
+@jit
 def damped_pinv_into(A: np.ndarray, eta: float, out: np.ndarray) -> None:
-    """out (n, k) <- V diag(s / (s^2 + eta^2)) U^T, seed 000 eqs. (31)-(32) (gesdd)."""
+    """out (n, k) <- V diag(s / (s^2 + eta^2)) U^T, seed 000 eqs. (31)-(32): by the Jacobi
+    SVD where certified (:func:`_jacobi_damped_into`), else by gesdd as the reference."""
     out[:, :] = 0.0
-    if A.shape[0] == 0:
+    rows = np.empty(A.shape[0], dtype=np.int64)
+    m = _nonzero_rows(A, rows)
+    if m == 0 or _jacobi_damped_into(A, rows, m, eta, out):
         return
+    out[:, :] = 0.0
     u, s, vt = np.linalg.svd(A, full_matrices=False)
     X = np.empty(u.shape[::-1])  # diag(s / (s^2 + eta^2)) U^T
     for j in range(s.size):

@@ -9,7 +9,7 @@ import pinocchio as pin
 
 from qpvfs.c_output import captured_fd
 from qpvfs.errors import DomainError, UnknownNameError
-from qpvfs.operators import damped_pinv
+from qpvfs.operators import _damped_pinv
 from qpvfs.robots.poses import check_se3, pose_to_se3
 from qpvfs.validation import as_vector
 
@@ -117,8 +117,10 @@ class Arm:
     def twist_to_command(self, twist: np.ndarray) -> np.ndarray:
         """Joint velocity realising a camera twist at best: damped least squares
         cJc^T (cJc cJc^T + eta^2 I)^-1 twist, eta = :data:`TWIST_DAMPING`, bounded near
-        singular configurations."""
-        return damped_pinv(self.cJc, TWIST_DAMPING) @ twist
+        singular configurations. By the numpy reference's damped inverse (gesdd) whichever
+        kernels run: this g is the law's input, and the norm law (8) amplifies any
+        difference of rounding in it."""
+        return _damped_pinv(self.cJc, TWIST_DAMPING) @ twist
 
     def step(self, qdot: np.ndarray, dt: float) -> np.ndarray:
         """Integrate the joint velocity over ``dt`` s, within velocity and position limits;
