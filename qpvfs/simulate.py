@@ -23,6 +23,7 @@ from qpvfs.camera import PointFeatures
 from qpvfs.command import Context
 from qpvfs.compiled import compiled
 from qpvfs.errors import DomainError, QpvfsError, ShapeError
+from qpvfs.laws.base import Law
 from qpvfs.output import out_folder
 from qpvfs.robots import Arm, FreeCamera
 from qpvfs.scenario import RunSpec, Scenario
@@ -302,7 +303,19 @@ class _Kernels:
         (made again when they grow): everything it reads is bound here, once."""
         kernels, robot, buffers, J, e, h, s = self.kernels, loop.robot, self.buffers, self.J, self.e, self.h, self.s
         rows, behind, derived, dt = loop._rows, loop._behind, loop._derived, loop.scenario.dt
-        command, motion, needs_context = loop.law.command_unchecked, loop.secondary_motion, loop._needs_context
+        law, motion, needs_context = loop.law, loop.secondary_motion, loop._needs_context
+        into = law.command_into if isinstance(law, Law) else None
+        n = robot.dof
+        out = np.empty(n), np.empty((n, n)), np.empty(n)  # the kernel's qdot, projector, secondary
+
+        def command(g, q):
+            """(qdot, projector, secondary) at (J, e, h, g): the law's kernel into ``out`` (read
+            by ``advance`` before the next call), else its command (which raises its errors)."""
+            if into is not None and into(J, e, h, g, out[0], out[2], out[1]):
+                return out
+            cmd = law.command_unchecked(J, e, h, g, Context(s=s, q=q) if needs_context else None)
+            return cmd.qdot, cmd.projector, cmd.secondary
+
         if robot.joint_space:
             observe, advance, update = kernels.observe_arm, kernels.advance_arm, robot.update_kinematics
             placement = robot.data.oMf[robot.frame]  # live views of Pinocchio's frame placement
@@ -313,9 +326,9 @@ class _Kernels:
                 norm = observe(i, rows, behind, derived, buffers, oR, ot, robot.cJc)
                 g = None if motion is None else motion()
                 start = perf_counter()
-                cmd = command(J, e, h, g, Context(s=s, q=robot.q) if needs_context else None)
+                qdot, projector, secondary = command(g, robot.q)
                 law_us = 1e6 * (perf_counter() - start)
-                advance(i, rows, derived, cmd.qdot, cmd.projector, g, None if g is None else cmd.secondary,
+                advance(i, rows, derived, qdot, projector, g, None if g is None else secondary,
                         law_us, dt, robot.cJc, robot.q, limits)
                 update()
                 return norm
@@ -326,10 +339,9 @@ class _Kernels:
                 norm = observe(i, rows, behind, derived, buffers, pose)
                 g = None if motion is None else motion()
                 start = perf_counter()
-                cmd = command(J, e, h, g, Context(s=s, q=None) if needs_context else None)
+                qdot, projector, secondary = command(g, None)
                 law_us = 1e6 * (perf_counter() - start)
-                advance(i, rows, derived, cmd.qdot, cmd.projector, g, None if g is None else cmd.secondary,
-                        law_us, dt, pose)
+                advance(i, rows, derived, qdot, projector, g, None if g is None else secondary, law_us, dt, pose)
                 return norm
         return iteration
 

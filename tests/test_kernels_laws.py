@@ -327,6 +327,22 @@ def test_the_agreement_with_the_reference_grows_as_kappa_eps(k, n):
             check(a.projector, b.projector, 64 + 8 * kappa_law, 1.0)
 
 
+def test_command_into_writes_the_kernels_command_or_declines(rng):
+    # the closed loop's call: the kernel into its buffers; False for a law on the reference
+    # or a declining kernel (then command_unchecked decides, with the reference's error)
+    fast, ref = _laws("classical")
+    J, e, h, g = rng.standard_normal((8, 6)), rng.standard_normal(8), np.full(8, 0.5), rng.standard_normal(6)
+    qdot, secondary, P = np.empty(6), np.empty(6), np.empty((6, 6))
+    assert fast.command_into(J, e, h, g, qdot, secondary, P)
+    cmd = fast.command_unchecked(J, e, h, g)
+    for a, b in zip((qdot, secondary, P), (cmd.qdot, cmd.secondary, cmd.projector)):
+        np.testing.assert_array_equal(a, b)
+    assert not ref.command_into(J, e, h, g, qdot, secondary, P)
+    norm = get_law("norm")  # J beyond MAX_MAGNITUDE (unchecked): e^T J J^T e overflows
+    big, n2 = np.full((2, 2), 1e200), np.empty(2)
+    assert not norm.command_into(big, np.array([1e10, 1.0]), np.ones(2), None, n2, np.empty(2), np.empty((2, 2)))
+
+
 def test_a_law_built_on_the_reference_keeps_it(monkeypatch, rng):
     from qpvfs.kernels import laws as kernels
 

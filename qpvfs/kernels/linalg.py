@@ -1,18 +1,32 @@
 """numba kernels of :mod:`qpvfs.operators`: pseudo-inverses, the continuous inverse, projectors.
 
-A (k, n) task Jacobian A has A^+ = R^-1 Q^T from the Householder QR A_r = QR of its
-nonzero rows A_r (of A_r^T when they are fewer than n), whenever that matrix has full rank.
-The QR is used when it is certified so: kappa_F = ||R||_F ||R^-1||_F >= sigma_max /
-sigma_min is at most :data:`KAPPA_QR` and ``rtol`` kappa_F <= 1/2, so that the reference
-(an SVD cut at rtol sigma_max) keeps every singular value too; there the two agree to
-about kappa eps (measured: below 4e-16 kappa_F, 4e-13 at the bound). Otherwise (a rank
-deficiency, a row of activation 1e-100, a kept singular value near the cut) the kernels
-take the reference's own SVD, LAPACK's gesdd (numba calls the copy scipy links, as
-:func:`qpvfs.operators._svd` does: the same factors to the last bit) and its rank cut
-sigma > rtol sigma_max, with the reference's BLAS products after it (scipy's OpenBLAS,
-which gives numpy's products to the last bit here: tested on every scenario input), so
-that ill-conditioned inputs, whose rounding decides ranks and jumps, see the reference's
-rounding. At k = 8, n = 6 the QR costs about 0.3 us, gesdd 3.5 us.
+A (k, n) task Jacobian A is factorised through its nonzero rows A_r: the Householder QR
+B = QR of B = A_r (of A_r^T when they are fewer than n), then one of three paths, each
+taken only where it is certified to make the reference's rank decision:
+
+1. the QR alone, A^+ = R^-1 Q^T, when kappa_F = ||R||_F ||R^-1||_F (>= sigma_max /
+   sigma_min) is at most :data:`KAPPA_QR` and ``rtol`` kappa_F <= 1/2 (the reference, an
+   SVD cut at rtol sigma_max, keeps every singular value too); the projector A^+ A is I
+   (tall) or Q_1 Q_1^T (wide), within eps whatever kappa;
+2. else the one-sided Jacobi SVD of R (:func:`_jacobi`: QR-preconditioned, 2 to 5 sweeps,
+   accurate for the small singular values that decide the rank), when every singular
+   value is clearly kept (>= max(2 rtol, 1 / KAPPA_QR) sigma_max) or clearly cut (<= rtol
+   sigma_max / :data:`CUT_MARGIN`): the rank-deficient tasks of a redundant arm (8x7 of
+   rank 6, sigma_7 ~ 1e-17 sigma_max) and rows of activation 1e-200; the damped inverse
+   (19) too, where kappa_eta <= :data:`KAPPA_DAMPED`;
+3. else LAPACK's gesdd, the reference's own SVD (numba calls the copy scipy links, as
+   :func:`qpvfs.operators._svd` does: the same factors to the last bit), its rank cut and
+   its BLAS products after it (scipy's OpenBLAS, numpy's products to the last bit here):
+   inputs whose rounding decides a rank or a jump (a singular value near the cut, kappa
+   beyond KAPPA_QR) see the reference's rounding.
+
+Agreement with the reference (tests/test_kernels_laws.py): identical on path 3; on paths
+1-2 within (64 + 8 kappa) eps of each result's size, kappa = sigma_1 / sigma_r of the
+matrix factorised (measured at most 4.3 kappa eps beyond kappa = 100, so 1e-12 up to
+KAPPA_QR), and 64 (1 + kappa_eta) eps for the damped inverse: both sides are backward
+stable, so they differ by their own rounding, which grows as kappa eps. Cost per call
+(kernel entry included, next to numpy's 12 us svd of an 8x6 matrix): the QR path 1.3 us
+at 8x6; at 8x7 of rank 6, the Jacobi path 6 us (5 sweeps), gesdd's 8 us.
 
 Every kernel writes into arrays the caller allocates (an (n, k) inverse, an (n, n)
 projector) and takes ``rtol`` as a number (the reference's default is
@@ -506,9 +520,10 @@ def _weighted_svd_sum_into(J, rows, weights, rtol, out, P) -> None:
             for i in range(k):
                 right[S * r + j, i] = u[i, j]
     out[:, :] = np.dot(left_t.T, right)
-    P[:, :] = -np.dot(kept_t.T, vts)
-    for c in range(n):
-        P[c, c] += 1.0
+    if P.size:
+        P[:, :] = -np.dot(kept_t.T, vts)
+        for c in range(n):
+            P[c, c] += 1.0
 
 
 @jit
@@ -516,9 +531,10 @@ def _single_svd_into(A, rtol, out, P) -> None:
     """(out, P) <- (A^+, I - V_r V_r^T) by one gesdd, as the reference's b = 0 case."""
     u, s, vt = svd_rank(A, rtol)
     out[:, :] = np.dot(_scaled_rows_t(vt, s), u.T)
-    P[:, :] = -np.dot(vt.T, vt)
-    for c in range(A.shape[1]):
-        P[c, c] += 1.0
+    if P.size:
+        P[:, :] = -np.dot(vt.T, vt)
+        for c in range(A.shape[1]):
+            P[c, c] += 1.0
 
 
 @jit
@@ -527,10 +543,10 @@ def continuous_operators_into(J, h, max_buffer: int, rtol: float, out, P) -> int
     (:func:`qpvfs.operators._continuous_operators`): out is the sum over the subsets S of
     the b buffer rows (0 < h < 1) of w_S (H_{A u S} J)^+, w_S = prod_{i in S} h_i
     prod_{i not in S} (1 - h_i), and P = I - sum_S w_S (H_S J)^+ H_S J; DECLINED when b >
-    max_buffer.
+    max_buffer. An empty P (0, 0): the inverse alone.
 
-    Each subset by the QR where certified (its projector from Q, within eps); if one is
-    not, the reference's SVDs for all.
+    Each subset by :func:`factored_pinv_into` where certified; if one is not, the
+    reference's SVDs for all.
     """
     found = _subsets(h, max_buffer)
     if found is None:
@@ -539,7 +555,7 @@ def continuous_operators_into(J, h, max_buffer: int, rtol: float, out, P) -> int
     k, n = J.shape
     index = np.empty(k, dtype=np.int64)
     out[:, :] = 0.0
-    P[:, :] = 0.0
+    P[:, :] = 0.0  # (P empty: no projector)
     for S in range(rows.shape[0]):
         m = 0
         for i in range(k):
@@ -552,7 +568,7 @@ def continuous_operators_into(J, h, max_buffer: int, rtol: float, out, P) -> int
             else:
                 _weighted_svd_sum_into(J, rows, weights, rtol, out, P)
             return OK
-    for r in range(n):  # P held sum_S w_S (H_S J)^+ H_S J
+    for r in range(P.shape[0]):  # P held sum_S w_S (H_S J)^+ H_S J
         for c in range(n):
             P[r, c] = (1.0 if r == c else 0.0) - P[r, c]
     return OK
@@ -561,9 +577,8 @@ def continuous_operators_into(J, h, max_buffer: int, rtol: float, out, P) -> int
 @jit
 def continuous_inverse_into(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol: float, out: np.ndarray) -> int:
     """out (n, k) <- J^(+)H of seed 000 eq. (40) (:func:`qpvfs.operators.continuous_inverse`),
-    by :func:`continuous_operators_into`; DECLINED when b > max_buffer."""
-    n = J.shape[1]
-    return continuous_operators_into(J, h, max_buffer, rtol, out, np.empty((n, n)))
+    by :func:`continuous_operators_into` without the projector; DECLINED when b > max_buffer."""
+    return continuous_operators_into(J, h, max_buffer, rtol, out, np.empty((0, 0)))
 
 
 @jit

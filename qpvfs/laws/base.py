@@ -96,19 +96,29 @@ class Law:
         the output is still guarded: a non-finite command raises :class:`QpvfsError`.
         """
         if self._compiled is not None:
-            kernel, params = self._compiled
             n = J.shape[1]
             qdot, secondary, P = np.empty(n), np.empty(n), np.empty((n, n))
-            try:
-                if kernel(J, e, h, _NO_G if g is None else g, *params, qdot, secondary, P) == OK:
-                    return Command(qdot, secondary, P)
-            except np.linalg.LinAlgError:  # gesdd refused a NaN (a diverged state) or did not converge
-                pass
+            if self.command_into(J, e, h, g, qdot, secondary, P):
+                return Command(qdot, secondary, P)
             # declined (a non-finite command, an overflow...): the reference decides, and raises its error
         if self.closed_form is None:
             return derived_command(self, J, e, h, g)
         main, P = self.closed_form(J, e, h)
         return guarded_command(self.name, main, None if g is None else P @ g, P)
+
+    def command_into(self, J: np.ndarray, e: np.ndarray, h: np.ndarray, g, qdot: np.ndarray,
+                     secondary: np.ndarray, projector: np.ndarray) -> bool:
+        """:meth:`command_unchecked` by the law's kernel, written into the caller's float
+        arrays qdot (n,), secondary (n,) and projector (n, n) (the closed loop's buffers).
+        False, the arrays unspecified, when no kernel is in use or it declined: then
+        :meth:`command_unchecked` decides (the reference, and its error)."""
+        if self._compiled is None:
+            return False
+        kernel, params = self._compiled
+        try:
+            return kernel(J, e, h, _NO_G if g is None else g, *params, qdot, secondary, projector) == OK
+        except np.linalg.LinAlgError:  # gesdd refused a NaN (a diverged state) or did not converge
+            return False
 
     def __call__(self, J, e, h=None, g=None, *, context=None) -> np.ndarray:
         return self.command(J, e, h, g).qdot
