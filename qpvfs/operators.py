@@ -170,6 +170,15 @@ def _finite_result(what: str, out: np.ndarray, rtol: float | None) -> np.ndarray
 
 
 def _damped_pinv(J: np.ndarray, eta: float) -> np.ndarray:
+    """V diag(s / (s^2 + eta^2)) U^T from the SVD of J's nonzero rows (a zero row's column
+    is zero): in the SVD of all of J, zero rows leave singular values of rounding size,
+    ~eps ||J||, which s / eta^2 amplifies (at eta = 1e-9, up to 440x the result)."""
+    rows = np.flatnonzero(np.any(J != 0.0, axis=1))
+    if rows.size < J.shape[0]:
+        out = np.zeros(J.shape[::-1])
+        if rows.size:
+            out[:, rows] = _damped_pinv(J[rows], eta)
+        return out
     u, s, vt = _svd(J)
     return vt.T @ ((s / (s * s + eta * eta))[:, None] * u.T)
 

@@ -1,5 +1,6 @@
 """Pseudo-inverses, the continuous inverse (000 (40)) and the projectors (003 (9), (24))."""
 
+import contextlib
 import itertools
 import re
 
@@ -24,6 +25,7 @@ from qpvfs import (
     switched_projector,
     switching_weight,
 )
+from qpvfs.compiled import numpy_reference
 
 
 def classical(J, h):
@@ -56,6 +58,22 @@ class TestPseudoInverses:
         np.testing.assert_allclose(damped_pinv(J, 1e-9), np.linalg.pinv(J), atol=1e-12)
         np.testing.assert_allclose(damped_pinv(J, 0.0), np.linalg.pinv(J), atol=1e-12)
 
+
+    @pytest.mark.parametrize("kernels", [True, False])
+    def test_damped_pinv_ignores_zero_rows_at_small_eta(self, kernels):
+        # two points out of view: 4 of 8 rows zero. The SVD of all of J had singular values
+        # of rounding size (4e-16) that s / eta^2 turned into 440x the result at eta = 1e-9
+        rng = np.random.default_rng(1)
+        with contextlib.ExitStack() as stack:
+            if not kernels:
+                stack.enter_context(numpy_reference())
+            for _ in range(200):
+                J = rng.standard_normal((8, 6)) * rng.uniform(0.1, 1.0, (8, 1))
+                J[rng.choice(8, 4, replace=False)] = 0.0
+                active = np.abs(J).sum(axis=1) > 0.0
+                X = damped_pinv(J, 1e-9)
+                np.testing.assert_array_equal(X[:, ~active], 0.0)
+                np.testing.assert_allclose(X[:, active], np.linalg.pinv(J[active]), rtol=0.0, atol=1e-9)
 
 class TestContinuousInverse:
     @given(jacobians(max_rows=5), st.data())

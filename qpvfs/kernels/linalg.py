@@ -404,8 +404,7 @@ def pinv_into(A: np.ndarray, rtol: float, out: np.ndarray) -> None:
 def _jacobi_damped_into(A, rows, m, eta, out) -> bool:
     """out (n, k) <- A^dagger = sum_j v_j s_j / (s_j^2 + eta^2) u_j^T by the Jacobi SVD of
     the QR of A's m nonzero rows ``rows`` (out zero on entry), where certified:
-    kappa_eta = s_max / sqrt(s_min^2 + eta^2) <= KAPPA_DAMPED, s_min over the min(k, n)
-    singular values of A (0 when its zero rows make it rank deficient). False otherwise."""
+    kappa_eta = s_max / sqrt(s_min^2 + eta^2) <= KAPPA_DAMPED. False otherwise."""
     n = A.shape[1]
     tall = m >= n
     p, q = (m, n) if tall else (n, m)
@@ -414,9 +413,7 @@ def _jacobi_damped_into(A, rows, m, eta, out) -> bool:
     _householder(A, rows, m, T, tau)
     if not _jacobi(T, q, W, V, s):
         return False
-    # the reference's SVD of all of A has min(k, n) singular values: those beyond q are zero
-    # rows' rounding (about eps s_max), which it amplifies by 1 / eta^2; certify with them
-    top, low = s.max(), s.min() if q == min(A.shape) else 0.0
+    top, low = s.max(), s.min()
     if not top <= KAPPA_DAMPED * math.sqrt(low * low + eta * eta):
         return False
     # B = (Q V^T) S U^T: B^dagger = sum_j u_j (Q v_j)^T s_j / (s_j^2 + eta^2), u_j = W[j] / s_j
@@ -432,21 +429,28 @@ def _jacobi_damped_into(A, rows, m, eta, out) -> bool:
 
 @jit
 def damped_pinv_into(A: np.ndarray, eta: float, out: np.ndarray) -> None:
-    """out (n, k) <- V diag(s / (s^2 + eta^2)) U^T, seed 000 eqs. (31)-(32): by the Jacobi
-    SVD where certified (:func:`_jacobi_damped_into`), else by gesdd as the reference."""
+    """out (n, k) <- V diag(s / (s^2 + eta^2)) U^T, seed 000 eqs. (31)-(32), from A's nonzero
+    rows: by the Jacobi SVD where certified (:func:`_jacobi_damped_into`), else by gesdd as
+    the reference (:func:`qpvfs.operators._damped_pinv`)."""
     out[:, :] = 0.0
     rows = np.empty(A.shape[0], dtype=np.int64)
     m = _nonzero_rows(A, rows)
     if m == 0 or _jacobi_damped_into(A, rows, m, eta, out):
         return
     out[:, :] = 0.0
-    u, s, vt = np.linalg.svd(A, full_matrices=False)
+    A_r = np.empty((m, A.shape[1]))  # the nonzero rows, as the reference
+    for i in range(m):
+        A_r[i] = A[rows[i]]
+    u, s, vt = np.linalg.svd(A_r, full_matrices=False)
     X = np.empty(u.shape[::-1])  # diag(s / (s^2 + eta^2)) U^T
     for j in range(s.size):
         f = s[j] / (s[j] * s[j] + eta * eta)
-        for i in range(A.shape[0]):
+        for i in range(m):
             X[j, i] = f * u[i, j]
-    out[:, :] = np.dot(vt.T, X)
+    X = np.dot(vt.T, X)
+    for i in range(m):
+        for c in range(A.shape[1]):
+            out[c, rows[i]] = X[c, i]
 
 
 @jit
