@@ -376,6 +376,29 @@ def test_fuzz_both_paths_finite_or_the_same_error(J, data, name):
     assert np.isfinite(qdot).all() and qdot.shape == expected.shape
 
 
+@pytest.mark.fuzz
+@fuzz_settings
+@given(st.integers(1, 9), st.integers(1, 8), st.data())
+def test_fuzz_low_rank_tasks_agree_with_the_reference_within_the_kappa_bound(k, n, data):
+    # J = A B of any rank r (the redundant arm's case: rank < n), any scale; the kernels'
+    # pinv, projector and damped inverse against the reference, within the bound stated in
+    # kernels.linalg ((64 + 8 kappa) eps; 64 (1 + kappa_eta) eps)
+    r = data.draw(st.integers(0, min(k, n)))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    J = rng.standard_normal((k, r)) @ rng.standard_normal((r, n)) * 10.0 ** data.draw(st.integers(-20, 20))
+    J[rng.uniform(size=k) < 0.2] = 0.0
+    eta = float(np.abs(J).max(initial=0.0)) * data.draw(st.sampled_from([0.01, 0.3, 3.0])) or 1.0
+    with numpy_reference():
+        ref = [pinv(J), projector(J), damped_pinv(J, eta)]
+    fast = [pinv(J), projector(J), damped_pinv(J, eta)]
+    s = np.linalg.svd(J, compute_uv=False) if J.size else np.zeros(1)
+    kappa, kappa_eta = _kappa(J), s.max(initial=0.0) / np.hypot(s.min(initial=0.0), eta)
+    for a, b, bound, scale in zip(fast, ref, (64 + 8 * kappa, 64 + 8 * kappa, 64 * (1 + kappa_eta)),
+                                  (None, 1.0, None)):
+        scale = np.abs(b).max(initial=0.0) if scale is None else scale
+        assert np.abs(a - b).max(initial=0.0) <= bound * EPS * scale
+
+
 @pytest.mark.parametrize("bad", ["nan_J", "huge_e", "inf_g", "h_above", "h_nan", "tiny_J", "e_shape", "J_int"])
 def test_check_task_fast_path_keeps_the_errors(bad, rng):
     from qpvfs.validation import check_task
