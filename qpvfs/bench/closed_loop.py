@@ -73,9 +73,10 @@ def loop_row(name: str, loop: ClosedLoop, **timing) -> dict:
 
 def closed_loop_bench() -> list[dict]:
     """Three rows per case of :data:`BENCH_CASES`: one closed-loop iteration (observe,
-    activation, interaction matrix, law, log, integrate), the law as the loop calls it
-    (``command_unchecked``, inputs trusted) and the law's public ``command`` (with the input
-    checks), on the inputs of the first iteration."""
+    activation, interaction matrix, law, log, integrate), the law on trusted inputs
+    (``command_unchecked``: the compiled loop calls ``command_into``, the same kernel on its
+    own buffers) and the law's public ``command`` (with the input checks), on the inputs of
+    the first iteration."""
     rows = []
     for what, source, label in BENCH_CASES:
         scenario = load_scenario(source) if isinstance(source, str) else source()
