@@ -311,7 +311,7 @@ def factored_pinv_into(A, rows, m, rtol, weight, out, Pi) -> bool:
     projector onto A's row space), for A whose nonzero rows are the m ``rows``: by the QR
     B = QR (:func:`_householder`) where certified (A^+ from R^-1 Q^T, the projector I for a
     tall A, Q_1 Q_1^T for a wide one: error about eps whatever kappa), else by the Jacobi
-    SVD of R (:func:`_jacobi`) where its rank is certified (:func:`_kept`; the projector
+    SVD of R (:func:`_jacobi`) where its rank is certified (:func:`_kept_floor`; the projector
     from the singular vectors). False, nothing added, otherwise: the caller takes gesdd."""
     n = A.shape[1]
     tall = m >= n
