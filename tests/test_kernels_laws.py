@@ -183,33 +183,58 @@ class TestOperators:
             for a, b, scale in zip(fast, ref, [None] * 4 + [1.0] * 3 + [None]):
                 _close(a, b, scale)
 
-    def test_the_qr_is_taken_only_where_it_is_certified(self, rng):
-        def qr(A, rtol=None):
-            rows = np.arange(A.shape[0])
-            out = np.empty((A.shape[1], A.shape[0]))
-            rtol = linalg.default_rtol(*A.shape) if rtol is None else rtol
-            return linalg.qr_pinv_into(A, rows, A.shape[0], rtol, out)
+    def test_each_factorisation_is_taken_only_where_it_is_certified(self, rng):
+        def paths(A, rtol=None):
+            """(QR certified, QR or Jacobi SVD certified), and the latter's A^+ and projector."""
+            k, n = A.shape
+            p, q = max(k, n), min(k, n)
+            rtol = linalg.default_rtol(k, n) if rtol is None else rtol
+            T, tau = np.empty((q, p)), np.empty(q)
+            linalg._householder(A, np.arange(k), k, T, tau)
+            by_qr = linalg._r_inverse(T, q, rtol, np.zeros((q, p)))
+            out, P = np.zeros((n, k)), np.zeros((n, n))
+            return by_qr, linalg.factored_pinv_into(A, np.arange(k), k, rtol, 1.0, out, P), out, P
 
         U, _ = np.linalg.qr(rng.standard_normal((8, 6)))
         V, _ = np.linalg.qr(rng.standard_normal((6, 6)))
-        for kappa, taken in [(10.0, True), (300.0, True), (3e3, False), (1e20, False)]:
-            A = (U * np.geomspace(1.0, 1.0 / kappa, 6)) @ V.T
-            assert qr(A) is taken and qr(A.T.copy()) is taken
+        eps = np.finfo(float).eps
+        cases = [  # singular values, QR certified, QR or Jacobi certified
+            (np.geomspace(1.0, 1e-1, 6), True, True), (np.geomspace(1.0, 1 / 300, 6), True, True),
+            (np.geomspace(1.0, 1 / 3e3, 6), False, False),  # kappa beyond KAPPA_QR: gesdd
+            (np.r_[np.geomspace(1.0, 1e-2, 5), eps / 10], False, True),  # rank 5, clearly cut
+            (np.r_[np.geomspace(1.0, 1e-2, 5), 0.0], False, True),
+            (np.r_[np.geomspace(1.0, 1e-2, 5), 3 * 8 * eps], False, False),  # near the cut: gesdd
+            (np.r_[np.geomspace(1.0, 1e-2, 4), 1e-30, 0.0], False, True),  # rank 4
+            (np.geomspace(1.0, 1e-20, 6), False, False),
+        ]
+        for s, qr, factored in cases:
+            for A in ((U * s) @ V.T, ((U * s) @ V.T).T.copy()):
+                by_qr, certified, X, P = paths(A)
+                assert (by_qr, certified) == (qr, factored), s
+                if certified:  # the reference's A^+ and P = A^+ A to 1e-12
+                    with numpy_reference():
+                        _close(X, pinv(A))
+                        _close(P, np.eye(A.shape[1]) - projector(A), 1.0)
         A = (U * np.geomspace(1.0, 0.1, 6)) @ V.T
-        assert qr(A, rtol=0.01) and not qr(A, rtol=0.2)  # rtol kappa_F <= 1/2 certifies the rank
-        A[:, 2] = A[:, 0] - A[:, 1]
-        assert not qr(A)
+        assert paths(A, 0.01)[0] and not paths(A, 0.2)[1]  # rtol kappa_F <= 1/2 certifies the rank
+        A[:, 2] = 0.0  # a zero column: no QR, the Jacobi SVD of rank 5
+        assert paths(A)[:2] == (False, True)
 
-    def test_an_ill_conditioned_task_takes_the_references_svd_to_the_last_bit(self, rng):
-        # rows of h = 1e-200 (the buffer's outer edge) make HJ ill conditioned: the reference's
-        # gesdd and BLAS products, whose rounding decides the rank (the seed 000 reports)
-        J = rng.standard_normal((4, 6)) * np.array([[1.0], [1.0], [1e-200], [1e-200]])
-        e, h = rng.standard_normal(4), np.array([1.0, 0.5, 1e-200, 1.0])
+    @pytest.mark.parametrize("scale", [1e-200, 1e-15])
+    def test_rows_near_the_cut_take_the_references_svd_to_the_last_bit(self, rng, scale):
+        # rows of h near 0 (the buffer's outer edge) put singular values near the rank cut,
+        # where the reference's gesdd rounding decides the rank: its gesdd and BLAS products;
+        # rows far below the cut (1e-200) are cut by the Jacobi SVD too: the same rank
+        J = rng.standard_normal((4, 6)) * np.array([[1.0], [1.0], [scale], [scale]])
+        e, h = rng.standard_normal(4), np.array([1.0, 0.5, scale, 1.0])
         with numpy_reference():
             ref = [pinv(J), projector(J), get_law("no_approx").command(J, e, h).projector]
         fast = [pinv(J), projector(J), get_law("no_approx").command(J, e, h).projector]
         for a, b in zip(fast, ref):
-            np.testing.assert_array_equal(a, b)
+            if scale == 1e-15:
+                np.testing.assert_array_equal(a, b)
+            else:
+                _close(a, b, None if a.shape == (6, 4) else 1.0)
 
     def test_the_same_errors(self, rng):
         J, h = rng.standard_normal((8, 6)), np.r_[np.full(4, 0.5), np.ones(4)]
@@ -235,6 +260,87 @@ def test_an_overflowing_norm_task_raises_the_references_error(name):
         ref.command_unchecked(J, e, np.ones(2), None)
     with pytest.raises(type(expected.value), match=re.escape(str(expected.value))):
         fast.command_unchecked(J, e, np.ones(2), None)
+
+
+EPS = np.finfo(float).eps
+
+
+def _kappa(A):
+    """sigma_1 / sigma_r of A over its numerical rank r (1 for a zero A)."""
+    s = np.linalg.svd(A, compute_uv=False)
+    s = s[s > 1e-13 * s.max(initial=0.0)]
+    return s[0] / s[-1] if s.size else 1.0
+
+
+def _conditioned(rng, k, n, kappa, rank):
+    """J (k, n) of singular values from 1 down to 1 / kappa (the first ``rank`` of them), scaled."""
+    q = min(k, n)
+    U, _ = np.linalg.qr(rng.standard_normal((k, q)))
+    V, _ = np.linalg.qr(rng.standard_normal((n, q)))
+    s = np.geomspace(1.0, 1.0 / kappa, q) * 10.0 ** rng.uniform(-3, 3)
+    s[rank:] = 0.0
+    return (U * s) @ V.T
+
+
+@pytest.mark.parametrize(("k", "n"), [(8, 6), (4, 6), (8, 7), (6, 6), (3, 7), (12, 6)])
+def test_the_agreement_with_the_reference_grows_as_kappa_eps(k, n):
+    # where the kernels factorise on their own (QR, Jacobi SVD: certified, kappa_F <= KAPPA_QR)
+    # they agree with the reference's gesdd to (64 + 8 kappa) eps of each result's size (of
+    # gain |X| |e|_1 for a main part -gain X e), kappa
+    # = sigma_1 / sigma_r of the matrix factorised (the worst subset of (43)); the damped
+    # inverse to 64 (1 + kappa_eta) eps, kappa_eta = sigma_1 / sqrt(sigma_min^2 + eta^2) <=
+    # KAPPA_DAMPED; elsewhere they are the reference. 1e-12 holds up to kappa ~ 550 by this
+    # bound, and up to KAPPA_QR as measured (at most 4.3 kappa eps beyond kappa = 100).
+    rng = np.random.default_rng(k * 100 + n)
+    laws = {name: _laws(name) for name in ("classical", "continuous", "no_approx")}
+    for _ in range(150):
+        kappa = 10.0 ** rng.uniform(0.0, 4.0)
+        rank = min(k, n) if rng.uniform() < 0.6 else int(rng.integers(1, min(k, n) + 1))
+        J, e = _conditioned(rng, k, n, kappa, rank), rng.standard_normal(k)
+        h = np.ones(k)
+        h[rng.choice(k, 2, replace=False)] = rng.uniform(0.05, 0.95, 2)
+        subsets = [J[(h >= 1.0) | np.isin(np.arange(k), np.flatnonzero(h < 1.0)[list(bits)])]
+                   for bits in ([], [0], [1], [0, 1])]
+        kappas = {"J": _kappa(J), "HJ": _kappa(h[:, None] * J), "subsets": max(map(_kappa, subsets))}
+        eta = float(np.linalg.norm(J, 2)) * 10.0 ** rng.uniform(-2.0, 0.0)
+        s = np.linalg.svd(J, compute_uv=False)
+        kappa_eta = s[0] / np.hypot(s[-1], eta)
+
+        def check(fast, ref, bound, scale=None):
+            scale = np.abs(ref).max(initial=0.0) if scale is None else scale
+            assert np.abs(fast - ref).max(initial=0.0) <= bound * EPS * scale
+
+        with numpy_reference():
+            ref = [pinv(J), projector(J), continuous_inverse(J, h), damped_pinv(J, eta)]
+        fast = [pinv(J), projector(J), continuous_inverse(J, h), damped_pinv(J, eta)]
+        check(fast[0], ref[0], 64 + 8 * kappas["J"])
+        check(fast[1], ref[1], 64 + 8 * kappas["J"], 1.0)
+        check(fast[2], ref[2], 64 + 8 * kappas["subsets"])
+        check(fast[3], ref[3], 64 * (1 + kappa_eta))
+        with numpy_reference():  # the main part -gain X e errs by about |delta X| |e|
+            inverses = {"classical": pinv(h[:, None] * J), "no_approx": pinv(h[:, None] * J), "continuous": ref[2]}
+        for name, (fast_law, ref_law) in laws.items():
+            a, b = fast_law.command_unchecked(J, e, h, None), ref_law.command_unchecked(J, e, h, None)
+            kappa_law = kappas["subsets" if name == "continuous" else "HJ"]
+            size = ref_law.gain * np.abs(inverses[name]).max() * np.abs(e).sum()
+            check(a.main, b.main, 64 + 8 * kappa_law, size)
+            check(a.projector, b.projector, 64 + 8 * kappa_law, 1.0)
+
+
+def test_command_into_writes_the_kernels_command_or_declines(rng):
+    # the closed loop's call: the kernel into its buffers; False for a law on the reference
+    # or a declining kernel (then command_unchecked decides, with the reference's error)
+    fast, ref = _laws("classical")
+    J, e, h, g = rng.standard_normal((8, 6)), rng.standard_normal(8), np.full(8, 0.5), rng.standard_normal(6)
+    qdot, secondary, P = np.empty(6), np.empty(6), np.empty((6, 6))
+    assert fast.command_into(J, e, h, g, qdot, secondary, P)
+    cmd = fast.command_unchecked(J, e, h, g)
+    for a, b in zip((qdot, secondary, P), (cmd.qdot, cmd.secondary, cmd.projector)):
+        np.testing.assert_array_equal(a, b)
+    assert not ref.command_into(J, e, h, g, qdot, secondary, P)
+    norm = get_law("norm")  # J beyond MAX_MAGNITUDE (unchecked): e^T J J^T e overflows
+    big, n2 = np.full((2, 2), 1e200), np.empty(2)
+    assert not norm.command_into(big, np.array([1e10, 1.0]), np.ones(2), None, n2, np.empty(2), np.empty((2, 2)))
 
 
 def test_a_law_built_on_the_reference_keeps_it(monkeypatch, rng):
@@ -268,6 +374,29 @@ def test_fuzz_both_paths_finite_or_the_same_error(J, data, name):
         return
     qdot = fast(J, e, h)
     assert np.isfinite(qdot).all() and qdot.shape == expected.shape
+
+
+@pytest.mark.fuzz
+@fuzz_settings
+@given(st.integers(1, 9), st.integers(1, 8), st.data())
+def test_fuzz_low_rank_tasks_agree_with_the_reference_within_the_kappa_bound(k, n, data):
+    # J = A B of any rank r (the redundant arm's case: rank < n), any scale; the kernels'
+    # pinv, projector and damped inverse against the reference, within the bound stated in
+    # kernels.linalg ((64 + 8 kappa) eps; 64 (1 + kappa_eta) eps)
+    r = data.draw(st.integers(0, min(k, n)))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    J = rng.standard_normal((k, r)) @ rng.standard_normal((r, n)) * 10.0 ** data.draw(st.integers(-20, 20))
+    J[rng.uniform(size=k) < 0.2] = 0.0
+    eta = float(np.abs(J).max(initial=0.0)) * data.draw(st.sampled_from([0.01, 0.3, 3.0])) or 1.0
+    with numpy_reference():
+        ref = [pinv(J), projector(J), damped_pinv(J, eta)]
+    fast = [pinv(J), projector(J), damped_pinv(J, eta)]
+    s = np.linalg.svd(J, compute_uv=False) if J.size else np.zeros(1)
+    kappa, kappa_eta = _kappa(J), s.max(initial=0.0) / np.hypot(s.min(initial=0.0), eta)
+    for a, b, bound, scale in zip(fast, ref, (64 + 8 * kappa, 64 + 8 * kappa, 64 * (1 + kappa_eta)),
+                                  (None, 1.0, None)):
+        scale = np.abs(b).max(initial=0.0) if scale is None else scale
+        assert np.abs(a - b).max(initial=0.0) <= bound * EPS * scale
 
 
 @pytest.mark.parametrize("bad", ["nan_J", "huge_e", "inf_g", "h_above", "h_nan", "tiny_J", "e_shape", "J_int"])

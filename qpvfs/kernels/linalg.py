@@ -1,18 +1,32 @@
 """numba kernels of :mod:`qpvfs.operators`: pseudo-inverses, the continuous inverse, projectors.
 
-A (k, n) task Jacobian A has A^+ = R^-1 Q^T from the Householder QR A_r = QR of its
-nonzero rows A_r (of A_r^T when they are fewer than n), whenever that matrix has full rank.
-The QR is used when it is certified so: kappa_F = ||R||_F ||R^-1||_F >= sigma_max /
-sigma_min is at most :data:`KAPPA_QR` and ``rtol`` kappa_F <= 1/2, so that the reference
-(an SVD cut at rtol sigma_max) keeps every singular value too; there the two agree to
-about kappa eps (measured: below 4e-16 kappa_F, 4e-13 at the bound). Otherwise (a rank
-deficiency, a row of activation 1e-100, a kept singular value near the cut) the kernels
-take the reference's own SVD, LAPACK's gesdd (numba calls the copy scipy links, as
-:func:`qpvfs.operators._svd` does: the same factors to the last bit) and its rank cut
-sigma > rtol sigma_max, with the reference's BLAS products after it (scipy's OpenBLAS,
-which gives numpy's products to the last bit here: tested on every scenario input), so
-that ill-conditioned inputs, whose rounding decides ranks and jumps, see the reference's
-rounding. At k = 8, n = 6 the QR costs about 0.3 us, gesdd 3.5 us.
+A (k, n) task Jacobian A is factorised through its nonzero rows A_r: the Householder QR
+B = QR of B = A_r (of A_r^T when they are fewer than n), then one of three paths, each
+taken only where it is certified to make the reference's rank decision:
+
+1. the QR alone, A^+ = R^-1 Q^T, when kappa_F = ||R||_F ||R^-1||_F (>= sigma_max /
+   sigma_min) is at most :data:`KAPPA_QR` and ``rtol`` kappa_F <= 1/2 (the reference, an
+   SVD cut at rtol sigma_max, keeps every singular value too); the projector A^+ A is I
+   (tall) or Q_1 Q_1^T (wide), within eps whatever kappa;
+2. else the one-sided Jacobi SVD of R (:func:`_jacobi`: QR-preconditioned, 2 to 5 sweeps,
+   accurate for the small singular values that decide the rank), when every singular
+   value is clearly kept (>= max(2 rtol, 1 / KAPPA_QR) sigma_max) or clearly cut (<= rtol
+   sigma_max / :data:`CUT_MARGIN`): the rank-deficient tasks of a redundant arm (8x7 of
+   rank 6, sigma_7 ~ 1e-17 sigma_max) and rows of activation 1e-200; the damped inverse
+   (19) too, where kappa_eta <= :data:`KAPPA_DAMPED`;
+3. else LAPACK's gesdd, the reference's own SVD (numba calls the copy scipy links, as
+   :func:`qpvfs.operators._svd` does: the same factors to the last bit), its rank cut and
+   its BLAS products after it (scipy's OpenBLAS, numpy's products to the last bit here):
+   inputs whose rounding decides a rank or a jump (a singular value near the cut, kappa
+   beyond KAPPA_QR) see the reference's rounding.
+
+Agreement with the reference (tests/test_kernels_laws.py): identical on path 3; on paths
+1-2 within (64 + 8 kappa) eps of each result's size, kappa = sigma_1 / sigma_r of the
+matrix factorised (measured at most 4.3 kappa eps beyond kappa = 100, so 1e-12 up to
+KAPPA_QR), and 64 (1 + kappa_eta) eps for the damped inverse: both sides are backward
+stable, so they differ by their own rounding, which grows as kappa eps. Cost per call
+(kernel entry included, next to numpy's 12 us svd of an 8x6 matrix): the QR path 1.3 us
+at 8x6; at 8x7 of rank 6, the Jacobi path 6 us (5 sweeps), gesdd's 8 us.
 
 Every kernel writes into arrays the caller allocates (an (n, k) inverse, an (n, n)
 projector) and takes ``rtol`` as a number (the reference's default is
@@ -33,9 +47,11 @@ __all__ = [
     "OK",
     "blend_into",
     "continuous_inverse_into",
+    "continuous_operators_into",
     "damped_pinv_into",
     "default_rtol",
     "extremes",
+    "factored_pinv_into",
     "norm_direction",
     "norm_of",
     "norm_projector_into",
@@ -52,10 +68,15 @@ OK, DECLINED = 0, 1
 EPS = float(np.finfo(float).eps)
 #: Largest certified condition number kappa_F for which the QR replaces the SVD.
 KAPPA_QR = 1e3
-#: The same for the subsets of the continuous inverse: its projector I - J^(+)H J applies
-#: each (H_S J)^+ to the whole J, where the reference's rounding grows as kappa^2 eps
-#: (measured on the scenarios' inputs: 1e-11 at kappa 1e3, 5e-13 below 300).
-KAPPA_QR_SUBSETS = 3e2
+#: A singular value counts as cut, certified, at or below rtol sigma_max / CUT_MARGIN
+#: (the reference's gesdd computes it to about eps sigma_max: the cut is max(k, n) eps).
+CUT_MARGIN = 8.0
+#: Largest kappa_eta = s_max / sqrt(s_min^2 + eta^2) for which the Jacobi SVD replaces
+#: gesdd in the damped inverse (measured against it: within 70 kappa_eta eps, 2e-13 at the
+#: bound; 1.4e-12 up to 100).
+KAPPA_DAMPED = 30.0
+#: Sweeps of the Jacobi SVD before it gives up (QR-preconditioned, it takes 2 to 5).
+JACOBI_SWEEPS = 12
 #: qpvfs.operators.NORM_RTOL (not imported: operators imports this module)
 NORM_RTOL = 1e-12
 
@@ -114,35 +135,31 @@ def _nonzero_rows(A: np.ndarray, rows: np.ndarray) -> int:
 
 
 @jit
-def qr_pinv_into(A: np.ndarray, rows: np.ndarray, m: int, rtol: float, out: np.ndarray,
-                 kappa_max: float = KAPPA_QR) -> bool:
-    """out (n, k) <- A^+ from the QR of the m rows ``rows`` of A (the others are zero).
-
-    B = A_r (m >= n) or A_r^T (m < n), p x q with p >= q, is factored as QR by Householder
-    reflections; B^+ = R^-1 Q^T. Returns False, ``out`` unspecified, unless the QR is
-    certified (module docstring, with kappa_F <= ``kappa_max``): the caller then takes the SVD.
-    """
+def _householder(A, rows, m, T, tau) -> None:
+    """Householder QR of B = A_r (m >= n) or A_r^T (m < n), p x q with p >= q, A_r the m
+    rows ``rows`` of A: T[j] (q, p) holds R's column j down to the diagonal and the
+    reflector v_j below it (v_j[j] = 1 implicit), tau[j] its factor (0: no reflection, a
+    column already zero)."""
     n = A.shape[1]
     tall = m >= n
     p, q = (m, n) if tall else (n, m)
-    T = np.empty((q, p))  # T[j] is column j of B, then the reflector v_j below R's row j
     for j in range(q):
         for i in range(p):
             T[j, i] = A[rows[i], j] if tall else A[rows[j], i]
-    tau = np.empty(q)
     for j in range(q):
         norm2 = 0.0
         for i in range(j, p):
             norm2 += T[j, i] * T[j, i]
+        tau[j] = 0.0
         if norm2 == 0.0:
-            return False
+            continue
         x0 = T[j, j]
         alpha = -math.sqrt(norm2) if x0 >= 0.0 else math.sqrt(norm2)
         v0 = x0 - alpha
         tau[j] = -v0 / alpha
         for i in range(j + 1, p):
             T[j, i] /= v0
-        T[j, j] = alpha  # R[j, j]; v_j[j] = 1 is implicit
+        T[j, j] = alpha
         for c in range(j + 1, q):
             d = T[c, j]
             for i in range(j + 1, p):
@@ -151,11 +168,18 @@ def qr_pinv_into(A: np.ndarray, rows: np.ndarray, m: int, rtol: float, out: np.n
             T[c, j] -= d
             for i in range(j + 1, p):
                 T[c, i] -= d * T[j, i]
-    # R[r, c] = T[c, r] for r <= c; Y[c, :q] <- row c of R^-1 (back substitution)
-    Y = np.zeros((q, p))
-    r_norm2 = 0.0
-    inv_norm2 = 0.0
-    for c in range(q - 1, -1, -1):
+
+
+@jit
+def _r_inverse(T, q, rtol, Y) -> bool:
+    """Y[:q, :q] (zeros on entry) <- R^-1 from :func:`_householder`'s T, by back
+    substitution; True when certified: kappa_F = ||R||_F ||R^-1||_F <= KAPPA_QR and
+    rtol kappa_F <= 1/2 (module docstring)."""
+    for c in range(q):
+        if T[c, c] == 0.0:
+            return False
+    r_norm2 = inv_norm2 = 0.0
+    for c in range(q - 1, -1, -1):  # R[r, c] = T[c, r] for r <= c
         Y[c, c] = 1.0 / T[c, c]
         for r in range(c - 1, -1, -1):
             acc = 0.0
@@ -166,11 +190,16 @@ def qr_pinv_into(A: np.ndarray, rows: np.ndarray, m: int, rtol: float, out: np.n
             r_norm2 += T[c, r] * T[c, r]
             inv_norm2 += Y[r, c] * Y[r, c]
     kappa = math.sqrt(r_norm2) * math.sqrt(inv_norm2)
-    if not (kappa <= kappa_max and rtol * kappa <= 0.5):  # also false for NaN
-        return False
-    # row c of B^+ = R^-1 Q^T is Q applied to [row c of R^-1, 0]: reflectors q-1, ..., 0
+    return kappa <= KAPPA_QR and rtol * kappa <= 0.5  # also false for NaN
+
+
+@jit
+def _apply_q(T, tau, p, q, Y) -> None:
+    """Row c of Y (., p) <- Q [Y[c, :q], 0]: the reflectors q-1, ..., 0 of :func:`_householder`."""
     for j in range(q - 1, -1, -1):
-        for c in range(q):
+        if tau[j] == 0.0:
+            continue
+        for c in range(Y.shape[0]):
             d = Y[c, j]
             for i in range(j + 1, p):
                 d += T[j, i] * Y[c, i]
@@ -178,10 +207,155 @@ def qr_pinv_into(A: np.ndarray, rows: np.ndarray, m: int, rtol: float, out: np.n
             Y[c, j] -= d
             for i in range(j + 1, p):
                 Y[c, i] -= d * T[j, i]
-    out[:, :] = 0.0
+
+
+@jit
+def _jacobi(T, q, W, V, s) -> bool:
+    """SVD R = V^T diag(s) U^T of the q x q triangle R of :func:`_householder` by one-sided
+    Jacobi rotations on the rows of R (QR-preconditioned: a few sweeps): W <- V R, whose
+    row j is s_j u_j^T; V orthogonal. Rows of norm below eps ||R||_F / 64 are left as they
+    are (s_j that small is cut by :func:`_kept_floor`). False when the sweeps do not converge."""
+    for j in range(q):
+        for c in range(q):
+            W[j, c] = T[c, j] if c >= j else 0.0
+            V[j, c] = 1.0 if c == j else 0.0
+    frobenius2 = 0.0
+    for j in range(q):
+        acc = 0.0
+        for c in range(q):
+            acc += W[j, c] * W[j, c]
+        s[j] = acc
+        frobenius2 += acc
+    tol = math.sqrt(q) * EPS
+    negligible = (EPS / 64.0) ** 2 * frobenius2  # rows below: zero, left alone (< eps s_max / 8)
+    if not (0.0 < negligible and frobenius2 < math.inf):  # squares underflowing or overflowing
+        return False
+    for _ in range(JACOBI_SWEEPS):
+        rotated = False
+        for i in range(q - 1):
+            for j in range(i + 1, q):
+                if s[i] <= negligible or s[j] <= negligible:
+                    continue
+                d = 0.0
+                for c in range(q):
+                    d += W[i, c] * W[j, c]
+                if not abs(d) > tol * math.sqrt(s[i] * s[j]):
+                    continue
+                rotated = True
+                zeta = (s[j] - s[i]) / (2.0 * d)  # the rotation orthogonalising rows i and j
+                if abs(zeta) < 1e150:
+                    t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                else:
+                    t = 0.5 / zeta
+                cs = 1.0 / math.sqrt(1.0 + t * t)
+                sn = cs * t
+                a = b = 0.0
+                for c in range(q):
+                    wi, wj = W[i, c], W[j, c]
+                    W[i, c] = x = cs * wi - sn * wj
+                    W[j, c] = y = sn * wi + cs * wj
+                    a += x * x
+                    b += y * y
+                    vi, vj = V[i, c], V[j, c]
+                    V[i, c] = cs * vi - sn * vj
+                    V[j, c] = sn * vi + cs * vj
+                s[i], s[j] = a, b
+        if not rotated:
+            for j in range(q):  # the norms again, scaled: a negligible row's square may underflow
+                s[j] = norm_of(W[j])
+            return True
+    return False
+
+
+@jit
+def _kept_floor(s, q, rtol) -> float:
+    """The floor above which the reference's cut s > rtol s_max keeps a singular value,
+    certified: max(2 rtol, 1 / KAPPA_QR) s_max, provided every s_j is at least that (kept)
+    or at most rtol s_max / CUT_MARGIN (cut); -1 when one lies between."""
+    top = 0.0
+    for j in range(q):
+        top = max(top, s[j])
+    floor = max(2.0 * rtol, 1.0 / KAPPA_QR) * top
+    for j in range(q):
+        if not (s[j] >= floor or s[j] <= rtol * top / CUT_MARGIN):
+            return -1.0
+    return floor if top > 0.0 else -1.0
+
+
+@jit
+def _scatter_into(A, rows, m, Y, weight, out) -> None:
+    """out (n, k) += weight B^+ from the rows of Y = B^+ (q, p) (:func:`_householder`'s layout)."""
+    n = A.shape[1]
+    tall = m >= n
     for i in range(m):
         for c in range(n):
-            out[c, rows[i]] = Y[c, i] if tall else Y[i, c]
+            out[c, rows[i]] += weight * (Y[c, i] if tall else Y[i, c])
+
+
+@jit
+def _column_space_into(T, tau, p, q, E, weight, Pi) -> None:
+    """Pi (p, p) += weight sum_j (Q e_j)(Q e_j)^T over the rows e_j of E (., p), padded
+    vectors of length q on entry (overwritten)."""
+    _apply_q(T, tau, p, q, E)
+    for r in range(p):
+        for c in range(p):
+            acc = 0.0
+            for j in range(E.shape[0]):
+                acc += E[j, r] * E[j, c]
+            Pi[r, c] += weight * acc
+
+
+@jit
+def factored_pinv_into(A, rows, m, rtol, weight, out, Pi) -> bool:
+    """out (n, k) += weight A^+ and, unless Pi is empty, Pi (n, n) += weight A^+ A (the
+    projector onto A's row space), for A whose nonzero rows are the m ``rows``: by the QR
+    B = QR (:func:`_householder`) where certified (A^+ from R^-1 Q^T, the projector I for a
+    tall A, Q_1 Q_1^T for a wide one: error about eps whatever kappa), else by the Jacobi
+    SVD of R (:func:`_jacobi`) where its rank is certified (:func:`_kept_floor`; the projector
+    from the singular vectors). False, nothing added, otherwise: the caller takes gesdd."""
+    n = A.shape[1]
+    tall = m >= n
+    p, q = (m, n) if tall else (n, m)
+    T, tau, Y = np.empty((q, p)), np.empty(q), np.zeros((q, p))
+    _householder(A, rows, m, T, tau)
+    if _r_inverse(T, q, rtol, Y):
+        _apply_q(T, tau, p, q, Y)
+        _scatter_into(A, rows, m, Y, weight, out)
+        if Pi.size and tall:
+            for r in range(n):
+                Pi[r, r] += weight
+        elif Pi.size:
+            E = np.zeros((q, p))
+            for j in range(q):
+                E[j, j] = 1.0
+            _column_space_into(T, tau, p, q, E, weight, Pi)
+        return True
+    W, V, s = np.empty((q, q)), np.empty((q, q)), np.empty(q)
+    if not _jacobi(T, q, W, V, s):
+        return False
+    floor = _kept_floor(s, q, rtol)
+    if floor < 0.0:
+        return False
+    # B = (Q V^T) S U^T, so B^+ = sum_j u_j (Q v_j)^T / s_j with v_j row j of V, u_j = W[j] / s_j
+    Y[:, :] = 0.0
+    E = np.zeros((q, p))  # rows: the kept v_j (the wide case's column space)
+    at = 0
+    for j in range(q):
+        if s[j] >= floor:
+            f = 1.0 / (s[j] * s[j])
+            for c in range(q):
+                E[at, c] = V[j, c]
+                for x in range(q):
+                    Y[c, x] += W[j, c] * V[j, x] * f
+            if Pi.size and tall:
+                for a in range(n):
+                    for b in range(n):
+                        Pi[a, b] += weight * W[j, a] * W[j, b] * f
+            at += 1
+    _apply_q(T, tau, p, q, Y)
+    _scatter_into(A, rows, m, Y, weight, out)
+    if Pi.size and not tall:
+        _column_space_into(T, tau, p, q, E[:at], weight, Pi)
     return True
 
 
@@ -221,25 +395,62 @@ def pinv_into(A: np.ndarray, rtol: float, out: np.ndarray) -> None:
     """out (n, k) <- A^+, singular values at or below rtol sigma_max cut (a zero A: 0)."""
     rows = np.empty(A.shape[0], dtype=np.int64)
     m = _nonzero_rows(A, rows)
-    if m == 0:
-        out[:, :] = 0.0
-    elif not qr_pinv_into(A, rows, m, rtol, out):
+    out[:, :] = 0.0
+    if m and not factored_pinv_into(A, rows, m, rtol, 1.0, out, np.empty((0, 0))):  # no projector
         _svd_pinv_into(A, rtol, out)
 
 
 @jit
+def _jacobi_damped_into(A, rows, m, eta, out) -> bool:
+    """out (n, k) <- A^dagger = sum_j v_j s_j / (s_j^2 + eta^2) u_j^T by the Jacobi SVD of
+    the QR of A's m nonzero rows ``rows`` (out zero on entry), where certified:
+    kappa_eta = s_max / sqrt(s_min^2 + eta^2) <= KAPPA_DAMPED. False otherwise."""
+    n = A.shape[1]
+    tall = m >= n
+    p, q = (m, n) if tall else (n, m)
+    T, tau, Y = np.empty((q, p)), np.empty(q), np.zeros((q, p))
+    W, V, s = np.empty((q, q)), np.empty((q, q)), np.empty(q)
+    _householder(A, rows, m, T, tau)
+    if not _jacobi(T, q, W, V, s):
+        return False
+    top, low = s.max(), s.min()
+    if not top <= KAPPA_DAMPED * math.sqrt(low * low + eta * eta):
+        return False
+    # B = (Q V^T) S U^T: B^dagger = sum_j u_j (Q v_j)^T s_j / (s_j^2 + eta^2), u_j = W[j] / s_j
+    for j in range(q):
+        f = 1.0 / (s[j] * s[j] + eta * eta)
+        for c in range(q):
+            for x in range(q):
+                Y[c, x] += W[j, c] * V[j, x] * f
+    _apply_q(T, tau, p, q, Y)
+    _scatter_into(A, rows, m, Y, 1.0, out)
+    return True
+
+
+@jit
 def damped_pinv_into(A: np.ndarray, eta: float, out: np.ndarray) -> None:
-    """out (n, k) <- V diag(s / (s^2 + eta^2)) U^T, seed 000 eqs. (31)-(32) (gesdd)."""
+    """out (n, k) <- V diag(s / (s^2 + eta^2)) U^T, seed 000 eqs. (31)-(32), from A's nonzero
+    rows: by the Jacobi SVD where certified (:func:`_jacobi_damped_into`), else by gesdd as
+    the reference (:func:`qpvfs.operators._damped_pinv`)."""
     out[:, :] = 0.0
-    if A.shape[0] == 0:
+    rows = np.empty(A.shape[0], dtype=np.int64)
+    m = _nonzero_rows(A, rows)
+    if m == 0 or _jacobi_damped_into(A, rows, m, eta, out):
         return
-    u, s, vt = np.linalg.svd(A, full_matrices=False)
+    out[:, :] = 0.0
+    A_r = np.empty((m, A.shape[1]))  # the nonzero rows, as the reference
+    for i in range(m):
+        A_r[i] = A[rows[i]]
+    u, s, vt = np.linalg.svd(A_r, full_matrices=False)
     X = np.empty(u.shape[::-1])  # diag(s / (s^2 + eta^2)) U^T
     for j in range(s.size):
         f = s[j] / (s[j] * s[j] + eta * eta)
-        for i in range(A.shape[0]):
+        for i in range(m):
             X[j, i] = f * u[i, j]
-    out[:, :] = np.dot(vt.T, X)
+    X = np.dot(vt.T, X)
+    for i in range(m):
+        for c in range(A.shape[1]):
+            out[c, rows[i]] = X[c, i]
 
 
 @jit
@@ -291,31 +502,55 @@ def _subsets(h: np.ndarray, max_buffer: int):
 
 
 @jit
-def _weighted_svd_sum_into(J, rows, weights, rtol, out) -> None:
-    """out <- sum_S w_S (H_S J)^+ as :func:`qpvfs.operators._weighted_pinv_sum`: one SVD per
-    subset and one (n, m r) x (m r, k) product, to the last bit."""
+def _weighted_svd_sum_into(J, rows, weights, rtol, out, P) -> None:
+    """(out, P) <- (sum_S w_S (H_S J)^+, I - sum_S w_S V_S V_S^T) as
+    :func:`qpvfs.operators._weighted_pinv_sum` (one gesdd per subset, one (n, m r) product
+    for each): the reference to the last bit."""
     k, n = J.shape
     m, r = rows.shape[0], min(k, n)
     left_t = np.empty((m * r, n))
+    kept_t = np.empty((m * r, n))
+    vts = np.empty((m * r, n))
     right = np.empty((m * r, k))
     for S in range(m):
         u, s, vt = np.linalg.svd(_masked(J, rows[S]), full_matrices=False)
         for j in range(r):
-            f = weights[S] * (1.0 / s[j] if s[j] > rtol * s[0] else 0.0)
+            keep = s[j] > rtol * s[0]
+            f = weights[S] * (1.0 / s[j] if keep else 0.0)
             for c in range(n):
                 left_t[S * r + j, c] = vt[j, c] * f
+                kept_t[S * r + j, c] = vt[j, c] * (weights[S] * keep)
+                vts[S * r + j, c] = vt[j, c]
             for i in range(k):
                 right[S * r + j, i] = u[i, j]
     out[:, :] = np.dot(left_t.T, right)
+    if P.size:
+        P[:, :] = -np.dot(kept_t.T, vts)
+        for c in range(n):
+            P[c, c] += 1.0
 
 
 @jit
-def continuous_inverse_into(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol: float, out: np.ndarray) -> int:
-    """out (n, k) <- J^(+)H of seed 000 eq. (40) (:func:`qpvfs.operators.continuous_inverse`):
-    the sum over the subsets S of the b buffer rows (0 < h < 1) of prod_{i in S} h_i
-    prod_{i not in S} (1 - h_i) (H_{A u S} J)^+; DECLINED when b > max_buffer.
+def _single_svd_into(A, rtol, out, P) -> None:
+    """(out, P) <- (A^+, I - V_r V_r^T) by one gesdd, as the reference's b = 0 case."""
+    u, s, vt = svd_rank(A, rtol)
+    out[:, :] = np.dot(_scaled_rows_t(vt, s), u.T)
+    if P.size:
+        P[:, :] = -np.dot(vt.T, vt)
+        for c in range(A.shape[1]):
+            P[c, c] += 1.0
 
-    Each (H_S J)^+ by the QR where certified; if one is not, the reference's SVDs for all.
+
+@jit
+def continuous_operators_into(J, h, max_buffer: int, rtol: float, out, P) -> int:
+    """(out (n, k), P (n, n)) <- (J^(+)H, I - J^(+)H J) of seed 000 eq. (40)
+    (:func:`qpvfs.operators._continuous_operators`): out is the sum over the subsets S of
+    the b buffer rows (0 < h < 1) of w_S (H_{A u S} J)^+, w_S = prod_{i in S} h_i
+    prod_{i not in S} (1 - h_i), and P = I - sum_S w_S (H_S J)^+ H_S J; DECLINED when b >
+    max_buffer. An empty P (0, 0): the inverse alone.
+
+    Each subset by :func:`factored_pinv_into` where certified; if one is not, the
+    reference's SVDs for all.
     """
     found = _subsets(h, max_buffer)
     if found is None:
@@ -323,25 +558,31 @@ def continuous_inverse_into(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol:
     rows, weights = found
     k, n = J.shape
     index = np.empty(k, dtype=np.int64)
-    X = np.empty((n, k))
     out[:, :] = 0.0
+    P[:, :] = 0.0  # (P empty: no projector)
     for S in range(rows.shape[0]):
         m = 0
         for i in range(k):
             if rows[S, i] != 0.0:
                 index[m] = i
                 m += 1
-        if m and not qr_pinv_into(J, index, m, rtol, X, KAPPA_QR_SUBSETS):
+        if m and not factored_pinv_into(J, index, m, rtol, weights[S], out, P):
             if rows.shape[0] == 1:
-                _svd_pinv_into(_masked(J, rows[0]), rtol, out)
+                _single_svd_into(_masked(J, rows[0]), rtol, out, P)
             else:
-                _weighted_svd_sum_into(J, rows, weights, rtol, out)
+                _weighted_svd_sum_into(J, rows, weights, rtol, out, P)
             return OK
-        if m:
-            for c in range(n):
-                for i in range(k):
-                    out[c, i] += weights[S] * X[c, i]
+    for r in range(P.shape[0]):  # P held sum_S w_S (H_S J)^+ H_S J
+        for c in range(n):
+            P[r, c] = (1.0 if r == c else 0.0) - P[r, c]
     return OK
+
+
+@jit
+def continuous_inverse_into(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol: float, out: np.ndarray) -> int:
+    """out (n, k) <- J^(+)H of seed 000 eq. (40) (:func:`qpvfs.operators.continuous_inverse`),
+    by :func:`continuous_operators_into` without the projector; DECLINED when b > max_buffer."""
+    return continuous_operators_into(J, h, max_buffer, rtol, out, np.empty((0, 0)))
 
 
 @jit
