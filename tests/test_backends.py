@@ -9,6 +9,7 @@ import pytest
 
 from qpvfs.backends import QP, Solution, available_backends, get_backend
 from qpvfs.backends.base import ATOL_FACTOR, MAX_QP_MAGNITUDE
+from qpvfs.backends.proxsuite_ import MAX_ITER, MAX_ITER_IN
 from qpvfs.errors import BackendError, DomainError, ShapeError, SolverError, UnknownNameError
 from qpvfs.operators import damped_pinv
 
@@ -466,7 +467,7 @@ class TestIssue9:
         else:
             for key in backend._objects:  # the kept function, and any fresh one of the retry
                 backend._objects[key] = broken
-            monkeypatch.setattr(backend, "_create", lambda *shape: broken)
+            monkeypatch.setattr(backend, "_create", lambda *shape, **tight: broken)
         with pytest.raises(SolverError, match=rf"backend '{re.escape(name)}' failed on a QP with "
                                               r"n=6.*status raised RuntimeError: solver blew up \.\.\. details") as info:
             backend.solve(qp)
@@ -531,10 +532,7 @@ def test_a_non_optimal_point_reported_solved_is_not_returned(name):
     x = get_backend(name).solve(_STALLED).x
     exact = get_backend("qpsolvers:quadprog").solve(_STALLED).x
     assert abs(_STALLED.C[0] @ exact - _STALLED.u[0]) < 1e-9  # row 0 active at the optimum
-    np.testing.assert_allclose(x, exact, atol=X_TOL_STALLED.get(name, 1e-6))
-
-
-X_TOL_STALLED = {"casadi:proxqp": 1e-3}
+    np.testing.assert_allclose(x, exact, atol=1e-6)
 
 
 @pytest.mark.parametrize("name", ["proxsuite", "osqp", "casadi:proxqp"])
@@ -568,7 +566,7 @@ def test_a_huge_solution_behind_a_tiny_row_is_solved_at_unit_scale(name):
     start = time.perf_counter()
     x = get_backend(name).solve(qp).x
     assert time.perf_counter() - start < 0.5
-    np.testing.assert_allclose(x, qp.u[0] * c / (c @ c), rtol=X_TOL_STALLED.get(name, 1e-6))
+    np.testing.assert_allclose(x, qp.u[0] * c / (c @ c), rtol=1e-6)
 
 
 def test_osqp_failing_to_factor_its_kkt_matrix_is_a_solver_error(monkeypatch):
@@ -636,12 +634,12 @@ _FUZZ_FOUND = {
 @pytest.mark.parametrize("name", backend_params([b for b in ALL if b != "numpy"]))
 def test_well_posed_qps_found_by_the_fuzz_are_solved_by_every_backend(name, found_on):
     """Each QP has an active row at its optimum (quadprog, exact); every backend returns that
-    optimum to its tolerance (casadi:proxqp 1e-3: it takes no duality-gap setting)."""
+    optimum to 1e-6 (casadi:proxqp too, now that its duality gap is verified)."""
     qp = _FUZZ_FOUND[found_on]
     exact = get_backend("qpsolvers:quadprog").solve(qp).x
     assert np.min(np.abs(np.r_[qp.C @ exact - qp.u, qp.C @ exact - qp.l])) < 1e-9
     np.testing.assert_allclose(get_backend(name).solve(qp).x, exact,
-                               atol=X_TOL_STALLED.get(name, 1e-6) * (1 + np.linalg.norm(exact)))
+                               atol=1e-6 * (1 + np.linalg.norm(exact)))
 
 
 @pytest.mark.parametrize("name, gap", [("proxsuite", "0.128"), ("qpsolvers:proxqp", "0.692")])
@@ -675,3 +673,113 @@ def test_qrqp_retry_resumes_from_its_active_set():
     assert set(backend._resume) == {"x0", "lam_a0", "lam_x0"}
     np.testing.assert_allclose(backend._solve(qp).x, get_backend("qpsolvers:quadprog").solve(qp).x,
                                atol=1e-9)
+
+
+class TestBoundedCost:
+    """Every ProxQP solve has a bounded cost: at most MAX_ITER outer iterations of at most
+    MAX_ITER_IN + 1 Newton steps, in each of at most three attempts (the solve and its two
+    retries). Counted in Newton steps over every attempt (wall time would be flaky)."""
+
+    BOUND = 3 * MAX_ITER * (MAX_ITER_IN + 1)
+
+    @pytest.fixture
+    def steps(self, monkeypatch):
+        """(Newton steps, outer iterations) of each ProxQP solve, appended as they run."""
+        from qpvfs.backends.proxsuite_ import ProxsuiteBackend
+
+        counts, create = [], ProxsuiteBackend._create
+
+        class Counted:
+            def __init__(self, solver):
+                self._solver = solver
+
+            def __getattr__(self, key):
+                return getattr(self._solver, key)
+
+            def solve(self):
+                self._solver.solve()
+                info = self._solver.results.info
+                counts.append((info.iter, info.iter_ext))
+
+        monkeypatch.setattr(ProxsuiteBackend, "_create", lambda self, qp, retry=0: Counted(create(self, qp, retry)))
+        return counts
+
+    def test_huge_equality_rows_are_solved_at_unit_scale(self, steps):
+        """Equality rows of norm 1e100 (the long fuzz profile's 1800 s stop: 1e149): ProxQP's
+        iterates overflow to NaN and it ran to its limits, 15 million Newton steps (53 s) per
+        attempt. The rows are now divided by their norms (powers of two, exact) and the QP
+        solved in a few steps, to the known optimum."""
+        qp, x, _, _ = known_qp(np.random.default_rng(0))
+        big = qp._replace(A=qp.A * 1e100, b=qp.b * 1e100)
+        raw = _raw_proxqp(big)  # the cause: unscaled, ProxQP's residuals are NaN
+        assert raw.info.status.name == "PROXQP_MAX_ITER_REACHED" and np.isnan(raw.info.pri_res)
+        sol = get_backend("proxsuite").solve(big)
+        assert sum(s for s, _ in steps) <= 20
+        np.testing.assert_allclose(sol.x, x, atol=1e-6 * (1 + np.linalg.norm(x)))
+        assert abs(np.linalg.norm(big.A @ sol.x - big.b)) <= 1e-6 * np.linalg.norm(big.b)
+
+    @pytest.mark.parametrize("qp, status", [
+        # crossed parallel rows (the fuzz's infeasible kind): r x >= 1 and r x <= 0
+        (QP(np.array([[2.0, 0.5], [0.5, 1.0]]), np.array([0.3, -0.2]), C=np.array([[0.7, -1.2], [0.7, -1.2]]),
+            l=np.array([1.0, -np.inf]), u=np.array([np.inf, 0.0])), "MAX_ITER_REACHED"),
+        # P = 0 and two rows, unbounded along (-2, 1): 209,015 steps (1.3 s) per attempt before
+        (QP(np.zeros((2, 2)), np.array([1.0, 0.5]), C=np.array([[1.0, -1.0], [-1.0, -2.0]]),
+            l=np.full(2, -np.inf), u=np.ones(2)), "MAX_ITER_REACHED"),
+        (QP(np.zeros((3, 3)), np.array([1.0, -2.0, 0.5])), "DUAL_INFEASIBLE"),  # P = 0, no row
+    ], ids=["infeasible", "unbounded with rows", "unbounded"])
+    def test_infeasible_and_unbounded_are_refused_within_the_bound(self, steps, qp, status):
+        """ProxQP's 1e-12 infeasibility tolerances (needed by the wls problems) do not flag
+        these; its own limits (10,000 outer, 1500 Newton steps each) let it run to them. The
+        refusal names the status, the iterations and the residuals."""
+        with pytest.raises(SolverError, match=rf"status PROXQP_{status} \(\d+ iterations \(\d+ outer\), "
+                                              r"primal residual [-+.e\d]+, dual residual [-+.e\d]+\)$"):
+            get_backend("proxsuite").solve(qp)
+        assert len(steps) == 3  # the solve and its two retries
+        assert sum(s for s, _ in steps) <= self.BOUND and all(o <= MAX_ITER for _, o in steps)
+
+    def test_the_bound_is_far_above_what_verified_solves_take(self, steps, rng):
+        """Well-posed QPs of up to 20 variables and 40 rows take a few dozen steps (docs:
+        the test suite, the reports and 3000 such QPs took at most 32)."""
+        for n, n_in in ((6, 4), (12, 24), (20, 40)):
+            qp, x, _, _ = known_qp(rng, n=n, n_eq=2, n_in=n_in, active=range(0, n_in, 5))
+            np.testing.assert_allclose(get_backend("proxsuite").solve(qp).x, x, atol=1e-6 * (1 + np.linalg.norm(x)))
+        assert max(o for _, o in steps) <= MAX_ITER // 5 and max(s for s, _ in steps) <= MAX_ITER // 2
+
+    def test_the_limits_are_settings(self):
+        backend = get_backend("proxsuite", max_iter=5, max_iter_in=3)
+        solver = backend._create(known_qp(np.random.default_rng(0))[0])
+        assert (solver.settings.max_iter, solver.settings.max_iter_in) == (5, 3)
+        with pytest.raises(BackendError, match=r"setting 'max_iter_in' must be an int > 0; got 0"):
+            get_backend("proxsuite", max_iter_in=0)
+
+
+def _raw_proxqp(qp: QP):
+    """ProxQP on ``qp`` as given (no unit scale), with the backend's settings; the solver."""
+    from proxsuite import proxqp
+
+    from qpvfs.backends.proxsuite_ import ProxsuiteBackend
+
+    solver = proxqp.dense.QP(*qp.shape)
+    for key, value in ProxsuiteBackend.defaults.items():
+        if key not in ("rho", "warm_start"):
+            setattr(solver.settings, key, value)
+    solver.init(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u, rho=ProxsuiteBackend.defaults["rho"])
+    solver.solve()
+    return solver.results
+
+
+def test_casadi_proxqp_duality_gap_is_verified():
+    """casadi's proxqp plugin stopped 8.9e-6 off this optimum with a multiplier on an
+    inactive row, as verified (its gap was not tested; it takes no gap setting). The gap is
+    verified now, and the retry at eps_abs / 100 finds the optimum."""
+    qp = QP(P=np.array([[3.78604451, -1.91195202], [-1.91195202, 3.42085546]]),
+            q=np.array([4.02773924, -0.41304666]),
+            C=np.array([[-0.71761528, 1.18562136], [0.89453375, -0.54404782], [-0.54658792, 1.92958774]]),
+            l=np.array([-np.inf, -1.50415856, -2.77873213]), u=np.array([-0.57439615, 0.49584144, -0.77873213]))
+    exact = get_backend("qpsolvers:quadprog").solve(qp).x
+    backend = get_backend("casadi:proxqp")
+    assert backend.complementary
+    with pytest.raises(SolverError, match=r"a duality gap sum \|z_i\| slack_i = 2.\d+e-05 > 1.\d+e-05"):
+        backend._verified(qp, None, qp.norms())  # the first solve alone
+    assert backend._forget(1) and not backend._forget(2)  # one retry, at the tighter eps_abs
+    np.testing.assert_allclose(backend.solve(qp).x, exact, atol=1e-7)

@@ -23,7 +23,7 @@ from strategies import fuzz_settings, generators
 #: the backends that need every inequality inactive at the optimum (a reference)
 INACTIVE_ONLY = {"numpy"}
 #: absolute tolerance on x of a well-posed problem (||x|| ~ 1, cond(P) <= ~100)
-X_TOL = {"casadi:proxqp": 1e-3, "casadi:osqp": 1e-5,
+X_TOL = {"casadi:proxqp": 1e-5, "casadi:osqp": 1e-5,
          "casadi:qpoases": 1e-5}
 KINDS = ["good", "infeasible", "unbounded", "rank_deficient", "huge", "tiny", "nan",
          "non_symmetric", "bad_shape", "bad_type"]

@@ -152,14 +152,18 @@ class Backend:
         """:meth:`_solve` on ``qp``, or on its unit-scale copy (:func:`~qpvfs.backends.problem.unit_scales`)."""
         if scales is None:
             return self._solve(qp)
-        s, c, rows = scales  # x = s x', objective / (c s^2), row i / rows_i: exact (powers of two)
-        C, l, u = qp.C, qp.l, qp.u
-        if qp.n_in:
-            C, l, u = C / rows[:, None], l / (rows * s), u / (rows * s)
-        scaled = QP(qp.P / c, qp.q / (c * s), qp.A, None if qp.b is None else qp.b / s, C, l, u)
-        sol = self._solve(scaled)
-        z = (c * s) * sol.z / rows if qp.n_in and sol.z.size else sol.z
-        return sol._replace(x=s * sol.x, y=(c * s) * sol.y, z=z)
+        # x = s x', objective / (c s^2), row i / its norm (eq, rows; None: unscaled): exact,
+        # powers of two; the duals scale back by c s / row norm
+        s, c, eq, rows = scales
+        A, b = _rows_scaled(qp.A, eq, s, qp.b)
+        C, l, u = _rows_scaled(qp.C, rows, s, qp.l, qp.u)
+        sol = self._solve(QP(qp.P / c, qp.q / (c * s), A, b, C, l, u))
+        y, z = (c * s) * sol.y, (c * s) * sol.z
+        if eq is not None and y.size:
+            y /= eq
+        if rows is not None and z.size:
+            z /= rows
+        return sol._replace(x=s * sol.x, y=y, z=z)
 
     def _solve(self, qp: QP) -> Solution:
         raise NotImplementedError
@@ -172,11 +176,13 @@ class Backend:
         self._objects.clear()
         return attempt == 1 and kept
 
-    def fail(self, qp: QP, status: object, cause: Exception | None = None) -> NoReturn:
-        """Raise the :class:`SolverError` of a failed solve of ``qp``."""
+    def fail(self, qp: QP, status: object, cause: Exception | None = None, *,
+             detail: str = "") -> NoReturn:
+        """Raise the :class:`SolverError` of a failed solve of ``qp``; ``detail`` (the
+        solver's iterations and residuals) follows the status in the message."""
         raise SolverError(
             f"backend {self.name!r} failed on a QP with n={qp.n}, {qp.n_eq} equalities, "
-            f"{qp.n_in} inequalities: status {status}",
+            f"{qp.n_in} inequalities: status {status}{f' ({detail})' if detail else ''}",
             status=status,
             problem=qp,
         ) from cause
@@ -184,6 +190,15 @@ class Backend:
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, {self.settings})"
 
+
+def _rows_scaled(M, norms, s: float, *bounds):
+    """The rows ``M`` (None: none) and their ``bounds`` at unit scale: each row divided by
+    its norm (``norms``; None: rows unchanged), each bound by the norm times ``s``."""
+    if M is None:
+        return (M, *bounds)
+    if norms is None:
+        return (M, *(v / s for v in bounds))
+    return (M / norms[:, None], *(v / (norms * s) for v in bounds))
 
 
 def _status(err: Exception) -> str:

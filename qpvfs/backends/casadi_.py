@@ -23,6 +23,14 @@ from the returned x and multipliers (``x0``, ``lam_a0``: its active set, without
 it enforces with a zero multiplier), from which it completes the iterations: the optimum
 on all 28 such QPs of 20,000 (the full multipliers: 5 failures; x alone: 17).
 
+casadi's proxqp plugin builds a new ProxQP solver at every call and offers no duality-gap
+setting: ProxQP then stops on its primal and dual residuals alone, at points up to 1e-5
+off the optimum with multipliers on inactive rows (52 of 1000 of the fuzz suite's
+well-posed QPs on the plugin's default sparse backend, 4 of 500 on the dense one, used
+here: n is small and the data dense). Its duality gap is verified as ProxQP's is on the
+other backends, and its retry (a fresh call would repeat the failed one) runs at
+eps_abs / 100: no failure is left in 5000 such QPs, the worst x 3e-6 off.
+
 HiGHS (``casadi:highs``) is not offered (:data:`WITHDRAWN`): its QP solver fails on
 well-posed strictly convex QPs in ways no setting or retry removes.
 """
@@ -34,6 +42,7 @@ import time
 import numpy as np
 
 from qpvfs.backends.base import QP, Backend, Solution
+from qpvfs.backends.proxsuite_ import MAX_ITER
 from qpvfs.c_output import captured_fd
 from qpvfs.errors import BackendError
 
@@ -47,18 +56,22 @@ except ImportError:  # pragma: no cover - the registry reports it
 #: the plugins' own absolute tolerances: DAQP's primal_tol, qpOASES's termination tolerance
 #: (5e6 eps), qrqp's constr_viol_tol
 _ATOL = {"daqp": 1e-6, "qpoases": 1e-9, "qrqp": 1e-8}
-#: the active-set plugins: complementary duals (Backend.complementary)
-_ACTIVE_SET = {"daqp", "qpoases", "qrqp"}
+#: the plugins whose duals are tested for complementarity (Backend.complementary): the
+#: active-set ones, and ProxQP (it stops on its residuals alone: module docstring)
+_COMPLEMENTARY = {"daqp", "qpoases", "qrqp", "proxqp"}
 #: the plugins whose retry resumes from the failed call's point and active set
 _RESUMES = {"qrqp"}
+#: the plugins whose retry runs at eps_abs divided by this (module docstring)
+_TIGHTENS = {"proxqp": 100.0}
 
-# plugin -> (its quiet options, its default tolerances); licensed plugins are left out
+# plugin -> (its fixed options: quiet flags, proxqp's dense backend; its default
+# tolerances); licensed plugins are left out
 _PLUGINS = {
     "daqp": ({}, {}),
     "osqp": ({"osqp": {"verbose": False}},
              {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
               "max_iter": 20_000, "sigma": 1e-12, "polishing": False}),
-    "proxqp": ({"proxqp": {}}, {"eps_abs": 1e-9, "eps_rel": 0.0}),
+    "proxqp": ({"proxqp": {"backend": "dense"}}, {"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": MAX_ITER}),
     "qpoases": ({"printLevel": "none"}, {}),
     "qrqp": ({"print_iter": False, "print_header": False, "print_info": False}, {}),
 }
@@ -87,19 +100,22 @@ class CasadiBackend(Backend):
     def __init__(self, plugin: str, **settings):
         self.name = f"casadi:{plugin}"
         self.plugin = plugin
-        quiet, self.defaults = _PLUGINS.get(plugin, ({}, {}))
+        fixed, self.defaults = _PLUGINS.get(plugin, ({}, {}))
         self.solver_atol = _ATOL.get(plugin, 0.0)
-        self.complementary = plugin in _ACTIVE_SET
+        self.complementary = plugin in _COMPLEMENTARY
         super().__init__(**settings)
-        self._options = _options(plugin, quiet, self.settings)
+        self._options = _options(plugin, fixed, self.settings)
         self._used = False  # until a first call returns, an exception blames the settings
         self._last: dict = {}  # qrqp: the start at the last call's result (for a retry)
         self._resume: dict = {}  # the start of the next call
+        self._tight = False  # proxqp: the next call is the retry at a tighter eps_abs
 
     def _solve(self, qp: QP) -> Solution:
         M, lba, uba = qp.stacked()
         solver = self._objects.get(M.shape)
-        if solver is None:
+        if self._tight:  # the retry of a failed call (:meth:`_forget`): a function not kept
+            solver, self._tight = self._create(*M.shape, tight=True), False
+        elif solver is None:
             solver = self._keep(M.shape, self._create(*M.shape))
         start = time.perf_counter()
         start_at, self._resume = self._resume, {}
@@ -123,15 +139,25 @@ class CasadiBackend(Backend):
 
     def _forget(self, attempt: int = 1) -> bool:
         """Drop the functions before the retry of a failed call; qrqp's retry resumes from
-        the failed call's x and multipliers (module docstring)."""
+        the failed call's x and multipliers, proxqp's runs once at a tighter eps_abs
+        (module docstring)."""
         self._resume = self._last
+        if self.plugin in _TIGHTENS:
+            self._objects.clear()
+            self._tight = attempt == 1
+            return self._tight
         return super()._forget(attempt)
 
-    def _create(self, m: int, n: int):
+    def _create(self, m: int, n: int, tight: bool = False):
+        """A conic function for m rows and n variables (``tight``: eps_abs / _TIGHTENS)."""
         sparsity = {"h": casadi.Sparsity.dense(n, n), "a": casadi.Sparsity.dense(m, n)}
+        options = self._options
+        if tight:
+            eps_abs = self.settings["eps_abs"] / _TIGHTENS[self.plugin]
+            options = _options(self.plugin, _PLUGINS[self.plugin][0], {**self.settings, "eps_abs": eps_abs})
         try:
             with captured_fd(1):  # qpOASES prints its licence banner, whatever its printLevel
-                return casadi.conic("qp", self.plugin, sparsity, self._options)
+                return casadi.conic("qp", self.plugin, sparsity, options)
         except RuntimeError as err:  # casadi reports unknown options this way
             error = BackendError(f"backend {self.name!r} rejected its settings "
                                  f"{self.settings}: {_reason(err)}")
@@ -150,9 +176,9 @@ def _active_set(lam) -> np.ndarray:
 _DBL_MIN = float(np.finfo(float).tiny)
 
 
-def _options(plugin: str, quiet: dict, settings: dict) -> dict:
-    """casadi options: quiet flags, ``error_on_fail`` off, settings in the plugin's dict."""
-    opts = {key: dict(value) if isinstance(value, dict) else value for key, value in quiet.items()}
+def _options(plugin: str, fixed: dict, settings: dict) -> dict:
+    """casadi options: the fixed ones, ``error_on_fail`` off, settings in the plugin's dict."""
+    opts = {key: dict(value) if isinstance(value, dict) else value for key, value in fixed.items()}
     opts.get(plugin, opts).update(settings)
     opts["error_on_fail"] = False
     return opts

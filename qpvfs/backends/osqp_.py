@@ -60,7 +60,8 @@ class OsqpBackend(Backend):
             self.raised(qp, err)
         elapsed_us = (time.perf_counter() - start) * 1e6
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
-            self.fail(qp, res.info.status)
+            self.fail(qp, res.info.status, detail=f"{res.info.iter} iterations, primal residual "
+                      f"{res.info.prim_res:.3g}, dual residual {res.info.dual_res:.3g}")
         m = qp.n_eq
         return Solution(res.x, res.y[:m], res.y[m:], "solved", int(res.info.iter), elapsed_us,
                         self.name)

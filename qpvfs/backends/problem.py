@@ -297,57 +297,95 @@ class Solution(NamedTuple):
     backend: str = ""
 
 
-def unit_scales(qp: QP, norms: tuple) -> tuple[float, float, np.ndarray] | None:
-    """Powers of two (s, c, rows) that bring a badly scaled QP to unit scale, or None when
-    neither its solution nor its Hessian exceeds 2^:data:`UNIT_SCALE_LOG2` in size and every
-    inequality row's norm is within 2^+-UNIT_SCALE_LOG2 (the common case: solved as given,
-    bit for bit).
+def unit_scales(qp: QP, norms: tuple) -> tuple | None:
+    """Powers of two (s, c, eq, rows) that bring a badly scaled QP to unit scale, or None
+    when neither its solution nor its Hessian exceeds 2^:data:`UNIT_SCALE_LOG2` in size and
+    every equality and inequality row's norm is within 2^+-UNIT_SCALE_LOG2 (the common
+    case: solved as given, bit for bit).
 
-    rows are the inequality rows' norms (ones when they are in range); s estimates the size
-    of x (||q|| / ||P||, ||b|| / ||A||, the finite |bound_i| / ||C_i||), c that of P (of
-    q / s for a zero P). An absolute tolerance (``eps_abs`` = 1e-9) on a solution of size 1e8
+    eq and rows are the equality and inequality rows' norms to a factor of 2 (None: a
+    block left as it is); s estimates the size of x (||q|| / ||P||, ||b|| / ||A|| or the
+    |b_i| / ||A_i|| of scaled rows, the finite |bound_i| / ||C_i||), c that of P (of q / s
+    for a zero P). An absolute tolerance (``eps_abs`` = 1e-9) on a solution of size 1e8
     asks for a relative accuracy of 1e-17, below rounding, and on a row of norm 1e-7 for a
-    relative accuracy of 1e-2: ProxQP stalls on the first (millions of inner iterations) and
-    on a solution of 1e84 behind a tiny row. Solving for x' = x / s with the objective
-    divided by c s^2 and row i divided by rows_i is exact in floating point; the result is
-    verified on the original QP. Small QPs are not scaled up: an iterative solver meets its
-    absolute tolerance on them, while the relative accuracy scaling would demand is out of
-    reach of ADMM on the ill-conditioned wls problems (cond ~ ||M||^2 / eps).
+    relative accuracy of 1e-2: ProxQP stalls on the first (millions of inner iterations)
+    and on a solution of 1e84 behind a tiny row; on equality rows of norm 1e140 its
+    iterates overflow to NaN and it runs to its iteration limit. Solving for x' = x / s
+    with the objective divided by c s^2 and each scaled row divided by its norm is exact in
+    floating point; the result is verified on the original QP. Small QPs are not scaled
+    up: an iterative solver meets its absolute tolerance on them, while the relative
+    accuracy scaling would demand is out of reach of ADMM on the ill-conditioned wls
+    problems (cond ~ ||M||^2 / eps).
     """
     nP, nq, nA, nb, _ = norms
-    sizes = [r for r in (nq / nP if nP else 0.0, nb / nA if nA else 0.0) if r > 0.0]
-    s = _pow2(max(sizes)) if sizes else 1.0
-    c = _pow2(nP) if nP else (_pow2(nq / s) if nq else 1.0)
+    sizes = [nq / nP if nP else 0.0, nb / nA if nA else 0.0]
+    s, c = _sizes([r for r in sizes if r > 0.0], nP, nq)
     large = max(math.frexp(s)[1], math.frexp(c)[1]) > UNIT_SCALE_LOG2
+    eq = _row_squares(qp.A) if qp.n_eq else None
     if qp.n_in:
-        squares = np.einsum("ij,ij->i", qp.C, qp.C)  # the rows' squared norms
+        squares = _row_squares(qp.C)
         bounds = np.abs(np.concatenate((qp.l, qp.u)))
         bounds[bounds == np.inf] = 0.0
         lo, top = squares.min(), bounds.max()  # the largest finite |bound|
-        if large or not (_LOW < lo and squares.max() < _HIGH and top < _SIZE * math.sqrt(lo)):
-            return _row_scales(qp, squares, sizes, nP, nq)
-    return (s, c, np.ones(0)) if large else None
+        if (large or not (_LOW < lo and squares.max() < _HIGH and top < _SIZE * math.sqrt(lo))
+                or not _in_range(eq)):
+            return _row_scales(qp, eq, squares, sizes, nP, nq)
+    elif not _in_range(eq):
+        return _row_scales(qp, eq, None, sizes, nP, nq)
+    return (s, c, None, None) if large else None
 
 
 _SIZE = 2.0**UNIT_SCALE_LOG2
 _LOW, _HIGH = _SIZE**-2, _SIZE**2  # squared row norms within 2^+-UNIT_SCALE_LOG2
 
 
-def _row_scales(qp: QP, squares: np.ndarray, sizes: list, nP: float, nq: float):
-    """(s, c, rows) of :func:`unit_scales` for a QP with inequality rows."""
+def _row_squares(M: np.ndarray) -> np.ndarray:
+    """The squared norms of the rows of ``M``."""
+    return np.einsum("ij,ij->i", M, M)
+
+
+def _in_range(squares: np.ndarray | None) -> bool:
+    """Whether every row norm (``squares``: their squares) is within 2^+-UNIT_SCALE_LOG2."""
+    return squares is None or bool(_LOW < squares.min() and squares.max() < _HIGH)
+
+
+def _row_scales(qp: QP, eq, squares, sizes: list, nP: float, nq: float):
+    """(s, c, eq, rows) of :func:`unit_scales` for a QP with rows; ``eq``, ``squares``: the
+    squared norms of the equality and inequality rows (None: no such rows); ``sizes``
+    those of x from q and from the equalities (||q|| / ||P||, ||b|| / ||A||)."""
+    if eq is not None:
+        eq, within = _pow2_norms(eq)
+        if within:
+            eq = None
+        else:  # scaled equality rows: their own sizes instead of ||b|| / ||A||
+            sizes = [sizes[0], float(np.max(np.abs(qp.b) / eq))]
+    rows = None
+    if squares is not None:
+        rows, within = _pow2_norms(squares)
+        for bound, infinite in ((qp.l, -np.inf), (qp.u, np.inf)):
+            finite = bound != infinite
+            if finite.any():
+                sizes = [*sizes, float(np.max(np.abs(bound[finite]) / rows[finite]))]
+        if within:
+            rows = None  # the bounds' sizes counted, the rows left as they are
+    s, c = _sizes([r for r in sizes if r > 0.0], nP, nq)
+    return s, c, eq, rows
+
+
+def _pow2_norms(squares: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The row norms (``squares``: their squares) to a factor of 2, as powers of two (a
+    zero row: 1), and whether all are within 2^+-UNIT_SCALE_LOG2."""
     exponents = np.frexp(np.sqrt(squares))[1]
     exponents[squares == 0.0] = 1  # a zero row: left as it is
-    rows = np.ldexp(1.0, exponents - 1)  # the row norms, to a factor of 2
-    for bound, infinite in ((qp.l, -np.inf), (qp.u, np.inf)):
-        finite = bound != infinite
-        if finite.any():
-            sizes = [*sizes, float(np.max(np.abs(bound[finite]) / rows[finite]))]
-    if np.abs(exponents - 1).max() <= UNIT_SCALE_LOG2:
-        rows = np.ones(qp.n_in)
-    sizes = [r for r in sizes if r > 0.0]
+    return np.ldexp(1.0, exponents - 1), bool(np.abs(exponents - 1).max() <= UNIT_SCALE_LOG2)
+
+
+def _sizes(sizes: list, nP: float, nq: float) -> tuple[float, float]:
+    """(s, c): the powers of two of the size of x (the largest of ``sizes``, 1 if none)
+    and of P (of q / s for a zero P)."""
     s = _pow2(max(sizes)) if sizes else 1.0
     c = _pow2(nP) if nP else (_pow2(nq / s) if nq else 1.0)
-    return s, c, rows
+    return s, c
 
 
 def _pow2(value: float) -> float:

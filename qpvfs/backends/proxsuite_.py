@@ -21,6 +21,17 @@ _EMPTY = np.zeros(0)
 #: point iterations still converge to the exact optimum, in a few more iterations
 RETRY_RHO = 1e-6
 
+#: ProxQP's outer (proximal) and inner (Newton) iteration limits: a solve costs at most
+#: MAX_ITER (MAX_ITER_IN + 1) Newton steps in each of its three attempts at most
+#: (:meth:`_forget`). Every verified solve measured at rho = 1e-12 (the test suite, the
+#: reports, 3000 random well-posed QPs of up to 20 variables and 40 rows) took at most 25
+#: outer iterations and 32 Newton steps in all; at rho = 1e-6 (the retries, casadi's
+#: plugin) a wls QP with eps = 1e-6 took up to 238 outer iterations (the proximal step
+#: contracts by rho / (rho + lambda_min(P)) = 1/2). ProxQP's own limits (10,000 outer,
+#: 1500 Newton steps each) let an infeasible QP that its 1e-12 infeasibility tolerances do
+#: not flag, or one whose iterates overflow to NaN, run 15 million steps (53 s)
+MAX_ITER, MAX_ITER_IN = 1000, 50
+
 try:
     from proxsuite import proxqp
 
@@ -39,7 +50,9 @@ class ProxsuiteBackend(Backend):
     #: the retry in progress (:meth:`_forget`): 0 none, 1 fresh with the gap test, 2 fresh
     _cold = 0
     defaults = {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_primal_inf": 1e-12,
-                "eps_dual_inf": 1e-12, "max_iter": 10_000, "rho": 1e-12, "warm_start": True}
+                "eps_dual_inf": 1e-12, "max_iter": MAX_ITER, "max_iter_in": MAX_ITER_IN,
+                "rho": 1e-12, "warm_start": True}
+    positive = frozenset({"max_iter", "max_iter_in"})
 
     @property
     def regularization(self) -> float:
@@ -61,7 +74,8 @@ class ProxsuiteBackend(Backend):
         res = solver.results
         info = res.info
         if info.status != _SOLVED:
-            self.fail(qp, info.status.name)
+            self.fail(qp, info.status.name, detail=f"{info.iter} iterations ({info.iter_ext} "
+                      f"outer), primal residual {info.pri_res:.3g}, dual residual {info.dua_res:.3g}")
         # copies: the next solve overwrites the solver's result vectors
         y = res.y.copy() if shape[1] else _EMPTY
         z = res.z.copy() if shape[2] else _EMPTY
@@ -72,7 +86,7 @@ class ProxsuiteBackend(Backend):
         (:meth:`_forget`)."""
         solver = proxqp.dense.QP(qp.n, qp.n_eq, qp.n_in)
         s, opts = solver.settings, self.settings
-        for key in ("eps_abs", "eps_rel", "eps_primal_inf", "eps_dual_inf", "max_iter"):
+        for key in ("eps_abs", "eps_rel", "eps_primal_inf", "eps_dual_inf", "max_iter", "max_iter_in"):
             setattr(s, key, opts[key])
         for key, value in (duality_gap(opts) if retry == 1 else {}).items():
             setattr(s, key, value)

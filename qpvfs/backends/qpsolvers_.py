@@ -17,7 +17,7 @@ import warnings
 import numpy as np
 
 from qpvfs.backends.base import QP, Backend, Solution
-from qpvfs.backends.proxsuite_ import RETRY_RHO, duality_gap
+from qpvfs.backends.proxsuite_ import MAX_ITER, RETRY_RHO, duality_gap
 
 __all__ = ["QpsolversBackend", "qpsolvers_names"]
 
@@ -30,7 +30,7 @@ except ImportError:  # pragma: no cover - the registry reports it
 _DEFAULTS = {  # the persistent backends' tolerances, for a like-for-like comparison
     "osqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
              "max_iter": 20_000, "sigma": 1e-12, "polishing": False},
-    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "rho": 1e-12},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0, "rho": 1e-12, "max_iter": MAX_ITER},
 }
 #: the solvers' own absolute feasibility tolerances (DAQP's primal_tol; quadprog is exact)
 _ATOL = {"daqp": 1e-6}
