@@ -13,9 +13,11 @@ from typing import ClassVar, NoReturn
 
 import numpy as np
 
-from qpvfs.backends.problem import MAX_QP_MAGNITUDE, QP, SYMMETRY_RTOL, Solution, unit_scales
+from qpvfs.backends.problem import MAX_QP_MAGNITUDE, QP, SYMMETRY_RTOL, TINY, Solution, unit_scales
 from qpvfs.backends.verification import ATOL_FACTOR, DUAL_RTOL, PRIMAL_RTOL, verify
+from qpvfs.compiled import compiled
 from qpvfs.errors import BackendError, SolverError
+from qpvfs.kernels import qp as kernels
 
 __all__ = ["ATOL_FACTOR", "DUAL_RTOL", "MAX_QP_MAGNITUDE", "PRIMAL_RTOL", "QP", "SYMMETRY_RTOL",
            "Backend", "Solution"]
@@ -128,22 +130,40 @@ class Backend:
         solver once on fresh solver objects, so that its answer does not depend on the
         call history; ProxQP and qrqp as their backends say.
         """
+        stats = _built_stats(qp) if built and compiled() else None
+        if stats is not None:  # the compiled checks passed: no numpy call to silence
+            return self._retried(qp, *stats)
         with np.errstate(over="ignore", invalid="ignore"):  # data or results near overflow
-            norms = qp.norms_quiet(built)                    # are refused, without a warning
-            scales = unit_scales(qp, norms)
-            attempt = 0
-            while True:
-                try:
-                    return self._verified(qp, scales, norms)
-                except SolverError:
-                    attempt += 1
-                    if not self._forget(attempt):
-                        raise
+            return self._retried(qp, qp.norms_quiet(built))  # are refused, without a warning
 
-    def _verified(self, qp: QP, scales: tuple | None, norms: tuple) -> Solution:
-        """One solve of ``qp``, verified: a failure raises :class:`SolverError`."""
-        sol = self._solve_scaled(qp, scales)
-        failure = verify(qp, sol, norms, ATOL_FACTOR * self.atol, self.complementary)
+    def _retried(self, qp: QP, norms, rows=None, packed=None) -> Solution:
+        """The verified solve of ``qp`` and its retries (:meth:`solve`); ``rows`` and
+        ``packed`` (the norms and row statistics as one array) come from the compiled data
+        check (None: the numpy reference path)."""
+        scales = unit_scales(qp, norms, rows)
+        attempt = 0
+        while True:
+            try:
+                return self._verified(qp, scales, norms, packed)
+            except SolverError:
+                attempt += 1
+                if not self._forget(attempt):
+                    raise
+
+    def _verified(self, qp: QP, scales: tuple | None, norms, packed=None) -> Solution:
+        """One solve of ``qp``, verified: a failure raises :class:`SolverError`. ``packed``
+        (the norms first): the compiled verification first (:func:`qpvfs.kernels.qp.verified`);
+        what it does not pass goes to the reference, which names the failure."""
+        if scales is not None and packed is not None:
+            with np.errstate(over="ignore", invalid="ignore"):
+                sol = self._solve_scaled(qp, scales)
+        else:
+            sol = self._solve_scaled(qp, scales)
+        atol = ATOL_FACTOR * self.atol
+        if packed is not None and _kernel_verified(qp, sol, packed, atol, self.complementary):
+            return sol
+        with np.errstate(over="ignore", invalid="ignore"):
+            failure = verify(qp, sol, norms, atol, self.complementary)
         if failure is not None:
             self.fail(qp, f"{sol.status} but {failure}")
         return sol
@@ -189,6 +209,35 @@ class Backend:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, {self.settings})"
+
+
+def _built_stats(qp: QP):
+    """(norms, row statistics) of a built QP from the compiled data check, or None when a
+    check fails there (the reference then decides: :meth:`QP.norms_quiet`)."""
+    out = np.empty(10)
+    A, b = (_NO_ROWS, _NO_VECTOR) if qp.A is None else (qp.A, qp.b)
+    C, l, u = (_NO_ROWS, _NO_VECTOR, _NO_VECTOR) if qp.C is None else (qp.C, qp.l, qp.u)
+    if not kernels.qp_stats(qp.P, qp.q, A, b, C, l, u, MAX_QP_MAGNITUDE, TINY, out):
+        return None
+    values = out.tolist()
+    return values[:5], values[5:], out
+
+
+def _kernel_verified(qp: QP, sol: Solution, norms: np.ndarray, atol: float, gap: bool) -> bool:
+    """Whether the compiled verification passes ``sol`` (False: ask the reference);
+    ``norms``: of P, q, A, b, C first."""
+    x, y, z = sol.x, sol.y, sol.z
+    if not (x.dtype == _F64 and x.shape == (qp.n,) and y.dtype == _F64 and z.dtype == _F64
+            and y.ndim == 1 and z.ndim == 1):
+        return False
+    A, b = (_NO_ROWS, _NO_VECTOR) if qp.A is None else (qp.A, qp.b)
+    C, l, u = (_NO_ROWS, _NO_VECTOR, _NO_VECTOR) if qp.C is None else (qp.C, qp.l, qp.u)
+    return kernels.verified(qp.P, qp.q, A, b, C, l, u, x, y, z, norms, atol, PRIMAL_RTOL,
+                            DUAL_RTOL, gap)
+
+
+_NO_ROWS, _NO_VECTOR = kernels.NO_ROWS, kernels.NO_VECTOR
+_F64 = np.dtype(np.float64)
 
 
 def _rows_scaled(M, norms, s: float, *bounds):

@@ -23,7 +23,7 @@ import numpy as np
 from qpvfs.errors import DomainError, ShapeError
 
 __all__ = ["MAX_QP_MAGNITUDE", "QP", "SYMMETRY_RTOL", "Solution", "UNIT_SCALE_LOG2", "finite", "safe_norm",
-           "unit_scales"]
+           "row_stats", "unit_scales"]
 
 _EMPTY = np.zeros(0)
 #: largest ||P - P^T||_F / ||P||_F accepted: far above the rounding of a product M^T W M
@@ -204,14 +204,14 @@ def _sum(a: np.ndarray):
 def _sq(a: np.ndarray) -> float:
     """Sum of the squares of ``a``: at most MAX_QP_MAGNITUDE^2 if every entry is in range
     (NaN or inf makes it non-finite; a false alarm on many entries near the limit); NaN
-    where it underflows (below _TINY) on a non-zero ``a``, whose norm :func:`safe_norm` gives."""
+    where it underflows (below TINY) on a non-zero ``a``, whose norm :func:`safe_norm` gives."""
     v = a.ravel()
     square = float(v.dot(v))
-    return square if square > _TINY or not (square or v.any()) else math.nan
+    return square if square > TINY or not (square or v.any()) else math.nan
 
 
 #: sums of squares below it have lost precision to underflow (entries below ~1e-145)
-_TINY = 1e-290
+TINY = 1e-290
 
 
 def safe_norm(a: np.ndarray) -> float:
@@ -297,7 +297,7 @@ class Solution(NamedTuple):
     backend: str = ""
 
 
-def unit_scales(qp: QP, norms: tuple) -> tuple | None:
+def unit_scales(qp: QP, norms: tuple, rows: tuple | None = None) -> tuple | None:
     """Powers of two (s, c, eq, rows) that bring a badly scaled QP to unit scale, or None
     when neither its solution nor its Hessian exceeds 2^:data:`UNIT_SCALE_LOG2` in size and
     every equality and inequality row's norm is within 2^+-UNIT_SCALE_LOG2 (the common
@@ -315,27 +315,43 @@ def unit_scales(qp: QP, norms: tuple) -> tuple | None:
     floating point; the result is verified on the original QP. Small QPs are not scaled
     up: an iterative solver meets its absolute tolerance on them, while the relative
     accuracy scaling would demand is out of reach of ADMM on the ill-conditioned wls
-    problems (cond ~ ||M||^2 / eps).
+    problems (cond ~ ||M||^2 / eps). ``rows``: :func:`row_stats`, if already computed.
     """
     nP, nq, nA, nb, _ = norms
     sizes = [nq / nP if nP else 0.0, nb / nA if nA else 0.0]
-    s, c = _sizes([r for r in sizes if r > 0.0], nP, nq)
-    large = max(math.frexp(s)[1], math.frexp(c)[1]) > UNIT_SCALE_LOG2
-    eq = _row_squares(qp.A) if qp.n_eq else None
+    if nP and max(sizes) < _SMALL and nP < _SMALL:  # the common case: neither is large
+        s = c = 1.0
+        large = False
+    else:
+        s, c = _sizes([r for r in sizes if r > 0.0], nP, nq)
+        large = max(math.frexp(s)[1], math.frexp(c)[1]) > UNIT_SCALE_LOG2
+    eq_min, eq_max, lo, hi, top = row_stats(qp) if rows is None else rows
+    eq_in_range = not qp.n_eq or (_LOW < eq_min and eq_max < _HIGH)
     if qp.n_in:
-        squares = _row_squares(qp.C)
-        bounds = np.abs(np.concatenate((qp.l, qp.u)))
-        bounds[bounds == np.inf] = 0.0
-        lo, top = squares.min(), bounds.max()  # the largest finite |bound|
-        if (large or not (_LOW < lo and squares.max() < _HIGH and top < _SIZE * math.sqrt(lo))
-                or not _in_range(eq)):
-            return _row_scales(qp, eq, squares, sizes, nP, nq)
-    elif not _in_range(eq):
-        return _row_scales(qp, eq, None, sizes, nP, nq)
+        if large or not (_LOW < lo and hi < _HIGH and top < _SIZE * math.sqrt(lo)) or not eq_in_range:
+            return _row_scales(qp, sizes, nP, nq)
+    elif not eq_in_range:
+        return _row_scales(qp, sizes, nP, nq)
     return (s, c, None, None) if large else None
 
 
+def row_stats(qp: QP) -> tuple[float, float, float, float, float]:
+    """The min and max squared row norms of A and of C (0 for no row) and the largest
+    finite |bound| (0 if none): what :func:`unit_scales` reads of the rows."""
+    stats = []
+    for M in (qp.A, qp.C):
+        squares = _row_squares(M) if M is not None and M.shape[0] else np.zeros(1)
+        stats += [float(squares.min()), float(squares.max())]
+    top = 0.0
+    if qp.n_in:
+        bounds = np.abs(np.concatenate((qp.l, qp.u)))
+        bounds[bounds == np.inf] = 0.0
+        top = float(bounds.max())
+    return (*stats, top)
+
+
 _SIZE = 2.0**UNIT_SCALE_LOG2
+_SMALL = _SIZE / 2  # below it a size's power of two is at most 2^(UNIT_SCALE_LOG2 - 1)
 _LOW, _HIGH = _SIZE**-2, _SIZE**2  # squared row norms within 2^+-UNIT_SCALE_LOG2
 
 
@@ -344,15 +360,11 @@ def _row_squares(M: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", M, M)
 
 
-def _in_range(squares: np.ndarray | None) -> bool:
-    """Whether every row norm (``squares``: their squares) is within 2^+-UNIT_SCALE_LOG2."""
-    return squares is None or bool(_LOW < squares.min() and squares.max() < _HIGH)
-
-
-def _row_scales(qp: QP, eq, squares, sizes: list, nP: float, nq: float):
-    """(s, c, eq, rows) of :func:`unit_scales` for a QP with rows; ``eq``, ``squares``: the
-    squared norms of the equality and inequality rows (None: no such rows); ``sizes``
-    those of x from q and from the equalities (||q|| / ||P||, ||b|| / ||A||)."""
+def _row_scales(qp: QP, sizes: list, nP: float, nq: float):
+    """(s, c, eq, rows) of :func:`unit_scales` for a QP with rows; ``sizes`` those of x
+    from q and from the equalities (||q|| / ||P||, ||b|| / ||A||)."""
+    eq = _row_squares(qp.A) if qp.n_eq else None
+    squares = _row_squares(qp.C) if qp.n_in else None
     if eq is not None:
         eq, within = _pow2_norms(eq)
         if within:

@@ -1,0 +1,142 @@
+"""Compiled kernels of the QP path: the data statistics and the result verification of
+:meth:`qpvfs.backends.Backend.solve`, each one pass over the data.
+
+The numpy code stays the reference (:meth:`qpvfs.backends.problem.QP.norms_quiet`,
+:func:`qpvfs.backends.problem.unit_scales`, :func:`qpvfs.backends.verification.verify`):
+a kernel only says whether everything passes; a failure, or anything unusual, goes to the
+reference, which decides and names the culprit. Absent blocks are passed as empty arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from qpvfs.compiled import jit
+
+__all__ = ["qp_stats", "verified"]
+
+
+@jit
+def _sq(a) -> float:
+    total = 0.0
+    for v in a.ravel():
+        total += v * v
+    return total
+
+
+@jit
+def _squares(a, tiny: float) -> float:
+    """The sum of squares of ``a``, NaN where it underflowed (below ``tiny`` on a nonzero
+    ``a``), as the reference ``_sq``."""
+    total = _sq(a)
+    if total > tiny:
+        return total
+    for v in a.ravel():
+        if v != 0.0:
+            return math.nan
+    return total
+
+
+@jit
+def _row_range(M, out, at: int) -> None:
+    """out[at], out[at + 1] = min and max of the squared row norms of M (0, 0 if no row)."""
+    lo, hi = math.inf, 0.0
+    for i in range(M.shape[0]):
+        s = 0.0
+        for j in range(M.shape[1]):
+            s += M[i, j] * M[i, j]
+        lo, hi = min(lo, s), max(hi, s)
+    out[at], out[at + 1] = (lo, hi) if M.shape[0] else (0.0, 0.0)
+
+
+@jit
+def qp_stats(P, q, A, b, C, l, u, limit: float, tiny: float, out) -> bool:
+    """Whether every check of a built QP passes: the bounds ordered and within +-``limit``
+    (or infinite on their side), the sums of squares of P, q, A, b, C not underflowed and
+    their total within ``limit``^2. out = the Frobenius norms of P, q, A, b, C, then the
+    min and max squared row norms of A and of C, and the largest finite |bound| (0 if
+    none): :meth:`QP.norms_quiet` and :func:`row_stats` of the reference."""
+    out[0], out[1], out[2] = _squares(P, tiny), _squares(q, tiny), _squares(A, tiny)
+    out[3], out[4] = _squares(b, tiny), _squares(C, tiny)
+    if not out[0] + out[1] + out[2] + out[3] + out[4] <= limit * limit:  # false on NaN
+        return False
+    for k in range(5):
+        out[k] = math.sqrt(out[k])
+    _row_range(A, out, 5)
+    _row_range(C, out, 7)
+    top = 0.0
+    for i in range(l.shape[0]):
+        lo, hi = l[i], u[i]
+        if not lo <= hi or lo > limit or hi < -limit or (-math.inf < lo < -limit) or (limit < hi < math.inf):
+            return False
+        if lo > -math.inf:
+            top = max(top, abs(lo))
+        if hi < math.inf:
+            top = max(top, abs(hi))
+    out[9] = top
+    return True
+
+
+@jit
+def _length(v) -> float:
+    """||v||, at unit scale where its square overflows."""
+    square = _sq(v)
+    if square < math.inf:
+        return math.sqrt(square)
+    peak = 0.0
+    for x in v:
+        peak = max(peak, abs(x))
+    return peak * math.sqrt(_sq(v / peak)) if peak > 0.0 else 0.0
+
+
+@jit
+def verified(P, q, A, b, C, l, u, x, y, z, norms, atol: float, primal_rtol: float,
+             dual_rtol: float, gap: bool) -> bool:
+    """Whether ``x``, ``y``, ``z`` pass every check of the reference ``verify`` (finite x,
+    the equalities, each bound, stationarity, the duality gap if ``gap``)."""
+    nP, nq, nA, nb, nC = norms[0], norms[1], norms[2], norms[3], norms[4]
+    for v in x:
+        if not math.isfinite(v):
+            return False
+    nx = _length(x)
+    Px = P @ x
+    r = Px + q
+    scale = nP * nx + nq
+    if A.shape[0]:
+        res = A @ x - b
+        if not math.sqrt(_sq(res)) <= atol + primal_rtol * (nA * nx + nb):
+            return False
+        if y.shape[0] == A.shape[0]:
+            r += A.T @ y
+            scale += nA * _length(y)
+    gap_sum = gap_tol = 0.0
+    if C.shape[0]:
+        Cx = C @ x
+        base = atol + primal_rtol * nC * nx
+        for i in range(C.shape[0]):  # each row allowed its own bound's magnitude
+            if not (l[i] - Cx[i] - primal_rtol * abs(l[i]) <= base
+                    and Cx[i] - u[i] - primal_rtol * abs(u[i]) <= base):
+                return False
+        if z.shape[0] == C.shape[0]:
+            r += C.T @ z
+            scale += nC * _length(z)
+            if gap:
+                abs_z = reach_z = 0.0
+                for i in range(C.shape[0]):
+                    side = u[i] if z[i] > 0.0 else l[i]
+                    bound = abs(side) if math.isfinite(side) else 0.0
+                    reach = abs(Cx[i]) + bound
+                    slack = min(u[i] - Cx[i] if z[i] > 0.0 else Cx[i] - l[i], reach)
+                    gap_sum += abs(z[i]) * max(slack, 0.0)
+                    abs_z += abs(z[i])
+                    reach_z += abs(z[i]) * reach
+                gap_tol = atol * abs_z + dual_rtol * (abs(x @ Px) + abs(q @ x) + reach_z)
+    if not math.sqrt(_sq(r)) <= atol + dual_rtol * scale:
+        return False
+    return gap_sum <= gap_tol
+
+
+#: an absent block, for the kernels
+NO_ROWS, NO_VECTOR = np.zeros((0, 0)), np.zeros(0)
