@@ -86,5 +86,9 @@ class Hqp:
         if not M.shape[0]:
             return M
         s, vt = task.row_factors
-        rtol = max(M.shape) * np.finfo(float).eps if self.rtol is None else self.rtol
-        return vt[s > rtol * s[0]] if s[0] > 0.0 else vt[:0]
+        rtol = max(M.shape) * _EPS if self.rtol is None else self.rtol
+        # the singular values are in descending order: the rows kept are a prefix
+        return vt[: np.count_nonzero(s > rtol * s[0])] if s[0] > 0.0 else vt[:0]
+
+
+_EPS = float(np.finfo(float).eps)
