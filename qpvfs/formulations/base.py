@@ -77,6 +77,10 @@ class FormulatedLaw:
 
     def _free(self, terms, g, n):
         solve, projector = self.formulation.solve, self.formulation.projector
+        if len(terms) == 1 and terms[0].main == 1.0 and terms[0].secondary == 1.0:
+            task = terms[0].task  # one task of unit weights (most laws): no sums to form
+            return (solve(task, None), None if g is None else solve(task.without_error(), g),
+                    lambda: projector(task))
         main = _weighted_sum(((t.main, solve(t.task, None)) for t in terms if t.main), n)
 
         def P():
