@@ -2,7 +2,10 @@
 
 :meth:`Backend.solve` checks the data (:mod:`qpvfs.backends.problem`), solves a large QP at
 unit scale, and verifies the result (:mod:`qpvfs.backends.verification`); a persistent
-backend whose reused solver fails is retried once on fresh solver objects.
+backend whose reused solver fails is retried once on fresh solver objects. On the
+formulations' path (``built=True``) the check and the verification run as compiled kernels
+(:mod:`qpvfs.kernels.qp`) unless :mod:`qpvfs.compiled` selects the numpy reference, which
+decides whatever a kernel does not pass.
 """
 
 from __future__ import annotations
