@@ -23,7 +23,7 @@ import numpy as np
 from qpvfs.errors import DomainError, ShapeError
 
 __all__ = ["MAX_QP_MAGNITUDE", "QP", "SYMMETRY_RTOL", "Solution", "UNIT_SCALE_LOG2", "finite", "safe_norm",
-           "unit_scales"]
+           "row_stats", "unit_scales"]
 
 _EMPTY = np.zeros(0)
 #: largest ||P - P^T||_F / ||P||_F accepted: far above the rounding of a product M^T W M
@@ -204,14 +204,14 @@ def _sum(a: np.ndarray):
 def _sq(a: np.ndarray) -> float:
     """Sum of the squares of ``a``: at most MAX_QP_MAGNITUDE^2 if every entry is in range
     (NaN or inf makes it non-finite; a false alarm on many entries near the limit); NaN
-    where it underflows (below _TINY) on a non-zero ``a``, whose norm :func:`safe_norm` gives."""
+    where it underflows (below TINY) on a non-zero ``a``, whose norm :func:`safe_norm` gives."""
     v = a.ravel()
     square = float(v.dot(v))
-    return square if square > _TINY or not (square or v.any()) else math.nan
+    return square if square > TINY or not (square or v.any()) else math.nan
 
 
 #: sums of squares below it have lost precision to underflow (entries below ~1e-145)
-_TINY = 1e-290
+TINY = 1e-290
 
 
 def safe_norm(a: np.ndarray) -> float:
@@ -297,57 +297,107 @@ class Solution(NamedTuple):
     backend: str = ""
 
 
-def unit_scales(qp: QP, norms: tuple) -> tuple[float, float, np.ndarray] | None:
-    """Powers of two (s, c, rows) that bring a badly scaled QP to unit scale, or None when
-    neither its solution nor its Hessian exceeds 2^:data:`UNIT_SCALE_LOG2` in size and every
-    inequality row's norm is within 2^+-UNIT_SCALE_LOG2 (the common case: solved as given,
-    bit for bit).
+def unit_scales(qp: QP, norms: tuple, rows: tuple | None = None) -> tuple | None:
+    """Powers of two (s, c, eq, rows) that bring a badly scaled QP to unit scale, or None
+    when neither its solution nor its Hessian exceeds 2^:data:`UNIT_SCALE_LOG2` in size and
+    every equality and inequality row's norm is within 2^+-UNIT_SCALE_LOG2 (the common
+    case: solved as given, bit for bit).
 
-    rows are the inequality rows' norms (ones when they are in range); s estimates the size
-    of x (||q|| / ||P||, ||b|| / ||A||, the finite |bound_i| / ||C_i||), c that of P (of
-    q / s for a zero P). An absolute tolerance (``eps_abs`` = 1e-9) on a solution of size 1e8
+    eq and rows are the equality and inequality rows' norms to a factor of 2 (None: a
+    block left as it is); s estimates the size of x (||q|| / ||P||, ||b|| / ||A|| or the
+    |b_i| / ||A_i|| of scaled rows, the finite |bound_i| / ||C_i||), c that of P (of q / s
+    for a zero P). An absolute tolerance (``eps_abs`` = 1e-9) on a solution of size 1e8
     asks for a relative accuracy of 1e-17, below rounding, and on a row of norm 1e-7 for a
-    relative accuracy of 1e-2: ProxQP stalls on the first (millions of inner iterations) and
-    on a solution of 1e84 behind a tiny row. Solving for x' = x / s with the objective
-    divided by c s^2 and row i divided by rows_i is exact in floating point; the result is
-    verified on the original QP. Small QPs are not scaled up: an iterative solver meets its
-    absolute tolerance on them, while the relative accuracy scaling would demand is out of
-    reach of ADMM on the ill-conditioned wls problems (cond ~ ||M||^2 / eps).
+    relative accuracy of 1e-2: ProxQP stalls on the first (millions of inner iterations)
+    and on a solution of 1e84 behind a tiny row; on equality rows of norm 1e140 its
+    iterates overflow to NaN and it runs to its iteration limit. Solving for x' = x / s
+    with the objective divided by c s^2 and each scaled row divided by its norm is exact in
+    floating point; the result is verified on the original QP. Small QPs are not scaled
+    up: an iterative solver meets its absolute tolerance on them, while the relative
+    accuracy scaling would demand is out of reach of ADMM on the ill-conditioned wls
+    problems (cond ~ ||M||^2 / eps). ``rows``: :func:`row_stats`, if already computed.
     """
     nP, nq, nA, nb, _ = norms
-    sizes = [r for r in (nq / nP if nP else 0.0, nb / nA if nA else 0.0) if r > 0.0]
-    s = _pow2(max(sizes)) if sizes else 1.0
-    c = _pow2(nP) if nP else (_pow2(nq / s) if nq else 1.0)
-    large = max(math.frexp(s)[1], math.frexp(c)[1]) > UNIT_SCALE_LOG2
+    sizes = [nq / nP if nP else 0.0, nb / nA if nA else 0.0]
+    if nP and max(sizes) < _SMALL and nP < _SMALL:  # the common case: neither is large
+        s = c = 1.0
+        large = False
+    else:
+        s, c = _sizes([r for r in sizes if r > 0.0], nP, nq)
+        large = max(math.frexp(s)[1], math.frexp(c)[1]) > UNIT_SCALE_LOG2
+    eq_min, eq_max, lo, hi, top = row_stats(qp) if rows is None else rows
+    eq_in_range = not qp.n_eq or (_LOW < eq_min and eq_max < _HIGH)
     if qp.n_in:
-        squares = np.einsum("ij,ij->i", qp.C, qp.C)  # the rows' squared norms
+        if large or not (_LOW < lo and hi < _HIGH and top < _SIZE * math.sqrt(lo)) or not eq_in_range:
+            return _row_scales(qp, sizes, nP, nq)
+    elif not eq_in_range:
+        return _row_scales(qp, sizes, nP, nq)
+    return (s, c, None, None) if large else None
+
+
+def row_stats(qp: QP) -> tuple[float, float, float, float, float]:
+    """The min and max squared row norms of A and of C (0 for no row) and the largest
+    finite |bound| (0 if none): what :func:`unit_scales` reads of the rows."""
+    stats = []
+    for M in (qp.A, qp.C):
+        squares = _row_squares(M) if M is not None and M.shape[0] else np.zeros(1)
+        stats += [float(squares.min()), float(squares.max())]
+    top = 0.0
+    if qp.n_in:
         bounds = np.abs(np.concatenate((qp.l, qp.u)))
         bounds[bounds == np.inf] = 0.0
-        lo, top = squares.min(), bounds.max()  # the largest finite |bound|
-        if large or not (_LOW < lo and squares.max() < _HIGH and top < _SIZE * math.sqrt(lo)):
-            return _row_scales(qp, squares, sizes, nP, nq)
-    return (s, c, np.ones(0)) if large else None
+        top = float(bounds.max())
+    return (*stats, top)
 
 
 _SIZE = 2.0**UNIT_SCALE_LOG2
+_SMALL = _SIZE / 2  # below it a size's power of two is at most 2^(UNIT_SCALE_LOG2 - 1)
 _LOW, _HIGH = _SIZE**-2, _SIZE**2  # squared row norms within 2^+-UNIT_SCALE_LOG2
 
 
-def _row_scales(qp: QP, squares: np.ndarray, sizes: list, nP: float, nq: float):
-    """(s, c, rows) of :func:`unit_scales` for a QP with inequality rows."""
+def _row_squares(M: np.ndarray) -> np.ndarray:
+    """The squared norms of the rows of ``M``."""
+    return np.einsum("ij,ij->i", M, M)
+
+
+def _row_scales(qp: QP, sizes: list, nP: float, nq: float):
+    """(s, c, eq, rows) of :func:`unit_scales` for a QP with rows; ``sizes`` those of x
+    from q and from the equalities (||q|| / ||P||, ||b|| / ||A||)."""
+    eq = _row_squares(qp.A) if qp.n_eq else None
+    squares = _row_squares(qp.C) if qp.n_in else None
+    if eq is not None:
+        eq, within = _pow2_norms(eq)
+        if within:
+            eq = None
+        else:  # scaled equality rows: their own sizes instead of ||b|| / ||A||
+            sizes = [sizes[0], float(np.max(np.abs(qp.b) / eq))]
+    rows = None
+    if squares is not None:
+        rows, within = _pow2_norms(squares)
+        for bound, infinite in ((qp.l, -np.inf), (qp.u, np.inf)):
+            finite = bound != infinite
+            if finite.any():
+                sizes = [*sizes, float(np.max(np.abs(bound[finite]) / rows[finite]))]
+        if within:
+            rows = None  # the bounds' sizes counted, the rows left as they are
+    s, c = _sizes([r for r in sizes if r > 0.0], nP, nq)
+    return s, c, eq, rows
+
+
+def _pow2_norms(squares: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The row norms (``squares``: their squares) to a factor of 2, as powers of two (a
+    zero row: 1), and whether all are within 2^+-UNIT_SCALE_LOG2."""
     exponents = np.frexp(np.sqrt(squares))[1]
     exponents[squares == 0.0] = 1  # a zero row: left as it is
-    rows = np.ldexp(1.0, exponents - 1)  # the row norms, to a factor of 2
-    for bound, infinite in ((qp.l, -np.inf), (qp.u, np.inf)):
-        finite = bound != infinite
-        if finite.any():
-            sizes = [*sizes, float(np.max(np.abs(bound[finite]) / rows[finite]))]
-    if np.abs(exponents - 1).max() <= UNIT_SCALE_LOG2:
-        rows = np.ones(qp.n_in)
-    sizes = [r for r in sizes if r > 0.0]
+    return np.ldexp(1.0, exponents - 1), bool(np.abs(exponents - 1).max() <= UNIT_SCALE_LOG2)
+
+
+def _sizes(sizes: list, nP: float, nq: float) -> tuple[float, float]:
+    """(s, c): the powers of two of the size of x (the largest of ``sizes``, 1 if none)
+    and of P (of q / s for a zero P)."""
     s = _pow2(max(sizes)) if sizes else 1.0
     c = _pow2(nP) if nP else (_pow2(nq / s) if nq else 1.0)
-    return s, c, rows
+    return s, c
 
 
 def _pow2(value: float) -> float:
