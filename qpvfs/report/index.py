@@ -1,5 +1,6 @@
 """``qpvfs report``: run the comparisons, write their reports (with Table I and the summary
-when all are run) and ``DIR/README.md``, the index with one line of findings per report.
+when all are run, the peers report when the four peer comparisons are) and ``DIR/README.md``,
+the index with one line of findings per report.
 
 Writing is atomic per report: files go to a hidden staging folder that replaces the
 previous report only once complete, so an interrupted run leaves the old one intact.
@@ -16,6 +17,7 @@ from qpvfs.comparison import bundled_comparisons, load_comparison, run_compariso
 from qpvfs.output import inside, out_folder, write_atomic
 from qpvfs.report.comparison import write_comparison_report
 from qpvfs.report.io import environment
+from qpvfs.report.peers import PEER_COMPARISONS, write_peers_report
 from qpvfs.report.summary import write_summary_report
 from qpvfs.report.table_i import write_table1_report
 from qpvfs.report.tables import markdown_table, page_header, timings_header
@@ -44,7 +46,8 @@ def report(names: Sequence[str] | None = None, out: Path = Path("reports"), cons
     env = environment()
     documents, elapsed = [], {}
     runs = sum(len(c.runs) for c in comparisons)
-    then = ", then Table I and the summary" if every else ""
+    peers = set(PEER_COMPARISONS) <= {c.name for c in comparisons}  # the peers report needs the four
+    then = ", then " + ", ".join(["Table I", "the summary"] * every + ["the peers report"] * peers) if every or peers else ""
     console.print(escape(f"{len(comparisons)} comparisons, {runs} runs{then}"))
 
     def step(name: str, write) -> dict:
@@ -70,6 +73,9 @@ def report(names: Sequence[str] | None = None, out: Path = Path("reports"), cons
         documents.append(step("table1", lambda: write_table1_report(out, env)))
         compared = [d for d in documents if "runs" in d]
         documents.append(step("summary", lambda: write_summary_report(compared, out, env)))
+    if peers:
+        compared = [d for d in documents if d["comparison"] in PEER_COMPARISONS]
+        documents.append(step("peers", lambda: write_peers_report(compared, out, env)))
     entries = _merge_index(out, [(d["comparison"], d["description"], d["finding"]) for d in documents])
     _index(out, entries, env)
     if every:
