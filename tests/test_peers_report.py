@@ -103,3 +103,21 @@ def test_the_rows_of_a_comparison_without_events_have_no_event_column():
     document = committed("peers_case2")
     header, rows = run_rows(document, arm=False)
     assert "peak accel at events (twist/s)" not in header and len(rows[0]) == len(header)
+
+
+def test_the_findings_compare_pink_with_its_counterpart_43_and_the_large_projection(documents, tmp_path):
+    document = write_peers_report(documents, tmp_path, environment())
+    exp1, case2 = documents[0]["runs"], documents[3]["runs"]
+    peak = {label: m["continuity"]["peak_acceleration"] for label, m in exp1.items()}
+    pink = min((label for label in exp1 if ".pink." in label), key=peak.get)
+    ratio = peak[pink] / peak["continuous"]
+    # (19) through pink adds its posture weight w² to eta² (docs/peers.md): not qpvfs's wls (19), 3 of 4 match
+    assert document["finding"].startswith(f"peers_exp1: pink matches qpvfs's counterpart in 3/4 runs, (43) "
+                                          f"{ratio:.3g}x smoother than pink's smoothest;")
+    assert "dls_eta1e-3.pink.qpsolvers-daqp differs from dls_eta1e-3.wls.proxsuite (peak accel" in \
+        document["findings"]["peers_exp1"]
+    share = case2["classical.pink.qpsolvers-daqp"]["freedom"]["realised_ratio_max"]
+    longest = case2["large_projection_adaptive"]["freedom"]["iterations_realised"]
+    assert document["finding"].endswith(f"peers_case2_panda: pink matches qpvfs's counterpart in 2/2 runs, pink "
+                                        f"realises at most {share:.2%} of g, large_projection_adaptive more than "
+                                        f"half for {longest} iterations")

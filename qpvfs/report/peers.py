@@ -95,16 +95,17 @@ def _close(a, b) -> bool:
     return a == b or (a is not None and b is not None and abs(a - b) <= max(TIE_RTOL * max(abs(a), abs(b)), 1e-9))
 
 
-def _finding(document: dict) -> str:
-    """One sentence: each pink run against qpvfs's wls of the same law and parameters (else
-    the closed form): peak accel, iterations to tolerance and max ‖Pg‖/‖g‖ the same within
-    :data:`TIE_RTOL`?; pink's smoothest against (43); pink's freedom against (29)/(31)."""
+def _findings(document: dict) -> tuple[str, str]:
+    """One sentence and its short form for the index: each pink run against qpvfs's wls of
+    the same law and parameters (else the closed form; it matches when peak accel,
+    iterations to tolerance and max ‖Pg‖/‖g‖ agree within :data:`TIE_RTOL`), pink's
+    smoothest against (43), pink's freedom against (29)/(31)."""
     runs = document["runs"]
     peak = {label: m["continuity"]["peak_acceleration"] for label, m in runs.items()}
     pink = [label for label, m in runs.items() if m["formulation"] == "pink"]
     if not pink:
-        return "no pink run"
-    parts = []
+        return "no pink run", "no pink run"
+    parts, matched = [], 0
     for label in pink:
         other = reference(runs, label, "wls")
         if other is None or runs[other]["params"] != runs[label]["params"]:
@@ -116,24 +117,28 @@ def _finding(document: dict) -> str:
                  ("iterations to tolerance", a["convergence"]["iterations_to_tol"], b["convergence"]["iterations_to_tol"]),
                  ("max ‖Pg‖/‖g‖", a["freedom"]["realised_ratio_max"], b["freedom"]["realised_ratio_max"]))
         differ = [f"{name} {_text(x)} against {_text(y)}" for name, x, y in pairs if not _close(x, y)]
+        matched += not differ
         parts.append(f"{label} differs from {other} ({', '.join(differ)})" if differ else
                      f"{label} matches {other} (peak accel {_text(peak[label])})")
-    smooth = [label for label, m in runs.items() if m["law"] == "continuous" and peak[label] is not None]
-    known = {label: peak[label] for label in pink if peak[label] is not None}
-    if smooth and known:
-        best = min(known, key=known.get)
-        c = min(smooth, key=peak.get)
-        parts.append(f"(43) ({c}) peaks at {peak[c]:.3g}, {known[best] / max(peak[c], 1e-300):.3g}x below "
-                     f"pink's smoothest ({best}, {known[best]:.3g})")
+    short = [f"pink matches qpvfs's counterpart in {matched}/{len(parts)} runs"]
+    smooth = [label for label, m in runs.items() if m["law"] == "continuous"]
+    if smooth:
+        best, c = min(pink, key=peak.get), min(smooth, key=peak.get)
+        ratio = peak[best] / max(peak[c], 1e-300)
+        parts.append(f"(43) ({c}) peaks at {peak[c]:.3g}, {ratio:.3g}x below pink's smoothest ({best}, {peak[best]:.3g})")
+        short.append(f"(43) {ratio:.3g}x smoother than pink's smoothest")
     free = {label: runs[label]["freedom"] for label in pink}
     projections = [label for label, m in runs.items() if m["law"].startswith("large_projection")]
     if projections and any(f["realised_ratio_max"] for f in free.values()):
         most = max(free, key=lambda label: free[label]["realised_ratio_max"])
-        parts.append(f"pink realises at most {free[most]['realised_ratio_max']:.2%} of g ({most}, more than half "
-                     f"for {free[most]['iterations_realised']} iterations) where "
+        longest = max(projections, key=lambda label: runs[label]["freedom"]["iterations_realised"])
+        share, count = free[most]["realised_ratio_max"], runs[longest]["freedom"]["iterations_realised"]
+        parts.append(f"pink realises at most {share:.2%} of g ({most}, more than half for "
+                     f"{free[most]['iterations_realised']} iterations) where "
                      + ", ".join(f"{label} does for {runs[label]['freedom']['iterations_realised']}"
                                  for label in projections))
-    return "; ".join(parts)
+        short.append(f"pink realises at most {share:.2%} of g, {longest} more than half for {count} iterations")
+    return "; ".join(parts), ", ".join(short)
 
 
 def _cost_finding(document: dict) -> str:
@@ -151,12 +156,13 @@ def write_peers_report(documents: Sequence[dict], out: Path, env: dict) -> dict:
     present = [name for name in PEER_COMPARISONS if name in found]
     missing = [name for name in PEER_COMPARISONS if name not in found]
     arms = {name: load_comparison(name).scenario.robot.kind != "free_camera" for name in present}
-    findings = {name: _finding(found[name]) for name in present}
+    findings = {name: _findings(found[name]) for name in present}
     skipped = f"; skipped (not in this run): {', '.join(missing)}" if missing else ""
     document = {"comparison": "peers", "versions": env["versions"], "comparisons": present, "skipped": missing,
                 "description": "qpvfs's laws and formulations against pink (and the peers not run), from the "
                                + ", ".join(PEER_COMPARISONS) + " comparisons of one run",
-                "findings": findings, "finding": "; ".join(f"{n}: {f}" for n, f in findings.items()) + skipped}
+                "findings": {name: sentence for name, (sentence, _) in findings.items()},
+                "finding": "; ".join(f"{name}: {short}" for name, (_, short) in findings.items()) + skipped}
     tables = {name: run_rows(found[name], arms[name]) for name in present}
     costs = {name: cost_rows(found[name]) for name in present}
     document["tables"] = {name: {"header": h, "rows": r} for name, (h, r) in tables.items()}
@@ -176,7 +182,7 @@ def write_peers_report(documents: Sequence[dict], out: Path, env: dict) -> dict:
     for name in present:
         header, rows = tables[name]
         lines += [f"## [{name}](../{name}/report.md)", "", found[name]["description"], "",
-                  f"**Finding.** {findings[name]}.", "", markdown_table(header, rows), ""]
+                  f"**Finding.** {findings[name][0]}.", "", markdown_table(header, rows), ""]
     lines += ["## Not run", "", *[f"- **{peer}**: {why}." for peer, why in NOT_RUN], ""]
     timing_lines = timings_header("Peers: cost per call", env) + [
         "The median µs per call over each run (the call that returns the command from the loop's J and e), "
