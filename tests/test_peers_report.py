@@ -2,10 +2,12 @@
 the same timings, it is written only when the four peer comparisons ran, and a missing one
 is named as skipped."""
 
+import io
 import json
 from pathlib import Path
 
 import pytest
+from rich.console import Console
 
 import qpvfs.report.index as index
 from qpvfs.report import environment, report
@@ -57,6 +59,9 @@ def test_the_tables_hold_the_metrics_of_the_runs(documents, tmp_path):
     assert table_row(text, "[peers_case2]", "run")[4:6] == ["peak accel (twist/s)", "chattering (reversals)"]
     metrics = (tmp_path / "peers" / "metrics.json").read_text()
     assert "median_us" not in metrics and "µs" not in text  # costs only in the timings files
+    assert sorted(p.name for p in (tmp_path / "peers").iterdir()) == [
+        "cost.png", "metrics.json", "report.md", "timings.json", "timings.md"]
+    assert "![cost](cost.png)" in (tmp_path / "peers" / "timings.md").read_text()
 
 
 def test_the_cost_ratio_is_pinks_median_over_the_runs_from_the_same_timings(documents, tmp_path):
@@ -92,8 +97,10 @@ def test_a_missing_peer_comparison_is_skipped_with_a_clear_line(documents, tmp_p
 def test_the_peers_report_is_written_only_when_the_four_comparisons_ran(names, written, tmp_path, monkeypatch):
     monkeypatch.setattr(index, "run_comparison", lambda comparison, on_run=None: comparison.name)
     monkeypatch.setattr(index, "write_comparison_report", lambda comparison, name, out, env: committed(name))
-    documents = report(list(names), tmp_path)
+    console = Console(file=io.StringIO(), width=10_000)
+    documents = report(list(names), tmp_path, console)
     assert (tmp_path / "peers").is_dir() is written
+    assert console.file.getvalue().splitlines()[0].endswith(", then the peers report") is written
     assert [d["comparison"] for d in documents] == list(names) + ["peers"] * written
     index_text = (tmp_path / "README.md").read_text()
     assert ("| [peers](peers/report.md) |" in index_text) is written

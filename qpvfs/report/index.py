@@ -47,7 +47,8 @@ def report(names: Sequence[str] | None = None, out: Path = Path("reports"), cons
     documents, elapsed = [], {}
     runs = sum(len(c.runs) for c in comparisons)
     peers = set(PEER_COMPARISONS) <= {c.name for c in comparisons}  # the peers report needs the four
-    then = ", then " + ", ".join(["Table I", "the summary"] * every + ["the peers report"] * peers) if every or peers else ""
+    steps = ["Table I", "the summary"] * every + ["the peers report"] * peers
+    then = f", then {', '.join(steps[:-1])} and {steps[-1]}" if len(steps) > 1 else "".join(f", then {s}" for s in steps)
     console.print(escape(f"{len(comparisons)} comparisons, {runs} runs{then}"))
 
     def step(name: str, write) -> dict:

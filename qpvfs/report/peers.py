@@ -5,7 +5,7 @@ report`` run.
 Per comparison, each run's continuity, secondary-task freedom and convergence
 (``report.md``, ``metrics.json``), and its median µs per call with the ratios of pink's
 cost to it and of it to the closed form's, all from that one run (``timings.md``,
-``timings.json``: machine-dependent). A run's pink (closed-form) reference is the pink
+``timings.json`` and the figure ``cost.png``: machine-dependent). A run's pink (closed-form) reference is the pink
 (closed-form) run of the same law with the same parameters, else the first of that law.
 The robot's kinematics update is counted in neither cost (``docs/peers.md``).
 """
@@ -21,7 +21,7 @@ from qpvfs.report.comparison import TIE_RTOL
 from qpvfs.report.io import json_text
 from qpvfs.report.tables import markdown_table, page_header, timings_header
 
-__all__ = ["NOT_RUN", "PEER_COMPARISONS", "cost_rows", "reference", "run_rows", "write_peers_report"]
+__all__ = ["NOT_RUN", "PEER_COMPARISONS", "cost_figure", "cost_rows", "reference", "run_rows", "write_peers_report"]
 
 #: The bundled comparisons of qpvfs against its peers, in the report's order.
 PEER_COMPARISONS = ("peers_exp1", "peers_exp1_panda", "peers_case2", "peers_case2_panda")
@@ -148,6 +148,37 @@ def _cost_finding(document: dict) -> str:
     return "pink's median over the run's: " + (", ".join(text) if text else "no other run of its laws")
 
 
+#: Marker of each formulation in the cost figure.
+_MARKERS = {"closed_form": "o", "wls": "s", "hqp": "^", "pink": "D"}
+
+
+def cost_figure(documents: Sequence[dict], arms: dict[str, bool]):
+    """Median µs per call against peak accel, one point per run, log axes; a panel per
+    robot (peak accel's unit differs), a colour per comparison, a marker per formulation."""
+    import matplotlib.pyplot as plt
+
+    from qpvfs.report.figures import styles
+
+    robots = [arm for arm in (False, True) if any(arms[d["comparison"]] is arm for d in documents)]
+    with plt.rc_context({"font.size": 9, "legend.fontsize": 8, "figure.constrained_layout.use": True}):
+        fig, axes = plt.subplots(1, len(robots), figsize=(5.0 * len(robots), 4.0), squeeze=False)
+        for ax, arm in zip(axes[0], robots):
+            chosen = [d for d in documents if arms[d["comparison"]] is arm]
+            for document, (colour, _) in zip(chosen, styles(len(chosen))):
+                for formulation, marker in _MARKERS.items():
+                    points = [(m["continuity"]["peak_acceleration"], m["cost"]["median_us"])
+                              for m in document["runs"].values() if m["formulation"] == formulation and m.get("cost")]
+                    if points:
+                        x, y = zip(*points)
+                        ax.scatter(x, y, s=24, marker=marker, color=colour, alpha=0.8,
+                                   label=f"{document['comparison']}, {formulation}")
+            ax.set(xscale="log", yscale="log", xlabel=f"peak accel ({'rad/s²' if arm else 'camera twist, per s'})",
+                   ylabel="median µs per call", title="Franka Panda" if arm else "free camera")
+            ax.grid(True, which="major", lw=0.4, color="0.85")
+            ax.legend(loc="best", frameon=False)
+    return fig
+
+
 def write_peers_report(documents: Sequence[dict], out: Path, env: dict) -> dict:
     """``out/peers/`` from the comparison documents of one run (the peer comparisons
     among them; one missing is named as skipped): ``report.md`` and ``metrics.json``, the
@@ -194,7 +225,14 @@ def write_peers_report(documents: Sequence[dict], out: Path, env: dict) -> dict:
     for name in present:
         header, rows = costs[name]
         timing_lines += [f"## {name}", "", _cost_finding(found[name]) + ".", "", markdown_table(header, rows), ""]
+    if present:
+        timing_lines += ["![cost](cost.png)", "", "*Median µs per call against peak accel, one point per run, log "
+                         "axes: a colour per comparison, a marker per formulation.*", ""]
     with staged_folder(inside(out, "peers")) as folder:
+        if present:
+            from qpvfs.report.figures import save
+
+            save(cost_figure([found[name] for name in present], arms), inside(folder, "cost.png"))
         inside(folder, "metrics.json").write_text(json_text(document))
         inside(folder, "report.md").write_text("\n".join(lines))
         inside(folder, "timings.json").write_text(json_text(
