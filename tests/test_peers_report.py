@@ -128,3 +128,10 @@ def test_the_findings_compare_pink_with_its_counterpart_43_and_the_large_project
     assert document["finding"].endswith(f"peers_case2_panda: pink matches qpvfs's counterpart in 2/2 runs, pink "
                                         f"realises at most {share:.2%} of g, large_projection_adaptive more than "
                                         f"half for {longest} iterations")
+
+
+def test_a_run_of_none_of_the_peer_comparisons_writes_a_report_naming_them_all_skipped(tmp_path):
+    document = write_peers_report([], tmp_path, environment())
+    assert document["finding"] == "skipped (not in this run): " + ", ".join(PEER_COMPARISONS)
+    assert sorted(p.name for p in (tmp_path / "peers").iterdir()) == [
+        "metrics.json", "report.md", "timings.json", "timings.md"]

@@ -5,8 +5,9 @@ report`` run.
 Per comparison, each run's continuity, secondary-task freedom and convergence
 (``report.md``, ``metrics.json``), and its median µs per call with the ratios of pink's
 cost to it and of it to the closed form's, all from that one run (``timings.md``,
-``timings.json`` and the figure ``cost.png``: machine-dependent). A run's pink (closed-form) reference is the pink
-(closed-form) run of the same law with the same parameters, else the first of that law.
+``timings.json`` and the figure ``cost.png``: machine-dependent). A run's pink
+(closed-form) reference is the pink (closed-form) run of the same law with the same
+parameters, else the first of that law.
 The robot's kinematics update is counted in neither cost (``docs/peers.md``).
 """
 
@@ -114,18 +115,19 @@ def _findings(document: dict) -> tuple[str, str]:
             continue
         a, b = runs[label], runs[other]
         pairs = (("peak accel", peak[label], peak[other]),
-                 ("iterations to tolerance", a["convergence"]["iterations_to_tol"], b["convergence"]["iterations_to_tol"]),
-                 ("max ‖Pg‖/‖g‖", a["freedom"]["realised_ratio_max"], b["freedom"]["realised_ratio_max"]))
+                 ("iterations to tolerance", *(m["convergence"]["iterations_to_tol"] for m in (a, b))),
+                 ("max ‖Pg‖/‖g‖", *(m["freedom"]["realised_ratio_max"] for m in (a, b))))
         differ = [f"{name} {_text(x)} against {_text(y)}" for name, x, y in pairs if not _close(x, y)]
         matched += not differ
         parts.append(f"{label} differs from {other} ({', '.join(differ)})" if differ else
                      f"{label} matches {other} (peak accel {_text(peak[label])})")
-    short = [f"pink matches qpvfs's counterpart in {matched}/{len(parts)} runs"]
+    short = [f"pink matches qpvfs's counterpart in {matched}/{len(parts)} runs"] if parts else []
     smooth = [label for label, m in runs.items() if m["law"] == "continuous"]
     if smooth:
         best, c = min(pink, key=peak.get), min(smooth, key=peak.get)
         ratio = peak[best] / max(peak[c], 1e-300)
-        parts.append(f"(43) ({c}) peaks at {peak[c]:.3g}, {ratio:.3g}x below pink's smoothest ({best}, {peak[best]:.3g})")
+        parts.append(f"(43) ({c}) peaks at {peak[c]:.3g}, {ratio:.3g}x below pink's smoothest "
+                     f"({best}, {peak[best]:.3g})")
         short.append(f"(43) {ratio:.3g}x smoother than pink's smoothest")
     free = {label: runs[label]["freedom"] for label in pink}
     projections = [label for label, m in runs.items() if m["law"].startswith("large_projection")]
@@ -188,12 +190,12 @@ def write_peers_report(documents: Sequence[dict], out: Path, env: dict) -> dict:
     missing = [name for name in PEER_COMPARISONS if name not in found]
     arms = {name: load_comparison(name).scenario.robot.kind != "free_camera" for name in present}
     findings = {name: _findings(found[name]) for name in present}
-    skipped = f"; skipped (not in this run): {', '.join(missing)}" if missing else ""
+    skipped = [f"skipped (not in this run): {', '.join(missing)}"] if missing else []
     document = {"comparison": "peers", "versions": env["versions"], "comparisons": present, "skipped": missing,
                 "description": "qpvfs's laws and formulations against pink (and the peers not run), from the "
                                + ", ".join(PEER_COMPARISONS) + " comparisons of one run",
                 "findings": {name: sentence for name, (sentence, _) in findings.items()},
-                "finding": "; ".join(f"{name}: {short}" for name, (_, short) in findings.items()) + skipped}
+                "finding": "; ".join([f"{name}: {short}" for name, (_, short) in findings.items()] + skipped)}
     tables = {name: run_rows(found[name], arms[name]) for name in present}
     costs = {name: cost_rows(found[name]) for name in present}
     document["tables"] = {name: {"header": h, "rows": r} for name, (h, r) in tables.items()}
