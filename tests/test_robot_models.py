@@ -5,13 +5,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qpvfs.camera import Camera, PointFeatures
 from qpvfs.errors import DomainError, ScenarioError, ShapeError, UnknownNameError
 from qpvfs.robots import MODELS, Arm, model_arm, pose_to_se3, robot_model
 from qpvfs.scenario import load_scenario
+from test_robots import assert_task_jacobian_matches_finite_differences
 
 START = pose_to_se3([0.05, -0.02, 0.8, 0.1, -0.2, 0.3])
-SQUARE = [[-0.1, -0.1, 0.0], [0.1, -0.1, 0.0], [0.1, 0.1, 0.0], [-0.1, 0.1, 0.0]]
 # the manufacturers' joint ranges (rad) and speeds (rad/s), as example-robot-data's URDFs give them
 PANDA_UPPER = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]
 PANDA_LOWER = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
@@ -92,22 +91,7 @@ def test_the_target_is_placed_at_the_initial_pose(arm):
 
 
 def test_the_camera_task_jacobian_matches_finite_differences(arm, rng):
-    features = PointFeatures(Camera(), SQUARE, START)
-    model, q = arm.model, arm.q.copy()
-
-    def s_at(qq):
-        arm.set_configuration(qq)
-        features.observe(arm.cMo)
-        return features.s.copy()
-
-    s_at(q)
-    J = arm.task_jacobian(features.interaction().copy())
-    step = 1e-6
-    for _ in range(3):
-        dq = rng.normal(size=model.nv)
-        plus = s_at(pin.integrate(model, q, step * dq))
-        minus = s_at(pin.integrate(model, q, -step * dq))
-        np.testing.assert_allclose(J @ dq, (plus - minus) / (2 * step), atol=1e-6)
+    assert_task_jacobian_matches_finite_differences(arm, rng, atol=1e-6)
 
 
 def test_the_arm_keeps_the_models_limits(arm):

@@ -70,7 +70,9 @@ def test_arm_places_the_target_at_the_initial_pose(arm):
     np.testing.assert_allclose(arm.cMo.homogeneous, START.homogeneous, atol=TOL["exact"])
 
 
-def test_arm_task_jacobian_matches_finite_differences(arm, rng):
+def assert_task_jacobian_matches_finite_differences(arm, rng, atol):
+    """The camera task's J at the arm's q against central differences of s along three
+    random directions, stepped through ``pinocchio.integrate``."""
     features = PointFeatures(Camera(), SQUARE, START)
     model, q = arm.model, arm.q.copy()
 
@@ -86,7 +88,11 @@ def test_arm_task_jacobian_matches_finite_differences(arm, rng):
         dq = rng.normal(size=model.nv)
         plus = s_at(pin.integrate(model, q, step * dq))
         minus = s_at(pin.integrate(model, q, -step * dq))
-        np.testing.assert_allclose(J @ dq, (plus - minus) / (2 * step), atol=TOL["finite_difference"])
+        np.testing.assert_allclose(J @ dq, (plus - minus) / (2 * step), atol=atol)
+
+
+def test_arm_task_jacobian_matches_finite_differences(arm, rng):
+    assert_task_jacobian_matches_finite_differences(arm, rng, TOL["finite_difference"])
 
 
 def test_arm_camera_twist_is_consistent_with_the_free_camera(arm, rng):
