@@ -137,13 +137,19 @@ class Arm:
         frame named ``"camera"`` at that pose relative to the frame ``camera_frame``."""
         model = _urdf_model(path)
         if camera_placement is not None:
-            if not model.existFrame(_check_frame_name(camera_frame)):
-                raise UnknownNameError(f"camera_frame {camera_frame!r} is not a frame of {path}")
-            parent = model.frames[model.getFrameId(camera_frame)]
-            placement = parent.placement * pose_to_se3(camera_placement, "camera_placement")
-            model.addFrame(pin.Frame("camera", parent.parentJoint, placement, pin.FrameType.OP_FRAME))
+            add_camera_frame(model, camera_frame, camera_placement, str(path))
             camera_frame = "camera"
         return cls(model, camera_frame, q0, cMo)
+
+
+def add_camera_frame(model: pin.Model, camera_frame, camera_placement, owner: str) -> None:
+    """Add to ``model`` a frame ``"camera"`` at ``camera_placement`` (t m, theta-u rad)
+    relative to its frame ``camera_frame``; ``owner`` names the model in the errors."""
+    if not model.existFrame(_check_frame_name(camera_frame)):
+        raise UnknownNameError(f"camera_frame {camera_frame!r} is not a frame of {owner}")
+    parent = model.frames[model.getFrameId(camera_frame)]
+    placement = parent.placement * pose_to_se3(camera_placement, "camera_placement")
+    model.addFrame(pin.Frame("camera", parent.parentJoint, placement, pin.FrameType.OP_FRAME))
 
 
 def _check_frame_name(name) -> str:

@@ -19,9 +19,8 @@ import numpy as np
 import pinocchio as pin
 
 from qpvfs.c_output import captured_fd
-from qpvfs.errors import BackendError, DomainError, UnknownNameError
-from qpvfs.robots.arm import Arm
-from qpvfs.robots.poses import pose_to_se3
+from qpvfs.errors import BackendError, UnknownNameError
+from qpvfs.robots.arm import Arm, add_camera_frame
 
 __all__ = ["MODELS", "RobotModel", "model_arm", "robot_model"]
 
@@ -108,13 +107,6 @@ def model_arm(name, q0, cMo: pin.SE3, camera_frame: str | None = None, camera_pl
     the home), the target placed so that cMo(q0) = ``cMo``."""
     model, home = robot_model(name)
     spec = MODELS[name]
-    frame = spec.camera_frame if camera_frame is None else camera_frame
-    if not isinstance(frame, str):
-        raise DomainError(f"camera_frame must be a frame name (a string); got {frame!r}")
-    if not model.existFrame(frame):
-        raise UnknownNameError(f"camera_frame {frame!r} is not a frame of model {name!r}")
-    placement = pose_to_se3(spec.camera_placement if camera_placement is None else camera_placement,
-                            "camera_placement")
-    parent = model.frames[model.getFrameId(frame)]
-    model.addFrame(pin.Frame("camera", parent.parentJoint, parent.placement * placement, pin.FrameType.OP_FRAME))
+    add_camera_frame(model, spec.camera_frame if camera_frame is None else camera_frame,
+                     spec.camera_placement if camera_placement is None else camera_placement, f"model {name!r}")
     return Arm(model, "camera", home if q0 is None else q0, cMo)
