@@ -143,9 +143,9 @@ def _findings(document: dict) -> tuple[str, str]:
     return "; ".join(parts), ", ".join(short)
 
 
-def _cost_finding(document: dict) -> str:
-    """One sentence: pink's median over each run's of the same law, from one run's timings."""
-    header, rows = cost_rows(document)
+def _cost_finding(rows: list[list]) -> str:
+    """One sentence from the rows of :func:`cost_rows`: pink's median over each run's of the
+    same law, from one run's timings."""
     text = [f"{row[0]} {row[6]:.2g}x" for row in rows if row[2] != "pink" and row[6] is not None]
     return "pink's median over the run's: " + (", ".join(text) if text else "no other run of its laws")
 
@@ -226,7 +226,7 @@ def write_peers_report(documents: Sequence[dict], out: Path, env: dict) -> dict:
         "", *[f"- **{name}: skipped**, not in this run." for name in missing], *([""] if missing else [])]
     for name in present:
         header, rows = costs[name]
-        timing_lines += [f"## {name}", "", _cost_finding(found[name]) + ".", "", markdown_table(header, rows), ""]
+        timing_lines += [f"## {name}", "", _cost_finding(rows) + ".", "", markdown_table(header, rows), ""]
     if present:
         timing_lines += ["![cost](cost.png)", "", "*Median µs per call against peak accel, one point per run, log "
                          "axes: a colour per comparison, a marker per formulation.*", ""]
