@@ -215,12 +215,20 @@ def _continuous_subsets(J: np.ndarray, h: np.ndarray, max_buffer: int):
             f"continuous_inverse: {b} rows have 0 < h < 1, more than max_buffer={max_buffer}; "
             f"the cost grows as 2^b pseudo-inverses (raise max_buffer to allow it)"
         )
-    subsets = _subset_table(b)
+    rows, weights = _subset_rows(h, buffer)
+    return rows[:, :, None] * J, weights
+
+
+def _subset_rows(h: np.ndarray, buffer: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The binary activations (2^b, k) of the multilinear interpolation of (40) over the
+    subsets S of the ``buffer`` rows (0 < h < 1), and their weights (2^b,)
+    prod_{i in S} h_i prod_{i in B minus S} (1 - h_i), summing to 1."""
+    subsets = _subset_table(buffer.size)
     hb = h[buffer]
     weights = np.where(subsets, hb, 1.0 - hb).prod(axis=1)
     rows = np.repeat((h >= 1.0).astype(float)[None, :], subsets.shape[0], axis=0)
     rows[:, buffer] = subsets
-    return rows[:, :, None] * J, weights
+    return rows, weights
 
 
 def _continuous_inverse(J: np.ndarray, h: np.ndarray, max_buffer: int, rtol) -> np.ndarray:

@@ -39,7 +39,7 @@ from qpvfs.operators import (
     _damped_pinv,
     _default_rtol,
     _pinv,
-    _subset_table,
+    _subset_rows,
 )
 from qpvfs.task import Task
 from qpvfs.validation import check_count, check_damping, check_positive
@@ -64,21 +64,9 @@ def _buffer(name: str, h: np.ndarray, max_buffer: int) -> np.ndarray:
     return buffer
 
 
-def subsets(h: np.ndarray, buffer: np.ndarray):
-    """(weights (2^b,), rows (2^b, k)) of the multilinear interpolation of (40): the binary
-    activations over the subsets of the buffer rows and their weights
-    prod_{i in S} h_i prod_{i in B minus S} (1 - h_i)."""
-    table = _subset_table(buffer.size)
-    hb = h[buffer]
-    weights = np.where(table, hb, 1.0 - hb).prod(axis=1)
-    rows = np.repeat((h >= 1.0).astype(float)[None, :], table.shape[0], axis=0)
-    rows[:, buffer] = table
-    return weights, rows
-
-
 def damped_continuous_inverse(J: np.ndarray, h: np.ndarray, eta: float, buffer: np.ndarray) -> np.ndarray:
     """(40) with every (H_S J)^+ replaced by the damped (H_S J)^dagger (one batched SVD)."""
-    weights, rows = subsets(h, buffer)
+    rows, weights = _subset_rows(h, buffer)
     u, s, vt = np.linalg.svd(rows[:, :, None] * J, full_matrices=False)
     return np.einsum("s,sji,sj,skj->ik", weights, vt, s / (s * s + eta * eta), u)
 
@@ -169,7 +157,7 @@ class Continuous(Method):
         a = level.activation
         if a == 0.0:
             return []
-        weights, rows = subsets(level.h, _buffer(self.name, level.h, self.max_buffer))
+        rows, weights = _subset_rows(level.h, _buffer(self.name, level.h, self.max_buffer))
         return [(a * w, s[:, None] * Jt, s * r) for w, s in zip(weights, rows) if w]
 
 
