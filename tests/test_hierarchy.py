@@ -196,6 +196,24 @@ def test_the_part_due_to_g_is_zero_when_the_stack_leaves_no_null_space():
 
 # --- hqp and wls -------------------------------------------------------------------------
 
+@pytest.mark.parametrize("formulation", ["closed_form", "hqp"])
+@pytest.mark.parametrize("method", ["classical", "continuous"])
+def test_a_posture_below_a_rank_deficient_task_moves_only_in_its_null_space(method, formulation):
+    """Regression: a rank-6 task on 7 joints leaves P with components of rounding size in
+    the six directions it takes; the posture's J~ = P then had singular values ~1e-15 that
+    passed a threshold relative to ||J~|| alone, and q̇ reached 1e13 rad/s. The lexicographic
+    answer: q̇ = J^+ r_1 - gain v v^T q, v spanning null(J)."""
+    rng = np.random.default_rng(5)
+    J = rng.standard_normal((8, 6)) @ rng.standard_normal((6, 7))
+    e, q = J @ rng.standard_normal(7), rng.standard_normal(7)
+    v = null_space(J, rcond=1e-10)
+    expected = np.linalg.pinv(J, rcond=1e-10) @ (-0.5 * e) - 0.5 * v @ (v.T @ q)
+    stack = get_stack(method, formulation, None if formulation == "closed_form" else "proxsuite", gain=0.5)
+    joints = Level(np.eye(7), np.zeros(7), np.zeros(7))  # a joint-limit level, every row inactive
+    for levels in ([Level(J, e), Level(np.eye(7), q)], [joints, Level(J, e), Level(np.eye(7), q)]):
+        np.testing.assert_allclose(stack(levels), expected, atol=HQP_TOL["proxsuite"] if formulation == "hqp" else 1e-10)
+
+
 @pytest.mark.parametrize("backend", backend_params(ALL))
 @pytest.mark.parametrize("method", RECURSIVE)
 def test_hqp_equals_the_closed_form_on_every_backend(method, backend):

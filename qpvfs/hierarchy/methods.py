@@ -28,17 +28,14 @@ from typing import ClassVar
 
 import numpy as np
 
-from qpvfs.compiled import compiled
 from qpvfs.errors import BufferTooLargeError, DomainError
-from qpvfs.kernels import linalg as kernels
 from qpvfs.operators import (
     DEFAULT_MAX_BUFFER,
-    _compiled,
-    _compiled_pinv,
-    _continuous_inverse,
+    _continuous_operators,
     _damped_pinv,
     _default_rtol,
-    _pinv,
+    _identity,
+    _rank_factors,
     _subset_rows,
 )
 from qpvfs.task import Task
@@ -47,11 +44,31 @@ from qpvfs.validation import check_count, check_damping, check_positive
 __all__ = ["METHODS", "Classical", "Continuous", "Intermediate", "Method", "Weighted"]
 
 
-def inverse(M: np.ndarray, eta: float) -> np.ndarray:
-    """M^+ (eta = 0, the kernels' pseudo-inverse) or the damped M^dagger of (31)-(32)."""
+def projected_rtol(J: np.ndarray, Jt: np.ndarray) -> float:
+    """The relative singular-value threshold of a projected Jacobian J~ = J P: numpy's
+    max(k, n) eps, scaled by ||J||_F / ||J~||_F so that the cut is relative to the level's
+    own J. The projectors of the levels above leave J~ components of rounding size
+    (~eps ||J||) in the directions they took; relative to ||J~|| alone these pass for
+    rank, and their pseudo-inverse reaches 1e13 (a posture below a camera task that
+    leaves one direction)."""
+    size, full = np.linalg.norm(Jt), np.linalg.norm(J)
+    rtol = _default_rtol(J.shape)
+    return rtol if size >= full else (np.inf if size == 0.0 else rtol * full / size)
+
+
+def inverse_and_projector(M: np.ndarray, eta: float, rtol: float) -> tuple[np.ndarray, np.ndarray]:
+    """(M^+, M^+ M) with singular values at most rtol sigma_max cut, M^+ M = V V^T over the
+    kept ones (a projector to eps, where the product rounds to kappa eps); with eta > 0 the
+    damped M^dagger of (31)-(32) and M^dagger M."""
     if eta:
-        return _damped_pinv(M, eta)
-    return _compiled_pinv(M, None) if compiled() else _pinv(M, None)
+        X = _damped_pinv(M, eta)
+        return X, X @ M
+    if not np.isfinite(rtol):  # J~ = 0: the levels above took every direction
+        return np.zeros(M.shape[::-1]), np.zeros((M.shape[1],) * 2)
+    u, s, vt = _rank_factors(M, rtol)
+    if s.size and s[-1] <= rtol * s[0]:  # M = 0 within rtol: nothing kept
+        return np.zeros(M.shape[::-1]), np.zeros((M.shape[1],) * 2)
+    return (vt.T / s) @ u.T, vt.T @ vt
 
 
 def _buffer(name: str, h: np.ndarray, max_buffer: int) -> np.ndarray:
@@ -99,8 +116,9 @@ class Method:
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.params})"
 
-    def step(self, Jt: np.ndarray, r: np.ndarray, level) -> tuple[np.ndarray, np.ndarray]:
-        """(X_i r_i, N_i) for the projected Jacobian ``Jt`` = J~_i and ``r`` = r_i."""
+    def step(self, Jt: np.ndarray, r: np.ndarray, level, rtol: float) -> tuple[np.ndarray, np.ndarray]:
+        """(X_i r_i, N_i) for the projected Jacobian ``Jt`` = J~_i and ``r`` = r_i, singular
+        values at most ``rtol`` sigma_max cut (:func:`projected_rtol`)."""
         raise NotImplementedError
 
     def pieces(self, Jt: np.ndarray, r: np.ndarray, level) -> list[tuple[float, np.ndarray, np.ndarray]]:
@@ -113,11 +131,10 @@ class Classical(Method):
 
     name, equation = "classical", "000 (18), recursive"
 
-    def step(self, Jt, r, level):
+    def step(self, Jt, r, level, rtol):
         w = level.weights
-        M = w[:, None] * Jt
-        X = inverse(M, self.eta)
-        return X @ (w * r), X @ M
+        X, N = inverse_and_projector(w[:, None] * Jt, self.eta, rtol)
+        return X @ (w * r), N
 
     def pieces(self, Jt, r, level):
         w = level.weights
@@ -137,21 +154,18 @@ class Continuous(Method):
         super().__init__(**params)
         self.max_buffer = check_count("max_buffer", self.params["max_buffer"])
 
-    def step(self, Jt, r, level):
+    def step(self, Jt, r, level, rtol):
         a = level.activation
         if a == 0.0:
             return np.zeros(Jt.shape[1]), 0.0
         buffer = _buffer(self.name, level.h, self.max_buffer)
         if self.eta:
-            X = damped_continuous_inverse(Jt, level.h, self.eta, buffer)
-        elif compiled():
-            X = _compiled(kernels.continuous_inverse_into,
-                          lambda: _continuous_inverse(Jt, level.h, self.max_buffer, None),
-                          np.empty(Jt.shape[::-1]), Jt, level.h, self.max_buffer, _default_rtol(Jt.shape))
-        else:
-            X = _continuous_inverse(Jt, level.h, self.max_buffer, None)
-        X = a * X
-        return X @ r, X @ Jt
+            X = a * damped_continuous_inverse(Jt, level.h, self.eta, buffer)
+            return X @ r, X @ Jt
+        if not np.isfinite(rtol):  # J~ = 0: the levels above took every direction
+            return np.zeros(Jt.shape[1]), 0.0
+        X, P = _continuous_operators(Jt, level.h, self.max_buffer, rtol)  # P = I - sum w_S V_S V_S^T
+        return a * (X @ r), a * (_identity(Jt.shape[1]) - P)
 
     def pieces(self, Jt, r, level):
         a = level.activation
@@ -168,9 +182,9 @@ class Intermediate(Method):
 
     name, equation = "intermediate", "intermediate desired values, recursive"
 
-    def step(self, Jt, r, level):
-        X = inverse(Jt, self.eta)
-        return X @ (level.weights * r), X @ Jt
+    def step(self, Jt, r, level, rtol):
+        X, N = inverse_and_projector(Jt, self.eta, rtol)
+        return X @ (level.weights * r), N
 
     def pieces(self, Jt, r, level):
         return [(1.0, Jt, level.weights * r)]

@@ -19,13 +19,13 @@ from qpvfs.formulations.base import FEASIBILITY_TOL, _active_projector
 from qpvfs.formulations.closed_form import ClosedForm
 from qpvfs.formulations.qp import task_qp
 from qpvfs.formulations.wls import Wls, damped_projector
+from qpvfs.hierarchy.methods import projected_rtol
 from qpvfs.task import Task
 
 __all__ = ["KERNEL_TOL", "Cascade", "DaqpNative", "WeightedWls", "closed_form", "weighted_closed_form"]
 
 #: an eigenvalue of P_{i-1} at most this counts as a direction the levels above fix fully
 KERNEL_TOL = 1e-10
-_EPS = float(np.finfo(float).eps)
 
 
 def _residual(level, gain: float, qdot: np.ndarray) -> np.ndarray:
@@ -38,7 +38,8 @@ def closed_form(method, levels, gains, g, hards, n):
     P, qdot = np.eye(n), np.zeros(n)
     for level, gain in zip(levels, gains):
         if level.J.shape[0]:
-            dq, N = method.step(level.J @ P, _residual(level, gain, qdot), level)
+            Jt = level.J @ P
+            dq, N = method.step(Jt, _residual(level, gain, qdot), level, projected_rtol(level.J, Jt))
             qdot, P = qdot + dq, P - N
     return qdot, None if g is None else P @ g, P
 
@@ -107,13 +108,14 @@ class Cascade:
         self.backend, self.ridge = backend, ridge
 
     @staticmethod
-    def _row_space(M: np.ndarray, eta: float):
-        """(V, N_M, null): rows spanning the row space of M, N_M = M^+ M (damped: M^dagger M)
-        and the rows spanning null(M) (None for none, and for eta > 0: the QP is then
-        strictly convex)."""
+    def _row_space(M: np.ndarray, eta: float, rtol: float):
+        """(V, N_M, null): rows spanning the row space of M (singular values above rtol
+        sigma_max, :func:`~qpvfs.hierarchy.methods.projected_rtol`), N_M = M^+ M (damped:
+        M^dagger M) and the rows spanning null(M) (None for none, and for eta > 0: the QP is
+        then strictly convex)."""
         n = M.shape[1]
         _, s, vt = np.linalg.svd(M, full_matrices=True)
-        rank = int(np.count_nonzero(s > max(M.shape) * _EPS * s[0])) if s.size and s[0] > 0.0 else 0
+        rank = int(np.count_nonzero(s > rtol * s[0])) if s.size and s[0] > 0.0 else 0
         if eta:
             gain = np.zeros(n)
             gain[: s.size] = s * s / (s * s + eta * eta)
@@ -128,11 +130,12 @@ class Cascade:
             hard = _merge(hard, rows)
             if not level.J.shape[0]:
                 continue
-            pieces = method.pieces(level.J @ P, _residual(level, gain, qdot), level)
+            Jt = level.J @ P
+            pieces, rtol = method.pieces(Jt, _residual(level, gain, qdot), level), projected_rtol(level.J, Jt)
             free = None if hard is None else _free(P)
             dq, N = np.zeros(n), np.zeros((n, n))
             for w, M, t in pieces:
-                V, N_M, null = self._row_space(M, method.eta)
+                V, N_M, null = self._row_space(M, method.eta, rtol)
                 if not V.shape[0]:
                     continue  # M = 0: nothing to solve, nothing held
                 try:
