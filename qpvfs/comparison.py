@@ -144,7 +144,7 @@ def load_comparison(source) -> Comparison:
     scenario = load_scenario(local if is_file(local) else find_scenario(scenario_name))
     runs = list(scenario.runs)
     if "runs" in data:
-        runs += parse_runs(data, path.name)
+        runs += parse_runs(data, path.name, tuple(spec.name for spec in scenario.levels))
     variants = top.get("variants", "an array of [[variants]] tables",
                        lambda v: isinstance(v, list) and all(isinstance(x, dict) for x in v), [])
     for i, variant in enumerate(variants):

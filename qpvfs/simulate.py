@@ -4,9 +4,11 @@ One iteration i at time t_i = i dt (s): observe the target at the current pose, 
 e = s - s*, h (eq. (48)), J = L cVe eJe, ask the law for qdot (with the secondary motion
 g), log, integrate qdot over dt. :func:`simulate` returns a
 :class:`~qpvfs.trajectory.RunResult`; :func:`run_scenario` writes the trajectory files
-(their arrays are listed in :mod:`qpvfs.trajectory`). A :class:`Perturbation` (what one
-Monte-Carlo sample of :mod:`qpvfs.sweep` perturbs) changes what the law sees and when its
-command is applied; the task itself, and so the logged s, e and status, stay the true ones.
+(their arrays are listed in :mod:`qpvfs.trajectory`). A scenario with ``[[levels]]`` runs a
+:class:`StackLoop`: its stack of tasks resolved by a :mod:`qpvfs.hierarchy` stack. A
+:class:`Perturbation` (what one Monte-Carlo sample of :mod:`qpvfs.sweep` perturbs) changes
+what the law sees and when its command is applied; the task itself, and so the logged s, e
+and status, stay the true ones.
 """
 
 from __future__ import annotations
@@ -23,10 +25,12 @@ from qpvfs.camera import PointFeatures
 from qpvfs.command import Context
 from qpvfs.compiled import compiled
 from qpvfs.errors import DomainError, QpvfsError, ShapeError
+from qpvfs.hierarchy import Level
 from qpvfs.laws.base import Law
 from qpvfs.output import out_folder
 from qpvfs.robots import Arm, FreeCamera
 from qpvfs.scenario import RunSpec, Scenario
+from qpvfs.scenario.levels import hard_rows, make_task
 from qpvfs.trajectory import RunResult, load_trajectory, save_trajectory
 from qpvfs.validation import as_matrix, as_vector, check_count
 
@@ -35,7 +39,9 @@ __all__ = [
     "ClosedLoop",
     "Perturbation",
     "RunResult",
+    "StackLoop",
     "load_trajectory",
+    "make_loop",
     "run_scenario",
     "save_trajectory",
     "simulate",
@@ -104,7 +110,7 @@ class ClosedLoop:
         self.robot = scenario.build_robot()
         self.features = scenario.features()
         self.law = run.build_law()
-        self._needs_context = self.law.needs_context  # a Context only for a law reading it
+        self._needs_context = self._reads_context()  # a Context only for a law reading it
         self.secondary_motion = scenario.secondary_motion(self.robot)
         self.iterations = scenario.iterations if iterations is None else check_count("iterations", iterations, 1)
         self._capacity = min(self.iterations, LOG_CHUNK)  # grown on demand (:meth:`_grow`)
@@ -112,14 +118,26 @@ class ClosedLoop:
         self._joint_space = self.robot.joint_space
         self._measure = None if perturbation is None else _Measurement(perturbation, scenario, self.features,
                                                                          self.iterations, n)
-        self._columns = log_columns(n, k, self.robot.q.size if self._joint_space else 0, perturbation is not None)
+        self._columns = log_columns(n, k, self.robot.q.size if self._joint_space else 0, perturbation is not None,
+                                    self._extra_columns())
         # the log: rows of floats, the behind flags, and the rows of the projectors and cMo
         self._rows = np.zeros((self._capacity, self._columns.pop("width").stop))
         self._behind = np.zeros((self._capacity, p), dtype=bool)
         self._derived = np.zeros((self._capacity, n * n + 16))
-        fast = perturbation is None and compiled() and _Kernels.supports(self.robot, self.features)
+        fast = perturbation is None and self.compiled_step and compiled() and _Kernels.supports(self.robot, self.features)
         self._fast = _Kernels(self) if fast else None
         self._views()
+
+    compiled_step = True
+    """Whether the kernels of :mod:`qpvfs.kernels.loop` may run this loop's iteration."""
+
+    def _reads_context(self) -> bool:
+        """Whether the law reads a :class:`~qpvfs.command.Context`."""
+        return self.law.needs_context
+
+    def _extra_columns(self) -> dict[str, int]:
+        """Widths of the quantities a subclass logs beyond :func:`log_columns`' (none)."""
+        return {}
 
     def _views(self) -> None:
         """The log's views, and the iteration writing into the current log arrays."""
@@ -195,21 +213,24 @@ class ClosedLoop:
         out["t"] = self.scenario.dt * np.arange(done)
         if not self._joint_space:  # the command is the camera twist
             out["v"] = out["qdot"]
+        if self._joint_space:
+            out["q_lower"], out["q_upper"] = self.robot.model.lowerPositionLimit, self.robot.model.upperPositionLimit
         out["pose"] = np.hstack([self._cMo[:done, :3, 3], _theta_u(self._cMo[:done, :3, :3])])
         # projectors: singular values in [0, 1], an absolute threshold
         out["projector_rank"] = np.linalg.matrix_rank(self._projectors[:done], tol=PROJECTOR_RANK_TOL)
         return out
 
 
-def log_columns(n: int, k: int, nq: int, measured: bool = False) -> dict[str, slice]:
+def log_columns(n: int, k: int, nq: int, measured: bool = False, extra: dict[str, int] | None = None) -> dict[str, slice]:
     """Columns of each quantity in a row of the float log, for n commands, k features and nq
     joint positions (nq = 0: the free camera, no ``v`` nor ``q``), and, if ``measured``,
     the law's ``s_measured`` and ``e_measured`` and the command sent to the robot,
-    ``qdot_sent`` (``qdot`` one period late with a delay), last; ``width`` spans the row. The kernels
-    of :mod:`qpvfs.kernels.loop` write the same columns (never measured)."""
+    ``qdot_sent`` (``qdot`` one period late with a delay), then the ``extra`` widths by name;
+    ``width`` spans the row. The kernels of :mod:`qpvfs.kernels.loop` write the same columns
+    (never measured nor extra)."""
     widths = {"qdot": n, "secondary": n, "g": n, "qdot_applied": n, "e": k, "s": k, "h": k,
               "error_norm": 1, "law_us": 1, **({"v": 6, "q": nq} if nq else {}),
-              **({"s_measured": k, "e_measured": k, "qdot_sent": n} if measured else {})}
+              **({"s_measured": k, "e_measured": k, "qdot_sent": n} if measured else {}), **(extra or {})}
     out, at = {}, 0
     for name, width in widths.items():
         out[name], at = slice(at, at + width), at + width
@@ -346,9 +367,108 @@ class _Kernels:
         return iteration
 
 
+class StackLoop(ClosedLoop):
+    """One stack run of a scenario with ``[[levels]]``: at t = i dt (s), observe the target,
+    form the camera task's J = L cJc, read every level's rows (J, e, h) from its task kind
+    and its activation from its schedule (:mod:`qpvfs.scenario.levels`), ask the run's stack
+    for qdot (the scenario's g at the bottom), log, integrate. The numpy iteration: the
+    compiled kernels run single-task loops only."""
+
+    compiled_step = False
+
+    def __init__(self, scenario: Scenario, run: RunSpec, iterations: int | None = None,
+                 perturbation: Perturbation | None = None):
+        if perturbation is not None:
+            raise DomainError(f"scenario {scenario.name!r} is a stack of tasks: its runs take no perturbation "
+                              f"(Monte-Carlo sweeps run single-task scenarios); got {perturbation!r}")
+        self.specs = scenario.stack_levels(run)
+        super().__init__(scenario, run, iterations)
+        self.tasks = [make_task(spec, self.robot, self.features) for spec in self.specs]
+        self._hard = hard_rows(run.constraints, self.robot, scenario.dt)
+        self._rule_sources = [None if spec.schedule.kind != "rule" else
+                              next(j for j, other in enumerate(self.specs) if other.name == spec.schedule.level)
+                              for spec in self.specs]
+
+    def _reads_context(self) -> bool:
+        return bool(self.run.constraints)
+
+    def _extra_columns(self) -> dict[str, int]:
+        """e_X, h_X (k_X) and activation_X (1) of every level X, then ``weights`` (K)."""
+        robot, features = self.robot, self.features
+        camera_J = np.zeros((features.s.size, robot.dof))
+        widths, total = {}, 0
+        for spec in self.specs:
+            k = make_task(spec, robot, features).rows(camera_J)[1].size
+            widths.update({f"e_{spec.name}": k, f"h_{spec.name}": k, f"activation_{spec.name}": 1})
+            total += k
+        return {**widths, "weights": total}
+
+    def _activations(self, i: int, rows: list[tuple]) -> list[float]:
+        """Every level's activation at iteration i, given the levels' rows at i."""
+        t, dt, out = i * self.scenario.dt, self.scenario.dt, []
+        for j, spec in enumerate(self.specs):
+            schedule, source = spec.schedule, self._rule_sources[j]
+            if source is None:
+                out.append(schedule.value(t))
+                continue
+            _, e, h = rows[source]
+            holds = (sqrt(float(h @ (e * e))) < schedule.threshold) == schedule.below
+            previous = schedule.initial if i == 0 else float(self.log[f"activation_{spec.name}"][i - 1, 0])
+            out.append(previous if i == 0 else schedule.follow(previous, holds, dt))
+        return out
+
+    def _step_reference(self, i: int) -> float:
+        robot, features, log = self.robot, self.features, self.log
+        cMo = robot.cMo
+        features.observe(cMo)
+        camera_J = robot.task_jacobian(features.interaction())
+        rows = [task.rows(camera_J) for task in self.tasks]
+        activations = self._activations(i, rows)
+        levels, weights, at = [], log["weights"][i], 0
+        for j, (spec, (J, e, h), a) in enumerate(zip(self.specs, rows, activations)):
+            name = spec.name
+            log[f"e_{name}"][i], log[f"h_{name}"][i], log[f"activation_{name}"][i] = e, h, a
+            weights[at:at + e.size] = a * h
+            at += e.size
+            levels.append(Level(J, e, h, a, spec.gain, self._hard if j == 0 else ()))
+        g = None if self.secondary_motion is None else self.secondary_motion()
+        context = Context(s=features.s, q=robot.q) if self._needs_context else None
+        start = perf_counter()
+        cmd = self.law.command_unchecked(levels, g, context)
+        log["law_us"][i] = 1e6 * (perf_counter() - start)
+        e = np.subtract(features.s, features.s_star, out=log["e"][i])
+        log["qdot"][i], self._projectors[i] = cmd.qdot, cmd.projector
+        if g is not None:
+            log["g"][i], log["secondary"][i] = g, cmd.secondary
+        log["s"][i], log["h"][i], log["behind"][i] = features.s, features.h, features.behind
+        self._cMo[i] = cMo.homogeneous
+        if self._joint_space:
+            log["v"][i], log["q"][i] = robot.camera_twist(cmd.qdot), robot.q
+        log["error_norm"][i] = norm = sqrt(e @ e)
+        log["qdot_applied"][i] = robot.step(cmd.qdot, self.scenario.dt)
+        return norm
+
+    def trajectory(self, done: int) -> dict[str, np.ndarray]:
+        out = super().trajectory(done)
+        out["level_names"] = np.array([spec.name for spec in self.specs])
+        out["level_kinds"] = np.array([spec.kind for spec in self.specs])
+        for spec in self.specs:
+            out[f"activation_{spec.name}"] = out[f"activation_{spec.name}"][:, 0]
+        return out
+
+
 def _theta_u(R: np.ndarray) -> np.ndarray:
     """theta-u vectors (N, 3) of rotation matrices (N, 3, 3), rad, as ``pinocchio.log3``."""
     return np.array([pin.log3(r) for r in R]).reshape(-1, 3)
+
+
+def make_loop(scenario: Scenario, run: RunSpec, iterations: int | None = None,
+              perturbation: Perturbation | None = None) -> ClosedLoop:
+    """The closed loop of ``run``: a :class:`StackLoop` for a scenario with
+    ``[[levels]]``, else a :class:`ClosedLoop`."""
+    if scenario.levels:
+        return StackLoop(scenario, run, iterations, perturbation)
+    return ClosedLoop(scenario, run, iterations, perturbation)
 
 
 def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on_step=None,
@@ -369,7 +489,7 @@ def simulate(scenario: Scenario, run: RunSpec, iterations: int | None = None, on
     perturbation : Perturbation, optional
         What the law sees and when its command applies; the status is the true task's.
     """
-    loop = ClosedLoop(scenario, run, iterations, perturbation)
+    loop = make_loop(scenario, run, iterations, perturbation)
     status, message, done = "max_iterations", "", 0
     for i in range(loop.iterations):
         try:

@@ -18,7 +18,13 @@ holds, one row per iteration:
 - perturbed runs only (:class:`qpvfs.simulate.Perturbation`): ``s_measured``,
   ``e_measured`` (N, k) the law's measured s and e (``s``, ``e`` stay the true ones);
   ``qdot_sent`` (N, n) the command sent to the robot (``qdot`` one period late with a delay);
-- ``label``, ``law``, ``params`` (JSON), ``status``, ``dt``: the run's metadata.
+- stack runs only (:class:`qpvfs.simulate.StackLoop`): ``e_X``, ``h_X`` (N, k_X) and ``activation_X``
+  (N,) of every level X, ``weights`` (N, K) every row's activation x h;
+
+and, not one row per iteration (:data:`CONSTANT_KEYS`): ``q_lower``, ``q_upper`` (nq,) the
+arm's joint position limits (rad), arms only; ``level_names``, ``level_kinds`` (L,) str,
+stack runs only; ``label``, ``law``, ``params`` (JSON), ``status``, ``dt``: the run's
+metadata.
 """
 
 from __future__ import annotations
@@ -38,7 +44,10 @@ from qpvfs.output import inside, write_atomic
 if TYPE_CHECKING:
     from qpvfs.scenario import RunSpec
 
-__all__ = ["RunResult", "load_trajectory", "save_trajectory"]
+__all__ = ["CONSTANT_KEYS", "RunResult", "load_trajectory", "save_trajectory"]
+
+CONSTANT_KEYS = ("q_lower", "q_upper", "level_names", "level_kinds")
+"""The arrays of a trajectory that are not one row per iteration (besides the metadata)."""
 
 
 @dataclass

@@ -13,6 +13,7 @@ from qpvfs.errors import DomainError, QpvfsError, ScenarioError
 from qpvfs.metrics import continuity
 from qpvfs.scenario import RunSpec, load_scenario
 from qpvfs.simulate import run_scenario, simulate
+from qpvfs.trajectory import CONSTANT_KEYS
 
 # Thresholds of the claims, in one place.
 CLAIM = {
@@ -271,7 +272,7 @@ def test_the_log_grows_with_the_run_and_holds_the_same_rows(monkeypatch):
     grown = simulate(scenario, run, 50).trajectory
     assert grown.keys() == whole.keys()
     for name in whole:
-        assert grown[name].shape[0] == 50
+        assert grown[name].shape[0] == (7 if name in CONSTANT_KEYS else 50)
         if name != "law_us":  # wall time
             np.testing.assert_array_equal(grown[name], whole[name], err_msg=name)
     loop = module.ClosedLoop(scenario, run, 10**11)  # a generous cap allocates one chunk

@@ -16,12 +16,13 @@ import pinocchio as pin
 
 from qpvfs.camera import INTERACTION_MODES, Camera
 from qpvfs.errors import DomainError, QpvfsError, ScenarioError
-from qpvfs.constraints import CONSTRAINTS
+from qpvfs.constraints import CONSTRAINTS, make_constraint
 from qpvfs.laws import LAWS, law_names
 from qpvfs.output import LABEL_RULE, is_label
 from qpvfs.robots import ARMS, MODELS, POSE_MAX_TRANSLATION, pose_to_se3
 from qpvfs.scenario.files import find_scenario
-from qpvfs.scenario.specs import RobotSpec, RunSpec, Scenario, SecondarySpec
+from qpvfs.scenario.levels import hard_rows, make_task, parse_levels
+from qpvfs.scenario.specs import RobotSpec, RunSpec, Scenario, SecondarySpec, StackRunSpec
 from qpvfs.scenario.toml import TomlTable, is_file, is_number, read_extended
 
 __all__ = ["MAX_DT", "load_scenario", "parse_runs"]
@@ -118,17 +119,16 @@ def _secondary(table: TomlTable | None, robot: RobotSpec) -> SecondarySpec | Non
     return SecondarySpec(kind, g=tuple(g.tolist()))
 
 
-def parse_runs(data: dict, source: str) -> tuple[RunSpec, ...]:
-    """The ``[[runs]]`` array of ``data`` as run specs, each law built once to check it."""
+def parse_runs(data: dict, source: str, levels: tuple[str, ...] = ()) -> tuple[RunSpec, ...]:
+    """The ``[[runs]]`` array of ``data`` as run specs, each law built once to check it; with
+    the names of a stack's ``levels``, stack runs (:func:`parse_stack_runs`)."""
     from qpvfs.backends import available_backends
     from qpvfs.formulations import FORMULATIONS
 
-    runs = data.get("runs")
-    if not isinstance(runs, list) or not runs or not all(isinstance(r, dict) for r in runs):
-        raise ScenarioError(f"{source}: key 'runs': expected a non-empty array of [[runs]] tables; found {runs!r}")
+    if levels:
+        return parse_stack_runs(data, source, levels)
     specs = []
-    for i, entry in enumerate(runs):
-        table = TomlTable(entry, f"runs[{i}].", source)
+    for i, table in _run_tables(data, source):
         table.check_keys({"label", "law", "params", "formulation", "backend", "constraints"})
         formulation = table.string("formulation", ("closed_form", *FORMULATIONS), default="closed_form")
         closed = formulation == "closed_form"
@@ -147,6 +147,51 @@ def parse_runs(data: dict, source: str) -> tuple[RunSpec, ...]:
             spec.build_law()
         except QpvfsError as err:
             raise _law_error(table, spec, err) from None
+        if any(other.label == spec.label for other in specs):
+            raise table.fail("label", "a label unique in the scenario", spec.label)
+        specs.append(spec)
+    return tuple(specs)
+
+
+def _run_tables(data: dict, source: str) -> list[tuple[int, TomlTable]]:
+    runs = data.get("runs")
+    if not isinstance(runs, list) or not runs or not all(isinstance(r, dict) for r in runs):
+        raise ScenarioError(f"{source}: key 'runs': expected a non-empty array of [[runs]] tables; found {runs!r}")
+    return [(i, TomlTable(entry, f"runs[{i}].", source)) for i, entry in enumerate(runs)]
+
+
+def parse_stack_runs(data: dict, source: str, levels: tuple[str, ...]) -> tuple[StackRunSpec, ...]:
+    """The ``[[runs]]`` of a stack scenario: ``method`` (:data:`qpvfs.hierarchy.METHODS`),
+    ``formulation`` ("closed_form", "hqp", "wls"), ``backend`` (a QP backend, or "daqp" for
+    daqp's native hierarchy), ``params``, ``levels`` (names of ``levels``), ``constraints``."""
+    from qpvfs.backends import available_backends
+    from qpvfs.hierarchy import METHODS, NATIVE_BACKEND
+
+    specs = []
+    for i, table in _run_tables(data, source):
+        table.check_keys({"label", "method", "params", "formulation", "backend", "levels", "constraints"})
+        method = table.string("method", tuple(METHODS))
+        formulation = table.string("formulation", METHODS[method].formulations, default="closed_form")
+        closed = formulation == "closed_form"
+        if closed and "backend" in table.data:
+            raise table.fail("backend", "no backend with formulation 'closed_form' (it solves no QP)", table.data["backend"])
+        backends = (*available_backends(), NATIVE_BACKEND)
+        backend = None if closed else table.string("backend", backends, default="proxsuite")
+        chosen = table.get("levels", f"a non-empty list of level names from {list(levels)}",
+                           lambda v: isinstance(v, list) and v and all(x in levels for x in v)
+                           and len(set(v)) == len(v), None)
+        constraints = _constraints(table)
+        if closed and constraints:
+            raise table.fail("constraints", "no constraints with formulation 'closed_form' (a QP formulation "
+                                            "takes them)", list(constraints))
+        label = table.get("label", LABEL_RULE, is_label, method)
+        spec = StackRunSpec(label, method, dict(table.table("params", {}).data), formulation, backend, constraints,
+                            None if chosen is None else tuple(chosen))
+        try:
+            spec.build_law()
+        except QpvfsError as err:
+            raise table.fail("params", f"parameters of stack method {method!r} ({formulation}) ({err})",
+                             spec.params) from None
         if any(other.label == spec.label for other in specs):
             raise table.fail("label", "a label unique in the scenario", spec.label)
         specs.append(spec)
@@ -178,13 +223,14 @@ def _law_error(table: TomlTable, spec: RunSpec, err: QpvfsError) -> ScenarioErro
 
 def _scenario(data: dict, source: str, path: Path | None) -> Scenario:
     top = TomlTable(data, "", source)
-    top.check_keys({"description", "robot", "camera", "target", "poses", "control", "secondary", "runs"})
+    top.check_keys({"description", "robot", "camera", "target", "poses", "control", "secondary", "levels", "runs"})
     poses = top.table("poses")
     poses.check_keys({"rotation_unit", "initial", "desired"})
     unit = poses.string("rotation_unit", _ANGULAR_UNITS)
     control = top.table("control")
     control.check_keys({"interaction", "dt", "iterations", "tolerance", "stop_at_tolerance"})
     robot = _robot(top.table("robot", {}), None if path is None else path.parent)
+    levels = parse_levels(data, source)
     iterations = control.get(
         "iterations", "an integer >= 1", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1
     )
@@ -203,7 +249,8 @@ def _scenario(data: dict, source: str, path: Path | None) -> Scenario:
         tolerance=control.number("tolerance", 1e-4, 0.0),
         stop_at_tolerance=control.get("stop_at_tolerance", "a boolean", lambda v: isinstance(v, bool), True),
         secondary=_secondary(top.table("secondary", None) if "secondary" in data else None, robot),
-        runs=parse_runs(data, source),
+        runs=parse_runs(data, source, tuple(spec.name for spec in levels)),
+        levels=levels,
     )
     _check_build(scenario, source)
     return scenario
@@ -225,8 +272,18 @@ def _check_build(scenario: Scenario, source: str) -> None:
         raise ScenarioError(f"{source}: key 'poses.desired': {err}") from None
     try:
         scenario.secondary_motion(robot)
+        features = scenario.features()
+        for spec in scenario.levels:
+            make_task(spec, robot, features)
     except ScenarioError as err:
         raise ScenarioError(f"{source}: {err}") from None
+    for i, run in enumerate(scenario.runs if scenario.levels else ()):
+        try:
+            for entry in hard_rows(run.constraints, robot, scenario.dt):
+                make_constraint(entry)
+        except QpvfsError as err:
+            raise ScenarioError(f"{source}: key 'runs[{i}].constraints': expected constraints valid on this robot "
+                                f"({err}); found {list(run.constraints)}") from None
 
 
 def load_scenario(source) -> Scenario:

@@ -15,8 +15,9 @@ from qpvfs.errors import DomainError, ScenarioError, UnknownNameError
 from qpvfs.laws import get_law
 from qpvfs.output import LABEL_RULE, is_label
 from qpvfs.robots import ARMS, Arm, FreeCamera, Robot, model_arm
+from qpvfs.scenario.levels import LevelSpec
 
-__all__ = ["RobotSpec", "RunSpec", "Scenario", "SecondarySpec"]
+__all__ = ["RobotSpec", "RunSpec", "Scenario", "SecondarySpec", "StackRunSpec"]
 
 
 @dataclass(frozen=True)
@@ -72,8 +73,26 @@ class RunSpec:
 
 
 @dataclass(frozen=True)
+class StackRunSpec(RunSpec):
+    """One ``[[runs]]`` entry of a scenario with ``[[levels]]``: ``law`` holds the stack
+    ``method`` (:func:`qpvfs.hierarchy.get_stack`: "classical", "continuous",
+    "intermediate", "weighted"), ``params`` the method's and formulation's (gain, eta,
+    ...), ``levels`` the names of the levels it stacks, in the scenario's order (None:
+    all), ``constraints`` hard rows on its top level, so on every level (QP formulations)."""
+
+    levels: tuple[str, ...] | None = None
+
+    def build_law(self):
+        """A fresh :class:`~qpvfs.hierarchy.Stack` (with its own solver objects)."""
+        from qpvfs.hierarchy import get_stack
+
+        return get_stack(self.law, self.formulation, self.backend, **self.params)
+
+
+@dataclass(frozen=True)
 class Scenario:
-    """A loaded scenario; poses are object poses in the camera frame (cMo)."""
+    """A loaded scenario; poses are object poses in the camera frame (cMo). With ``levels``
+    (a stack of tasks, ``[[levels]]``) its runs are :class:`StackRunSpec`."""
 
     name: str
     description: str
@@ -90,6 +109,12 @@ class Scenario:
     stop_at_tolerance: bool
     secondary: SecondarySpec | None
     runs: tuple[RunSpec, ...]
+    levels: tuple[LevelSpec, ...] = ()
+
+    def stack_levels(self, run: RunSpec) -> tuple[LevelSpec, ...]:
+        """The levels ``run`` stacks, in priority order (every level for None)."""
+        chosen = getattr(run, "levels", None)
+        return self.levels if chosen is None else tuple(spec for spec in self.levels if spec.name in chosen)
 
     def build_robot(self) -> Robot:
         """A fresh robot at the initial pose (the target placed for an arm)."""
