@@ -159,23 +159,29 @@ def test_continuous_is_lipschitz_where_classical_jumps(what):
     assert np.linalg.norm(continuous[-2] - continuous[-1]) < 1e-9
 
 
-def test_what_stays_discontinuous_and_the_damped_variant():
-    """A level whose rows lie in the row space of the level above (a conflict): as the upper
-    level's activation a -> 1, J~ = J (I - a J_1^+ J_1) loses rank and the continuous
-    recursion grows as 1 / (1 - a), then drops at a = 1. The damped variant (eta) stays
-    within gain |r| / (2 eta) and is Lipschitz across a = 1."""
+def test_a_conflicting_level_stays_bounded_where_the_level_by_level_recursion_grew():
+    """A level whose rows lie in the row space of the level above (a conflict), as the upper
+    level's activation a -> 1: a recursion that blends level by level, J~ = J (I - a J_1^+ J_1),
+    grows as 1 / (1 - a) (the continuous method of issue 14 did). The blend of the classical
+    solutions is their convex combination: within the larger of the two and Lipschitz in a
+    (here exactly linear: one fractional coordinate). The damped variant stays within
+    gain |r| / (2 eta)."""
     top_J, e1, e2 = np.eye(3)[:2], np.array([1.0, -1.0]), np.array([2.0])
     J2 = np.array([[1.0, 1.0, 0.0]])  # in the row space of the top level, and not realised by it
 
     def build(a):
         return [Level(top_J, e1, activation=a), Level(J2, e2)]
 
-    near = 1.0 - np.logspace(-1, -9, 9)
-    norms = np.linalg.norm(_sweep("continuous", near, build), axis=1)
-    np.testing.assert_allclose(norms * (1.0 - near), norms[0] * 0.1, rtol=0.15)  # ~ 1 / (1 - a)
-    assert np.linalg.norm(get_stack("continuous")(build(1.0))) < 2.0
+    stack, grid = get_stack("continuous"), np.linspace(0.0, 1.0, 2001)
+    ends = [stack(build(0.0)), stack(build(1.0))]
+    blended = _sweep("continuous", grid, build)
+    np.testing.assert_allclose(blended, np.outer(1.0 - grid, ends[0]) + np.outer(grid, ends[1]), atol=1e-12)
+    recursive = []  # the level-by-level blend, for contrast
+    for a in 1.0 - np.logspace(-1, -9, 9):
+        Jt = J2 @ (np.eye(3) - a * np.linalg.pinv(top_J) @ top_J)
+        recursive.append(np.linalg.norm(np.linalg.pinv(Jt) @ (-0.5 * e2 - J2 @ (a * np.linalg.pinv(top_J) @ (-0.5 * e1)))))
+    assert recursive[-1] > 1e7 * recursive[0] / 10 and np.linalg.norm(blended, axis=1).max() < 2.0
     eta = 0.1
-    grid = np.linspace(0.0, 1.0, 2001)
     damped = _sweep("continuous", grid, build, eta=eta)
     assert np.linalg.norm(damped, axis=1).max() <= 1.0 + 0.5 * 3.0 / (2 * eta)
     assert max_rate(grid, damped) < 1e3
@@ -192,6 +198,22 @@ def test_the_part_due_to_g_is_zero_when_the_stack_leaves_no_null_space():
             cmd = stack.command(levels, g)
             np.testing.assert_allclose(cmd.secondary, 0.0, atol=1e-12)
             np.testing.assert_allclose(cmd.projector, 0.0, atol=1e-12)
+
+
+def test_a_level_below_levels_that_hold_every_direction_adds_nothing():
+    """Regression: three joints held by a top level (classical holds a row at any h > 0), an
+    ill-conditioned camera-like task on the four others, a posture below: the recursion
+    P_{i-1} - N_i left the posture J~ with singular values ~1e-14 (eps kappa) and q̇ ~ 1e13;
+    the projector onto the null space of the rows held is exactly 0 here."""
+    rng = np.random.default_rng(6)
+    U, _, Vt = np.linalg.svd(rng.standard_normal((8, 7)))
+    camera = U[:, :6] @ np.diag([4.0, 2.7, 0.7, 0.02, 0.01, 0.005]) @ Vt[:6]
+    joints = Level(np.eye(7), rng.standard_normal(7) * 1e-2, np.r_[1e-97, 1e-90, 1e-100, 0, 0, 0, 0])
+    levels = [joints, Level(camera, rng.standard_normal(8))]
+    stack = get_stack("classical")
+    with_posture = stack.command([*levels, Level(np.eye(7), rng.standard_normal(7))])
+    np.testing.assert_allclose(with_posture.qdot, stack(levels), atol=1e-9)
+    assert np.abs(with_posture.projector).max() < 1e-12
 
 
 # --- hqp and wls -------------------------------------------------------------------------
@@ -442,7 +464,8 @@ def test_bad_levels_and_calls_are_named_errors():
          r"the closed_form formulation takes no constraint \(levels\[0\] has \['error_decrease'\]\); use "
          r"formulation='wls'"),
         (lambda: get_stack("continuous", max_buffer=1)([Level(J, e, h=[0.5, 0.5])]), BufferTooLargeError,
-         r"continuous: a level has 2 rows with 0 < h < 1, more than max_buffer=1"),
+         r"continuous: the stack has 2 fractional activations \(rows with 0 < h < 1, levels with 0 < "
+         r"activation < 1\), more than max_buffer=1"),
         (lambda: get_stack("classical", "hqp", "numpy")([Level(J, e, constraints=[JointLimits(
             q_min=-np.ones(3), q_max=np.ones(3), qdot_max=np.ones(3))])]), DomainError, r"needs context.q"),
     ]

@@ -7,8 +7,9 @@ r_i = -gain_i e_i - J_i qdot_{i-1} (what level i asks beyond what the levels abo
 
 - :class:`Classical`: X_i = (H_i J~_i)^+ H_i, N_i = X_i J~_i, H_i = activation_i diag(h_i):
   law (18) at depth 1; the activation cancels inside the pseudo-inverse.
-- :class:`Continuous`: X_i = activation_i J~_i^(+)H_i, N_i = X_i J~_i, the continuous inverse
-  (40) over the b buffer rows of the level (2^b subsets): law (43) at depth 1.
+- :class:`Continuous`: the continuous inverse (40) over the whole stack: the multilinear
+  blend, over every fractional row and level activation, of the classical recursion at the
+  binary activations (2^b of them): law (43) at depth 1.
 - :class:`Intermediate`: X_i = (J~_i)^+ diag(activation_i h_i) (intermediate desired values:
   the level's desired task velocity blended row by row between -gain_i e_i and
   J_i qdot_{i-1}), N_i = (J~_i)^+ J~_i: the level keeps its degrees of freedom whatever a.
@@ -16,8 +17,9 @@ r_i = -gain_i e_i - J_i qdot_{i-1} (what level i asks beyond what the levels abo
 ``eta`` > 0 replaces every pseudo-inverse by the damped inverse (31)-(32) (the damped
 variant: bounded where J~_i loses rank because of the levels above). :meth:`step` is the
 closed form of one level; :meth:`pieces` the least-squares problems the ``hqp`` cascade
-solves for it, min ||M z - t||^2 with weight w: X_i r_i = sum w M^+ t and N_i = sum w M^+ M
-(one per subset of the buffer rows for :class:`Continuous`, as (43) is solved today).
+solves for it, min ||M z - t||^2 with weight w: X_i r_i = sum w M^+ t and N_i = sum w M^+ M.
+:class:`Continuous` has neither: every formulation blends its classical solutions
+(:meth:`Continuous.patterns`).
 
 :class:`Weighted` is the soft-priority alternative: one weighted least-squares problem.
 """
@@ -29,15 +31,8 @@ from typing import ClassVar
 import numpy as np
 
 from qpvfs.errors import BufferTooLargeError, DomainError
-from qpvfs.operators import (
-    DEFAULT_MAX_BUFFER,
-    _continuous_operators,
-    _damped_pinv,
-    _default_rtol,
-    _identity,
-    _rank_factors,
-    _subset_rows,
-)
+from qpvfs.hierarchy.level import Level
+from qpvfs.operators import DEFAULT_MAX_BUFFER, _damped_pinv, _default_rtol, _rank_factors, _subset_table
 from qpvfs.task import Task
 from qpvfs.validation import check_count, check_damping, check_positive
 
@@ -56,6 +51,18 @@ def projected_rtol(J: np.ndarray, Jt: np.ndarray) -> float:
     return rtol if size >= full else (np.inf if size == 0.0 else rtol * full / size)
 
 
+def null_projector(A: np.ndarray) -> np.ndarray:
+    """W W^T, W the right singular vectors of ``A`` at or below numpy's cut (max(k, n) eps
+    sigma_max): the projector onto null(A) from one SVD of the rows the levels above hold.
+    The recursion P_{i-1} - N_i carries the errors of every level's V, eps kappa (3e-15 to
+    4e-14 on an arm's camera task), which the next level's pseudo-inverse amplifies; this
+    one is within eps, and exactly of rank dim null(A)."""
+    _, s, vt = np.linalg.svd(A, full_matrices=True)
+    rank = int(np.count_nonzero(s > _default_rtol(A.shape) * s[0])) if s.size and s[0] > 0.0 else 0
+    W = vt[rank:]
+    return W.T @ W
+
+
 def inverse_and_projector(M: np.ndarray, eta: float, rtol: float) -> tuple[np.ndarray, np.ndarray]:
     """(M^+, M^+ M) with singular values at most rtol sigma_max cut, M^+ M = V V^T over the
     kept ones (a projector to eps, where the product rounds to kappa eps); with eta > 0 the
@@ -69,23 +76,6 @@ def inverse_and_projector(M: np.ndarray, eta: float, rtol: float) -> tuple[np.nd
     if s.size and s[-1] <= rtol * s[0]:  # M = 0 within rtol: nothing kept
         return np.zeros(M.shape[::-1]), np.zeros((M.shape[1],) * 2)
     return (vt.T / s) @ u.T, vt.T @ vt
-
-
-def _buffer(name: str, h: np.ndarray, max_buffer: int) -> np.ndarray:
-    """The indices of the rows with 0 < h < 1, at most ``max_buffer`` of them."""
-    buffer = np.flatnonzero((h > 0.0) & (h < 1.0))
-    if buffer.size > max_buffer:
-        raise BufferTooLargeError(f"{name}: a level has {buffer.size} rows with 0 < h < 1, more than "
-                                  f"max_buffer={max_buffer}; the cost grows as 2^b pseudo-inverses "
-                                  f"(raise max_buffer to allow it)")
-    return buffer
-
-
-def damped_continuous_inverse(J: np.ndarray, h: np.ndarray, eta: float, buffer: np.ndarray) -> np.ndarray:
-    """(40) with every (H_S J)^+ replaced by the damped (H_S J)^dagger (one batched SVD)."""
-    rows, weights = _subset_rows(h, buffer)
-    u, s, vt = np.linalg.svd(rows[:, :, None] * J, full_matrices=False)
-    return np.einsum("s,sji,sj,skj->ik", weights, vt, s / (s * s + eta * eta), u)
 
 
 def _params(method, params: dict) -> dict:
@@ -121,6 +111,12 @@ class Method:
         values at most ``rtol`` sigma_max cut (:func:`projected_rtol`)."""
         raise NotImplementedError
 
+    def held(self, level) -> np.ndarray | None:
+        """The rows of ``level`` whose directions it holds from the levels below (for
+        :func:`null_projector` of all the rows held so far), or None where P_i = P_{i-1} - N_i
+        is not a projector (the damped variant)."""
+        return None
+
     def pieces(self, Jt: np.ndarray, r: np.ndarray, level) -> list[tuple[float, np.ndarray, np.ndarray]]:
         """[(w, M, t)]: X_i r_i = sum w M^+ t and N_i = sum w M^+ M."""
         raise NotImplementedError
@@ -136,6 +132,9 @@ class Classical(Method):
         X, N = inverse_and_projector(w[:, None] * Jt, self.eta, rtol)
         return X @ (w * r), N
 
+    def held(self, level):
+        return None if self.eta else level.J[level.weights > 0.0]
+
     def pieces(self, Jt, r, level):
         w = level.weights
         M = w[:, None] * Jt
@@ -143,36 +142,55 @@ class Classical(Method):
 
 
 class Continuous(Method):
-    """X_i = activation_i J~_i^(+)H_i, the continuous inverse (40): law (43) at depth 1.
+    """The continuous inverse (40) of the whole stack: q̇ = sum_S w_S q̇_S, the multilinear
+    interpolation over the stack's fractional coordinates (each row with 0 < h < 1 and
+    each level with 0 < activation < 1) of the classical (lexicographic) solutions q̇_S at
+    their binary values S, w_S = prod_{c in S} c prod_{c not in S} (1 - c) (as (40) weighs
+    the subsets of a task's rows); the part due to g and the projector blend the same way.
+    Law (43) at depth 1. ``max_buffer`` caps the fractional coordinates of the stack (2^b
+    classical solutions). :meth:`patterns` gives the binary stacks and their weights."""
 
-    ``max_buffer`` caps the buffer rows (0 < h < 1) of one level (2^b pseudo-inverses)."""
-
-    name, equation = "continuous", "000 (40), (43), recursive"
+    name, equation = "continuous", "000 (40), (43), over the stack"
     defaults = {"eta": 0.0, "max_buffer": DEFAULT_MAX_BUFFER}
 
     def __init__(self, **params):
         super().__init__(**params)
         self.max_buffer = check_count("max_buffer", self.params["max_buffer"])
+        self.classical = Classical(eta=self.eta)
 
-    def step(self, Jt, r, level, rtol):
-        a = level.activation
-        if a == 0.0:
-            return np.zeros(Jt.shape[1]), 0.0
-        buffer = _buffer(self.name, level.h, self.max_buffer)
-        if self.eta:
-            X = a * damped_continuous_inverse(Jt, level.h, self.eta, buffer)
-            return X @ r, X @ Jt
-        if not np.isfinite(rtol):  # J~ = 0: the levels above took every direction
-            return np.zeros(Jt.shape[1]), 0.0
-        X, P = _continuous_operators(Jt, level.h, self.max_buffer, rtol)  # P = I - sum w_S V_S V_S^T
-        return a * (X @ r), a * (_identity(Jt.shape[1]) - P)
+    def patterns(self, levels) -> list[tuple[float, list]]:
+        """[(w_S, the levels at S)] with w_S > 0: each fractional row or level at 0 and at 1
+        (a level at activation 0 is kept, its rows at weight 0: its hard rows still hold)."""
+        coords = []  # (level, row or None for the whole level, value)
+        for i, level in enumerate(levels):
+            if 0.0 < level.activation < 1.0:
+                coords.append((i, None, level.activation))
+            coords += [(i, int(r), level.h[r]) for r in np.flatnonzero((level.h > 0.0) & (level.h < 1.0))]
+        if len(coords) > self.max_buffer:
+            raise BufferTooLargeError(f"{self.name}: the stack has {len(coords)} fractional activations (rows "
+                                      f"with 0 < h < 1, levels with 0 < activation < 1), more than max_buffer="
+                                      f"{self.max_buffer}; the cost grows as 2^b classical solutions (raise "
+                                      f"max_buffer to allow it)")
+        values = np.array([c[2] for c in coords])
+        out = []
+        for subset in _subset_table(len(coords)):
+            weight = float(np.where(subset, values, 1.0 - values).prod())
+            if weight > 0.0:
+                out.append((weight, [self._binary(i, level, coords, subset) for i, level in enumerate(levels)]))
+        return out
 
-    def pieces(self, Jt, r, level):
-        a = level.activation
-        if a == 0.0:
-            return []
-        rows, weights = _subset_rows(level.h, _buffer(self.name, level.h, self.max_buffer))
-        return [(a * w, s[:, None] * Jt, s * r) for w, s in zip(weights, rows) if w]
+    @staticmethod
+    def _binary(i: int, level, coords, subset):
+        """``level`` (index i) at the binary values ``subset`` of the stack's ``coords``."""
+        h, a = (level.h >= 1.0).astype(float), float(level.activation >= 1.0)
+        for (j, row, _), on in zip(coords, subset):
+            if j == i and row is None:
+                a = float(on)
+            elif j == i:
+                h[row] = float(on)
+        if a == level.activation and np.array_equal(h, level.h):
+            return level
+        return Level(level.J, level.e, h, a, level.gain, level.constraints)
 
 
 class Intermediate(Method):
@@ -185,6 +203,9 @@ class Intermediate(Method):
     def step(self, Jt, r, level, rtol):
         X, N = inverse_and_projector(Jt, self.eta, rtol)
         return X @ (level.weights * r), N
+
+    def held(self, level):
+        return None if self.eta else level.J
 
     def pieces(self, Jt, r, level):
         return [(1.0, Jt, level.weights * r)]

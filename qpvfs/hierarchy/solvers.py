@@ -19,10 +19,10 @@ from qpvfs.formulations.base import FEASIBILITY_TOL, _active_projector
 from qpvfs.formulations.closed_form import ClosedForm
 from qpvfs.formulations.qp import task_qp
 from qpvfs.formulations.wls import Wls, damped_projector
-from qpvfs.hierarchy.methods import projected_rtol
+from qpvfs.hierarchy.methods import null_projector, projected_rtol
 from qpvfs.task import Task
 
-__all__ = ["KERNEL_TOL", "Cascade", "DaqpNative", "WeightedWls", "closed_form", "weighted_closed_form"]
+__all__ = ["KERNEL_TOL", "Blend", "Cascade", "DaqpNative", "WeightedWls", "closed_form", "weighted_closed_form"]
 
 #: an eigenvalue of P_{i-1} at most this counts as a direction the levels above fix fully
 KERNEL_TOL = 1e-10
@@ -35,13 +35,43 @@ def _residual(level, gain: float, qdot: np.ndarray) -> np.ndarray:
 
 def closed_form(method, levels, gains, g, hards, n):
     """The recursion of :mod:`qpvfs.hierarchy.methods` with its closed-form steps."""
-    P, qdot = np.eye(n), np.zeros(n)
+    P, qdot, held = np.eye(n), np.zeros(n), np.zeros((0, n))
     for level, gain in zip(levels, gains):
         if level.J.shape[0]:
             Jt = level.J @ P
             dq, N = method.step(Jt, _residual(level, gain, qdot), level, projected_rtol(level.J, Jt))
-            qdot, P = qdot + dq, P - N
+            qdot, (P, held) = qdot + dq, _next_projector(method, level, P, N, held)
     return qdot, None if g is None else P @ g, P
+
+
+def _next_projector(method, level, P, N, held):
+    """(P_i, the rows held so far): the projector onto the null space of every row held
+    (:func:`~qpvfs.hierarchy.methods.null_projector`), or P_{i-1} - N_i where the method
+    holds no rows (the damped variant)."""
+    rows = method.held(level)
+    if rows is None:
+        return P - N, held
+    held = np.vstack([held, rows])
+    return (null_projector(held) if held.shape[0] else P), held
+
+
+class Blend:
+    """:class:`~qpvfs.hierarchy.methods.Continuous` on ``solver``: its classical solutions at
+    the stack's binary patterns, blended by their weights (qdot, the part due to g, the
+    projector). A convex combination keeps every hard row (each pattern's command does)."""
+
+    def __init__(self, solver):
+        self.solver = solver
+
+    def __call__(self, method, levels, gains, g, hards, n):
+        qdot, secondary, projectors = np.zeros(n), None if g is None else np.zeros(n), []
+        for w, binary in method.patterns(levels):
+            main, part, P = self.solver(method.classical, binary, gains, g, hards, n)
+            qdot += w * main
+            if part is not None:
+                secondary += w * part
+            projectors.append((w, P))
+        return qdot, secondary, lambda: sum(w * (P() if callable(P) else P) for w, P in projectors)
 
 
 def _merge(hard, rows):
@@ -144,7 +174,7 @@ class Cascade:
                 except SolverError as err:
                     raise _infeasible(err, f"levels[{i}]") from err
                 N += w * N_M
-            qdot, P = qdot + dq, P - N
+            qdot, P = qdot + dq, P - N  # V V^T per piece (the hard rows' free directions read it)
         return self._last(qdot, P, g, hard)
 
     def _update(self, M, t, null, ridge):

@@ -11,7 +11,7 @@ from qpvfs.errors import BackendError, DomainError, ShapeError, UnknownNameError
 from qpvfs.formulations import DEFAULT_BACKEND, RESOLUTION_FACTOR
 from qpvfs.hierarchy.level import Level
 from qpvfs.hierarchy.methods import METHODS
-from qpvfs.hierarchy.solvers import Cascade, DaqpNative, WeightedWls, closed_form, weighted_closed_form
+from qpvfs.hierarchy.solvers import Blend, Cascade, DaqpNative, WeightedWls, closed_form, weighted_closed_form
 from qpvfs.validation import as_vector, check_nonnegative, check_positive
 
 __all__ = ["NATIVE_BACKEND", "Stack", "get_stack", "valid_pairs"]
@@ -111,7 +111,7 @@ def get_stack(method: str, formulation: str = "closed_form", backend=None, gain:
     if formulation == "closed_form":
         if backend is not None:
             raise DomainError(f"the closed_form formulation takes no backend; got backend={backend!r}")
-        solver = weighted_closed_form if method == "weighted" else closed_form
+        solver = weighted_closed_form if method == "weighted" else _blended(method, closed_form)
         return Stack(built, formulation, solver, gain, None, shown)
     if backend == NATIVE_BACKEND and formulation == "hqp":
         if method != "classical" or built.eta:
@@ -127,7 +127,12 @@ def get_stack(method: str, formulation: str = "closed_form", backend=None, gain:
         _check_resolution(built.damping, backend)
         return Stack(built, formulation, WeightedWls(backend), gain, backend.name, shown)
     own["ridge"] = check_nonnegative("ridge", own["ridge"])
-    return Stack(built, formulation, Cascade(backend, own["ridge"]), gain, backend.name, shown)
+    return Stack(built, formulation, _blended(method, Cascade(backend, own["ridge"])), gain, backend.name, shown)
+
+
+def _blended(method: str, solver):
+    """``solver``, blended over the stack's binary patterns for ``continuous`` (:class:`Blend`)."""
+    return Blend(solver) if method == "continuous" else solver
 
 
 def _check_resolution(damping: float, backend: Backend) -> None:
