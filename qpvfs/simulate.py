@@ -114,7 +114,7 @@ class ClosedLoop:
         self.secondary_motion = scenario.secondary_motion(self.robot)
         self.iterations = scenario.iterations if iterations is None else check_count("iterations", iterations, 1)
         self._capacity = min(self.iterations, LOG_CHUNK)  # grown on demand (:meth:`_grow`)
-        k, p, n = self.features.s.size, self.features.behind.size, self.robot.dof
+        k, p, n = self._task_size(), self.features.behind.size, self.robot.dof
         self._joint_space = self.robot.joint_space
         self._measure = None if perturbation is None else _Measurement(perturbation, scenario, self.features,
                                                                          self.iterations, n)
@@ -130,6 +130,10 @@ class ClosedLoop:
 
     compiled_step = True
     """Whether the kernels of :mod:`qpvfs.kernels.loop` may run this loop's iteration."""
+
+    def _task_size(self) -> int:
+        """k, the logged task's rows (``e``, ``s``, ``h``)."""
+        return self.features.s.size
 
     def _reads_context(self) -> bool:
         """Whether the law reads a :class:`~qpvfs.command.Context`."""
@@ -385,12 +389,20 @@ class StackLoop(ClosedLoop):
         super().__init__(scenario, run, iterations)
         self.tasks = [make_task(spec, self.robot, self.features) for spec in self.specs]
         self._hard = hard_rows(run.constraints, self.robot, scenario.dt)
+        camera = next((task for task in self.tasks if task.spec.kind == "image_points"), None)
+        self._camera_rows = slice(None) if camera is None else camera.feature_rows
         self._rule_sources = [None if spec.schedule.kind != "rule" else
                               next(j for j, other in enumerate(self.specs) if other.name == spec.schedule.level)
                               for spec in self.specs]
 
     def _reads_context(self) -> bool:
         return bool(self.run.constraints)
+
+    def _task_size(self) -> int:
+        """The camera task's rows: its level's points (every point without one)."""
+        camera = next((spec for spec in self.specs if spec.kind == "image_points"), None)
+        points = None if camera is None else camera.params.get("points")
+        return self.features.s.size if points is None else 2 * len(points)
 
     def _extra_columns(self) -> dict[str, int]:
         """e_X, h_X (k_X) and activation_X (1) of every level X, then ``weights`` (K)."""
@@ -436,11 +448,12 @@ class StackLoop(ClosedLoop):
         start = perf_counter()
         cmd = self.law.command_unchecked(levels, g, context)
         log["law_us"][i] = 1e6 * (perf_counter() - start)
-        e = np.subtract(features.s, features.s_star, out=log["e"][i])
+        rows = self._camera_rows
+        log["e"][i] = e = (features.s - features.s_star)[rows]
         log["qdot"][i], self._projectors[i] = cmd.qdot, cmd.projector
         if g is not None:
             log["g"][i], log["secondary"][i] = g, cmd.secondary
-        log["s"][i], log["h"][i], log["behind"][i] = features.s, features.h, features.behind
+        log["s"][i], log["h"][i], log["behind"][i] = features.s[rows], features.h[rows], features.behind
         self._cMo[i] = cMo.homogeneous
         if self._joint_space:
             log["v"][i], log["q"][i] = robot.camera_twist(cmd.qdot), robot.q

@@ -7,8 +7,8 @@ through a :mod:`qpvfs.hierarchy` stack. The file format is in ``docs/scenarios.m
 
 Task kinds (n joint velocities; the camera task's J = L cJc, e = s - s*):
 
-- ``image_points``: the camera task, every point, h the image-border buffer of seed 000
-  eq. (48) (``camera.buffer_px``).
+- ``image_points``: the camera task on the target's ``points`` (indices, default every
+  point), h the image-border buffer of seed 000 eq. (48) (``camera.buffer_px``).
 - ``point_centering``: image point ``point`` kept at ``centre`` (normalised coordinates,
   default the principal point): its two rows of the camera task, with that point's h.
 - ``joint_limits``: one row per joint, J = I, e_j = q_j - clip(q_j, lo_j + b_j, hi_j - b_j)
@@ -35,7 +35,7 @@ __all__ = ["LevelSpec", "SCHEDULE_KINDS", "Schedule", "TASK_KINDS", "Task", "har
 TASK_KINDS = ("image_points", "point_centering", "joint_limits", "posture")
 SCHEDULE_KINDS = ("always", "step", "ramp", "rule")
 _SHAPES = ("smooth", "linear")
-_TASK_KEYS = {"image_points": (), "point_centering": ("point", "centre"), "joint_limits": ("buffer",),
+_TASK_KEYS = {"image_points": ("points",), "point_centering": ("point", "centre"), "joint_limits": ("buffer",),
               "posture": ("q_ref",)}
 _SCHEDULE_KEYS = {"always": (), "step": ("at", "initial"), "ramp": ("at", "duration", "initial", "shape"),
                   "rule": ("level", "below", "above", "duration", "initial")}
@@ -129,6 +129,10 @@ def _level(table: TomlTable, taken: list[str]) -> LevelSpec:
     if name in taken:
         raise table.fail("name", f"a name unique in the stack (default: the kind); taken: {taken}", name)
     params = {}
+    if kind == "image_points" and "points" in table.data:
+        params["points"] = tuple(table.get("points", "a non-empty list of distinct point indices (integers >= 0)",
+                                           lambda v: isinstance(v, list) and v and len(set(v)) == len(v) and all(
+                                               isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v)))
     if kind == "point_centering":
         params["point"] = table.get("point", "a point index, an integer >= 0",
                                     lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0)
@@ -183,12 +187,26 @@ class Task:
         raise NotImplementedError
 
 
+def _point_rows(spec: LevelSpec, key: str, points, features) -> np.ndarray:
+    """The feature rows (2j, 2j + 1) of the target's points ``points``, checked against it."""
+    p = features.behind.size
+    if max(points) >= p:
+        raise ScenarioError(f"key 'levels.{spec.name}.{key}': expected point indices below {p} (the target's "
+                            f"points); found {list(points) if key == 'points' else points[0]}")
+    return np.ravel([(2 * j, 2 * j + 1) for j in points])
+
+
 class ImagePoints(Task):
-    """The camera task: J = L cJc, e = s - s*, h of eq. (48)."""
+    """The camera task: J = L cJc, e = s - s*, h of eq. (48), on the level's points."""
+
+    def __init__(self, spec, robot, features):
+        super().__init__(spec, robot, features)
+        points = spec.params.get("points")
+        self.feature_rows = slice(None) if points is None else _point_rows(spec, "points", points, features)
 
     def rows(self, camera_J):
-        features = self.features
-        return camera_J, features.s - features.s_star, features.h
+        rows, features = self.feature_rows, self.features
+        return camera_J[rows], (features.s - features.s_star)[rows], features.h[rows]
 
 
 class PointCentering(Task):
@@ -196,11 +214,7 @@ class PointCentering(Task):
 
     def __init__(self, spec, robot, features):
         super().__init__(spec, robot, features)
-        p = features.behind.size
-        if spec.params["point"] >= p:
-            raise ScenarioError(f"key 'levels.{spec.name}.point': expected a point index below {p} (the "
-                                f"target's points); found {spec.params['point']}")
-        self._rows = slice(2 * spec.params["point"], 2 * spec.params["point"] + 2)
+        self._rows = _point_rows(spec, "point", (spec.params["point"],), features)
         self._centre = np.array(spec.params["centre"])
 
     def rows(self, camera_J):
