@@ -218,6 +218,18 @@ def test_a_level_below_levels_that_hold_every_direction_adds_nothing():
 
 # --- hqp and wls -------------------------------------------------------------------------
 
+@pytest.mark.parametrize("backend", ["proxsuite", "osqp", "qpsolvers:daqp", "numpy"])
+def test_hqp_classical_holds_a_level_whose_rows_all_have_tiny_activations(backend):
+    """Regression: classical holds every row with h > 0 ((H J)^+ H does not depend on a
+    common scale of H); its QP had M = h J with h = 1e-97 (a joint at its buffer's edge),
+    a Hessian of 1e-194 that every backend read as no task: 0.47 off the closed form."""
+    rng = np.random.default_rng(7)
+    levels = [Level(rng.standard_normal((3, N)), rng.standard_normal(3), np.full(3, 1e-97)),
+              Level(rng.standard_normal((3, N)), rng.standard_normal(3))]
+    np.testing.assert_allclose(get_stack("classical", "hqp", backend)(levels), get_stack("classical")(levels),
+                               atol=HQP_TOL[backend])
+
+
 @pytest.mark.parametrize("formulation", ["closed_form", "hqp"])
 @pytest.mark.parametrize("method", ["classical", "continuous"])
 def test_a_posture_below_a_rank_deficient_task_moves_only_in_its_null_space(method, formulation):

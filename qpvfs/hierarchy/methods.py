@@ -137,6 +137,8 @@ class Classical(Method):
 
     def pieces(self, Jt, r, level):
         w = level.weights
+        if not self.eta and w.max(initial=0.0) > 0.0:  # min ||W (J~ z - r)||^2 does not change with
+            w = w / w.max()  # W's scale (its damped one does): rows at h ~ 1e-97 made a QP of 1e-194
         M = w[:, None] * Jt
         return [(1.0, M, w * r)]
 
