@@ -178,11 +178,14 @@ def run_comparison(comparison: Comparison, on_run=None) -> list[RunResult]:
 
 
 def run_metrics(comparison: Comparison, result: RunResult) -> dict:
-    """The metrics of one run, JSON-ready: the run, then :func:`~qpvfs.metrics.summarize` and
+    """The metrics of one run, JSON-ready: the run (a stack run's ``law`` is ``stack:<method>``,
+    with its ``levels``), then :func:`~qpvfs.metrics.summarize` and
     :func:`~qpvfs.metrics.timings` (the machine-dependent ones, e.g. ``cost`` in µs)."""
     run = next(r for r in comparison.runs if r.label == result.label)
+    stack = comparison.scenario.stack_levels(run) if comparison.scenario.levels else ()
     return {
-        "law": run.law,
+        "law": f"stack:{run.law}" if stack else run.law,  # a stack's method is no single-task law
+        **({"levels": [spec.name for spec in stack]} if stack else {}),
         "params": run.params,
         "formulation": run.formulation,
         "backend": run.backend or "",

@@ -225,6 +225,14 @@ def test_a_comparison_without_a_sweep_table_is_refused():
         load_sweep("seed003_case1")
 
 
+def test_a_stack_comparison_is_refused(tmp_path):
+    path = tmp_path / "stack.toml"
+    path.write_text('scenario = "stack_centering_arm7"\n[sweep]\nsamples = 4\ndelay = true\n', encoding="utf-8")
+    with pytest.raises(ScenarioError, match=r"stack.toml: key 'sweep': expected the comparison of a single-task "
+                                            r"scenario .* 'stack_centering_arm7' is a stack of tasks"):
+        load_sweep(path)
+
+
 def test_the_command_sweeps_a_comparison_file_by_its_sweep_table(tmp_path):
     import io
 

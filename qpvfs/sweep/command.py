@@ -80,7 +80,12 @@ def load_sweep(source) -> tuple[Comparison, SweepSpec]:
         raise ScenarioError(f"{path.name}: key 'sweep': expected a [sweep] table (what the sweep perturbs); "
                             "found nothing (missing key)")
     spec = parse_sweep(data["sweep"], path.name)
-    return load_comparison(path), spec
+    comparison = load_comparison(path)
+    if comparison.scenario.levels:
+        raise ScenarioError(f"{path.name}: key 'sweep': expected the comparison of a single-task scenario (a "
+                            f"sweep perturbs one law's view of the target); scenario {comparison.scenario.name!r} "
+                            f"is a stack of tasks ([[levels]])")
+    return comparison, spec
 
 
 def _interval(value, low, high, percent: bool = False) -> str:
