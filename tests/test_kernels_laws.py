@@ -107,7 +107,7 @@ def _recorded_inputs():
     out = []
     for name, _ in bundled_scenarios():
         scenario = load_scenario(name)
-        for run in scenario.runs:
+        for run in () if scenario.levels else scenario.runs:  # a stack's levels call no single-task law
             if run.formulation != "closed_form":
                 continue
             with numpy_reference():  # its step reads loop.law.command_unchecked at every call

@@ -175,7 +175,8 @@ def test_the_arm_fast_path_is_refused_for_joints_that_do_not_integrate_as_q_plus
     assert _arm(np.random.default_rng(1)).euclidean_joints
 
 
-RUNS = [(name, run.label) for name, _ in bundled_scenarios() for run in load_scenario(name).runs]
+RUNS = [(name, run.label) for name, _ in bundled_scenarios() for run in load_scenario(name).runs
+        if not load_scenario(name).levels]  # a stack has no compiled iteration
 
 
 def _loops(name, label):

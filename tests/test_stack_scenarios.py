@@ -1,18 +1,21 @@
 """Stack scenarios ([[levels]]): parsing, task kinds, schedules and the stack loop."""
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.linalg import null_space
+from test_formulations import HQP_TOL
 
 from qpvfs.activation import transient
 from qpvfs.errors import ScenarioError
 from qpvfs.hierarchy import Level, get_stack
-from qpvfs.scenario import load_scenario
+from qpvfs.scenario import bundled_scenarios, load_scenario
 from qpvfs.scenario.levels import Schedule
 from qpvfs.scenario.toml import read_extended
 from qpvfs.scenario.files import find_scenario
-from qpvfs.simulate import simulate
+from qpvfs.simulate import make_loop, simulate
 
 
 def _data(name="stack_joint_limits_arm7"):
@@ -117,3 +120,52 @@ def test_joint_space_levels_need_an_arm():
     data["levels"].append({"kind": "posture"})
     with pytest.raises(ScenarioError, match=r"levels.posture.kind.*needs a joint-space robot"):
         load_scenario(data)
+
+
+def _conditions(levels):
+    """The condition number of each level's active rows projected on what the levels above
+    leave (sigma_max / the smallest singular value above 1e-12 sigma_max)."""
+    n = levels[0].J.shape[1]
+    held, out = np.zeros((0, n)), []
+    for level in levels:
+        rows = level.J[level.weights > 0.0]
+        basis = null_space(held) if held.shape[0] else np.eye(n)
+        sigma = np.linalg.svd(rows @ basis, compute_uv=False) if rows.size and basis.size else np.zeros(0)
+        kept = sigma[sigma > 1e-12 * sigma.max(initial=0.0)]
+        out.append(kept[0] / kept[-1] if kept.size else 1.0)
+        held = np.vstack([held, rows])
+    return out
+
+
+STACK_SCENARIOS = [name for name, _ in bundled_scenarios() if load_scenario(name).levels]
+
+
+@pytest.mark.parametrize("name", STACK_SCENARIOS)
+def test_every_closed_form_stack_run_equals_its_hqp_cascade(name):
+    """Every closed-form run of every bundled stack, its levels recorded over its first 10
+    iterations, re-solved by the hqp cascade on proxsuite: the same command to the
+    backend's accuracy times the condition number of the rows the stack holds (a QP's
+    residual tolerance moves the solution by up to that factor; the arm's camera task has
+    singular values down to 0.005), from the same inputs (a closed loop would amplify the
+    difference)."""
+    scenario = load_scenario(name)
+    runs = [run for run in scenario.runs if run.formulation == "closed_form" and run.law != "weighted"]
+    assert runs
+    for run in runs:
+        loop, calls = make_loop(scenario, run, 10), []
+        inner = loop.law.command_unchecked
+
+        def spy(levels, g, context, calls=calls, inner=inner):
+            calls.append((levels, g, context))
+            return inner(levels, g, context)
+
+        loop.law.command_unchecked = spy
+        for i in range(10):
+            loop.step(i)
+        cascade = replace(run, formulation="hqp", backend="proxsuite").build_law()
+        for i, (levels, g, context) in enumerate(calls):
+            ref = loop.log["qdot"][i]
+            condition = max(_conditions(levels))
+            np.testing.assert_allclose(cascade.command(levels, g, context=context).qdot, ref,
+                                       atol=HQP_TOL["proxsuite"] * condition * (1.0 + np.abs(ref).max()),
+                                       err_msg=f"{name}: {run.label}, iteration {i}")

@@ -133,7 +133,10 @@ class Classical(Method):
         return X @ (w * r), N
 
     def held(self, level):
-        return None if self.eta else level.J[level.weights > 0.0]
+        """The rows with a h above max(k, n) eps of the level's largest (below, the row is
+        zero to the pseudo-inverse's cut, and no QP resolves it)."""
+        w = level.weights
+        return None if self.eta else level.J[w > _default_rtol(level.J.shape) * w.max(initial=0.0)]
 
     def pieces(self, Jt, r, level):
         w = level.weights

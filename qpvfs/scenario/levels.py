@@ -202,7 +202,8 @@ class ImagePoints(Task):
     def __init__(self, spec, robot, features):
         super().__init__(spec, robot, features)
         points = spec.params.get("points")
-        self.feature_rows = slice(None) if points is None else _point_rows(spec, "points", points, features)
+        # an index array: the rows are copies (a Level holds them; features.h changes in place)
+        self.feature_rows = np.arange(features.s.size) if points is None else _point_rows(spec, "points", points, features)
 
     def rows(self, camera_J):
         rows, features = self.feature_rows, self.features
