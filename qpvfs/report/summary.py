@@ -50,9 +50,14 @@ SUMMARY_METRICS = (
 
 
 def run_name(m: dict) -> str:
-    """A run's name across comparisons: law (params) formulation [on backend]."""
+    """A run's name across comparisons: law (params) formulation [on backend]; a stack run's
+    also names its levels and the kinds of its hard rows."""
     params = ", ".join(f"{k}={v}" for k, v in sorted(m["params"].items()))
-    return f"{m['law']} ({params}) {m['formulation']}" + (f" on {m['backend']}" if m["backend"] else "")
+    name = f"{m['law']} ({params}) {m['formulation']}" + (f" on {m['backend']}" if m["backend"] else "")
+    if "levels" in m:
+        kinds = [c["kind"] for c in m.get("constraints", ())]
+        name += f" [{', '.join(m['levels'])}]" + (f" with hard {', '.join(kinds)}" if kinds else "")
+    return name
 
 
 def normalised(documents: Sequence[dict], metric: Normalised) -> dict[str, dict[str, float | None]]:
