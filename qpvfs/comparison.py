@@ -52,7 +52,7 @@ __all__ = [
     "scenario_comparison",
 ]
 
-FIGURE_NAMES = ("image", "velocity", "acceleration", "error", "activation", "secondary")
+FIGURE_NAMES = ("image", "velocity", "acceleration", "error", "activation", "secondary", "levels", "joints", "jumps")
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
 Three axes, each a small function of the logged arrays:
 
 - continuity: :func:`continuity` (largest command jump, acceleration peak overall and over
-  each buffer transit bounded by :func:`activation_events`), :func:`chattering`;
+  each buffer transit bounded by :func:`run_events`), :func:`chattering`; on a stack run,
+  :func:`event_peaks` (each insertion and removal of a level or of a row, its peak);
 - convergence: :func:`convergence`;
 - secondary-task freedom: :func:`secondary_freedom`;
 - the robot's limits: :func:`saturation` (iterations where the applied velocity is not the
@@ -19,6 +20,8 @@ tests their tolerances from :func:`tolerances`.
 Arrays used: ``t`` (N,) s, ``qdot`` and ``qdot_applied`` (N, n), ``e`` and ``h`` (N, k),
 ``secondary`` and ``g`` (N, n), ``projector_rank`` (N,), ``law_us`` (N,) µs; a missing
 optional array skips its metric (a missing ``qdot_applied`` means the command was applied).
+A stack run (:mod:`qpvfs.hierarchy`) adds ``weights`` (N, K), its rows' weights, whose
+events replace those of ``h``, and its levels' arrays (:func:`stack_levels`).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from qpvfs.errors import DomainError
+from qpvfs.errors import DomainError, ShapeError
 from qpvfs.trajectory import load_trajectory  # noqa: F401 (re-exported)
 
 __all__ = [
@@ -40,16 +43,20 @@ __all__ = [
     "Metric",
     "Tolerance",
     "Value",
+    "StackLevel",
     "activation_events",
     "chattering",
     "continuity",
     "convergence",
     "cost",
+    "event_peaks",
     "load_trajectory",
     "metric_columns",
-        "register_metric",
+    "register_metric",
+    "run_events",
     "saturation",
     "secondary_freedom",
+    "stack_levels",
     "summarize",
     "timings",
     "tolerances",
@@ -66,6 +73,16 @@ def _dt(traj: Mapping[str, np.ndarray]) -> float:
     return float(np.median(np.diff(t))) if t.size > 1 else float(traj.get("dt", 1.0))
 
 
+#: An event's kind -> its test on (value before, value after); the first two begin or end
+#: an insertion, the last two a removal.
+_KINDS = {
+    "leaves 0": lambda a, b: (a == 0.0) & (b > 0.0),
+    "reaches 1": lambda a, b: (a < 1.0) & (b == 1.0),
+    "leaves 1": lambda a, b: (a == 1.0) & (b < 1.0),
+    "reaches 0": lambda a, b: (a > 0.0) & (b == 0.0),
+}
+
+
 def activation_events(h: np.ndarray) -> list[dict]:
     """Iterations where a row's h leaves 0, reaches 1, leaves 1 or reaches 0.
 
@@ -75,15 +92,9 @@ def activation_events(h: np.ndarray) -> list[dict]:
     h = np.asarray(h, dtype=float)
     _, first_rows = np.unique(h.T, axis=0, return_index=True)
     events = []
-    kinds = {
-        "leaves 0": lambda a, b: (a == 0.0) & (b > 0.0),
-        "reaches 1": lambda a, b: (a < 1.0) & (b == 1.0),
-        "leaves 1": lambda a, b: (a == 1.0) & (b < 1.0),
-        "reaches 0": lambda a, b: (a > 0.0) & (b == 0.0),
-    }
     for row in sorted(first_rows):
         before, after = h[:-1, row], h[1:, row]
-        for kind, test in kinds.items():
+        for kind, test in _KINDS.items():
             for i in np.flatnonzero(test(before, after)):
                 events.append({"iteration": int(i + 1), "row": int(row), "kind": kind})
     return sorted(events, key=lambda event: (event["iteration"], event["row"]))
@@ -109,6 +120,86 @@ def _transits(events: list[dict], last: int) -> list[tuple[int, int]]:
     return spans
 
 
+class StackLevel(NamedTuple):
+    """One level of a stack run, as logged: ``name``, ``kind``, error ``e`` and per-row
+    activations ``h`` (N, k), whole-level ``activation`` (N,), and the ``columns`` of
+    ``weights`` that are its rows' (``activation * h``)."""
+
+    name: str
+    kind: str
+    e: np.ndarray
+    h: np.ndarray
+    activation: np.ndarray
+    columns: slice
+
+
+def stack_levels(traj: Mapping[str, np.ndarray]) -> list[StackLevel]:
+    """The levels of a stack run in priority order (``level_names``, ``level_kinds``, and per
+    level X ``e_X``, ``h_X``, ``activation_X``; ``weights`` their rows' weights side by side);
+    [] for a run without ``level_names``. A missing or misshapen array is a
+    :class:`ShapeError` naming it."""
+    if "level_names" not in traj:
+        return []
+    names, kinds = (np.asarray(traj.get(key, ())).ravel().tolist() for key in ("level_names", "level_kinds"))
+    if not names or len(kinds) != len(names) or "weights" not in traj:
+        raise ShapeError(f"a stack trajectory must hold level_names and level_kinds of one equal, non-zero length "
+                         f"and weights; got {len(names)} names, {len(kinds)} kinds, weights "
+                         f"{'present' if 'weights' in traj else 'missing'}")
+    weights = np.asarray(traj["weights"])
+    levels, start = [], 0
+    for name, kind in zip(names, kinds):
+        missing = [f"{key}_{name}" for key in ("e", "h", "activation") if f"{key}_{name}" not in traj]
+        if missing:
+            raise ShapeError(f"level {name!r} of level_names: the trajectory must hold {', '.join(missing)}; "
+                             f"it holds {sorted(traj)}")
+        e, h, activation = (np.asarray(traj[f"{key}_{name}"]) for key in ("e", "h", "activation"))
+        k = h.shape[1] if h.ndim == 2 else -1
+        if e.shape != (len(weights), k) or h.shape != e.shape or activation.shape != (len(weights),):
+            raise ShapeError(f"level {name!r} must log e_{name} and h_{name} of shape (N, k) and activation_{name} "
+                             f"of shape (N,) with N = {len(weights)} (the rows of weights); got "
+                             f"{e.shape}, {h.shape}, {activation.shape}")
+        levels.append(StackLevel(str(name), str(kind), e, h, activation.astype(float), slice(start, start + k)))
+        start += k
+    if weights.shape != (len(weights), start):
+        raise ShapeError(f"weights must have shape (N, {start}), one column per row of the levels; "
+                         f"got {weights.shape}")
+    return levels
+
+
+def run_events(traj: Mapping[str, np.ndarray]) -> list[dict]:
+    """The activation events of a run, in time order, each with the buffer ``transit``
+    [first, last] it bounds (:func:`_transits`).
+
+    Without ``weights``: :func:`activation_events` of ``h``. With them (a stack run): the
+    events of each level's weights (activation x h), a level's identical columns giving one
+    event; an event that the level's activation makes too (same kind, same iteration) is
+    the whole level's (``row`` None; its transit the activation's own), any other is a
+    row's (``row`` its index in the level); every stack event names its ``level``.
+    """
+    if "weights" not in traj:
+        if "h" not in traj:
+            return []
+        events = activation_events(traj["h"])
+        for event, span in zip(events, _transits(events, len(traj["h"]) - 1)):
+            event["transit"] = list(span)
+        return events
+    weights = np.asarray(traj["weights"], dtype=float)
+    events = []
+    for level in stack_levels(traj):
+        own = activation_events(level.activation[:, None])
+        whole = {(ev["iteration"], ev["kind"]): list(span) for ev, span in zip(own, _transits(own, len(weights) - 1))}
+        rows = activation_events(weights[:, level.columns])
+        found: dict[tuple[int, str], dict] = {}
+        for event, span in zip(rows, _transits(rows, len(weights) - 1)):
+            key = (event["iteration"], event["kind"])
+            if key in whole:
+                found.setdefault(key, {**event, "row": None, "level": level.name, "transit": whole[key]})
+            else:
+                found[key + (event["row"],)] = {**event, "level": level.name, "transit": list(span)}
+        events += found.values()
+    return sorted(events, key=lambda event: event["iteration"])
+
+
 def continuity(traj: Mapping[str, np.ndarray], window: int = 5) -> dict:
     """Largest ||Δq̇|| and acceleration peak ||Δq̇|| / dt, overall and per event.
 
@@ -116,7 +207,8 @@ def continuity(traj: Mapping[str, np.ndarray], window: int = 5) -> dict:
     so the peak is in rad/s²), the camera twist on the free camera ((m/s, rad/s), a norm
     mixing the two as the papers' figures do); dt is the median step of ``t`` (s).
     An event's peak is the largest acceleration over the buffer transit it bounds (from a
-    row's h leaving 0 or 1 to its reaching 0 or 1), widened by ``window`` iterations on each
+    row's h, or weight on a stack run, leaving 0 or 1 to its reaching 0 or 1; a whole
+    level's: its activation's; :func:`run_events`), widened by ``window`` iterations on each
     side: the rank change of a discontinuous law happens inside the transit, where h is
     tiny but not 0, rather than at its ends. ``noise_floor`` is the median acceleration
     over the steps outside every widened transit (None if there is none): the run's own
@@ -126,16 +218,47 @@ def continuity(traj: Mapping[str, np.ndarray], window: int = 5) -> dict:
     qdot = np.asarray(traj["qdot"], dtype=float)
     jumps = np.linalg.norm(np.diff(qdot, axis=0), axis=1) if len(qdot) > 1 else np.zeros(1)
     accel = jumps / _dt(traj)
-    events = activation_events(traj["h"]) if "h" in traj else []
-    transits = _transits(events, len(qdot) - 1)
+    events = run_events(traj)
+    transits = [tuple(event["transit"]) for event in events]
     for event, (first, last) in zip(events, transits):
         lo, hi = max(0, first - window - 1), min(accel.size, last + window)
-        event["transit"] = [first, last]
         event["peak_acceleration"] = float(accel[lo:hi].max()) if hi > lo else 0.0
     inside = _event_mask(transits, len(qdot), window)
     quiet = accel[~(inside[:-1] | inside[1:])] if len(qdot) > 1 else np.zeros(0)
     return {"max_jump": float(jumps.max()), "peak_acceleration": float(accel.max()), "events": events,
             "noise_floor": float(np.median(quiet)) if quiet.size else None}
+
+
+def event_peaks(traj: Mapping[str, np.ndarray], window: int = 5) -> list[dict]:
+    """One record per insertion or removal of a run: the buffer transits of
+    :func:`run_events`, each with the acceleration peak :func:`continuity` gives its events.
+
+    A record holds ``level`` (None without a stack), ``row`` (None: the whole level),
+    ``change`` ("insertion" when the transit begins with the weight leaving 0, or, open at
+    the run's start, ends with it reaching 1; "removal" when it leaves 1 or, open at the
+    start, reaches 0), ``first`` and ``last``
+    iterations and their times ``t_first``, ``t_last`` (s), ``peak_acceleration`` (as
+    :func:`continuity`'s) and ``peak_over_floor``, that peak over the run's noise floor (no
+    unit; None without a floor).
+    """
+    return _event_records(continuity(traj, window), np.asarray(traj["t"], dtype=float))
+
+
+def _event_records(cont: dict, t: np.ndarray) -> list[dict]:
+    """:func:`event_peaks` from the output of :func:`continuity`."""
+    records: dict[tuple, dict] = {}
+    floor = cont["noise_floor"]
+    for event in cont["events"]:
+        first, last = event["transit"]
+        key = (event.get("level"), event["row"], first, last)
+        if key in records:
+            continue
+        change = "insertion" if event["kind"] in ("leaves 0", "reaches 1") else "removal"  # its first event's
+        peak = event["peak_acceleration"]
+        records[key] = {"level": event.get("level"), "row": event["row"], "change": change, "first": first,
+                        "last": last, "t_first": float(t[first]), "t_last": float(t[last]),
+                        "peak_acceleration": peak, "peak_over_floor": peak / floor if floor else None}
+    return list(records.values())
 
 
 def _event_mask(transits: list[tuple[int, int]], size: int, window: int) -> np.ndarray:
@@ -161,8 +284,8 @@ def chattering(traj: Mapping[str, np.ndarray], window: int = 5) -> dict:
     big = np.abs(step) > CHATTER_STEP * np.abs(qdot).max(initial=0.0)
     reversal = (np.sign(step[1:]) * np.sign(step[:-1]) < 0.0) & big[1:] & big[:-1]
     per_iteration = np.r_[0, reversal.sum(axis=1), 0][: len(qdot)] if len(qdot) else np.zeros(0, int)
-    events = activation_events(traj["h"]) if "h" in traj else []
-    at_events = per_iteration[_event_mask(_transits(events, len(qdot) - 1), len(qdot), window)]
+    transits = [tuple(event["transit"]) for event in run_events(traj)]
+    at_events = per_iteration[_event_mask(transits, len(qdot), window)]
     return {"total": int(per_iteration.sum()), "at_events": int(at_events.sum())}
 
 
@@ -302,10 +425,13 @@ def tolerances() -> dict[tuple[str, str], Tolerance]:
 
 def _continuity_summary(traj: Mapping[str, np.ndarray], tol: float, window: int) -> dict:
     """The scalars of :func:`continuity` and :func:`chattering`; ``event_peak_over_floor`` is the
-    largest peak at an event over the noise floor (no unit; None without an event or a floor)."""
+    largest peak at an event over the noise floor (no unit; None without an event or a floor).
+    A stack run (with ``weights``) adds ``stack_events``, its :func:`event_peaks`; the other
+    runs' metrics keep their keys."""
     cont, chatter = continuity(traj, window), chattering(traj, window)
     event_peak = max((ev["peak_acceleration"] for ev in cont["events"]), default=0.0)
     floor = cont["noise_floor"]
+    stack = {"stack_events": _event_records(cont, np.asarray(traj["t"], dtype=float))} if "weights" in traj else {}
     return {
         "max_jump": cont["max_jump"],
         "peak_acceleration": cont["peak_acceleration"],
@@ -315,6 +441,7 @@ def _continuity_summary(traj: Mapping[str, np.ndarray], tol: float, window: int)
         "events": len(cont["events"]),
         "chattering": chatter["total"],
         "chattering_at_events": chatter["at_events"],
+        **stack,
     }
 
 

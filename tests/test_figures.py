@@ -33,7 +33,8 @@ def run(N=50, n=6, jump_at=30):
     h = np.ones((N, 4))
     h[:26, 2:] = np.linspace(0.0, 1.0, 26)[:, None]  # point 2 crosses the buffer, reaches 1 at 25
     return {"t": t, "s": s, "e": s - s[-1] + 1e-9, "qdot": qdot, "v": qdot[:, :6], "h": h,
-            "secondary": np.zeros((N, n)), "g": np.zeros((N, n))}
+            "secondary": np.zeros((N, n)), "g": np.zeros((N, n)), "q": np.zeros((N, n)),
+            "q_lower": -np.ones(n), "q_upper": np.ones(n)}
 
 
 @pytest.fixture(autouse=True)
@@ -74,7 +75,7 @@ def test_the_time_axis_is_cropped_to_where_things_happen():
     settled = 0.01 * (np.flatnonzero(norm < 1e-3 * norm[0])[0] + 1)  # s, after the events
     assert convergence_span(events) == pytest.approx(settled) and settled > 0.37
     for name, fig in _every_figure(events).items():
-        end = {"image": None, "error": settled}.get(name, 0.37)
+        end = {"image": None, "error": settled, "jumps": None}.get(name, 0.37)
         if end is not None:
             assert all(ax.get_xlim() == pytest.approx((0.0, end)) for ax in fig.axes if ax.get_visible()), name
     quiet = {"a": {**events["a"], "h": np.ones((400, 4))}}  # no event: up to ||e|| < 1e-3 ||e_0||
@@ -100,6 +101,7 @@ def test_every_axis_has_a_unit_and_the_arm_shows_joint_velocities_in_rad_s():
         for ax in (ax for ax in fig.axes if ax.get_visible()):
             assert "(" in ax.get_xlabel() and ax.get_ylabel(), (name, ax.get_title())
             assert "(" in ax.get_ylabel() or ax.get_ylabel() in ("cm/s", "deg/s", "rad/s"), (name, ax.get_ylabel())
+    plt.close("all")
     units = [ax.get_ylabel() for ax in velocity_figure(arm, arm=True).axes]
     assert units == ["cm/s", "deg/s", "rad/s"]
     assert [ax.get_ylabel() for ax in velocity_figure({"a": run()}).axes] == ["cm/s", "deg/s"]

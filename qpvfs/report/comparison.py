@@ -1,5 +1,6 @@
 """One comparison's report: ``DIR/<name>/`` with ``report.md`` (header, finding, metrics
-table, failed runs, figures), ``metrics.json``, ``metrics.csv`` and the PNG figures."""
+table, failed runs, for a stack comparison its insertions and removals, figures),
+``metrics.json``, ``metrics.csv`` and the PNG figures."""
 
 from __future__ import annotations
 
@@ -13,11 +14,14 @@ from qpvfs.report.tables import (columns, csv_text, markdown_table, metrics_rows
                                  timings_header)
 from qpvfs.simulate import RunResult
 
-__all__ = ["TIE_RTOL", "finding", "tied", "write_comparison_report"]
+__all__ = ["STACK_FIGURES", "TIE_RTOL", "finding", "tied", "write_comparison_report"]
 
 
 #: Values within this relative distance of the best are a tie in a finding (1 %).
 TIE_RTOL = 0.01
+#: The figures drawn only in a stack comparison (one of whose runs has levels): every other
+#: report stays as it was whatever its ``figures`` list (the default lists every figure).
+STACK_FIGURES = ("levels", "joints", "jumps")
 
 
 def tied(values: dict[str, float], best: float) -> list[str]:
@@ -61,14 +65,48 @@ def _figures(comparison: Comparison, results: list[RunResult], folder: Path) -> 
     runs = {r.label: r.trajectory for r in results if r.iterations}
     camera, arm = comparison.scenario.camera, comparison.scenario.robot.kind != "free_camera"
     context = {"image": {"bounds": camera.bounds, "eps": camera.eps}, "velocity": {"arm": arm},
-               "acceleration": {"arm": arm}}
+               "acceleration": {"arm": arm}, "levels": {"window": comparison.window},
+               "jumps": {"window": comparison.window}}
+    stack = _is_stack(runs.values())
+    joints = stack and any({"q", "q_lower", "q_upper"} <= set(traj) for traj in runs.values())
     names = []
     for name in comparison.figures:
-        if name == "secondary" and comparison.scenario.secondary is None:
+        if ((name == "secondary" and comparison.scenario.secondary is None) or (name in STACK_FIGURES and not stack)
+                or (name == "joints" and not joints)):
             continue
         save(FIGURES[name](runs, **context.get(name, {})), inside(folder, f"{name}.png"))
         names.append(name)
     return names
+
+
+def _is_stack(trajectories) -> bool:
+    """A stack comparison: one of its runs logs a stack's levels (:mod:`qpvfs.hierarchy`)."""
+    return any("level_names" in traj for traj in trajectories)
+
+
+def _events_section(results: list[RunResult], window: int, arm: bool) -> list[str]:
+    """The Markdown lines of a stack comparison's events table: one row per run and insertion
+    or removal (:func:`qpvfs.metrics.event_peaks`); none for any other comparison."""
+    from qpvfs.report.figures import event_label, stack_records
+
+    runs = {r.label: r.trajectory for r in results if r.iterations}
+    if not _is_stack(runs.values()):
+        return []
+    records, kinds = stack_records(runs, window)
+    rows = [[label, event_label(r["level"], kinds.get(r["level"], ""), r["row"]), r["change"],
+             f"{r['t_first']:.4g}" + (f" to {r['t_last']:.4g}" if r["last"] > r["first"] else ""),
+             r["peak_acceleration"], r["peak_over_floor"]] for label, rs in records.items() for r in rs]
+    quiet = [label for label, rs in records.items() if not rs]
+    return ["## Insertions and removals", "",
+            markdown_table(["run", "level or row", "change", "t (s)", "peak accel", "peak / floor"], rows), "",
+            "One row per insertion or removal: of a whole level (its activation leaving 0 until it reaches 1, "
+            "or leaving 1 until it reaches 0) or of one of its rows (its weight, activation × h, doing so; a "
+            "run without a stack: its camera task's h); t is that transit. Peak accel is the largest ‖Δq̇‖/dt "
+            f"over it widened by {window} iterations, {_accel_unit(arm)}; peak / floor divides it by the run's "
+            "noise floor (the median ‖Δq̇‖/dt outside every widened transit; metrics.json's "
+            "continuity.noise_floor): near 1, the command does not feel the change. A stack run's rows are in "
+            "its metrics.json too (continuity.stack_events)."
+            + (f" No insertion nor removal in: {', '.join(quiet)}." if quiet else ""), ""]
 
 
 def write_comparison_report(comparison: Comparison, results: list[RunResult], out: Path, env: dict) -> dict:
@@ -87,6 +125,7 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
     header, rows = metrics_rows(runs)
     timing_header, timing_rows = metrics_rows(runs, timing_columns())
     arm = comparison.scenario.robot.kind != "free_camera"
+    stack = _is_stack(r.trajectory for r in results)
     with staged_folder(inside(out, comparison.name)) as folder:
         figures = _figures(comparison, results, folder)
         inside(folder, "metrics.json").write_text(json_text(reproducible))
@@ -104,8 +143,8 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             f"dt = {comparison.scenario.dt} s, tolerance ‖e‖ < {comparison.scenario.tolerance}.", "",
             f"**Finding.** {document['finding']}.", "",
             "## Metrics", "", markdown_table(header, rows, [None] + [c.format for c in columns()]), "",
-            f"Peak accel is max ‖Δq̇‖/dt, {_accel_unit(arm)}; at events, over the buffer transits of the features "
-            f"(from h leaving 0 or 1 to h reaching 0 or 1), widened by {comparison.window} iterations. "
+            f"Peak accel is max ‖Δq̇‖/dt, {_accel_unit(arm)}; at events, over the buffer transits of "
+            f"{_transits_text(stack)}, widened by {comparison.window} iterations. "
             "Chattering counts the reversals of q̇: (component, iteration) pairs where q̇_j turns back with "
             "steps larger than 1 % of the run's largest |q̇| component on both sides (a continuous command's "
             "steps shrink to 0 where it turns); at events, over the widened buffer transits. "
@@ -114,12 +153,21 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             f"{TIE_RTOL:.0%} of the best as a tie. The law's cost per iteration on the machine that "
             "ran this report: [timings.md](timings.md).", "",
             *_failures(runs),
+            *_events_section(results, comparison.window, arm),
             "## Figures", "",
         ]
         for number, name in enumerate(figures, 1):
             lines += [f"![{name}]({name}.png)", "", f"*Figure {number}. {caption(name, arm)}*", ""]
         inside(folder, "report.md").write_text("\n".join(lines))
     return document
+
+
+def _transits_text(stack: bool) -> str:
+    """What the events of the metrics table are: the features' transits, and a stack's levels' and rows'."""
+    if not stack:
+        return "the features (from h leaving 0 or 1 to h reaching 0 or 1)"
+    return ("the features and, on a stack run, of its levels and their rows (from a level's activation, or a row's "
+            "weight activation × h, leaving 0 or 1 to its reaching 0 or 1)")
 
 
 def _accel_unit(arm: bool) -> str:

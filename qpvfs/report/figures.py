@@ -26,7 +26,8 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from qpvfs.metrics import activation_events  # noqa: E402
+from qpvfs.errors import DomainError  # noqa: E402
+from qpvfs.metrics import event_peaks, run_events, stack_levels  # noqa: E402
 
 __all__ = [
     "DPI",
@@ -37,9 +38,14 @@ __all__ = [
     "caption",
     "convergence_span",
     "error_figure",
+    "event_label",
     "image_figure",
+    "joints_figure",
+    "jumps_figure",
+    "levels_figure",
     "save",
     "secondary_figure",
+    "stack_records",
     "styles",
     "sweep_figure",
     "time_span",
@@ -80,10 +86,10 @@ def save(fig: Figure, path: Path) -> None:
 
 
 def time_span(runs: Runs) -> float:
-    """The end (s) of the common time axis: 1.5 x the last activation event of any run when
-    there are events, else :func:`convergence_span`; never beyond the longest run."""
-    last_event = max([0] + [ev["iteration"] for traj in runs.values() if "h" in traj
-                            for ev in activation_events(traj["h"])])
+    """The end (s) of the common time axis: 1.5 x the last activation event of any run
+    (:func:`~qpvfs.metrics.run_events`: of the weights on a stack run) when there are
+    events, else :func:`convergence_span`; never beyond the longest run."""
+    last_event = max([0] + [ev["iteration"] for traj in runs.values() for ev in run_events(traj)])
     return _time_at(runs, int(1.5 * last_event)) if last_event else convergence_span(runs)
 
 
@@ -301,6 +307,173 @@ def sweep_figure(sweeps: Mapping[str, tuple[np.ndarray, np.ndarray]], title: str
     return fig
 
 
+#: The hatch of a bar, by the line style of its run's (colour, line style) pair.
+_HATCHES = {"-": None, "--": "//", ":": "..", "-.": "xx"}
+#: Units of a level's error, by task kind (other kinds: "task units").
+_LEVEL_UNITS = {"image_points": "normalised image units", "point_centering": "normalised image units",
+                "joint_limits": "rad", "posture": "rad"}
+
+
+def _run_levels(traj, camera: str) -> list[tuple[str, str, np.ndarray, np.ndarray, np.ndarray | None]]:
+    """(name, kind, e, h, activation) of each level of a run: its stack's, or for a run
+    without one its camera task (``e``, ``h``) as level ``camera``, with no activation."""
+    levels = stack_levels(traj)
+    if levels:
+        return [(lv.name, lv.kind, lv.e, lv.h, lv.activation) for lv in levels]
+    return [(camera, "image_points", np.asarray(traj["e"]), np.asarray(traj["h"]), None)]
+
+
+def _camera_level(runs: Runs) -> str:
+    """The level a run without a stack is drawn with: the first image_points level of the
+    stack runs (their camera task, whose e and h the plain runs log), else "camera task"."""
+    return next((lv.name for traj in runs.values() for lv in stack_levels(traj) if lv.kind == "image_points"),
+                "camera task")
+
+
+def stack_records(runs: Runs, window: int = 5) -> tuple[dict[str, list[dict]], dict[str, str]]:
+    """label -> :func:`~qpvfs.metrics.event_peaks` of each run (the events of a run without a
+    stack named as the stack runs' camera level), and level name -> task kind."""
+    camera = _camera_level(runs)
+    stacks_first = sorted(runs.values(), key=lambda traj: "level_names" not in traj)  # levels in priority order
+    kinds = {name: kind for traj in stacks_first for name, kind, *_ in _run_levels(traj, camera)}
+    return {label: [{**r, "level": r["level"] or camera} for r in event_peaks(traj, window)]
+            for label, traj in runs.items()}, kinds
+
+
+def event_label(level: str, kind: str, row: int | None) -> str:
+    """A readable name for the row ``row`` of a level of ``kind`` (None: the whole level):
+    image points by point (P1 for rows 0 and 1), joint limits by joint (joint 1 for row 0)."""
+    if row is None:
+        return f"{level} (whole level)"
+    names = {"image_points": f"P{row // 2 + 1}", "joint_limits": f"joint {row + 1}"}
+    return f"{level} {names.get(kind, f'row {row}')}"
+
+
+@_styled
+def levels_figure(runs: Runs, window: int = 5) -> Figure:
+    """Per level of the stack (one column each, in priority order): its error
+    sqrt(Σ_i h_i e_i²) over the active rows, every run overlaid, log scale (a gap where no
+    row is active), with a marker at each of the run's insertions (▲) and removals (▼) of
+    the level (filled) or of one of its rows (hollow); below, its activation (the schedule).
+    A run without a stack is drawn as its camera task, with no activation."""
+    span, camera = time_span(runs), _camera_level(runs)
+    every, columns = stack_records(runs, window)
+    fig, axes = plt.subplots(2, len(columns), figsize=(4.2 * len(columns), 5.0), squeeze=False,
+                             gridspec_kw={"height_ratios": (3, 1)})
+    for (label, traj), (colour, ls) in zip(runs.items(), styles(len(runs))):
+        t = np.asarray(traj["t"])
+        keep = t <= span
+        records = every[label]
+        for name, kind, e, h, activation in _run_levels(traj, camera):
+            col = list(columns).index(name)
+            weighted = np.sum(np.asarray(h) * np.asarray(e) ** 2, axis=1)
+            norm = np.where(np.sum(h, axis=1) > 0.0, np.sqrt(np.maximum(weighted, 1e-24)), np.nan)
+            axes[0, col].plot(t[keep], norm[keep], lw=1.0, color=colour, ls=ls, label=label)
+            for r in (r for r in records if r["level"] == name and r["t_first"] <= span):
+                axes[0, col].plot(r["t_first"], norm[r["first"]], "^" if r["change"] == "insertion" else "v",
+                                  ms=5, color=colour, mfc=colour if r["row"] is None else "none")
+            if activation is not None:
+                axes[1, col].plot(t[keep], activation[keep], lw=1.0, color=colour, ls=ls)
+    for col, (name, kind) in enumerate(columns.items()):
+        axes[0, col].set_yscale("log")
+        axes[0, col].set_title(f"level {col + 1}: {name} ({kind})")
+        axes[0, col].set_ylabel(f"√(Σ h e²) ({_LEVEL_UNITS.get(kind, 'task units')})")
+        axes[1, col].set_ylim(-0.05, 1.05)
+        axes[1, col].set_ylabel("activation (0 to 1)")
+        for ax in axes[:, col]:
+            ax.set_xlabel("t (s)")
+            ax.set_xlim(0.0, span)
+            ax.grid(True, which="major", lw=0.4, color="0.85")
+    markers = {"level inserted": ("^", "k"), "level removed": ("v", "k"), "row inserted": ("^", "none"),
+               "row removed": ("v", "none")}
+    handles = [Line2D([], [], color=c, ls=ls) for c, ls in styles(len(runs))] + [
+        Line2D([], [], ls="", marker=m, color="k", mfc=f, ms=5) for m, f in markers.values()]
+    _legend_below(fig, handles, list(runs) + list(markers), columns=min(len(runs) + 4, 6))
+    return fig
+
+
+@_styled
+def joints_figure(runs: Runs, buffer=None) -> Figure:
+    """Each joint's position in its range, (q - q_lower) / (q_upper - q_lower), one panel per
+    arm run: 0 and 1 are the limits (solid); with ``buffer`` (rad, a scalar or one per
+    joint), the dashed lines mark the buffer's inner edges, ``buffer`` inside each limit.
+    Joints without a finite range (continuous joints) are left out, as are runs without
+    ``q``, ``q_lower`` and ``q_upper``; none with them is a :class:`DomainError`."""
+    arms = {label: traj for label, traj in runs.items() if {"q", "q_lower", "q_upper"} <= set(traj)}
+    if not arms:
+        raise DomainError(f"joints figure: needs runs of an arm (logging q, q_lower, q_upper); got runs "
+                          f"{list(runs)} without them")
+    span = time_span(runs)
+    fig, axes = _grid(len(arms), 3, 3.6, 2.2)
+    count = max(np.shape(traj["q"])[1] for traj in arms.values())
+    pairs = styles(count)
+    for ax, (label, traj) in zip(axes, arms.items()):
+        lower, upper, q, t = (np.asarray(traj[key], dtype=float) for key in ("q_lower", "q_upper", "q", "t"))
+        width = upper - lower
+        finite = np.isfinite(width) & (width > 0.0)
+        edge = None if buffer is None else np.broadcast_to(np.asarray(buffer, dtype=float), width.shape) / width
+        keep = t <= span
+        for j in np.flatnonzero(finite):
+            colour, ls = pairs[j]
+            ax.plot(t[keep], (q[keep, j] - lower[j]) / width[j], lw=1.0, color=colour, ls=ls)
+            if edge is not None:
+                for level in (edge[j], 1.0 - edge[j]):
+                    ax.axhline(level, color=colour, lw=0.6, ls="--")
+        for limit in (0.0, 1.0):
+            ax.axhline(limit, color="k", lw=1.2)
+        skipped = np.flatnonzero(~finite) + 1
+        ax.set_title(label + (f" (joints {', '.join(map(str, skipped))}: no limits)" if skipped.size else ""))
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_xlim(0.0, span)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("q in range (0 lower, 1 upper)")
+    handles = [Line2D([], [], color=c, ls=ls) for c, ls in pairs] + [Line2D([], [], color="k", lw=1.2)]
+    labels = [f"joint {j + 1}" for j in range(count)] + ["limits"]
+    if buffer is not None:
+        handles.append(Line2D([], [], color="0.4", lw=0.6, ls="--"))
+        labels.append("buffer inner edge")
+    _legend_below(fig, handles, labels, columns=min(len(labels), 5))
+    return fig
+
+
+@_styled
+def jumps_figure(runs: Runs, window: int = 5) -> Figure:
+    """The velocity jump at each kind of insertion and removal: for each (level or row,
+    insertion or removal), one horizontal bar per run from the floor (1) to the largest over
+    its occurrences of the peak ‖Δq̇‖/dt over the transit (widened by ``window``
+    iterations) divided by the run's noise floor (:func:`~qpvfs.metrics.event_peaks`), log
+    scale; runs told apart by colour, then hatch (beyond 10). Runs without a floor have
+    no bars."""
+    records, kinds = stack_records(runs, window)
+    order = sorted({(r["t_first"], r["level"], r["row"], r["change"]) for rs in records.values() for r in rs},
+                   key=lambda key: key[0])
+    groups = list(dict.fromkeys(key[1:] for key in order))
+    height = 0.8 / max(len(runs), 1)
+    fig, ax = plt.subplots(figsize=(8.0, 0.9 + max(len(groups), 1) * max(0.5, 0.16 * len(runs))))
+    for index, ((label, rs), (colour, ls)) in enumerate(zip(records.items(), styles(len(runs)))):
+        worst = {}
+        for r in rs:
+            if r["peak_over_floor"] is not None:
+                key = (r["level"], r["row"], r["change"])
+                worst[key] = max(worst.get(key, 0.0), r["peak_over_floor"])
+        y = [groups.index(key) - 0.4 + (index + 0.5) * height for key in worst]
+        ax.barh(y, [ratio - 1.0 for ratio in worst.values()], height=height, left=1.0, color=colour,
+                hatch=_HATCHES[ls], edgecolor="k", lw=0.3, label=label)
+    ax.set_xscale("log")
+    ax.axvline(1.0, color="k", lw=0.8, ls=":")
+    ax.set_yticks(range(len(groups)), [f"{event_label(level, kinds.get(level, ''), row)} "
+                                       f"{'inserted' if change == 'insertion' else 'removed'}"
+                                       for level, row, change in groups])
+    ax.set_ylim(max(len(groups), 1) - 0.5, -0.5)
+    if not groups:
+        ax.text(0.5, 0.5, "no insertion nor removal in any run", transform=ax.transAxes, ha="center")
+    ax.set_xlabel("peak ‖Δq̇‖/dt at the event / the run's noise floor (ratio, log scale)")
+    ax.set_ylabel("event (level or row)")
+    ax.grid(True, axis="x", which="major", lw=0.4, color="0.85")
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), ncols=1 if len(runs) <= 12 else 2, frameon=False)
+    return fig
+
+
 FIGURES: dict[str, Callable[..., Figure]] = {
     "image": image_figure,
     "velocity": velocity_figure,
@@ -308,6 +481,9 @@ FIGURES: dict[str, Callable[..., Figure]] = {
     "error": error_figure,
     "activation": activation_figure,
     "secondary": secondary_figure,
+    "levels": levels_figure,
+    "joints": joints_figure,
+    "jumps": jumps_figure,
 }
 
 _CAPTIONS = {
@@ -324,15 +500,30 @@ _CAPTIONS = {
                   "view, 0 out of view or rejected, in between while the point crosses the buffer.",
     "secondary": "‖Pg‖/‖g‖, the share of the secondary motion g the command realises, every run overlaid; the "
                  "dotted line is the 0.5 above which an iteration counts as realising g.",
+    "levels": "Each level of the stack, in priority order (one column each): above, its error over its active "
+              "rows, √(Σ h_i e_i²), every run overlaid, log scale (a gap while no row is active; the level's own "
+              "activation is left out, so a removed level's error drifts in view), with a marker at each of the "
+              "run's insertions (▲) and removals (▼) of the whole level (filled) or of a row (hollow); below, "
+              "the level's activation, its schedule. A run without a stack is drawn as its camera task.",
+    "joints": "Each joint's position in its range, (q − q_lower)/(q_upper − q_lower), one panel per run: the solid "
+              "lines at 0 and 1 are the joint limits{buffer}; a joint without a finite range is left out.",
+    "jumps": "The velocity jump at each insertion and removal: per level (whole) or row and per insertion or "
+             "removal, one bar per run from 1 to the peak ‖Δq̇‖/dt over the event's transit (widened by the "
+             "comparison's window) divided by the run's noise floor (the median ‖Δq̇‖/dt away from every transit), "
+             "the largest over the run's occurrences (each one is in the events table), log scale. A bar near 1 "
+             "is an event the command does not feel; a discontinuous law's jump stands orders of magnitude above.",
 }
 
 
-def caption(name: str, arm: bool) -> str:
-    """What figure ``name`` shows and how to read it, for a report's caption; the time axis
-    is common to the time series and cropped by :func:`time_span`."""
+def caption(name: str, arm: bool, buffer: bool = False) -> str:
+    """What figure ``name`` shows and how to read it, for a report's caption (``buffer``: the
+    joints figure draws the joint-limit buffer); the time axis is common to the time
+    series and cropped by :func:`time_span`."""
     text = _CAPTIONS[name].format(joints=", and the joint velocities (rad/s)" if arm else "",
-                                  unit="rad/s², joint space" if arm else "camera twist, m/s² and rad/s² in one norm")
+                                  unit="rad/s², joint space" if arm else "camera twist, m/s² and rad/s² in one norm",
+                                  buffer=", the dashed ones the inner edges of the joint-limit buffer" if buffer
+                                  else "")
     if name == "error":
         return text + " Time in seconds, until every converging run has ‖e‖ below 1e-3 of its start."
     return text + (" Time in seconds, common to the time series, cropped to 1.5 x the last activation event (or "
-                   "to convergence when no feature is activated)." if name != "image" else "")
+                   "to convergence when no feature is activated)." if name not in ("image", "jumps") else "")
