@@ -41,9 +41,9 @@ __all__ = [
     "REALISED_THRESHOLD",
     "Column",
     "Metric",
+    "StackLevel",
     "Tolerance",
     "Value",
-    "StackLevel",
     "activation_events",
     "chattering",
     "continuity",
@@ -137,15 +137,17 @@ def stack_levels(traj: Mapping[str, np.ndarray]) -> list[StackLevel]:
     """The levels of a stack run in priority order (``level_names``, ``level_kinds``, and per
     level X ``e_X``, ``h_X``, ``activation_X``; ``weights`` their rows' weights side by side);
     [] for a run without ``level_names``. A missing or misshapen array is a
-    :class:`ShapeError` naming it."""
+    :class:`ShapeError` naming it, a name given twice a :class:`DomainError`."""
     if "level_names" not in traj:
         return []
     names, kinds = (np.asarray(traj.get(key, ())).ravel().tolist() for key in ("level_names", "level_kinds"))
-    if not names or len(kinds) != len(names) or "weights" not in traj:
+    weights = np.asarray(traj.get("weights", ()))
+    if not names or len(kinds) != len(names) or weights.ndim != 2:
         raise ShapeError(f"a stack trajectory must hold level_names and level_kinds of one equal, non-zero length "
-                         f"and weights; got {len(names)} names, {len(kinds)} kinds, weights "
-                         f"{'present' if 'weights' in traj else 'missing'}")
-    weights = np.asarray(traj["weights"])
+                         f"and weights (N, K); got {len(names)} names, {len(kinds)} kinds, weights of shape "
+                         f"{weights.shape if 'weights' in traj else '(missing)'}")
+    if len(set(names)) != len(names):
+        raise DomainError(f"level_names must be unique; got {names}")
     levels, start = [], 0
     for name, kind in zip(names, kinds):
         missing = [f"{key}_{name}" for key in ("e", "h", "activation") if f"{key}_{name}" not in traj]
@@ -160,7 +162,7 @@ def stack_levels(traj: Mapping[str, np.ndarray]) -> list[StackLevel]:
                              f"{e.shape}, {h.shape}, {activation.shape}")
         levels.append(StackLevel(str(name), str(kind), e, h, activation.astype(float), slice(start, start + k)))
         start += k
-    if weights.shape != (len(weights), start):
+    if weights.shape[1] != start:
         raise ShapeError(f"weights must have shape (N, {start}), one column per row of the levels; "
                          f"got {weights.shape}")
     return levels
@@ -168,7 +170,8 @@ def stack_levels(traj: Mapping[str, np.ndarray]) -> list[StackLevel]:
 
 def run_events(traj: Mapping[str, np.ndarray]) -> list[dict]:
     """The activation events of a run, in time order, each with the buffer ``transit``
-    [first, last] it bounds (:func:`_transits`).
+    [first, last] it bounds: from the weight (or h) leaving 0 or 1 to its reaching 0 or 1,
+    the run's start or end where it starts or ends in between.
 
     Without ``weights``: :func:`activation_events` of ``h``. With them (a stack run): the
     events of each level's weights (activation x h), a level's identical columns giving one
@@ -235,11 +238,10 @@ def event_peaks(traj: Mapping[str, np.ndarray], window: int = 5) -> list[dict]:
 
     A record holds ``level`` (None without a stack), ``row`` (None: the whole level),
     ``change`` ("insertion" when the transit begins with the weight leaving 0, or, open at
-    the run's start, ends with it reaching 1; "removal" when it leaves 1 or, open at the
-    start, reaches 0), ``first`` and ``last``
-    iterations and their times ``t_first``, ``t_last`` (s), ``peak_acceleration`` (as
-    :func:`continuity`'s) and ``peak_over_floor``, that peak over the run's noise floor (no
-    unit; None without a floor).
+    the run's start, ends with it reaching 1; "removal" when it begins leaving 1, or ends
+    reaching 0), ``first`` and ``last`` iterations and their times ``t_first``, ``t_last``
+    (s), ``peak_acceleration`` (as :func:`continuity`'s) and ``peak_over_floor``, that peak
+    over the run's noise floor (no unit; None without a floor).
     """
     return _event_records(continuity(traj, window), np.asarray(traj["t"], dtype=float))
 

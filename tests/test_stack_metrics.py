@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from stack_runs import DT, NOISE, stack_run
 
-from qpvfs.errors import ShapeError
+from qpvfs.errors import DomainError, ShapeError
 from qpvfs.metrics import METRICS, chattering, continuity, event_peaks, run_events, stack_levels, summarize
 
 FLOOR = 2 * NOISE / DT  # rad/s²: the background flip of q̇_0
@@ -91,10 +91,18 @@ def test_stack_levels_reads_the_levels_in_priority_order():
     (lambda tr: tr.update(activation_posture=np.ones(3)), r"activation_posture of shape \(N,\) with N = 600"),
     (lambda tr: tr.update(weights=tr["weights"][:, :-1]), r"weights must have shape \(N, 12\).*got \(600, 11\)"),
     (lambda tr: tr.pop("level_kinds"), r"level_names and level_kinds of one equal, non-zero length.*0 kinds"),
-    (lambda tr: tr.pop("weights"), r"weights missing"),
+    (lambda tr: tr.pop("weights"), r"weights \(N, K\); got 4 names, 4 kinds, weights of shape \(missing\)"),
+    (lambda tr: tr.update(weights=np.float64(1.0)), r"weights of shape \(\)"),
 ])
 def test_a_malformed_stack_trajectory_is_a_shape_error_naming_the_array(change, match):
     traj = stack_run()
     change(traj)
     with pytest.raises(ShapeError, match=match):
+        stack_levels(traj)
+
+
+def test_a_level_named_twice_is_a_domain_error():
+    traj = stack_run()
+    traj["level_names"] = np.array(["limits", "camera", "limits", "posture"])
+    with pytest.raises(DomainError, match=r"level_names must be unique; got \['limits', 'camera', 'limits'"):
         stack_levels(traj)

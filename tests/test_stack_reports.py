@@ -11,7 +11,7 @@ import pytest
 from stack_runs import stack_run
 
 from qpvfs.comparison import FIGURE_NAMES, load_comparison
-from qpvfs.errors import DomainError
+from qpvfs.errors import DomainError, ShapeError
 from qpvfs.report import environment, write_comparison_report
 from qpvfs.report.comparison import STACK_FIGURES
 from qpvfs.report.figures import FIGURES, caption, joints_figure, jumps_figure, levels_figure
@@ -112,6 +112,10 @@ def test_the_joints_figure_normalises_to_the_limits_and_leaves_out_unlimited_joi
     assert "dashed" in caption("joints", arm=True, buffer=True) and "dashed" not in caption("joints", arm=True)
     with pytest.raises(DomainError, match=r"joints figure: needs runs of an arm \(logging q, q_lower, q_upper\)"):
         joints_figure({"camera": {k: v for k, v in traj.items() if k != "q"}})
+    with pytest.raises(ShapeError, match=r"buffer must have length 3; got length 2"):
+        joints_figure({"arm": traj}, buffer=[0.1, 0.2])
+    with pytest.raises(DomainError, match=r"buffer must be finite widths >= 0 \(rad\); got \[-0.1, -0.1, -0.1\]"):
+        joints_figure({"arm": traj}, buffer=-0.1)
 
 
 def test_the_jumps_figure_has_one_bar_per_run_and_event_from_the_floor():
@@ -128,3 +132,26 @@ def test_the_jumps_figure_has_one_bar_per_run_and_event_from_the_floor():
     np.testing.assert_allclose(right[6], np.hypot(0.01, 2e-3) / 2e-3)  # smooth: 100 times smaller a jump
     assert right[5:6] + right[7:] == pytest.approx(right[:1] + right[2:5])  # the other events alike
     assert ax.get_xscale() == "log" and ax.get_legend().get_texts()[1].get_text() == "smooth"
+
+
+def test_the_stack_figures_keep_text_apart_and_readable_with_many_runs():
+    import itertools
+
+    from qpvfs.report.figures import MIN_FONT
+
+    many = {f"run {i}": stack_run() for i in range(7)}
+    for fig in (levels_figure(many), joints_figure(many, buffer=0.1), jumps_figure(many)):
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        boxes = [legend.get_window_extent(renderer) for legend in fig.legends]
+        for ax in (ax for ax in fig.axes if ax.get_visible()):
+            boxes += [t.get_window_extent(renderer) for t in (ax.title, ax.xaxis.label, ax.yaxis.label) if t.get_text()]
+            if ax.get_legend():
+                boxes.append(ax.get_legend().get_window_extent(renderer))
+        assert not any(one.overlaps(other) for one, other in itertools.combinations(boxes, 2))
+        fonts = [t.get_fontsize() for t in fig.findobj(lambda a: hasattr(a, "get_fontsize") and a.get_text())]
+        assert fonts and min(fonts) >= MIN_FONT
+    twenty = {f"run {i}": stack_run() for i in range(20)}
+    drawn = [(tuple(line.get_color()), line.get_linestyle()) for line in levels_figure(twenty).axes[0].lines
+             if line.get_label() in twenty]
+    assert len(drawn) == len(set(drawn)) == 20

@@ -24,10 +24,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.patches import Rectangle  # noqa: E402
+from matplotlib.patches import Patch, Rectangle  # noqa: E402
 
 from qpvfs.errors import DomainError  # noqa: E402
 from qpvfs.metrics import event_peaks, run_events, stack_levels  # noqa: E402
+from qpvfs.validation import as_float_array, as_vector  # noqa: E402
 
 __all__ = [
     "DPI",
@@ -411,7 +412,7 @@ def joints_figure(runs: Runs, buffer=None) -> Figure:
         lower, upper, q, t = (np.asarray(traj[key], dtype=float) for key in ("q_lower", "q_upper", "q", "t"))
         width = upper - lower
         finite = np.isfinite(width) & (width > 0.0)
-        edge = None if buffer is None else np.broadcast_to(np.asarray(buffer, dtype=float), width.shape) / width
+        edge = None if buffer is None else _joint_buffer(buffer, width.size) / width
         keep = t <= span
         for j in np.flatnonzero(finite):
             colour, ls = pairs[j]
@@ -436,6 +437,15 @@ def joints_figure(runs: Runs, buffer=None) -> Figure:
     return fig
 
 
+def _joint_buffer(buffer, joints: int) -> np.ndarray:
+    """(joints,) the buffer widths (rad, >= 0) from a scalar or one per joint."""
+    widths = as_float_array("buffer", buffer)
+    widths = np.full(joints, float(widths)) if widths.ndim == 0 else as_vector("buffer", widths, joints)
+    if not np.all(np.isfinite(widths) & (widths >= 0.0)):
+        raise DomainError(f"buffer must be finite widths >= 0 (rad); got {widths.tolist()}")
+    return widths
+
+
 @_styled
 def jumps_figure(runs: Runs, window: int = 5) -> Figure:
     """The velocity jump at each kind of insertion and removal: for each (level or row,
@@ -445,9 +455,10 @@ def jumps_figure(runs: Runs, window: int = 5) -> Figure:
     scale; runs told apart by colour, then hatch (beyond 10). Runs without a floor have
     no bars."""
     records, kinds = stack_records(runs, window)
-    order = sorted({(r["t_first"], r["level"], r["row"], r["change"]) for rs in records.values() for r in rs},
-                   key=lambda key: key[0])
-    groups = list(dict.fromkeys(key[1:] for key in order))
+    levels = list(kinds)
+    order = sorted(((r["t_first"], levels.index(r["level"]), -1 if r["row"] is None else r["row"], r["change"])
+                    for rs in records.values() for r in rs))
+    groups = list(dict.fromkeys((levels[level], None if row < 0 else row, change) for _, level, row, change in order))
     height = 0.8 / max(len(runs), 1)
     fig, ax = plt.subplots(figsize=(8.0, 0.9 + max(len(groups), 1) * max(0.5, 0.16 * len(runs))))
     for index, ((label, rs), (colour, ls)) in enumerate(zip(records.items(), styles(len(runs)))):
@@ -458,7 +469,7 @@ def jumps_figure(runs: Runs, window: int = 5) -> Figure:
                 worst[key] = max(worst.get(key, 0.0), r["peak_over_floor"])
         y = [groups.index(key) - 0.4 + (index + 0.5) * height for key in worst]
         ax.barh(y, [ratio - 1.0 for ratio in worst.values()], height=height, left=1.0, color=colour,
-                hatch=_HATCHES[ls], edgecolor="k", lw=0.3, label=label)
+                hatch=_HATCHES[ls], edgecolor="k", lw=0.3)
     ax.set_xscale("log")
     ax.axvline(1.0, color="k", lw=0.8, ls=":")
     ax.set_yticks(range(len(groups)), [f"{event_label(level, kinds.get(level, ''), row)} "
@@ -470,7 +481,9 @@ def jumps_figure(runs: Runs, window: int = 5) -> Figure:
     ax.set_xlabel("peak ‖Δq̇‖/dt at the event / the run's noise floor (ratio, log scale)")
     ax.set_ylabel("event (level or row)")
     ax.grid(True, axis="x", which="major", lw=0.4, color="0.85")
-    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), ncols=1 if len(runs) <= 12 else 2, frameon=False)
+    handles = [Patch(facecolor=colour, hatch=_HATCHES[ls], edgecolor="k", lw=0.3) for colour, ls in styles(len(runs))]
+    ax.legend(handles, list(runs), loc="center left", bbox_to_anchor=(1.01, 0.5), ncols=1 if len(runs) <= 12 else 2,
+              frameon=False)
     return fig
 
 
