@@ -90,9 +90,11 @@ def activation_events(h: np.ndarray) -> list[dict]:
     event; ``row`` is the first of them.
     """
     h = np.asarray(h, dtype=float)
-    _, first_rows = np.unique(h.T, axis=0, return_index=True)
+    first_rows: dict[bytes, int] = {}
+    for row, column in enumerate(np.ascontiguousarray(h.T) + 0.0):  # + 0.0: -0.0 is 0.0, as np.unique has it
+        first_rows.setdefault(column.tobytes(), row)
     events = []
-    for row in sorted(first_rows):
+    for row in sorted(first_rows.values()):
         before, after = h[:-1, row], h[1:, row]
         for kind, test in _KINDS.items():
             for i in np.flatnonzero(test(before, after)):

@@ -6,7 +6,8 @@ import pytest
 from stack_runs import DT, NOISE, stack_run
 
 from qpvfs.errors import DomainError, ShapeError
-from qpvfs.metrics import METRICS, chattering, continuity, event_peaks, run_events, stack_levels, summarize
+from qpvfs.metrics import (METRICS, activation_events, chattering, continuity, event_peaks, run_events, stack_levels,
+                           summarize)
 
 FLOOR = 2 * NOISE / DT  # rad/s²: the background flip of q̇_0
 
@@ -106,3 +107,12 @@ def test_a_level_named_twice_is_a_domain_error():
     traj["level_names"] = np.array(["limits", "camera", "limits", "posture"])
     with pytest.raises(DomainError, match=r"level_names must be unique; got \['limits', 'camera', 'limits'"):
         stack_levels(traj)
+
+
+def test_identical_activation_columns_give_one_event_and_minus_zero_is_zero():
+    h = np.zeros((5, 3))
+    h[2:, :] = 1.0
+    h[:2, 1] = -0.0  # the same column as 0's for np.unique's comparison, not byte for byte
+    h[4, 2] = 0.5
+    assert [(ev["iteration"], ev["row"], ev["kind"]) for ev in activation_events(h)] == [
+        (2, 0, "leaves 0"), (2, 0, "reaches 1"), (2, 2, "leaves 0"), (2, 2, "reaches 1"), (4, 2, "leaves 1")]

@@ -452,8 +452,8 @@ def jumps_figure(runs: Runs, window: int = 5) -> Figure:
     insertion or removal), one horizontal bar per run from the floor (1) to the largest over
     its occurrences of the peak ‖Δq̇‖/dt over the transit (widened by ``window``
     iterations) divided by the run's noise floor (:func:`~qpvfs.metrics.event_peaks`), log
-    scale; runs told apart by colour, then hatch (beyond 10). Runs without a floor have
-    no bars."""
+    scale, a dot at its end (seen when the ratio is about 1); runs told apart by colour,
+    then hatch (beyond 10). Runs without a floor have no bars."""
     records, kinds = stack_records(runs, window)
     levels = list(kinds)
     order = sorted(((r["t_first"], levels.index(r["level"]), -1 if r["row"] is None else r["row"], r["change"])
@@ -461,6 +461,7 @@ def jumps_figure(runs: Runs, window: int = 5) -> Figure:
     groups = list(dict.fromkeys((levels[level], None if row < 0 else row, change) for _, level, row, change in order))
     height = 0.8 / max(len(runs), 1)
     fig, ax = plt.subplots(figsize=(8.0, 0.9 + max(len(groups), 1) * max(0.5, 0.16 * len(runs))))
+    lowest = 1.0
     for index, ((label, rs), (colour, ls)) in enumerate(zip(records.items(), styles(len(runs)))):
         worst = {}
         for r in rs:
@@ -470,7 +471,10 @@ def jumps_figure(runs: Runs, window: int = 5) -> Figure:
         y = [groups.index(key) - 0.4 + (index + 0.5) * height for key in worst]
         ax.barh(y, [ratio - 1.0 for ratio in worst.values()], height=height, left=1.0, color=colour,
                 hatch=_HATCHES[ls], edgecolor="k", lw=0.3)
+        ax.plot(list(worst.values()), y, "o", ms=3, color=colour, mec="k", mew=0.3)  # seen where a bar is not
+        lowest = min([lowest, *worst.values()])
     ax.set_xscale("log")
+    ax.set_xlim(left=0.5 * lowest)  # the floor's line in view
     ax.axvline(1.0, color="k", lw=0.8, ls=":")
     ax.set_yticks(range(len(groups)), [f"{event_label(level, kinds.get(level, ''), row)} "
                                        f"{'inserted' if change == 'insertion' else 'removed'}"
@@ -521,10 +525,11 @@ _CAPTIONS = {
     "joints": "Each joint's position in its range, (q − q_lower)/(q_upper − q_lower), one panel per run: the solid "
               "lines at 0 and 1 are the joint limits{buffer}; a joint without a finite range is left out.",
     "jumps": "The velocity jump at each insertion and removal: per level (whole) or row and per insertion or "
-             "removal, one bar per run from 1 to the peak ‖Δq̇‖/dt over the event's transit (widened by the "
-             "comparison's window) divided by the run's noise floor (the median ‖Δq̇‖/dt away from every transit), "
-             "the largest over the run's occurrences (each one is in the events table), log scale. A bar near 1 "
-             "is an event the command does not feel; a discontinuous law's jump stands orders of magnitude above.",
+             "removal, one bar per run from 1 (the dotted line) to the dot at the peak ‖Δq̇‖/dt over the event's "
+             "transit (widened by the comparison's window) divided by the run's noise floor (the median ‖Δq̇‖/dt "
+             "away from every transit), the largest over the run's occurrences (each one is in the events table), "
+             "log scale. A dot near 1 is an event the command does not feel; a discontinuous law's jump stands "
+             "orders of magnitude above.",
 }
 
 
