@@ -239,28 +239,35 @@ def event_peaks(traj: Mapping[str, np.ndarray], window: int = 5) -> list[dict]:
     :func:`run_events`, each with the acceleration peak :func:`continuity` gives its events.
 
     A record holds ``level`` (None without a stack), ``row`` (None: the whole level),
-    ``change`` ("insertion" when the transit begins with the weight leaving 0, or, open at
-    the run's start, ends with it reaching 1; "removal" when it begins leaving 1, or ends
-    reaching 0), ``first`` and ``last`` iterations and their times ``t_first``, ``t_last``
+    ``change`` ("insertion" when the transit begins with the weight (or h, or a whole
+    level's activation) leaving 0, or, open at the run's start, ends with it reaching 1;
+    "removal" otherwise), ``complete`` (it ends at the other end, 1 after an insertion, 0
+    after a removal: False for a row entering its buffer and going back, or a transit the
+    run ends in), ``first`` and ``last`` iterations and their times ``t_first``, ``t_last``
     (s), ``peak_acceleration`` (as :func:`continuity`'s) and ``peak_over_floor``, that peak
     over the run's noise floor (no unit; None without a floor).
     """
-    return _event_records(continuity(traj, window), np.asarray(traj["t"], dtype=float))
+    return _event_records(continuity(traj, window), traj)
 
 
-def _event_records(cont: dict, t: np.ndarray) -> list[dict]:
+def _event_records(cont: dict, traj: Mapping[str, np.ndarray]) -> list[dict]:
     """:func:`event_peaks` from the output of :func:`continuity`."""
     records: dict[tuple, dict] = {}
-    floor = cont["noise_floor"]
+    floor, t = cont["noise_floor"], np.asarray(traj["t"], dtype=float)
+    levels = {level.name: level for level in stack_levels(traj)} if "weights" in traj else {}
     for event in cont["events"]:
         first, last = event["transit"]
         key = (event.get("level"), event["row"], first, last)
         if key in records:
             continue
-        change = "insertion" if event["kind"] in ("leaves 0", "reaches 1") else "removal"  # its first event's
+        level, row = levels.get(event.get("level")), event["row"]
+        value = (np.asarray(traj["h"])[:, row] if level is None else level.activation if row is None
+                 else np.asarray(traj["weights"])[:, level.columns][:, row])
+        inserted = value[first - 1] == 0.0 if first > 0 else value[last] == 1.0  # from 0, or open and up to 1
         peak = event["peak_acceleration"]
-        records[key] = {"level": event.get("level"), "row": event["row"], "change": change, "first": first,
-                        "last": last, "t_first": float(t[first]), "t_last": float(t[last]),
+        records[key] = {"level": event.get("level"), "row": row, "change": "insertion" if inserted else "removal",
+                        "complete": bool(value[last] == (1.0 if inserted else 0.0)), "first": first, "last": last,
+                        "t_first": float(t[first]), "t_last": float(t[last]),
                         "peak_acceleration": peak, "peak_over_floor": peak / floor if floor else None}
     return list(records.values())
 
@@ -435,7 +442,7 @@ def _continuity_summary(traj: Mapping[str, np.ndarray], tol: float, window: int)
     cont, chatter = continuity(traj, window), chattering(traj, window)
     event_peak = max((ev["peak_acceleration"] for ev in cont["events"]), default=0.0)
     floor = cont["noise_floor"]
-    stack = {"stack_events": _event_records(cont, np.asarray(traj["t"], dtype=float))} if "weights" in traj else {}
+    stack = {"stack_events": _event_records(cont, traj)} if "weights" in traj else {}
     return {
         "max_jump": cont["max_jump"],
         "peak_acceleration": cont["peak_acceleration"],

@@ -17,15 +17,17 @@ def peak(size):
     return pytest.approx(np.hypot(size, 2 * NOISE) / DT)
 
 
-#: (level, row, change, first, last, the jump inside): every insertion and removal of stack_run().
-EXPECTED = [("camera", 2, "removal", 51, 60, 0.25), ("limits", None, "insertion", 100, 100, 1.0),
-            ("limits", 2, "insertion", 151, 180, 0.5), ("limits", None, "removal", 201, 220, 2.0),
-            ("posture", None, "insertion", 241, 260, 3.0)]
+#: (level, row, change, complete, first, last, the jump inside): every insertion and removal of
+#: stack_run(); joint 3's row goes 0 -> 0.5 -> 0, a partial insertion.
+EXPECTED = [("camera", 2, "removal", True, 51, 60, 0.25), ("limits", None, "insertion", True, 100, 100, 1.0),
+            ("limits", 2, "insertion", False, 151, 180, 0.5), ("limits", None, "removal", True, 201, 220, 2.0),
+            ("posture", None, "insertion", True, 241, 260, 3.0)]
 
 
 def test_every_insertion_and_removal_of_a_level_or_a_row_is_one_record_with_its_jump():
     records = event_peaks(stack_run(), window=5)
-    assert [(r["level"], r["row"], r["change"], r["first"], r["last"]) for r in records] == [e[:5] for e in EXPECTED]
+    assert [(r["level"], r["row"], r["change"], r["complete"], r["first"], r["last"]) for r in records] == [
+        e[:6] for e in EXPECTED]
     for record, (*_, size) in zip(records, EXPECTED):
         assert record["peak_acceleration"] == peak(size)
         assert record["peak_over_floor"] == pytest.approx(np.hypot(size, 2 * NOISE) / (2 * NOISE))
@@ -54,6 +56,17 @@ def test_a_row_entering_while_its_level_is_inserted_keeps_the_activation_s_trans
     records = [r for r in event_peaks(traj, window=5) if r["level"] == "limits"]
     assert [(r["row"], r["change"], r["first"], r["last"]) for r in records] == [
         (None, "insertion", 100, 100), (2, "insertion", 151, 180), (None, "removal", 201, 220)]
+
+
+def test_a_row_inserted_with_its_level_and_removed_by_its_h_is_a_partial_insertion():
+    """The row's weight leaves 0 with the level's step at 100 (the level's event) and reaches
+    0 by its own h at 130: the row's record is its transit 100..130 from 0 back to 0."""
+    traj = stack_run()
+    traj["h_limits"][:, 0] = np.r_[np.zeros(100), np.full(30, 0.5), np.zeros(470)]
+    traj["weights"][:, 0] = traj["activation_limits"] * traj["h_limits"][:, 0]
+    record = next(r for r in event_peaks(traj, window=5) if r["row"] == 0)
+    assert (record["change"], record["complete"], record["first"], record["last"]) == ("insertion", False, 100, 130)
+    assert record["peak_acceleration"] == peak(1.0)  # the level's step at 100 lies in the row's transit
 
 
 def test_the_noise_floor_and_the_scalars_read_the_stack_s_events():

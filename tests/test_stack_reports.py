@@ -53,7 +53,7 @@ def test_a_stack_report_tables_each_insertion_and_removal_with_its_jump(comparis
     assert table[2:] == [  # jumps of 0.25, 1, 0.5, 2, 3 rad/s over dt = 0.01 s, floor 0.2 rad/s²
         f"| {first} | camera P2 | removal | 0.51 to 0.6 | 25 | 125 |",
         f"| {first} | limits (whole level) | insertion | 1 | 100 | 500 |",
-        f"| {first} | limits joint 3 | insertion | 1.51 to 1.8 | 50 | 250 |",
+        f"| {first} | limits joint 3 | insertion (partial) | 1.51 to 1.8 | 50 | 250 |",  # 0 -> 0.5 -> 0
         f"| {first} | limits (whole level) | removal | 2.01 to 2.2 | 200 | 1e+03 |",
         f"| {first} | posture (whole level) | insertion | 2.41 to 2.6 | 300 | 1.5e+03 |",
         f"| {second} | camera P2 | removal | 0.51 to 0.6 | 25 | 125 |",  # the plain run: its camera task
@@ -155,3 +155,23 @@ def test_the_stack_figures_keep_text_apart_and_readable_with_many_runs():
     drawn = [(tuple(line.get_color()), line.get_linestyle()) for line in levels_figure(twenty).axes[0].lines
              if line.get_label() in twenty]
     assert len(drawn) == len(set(drawn)) == 20
+
+
+def test_a_row_s_repeated_insertions_share_a_line_and_a_level_s_do_not(comparison, tmp_path):
+    traj = stack_run(jumps=((155, 2, 0.5), (252, 2, 3.0), (420, 1, 1.0), (455, 1, 4.0)))
+    h = traj["h_limits"]
+    h[400:430, 2], h[450:470, 2] = 0.5, 0.5  # joint 3 enters its buffer twice more, the level on
+    traj["activation_limits"][:] = np.r_[np.zeros(100), np.ones(100), np.zeros(200), np.ones(200)]
+    traj["weights"][:, :3] = traj["activation_limits"][:, None] * h
+    (first, _) = (run.label for run in comparison.runs)
+    write_comparison_report(comparison, results(comparison, [traj, plain(stack_run())]), tmp_path, environment())
+    table = (tmp_path / comparison.name / "report.md").read_text().split("## Insertions and removals\n\n")[1]
+    rows = [line for line in table.split("\n\n")[0].splitlines()[2:] if line.startswith(f"| {first} |")]
+    assert [row.split(" | ")[1:4] for row in rows] == [
+        ["camera P2", "removal", "0.51 to 0.6"],
+        ["limits (whole level)", "insertion", "1"],  # steps at 100 and 400: two lines
+        ["limits joint 3", "insertion (partial)", "1.51 to 1.8 and 2 more"],  # 151..180, 400..430, 450..470
+        ["limits (whole level)", "removal", "2"],
+        ["posture (whole level)", "insertion", "2.41 to 2.6"],
+        ["limits (whole level)", "insertion", "4"]]
+    assert rows[2].split(" | ")[4:6] == ["400", "2e+03 |"]  # the largest of the three: the jump of 4 at 455

@@ -87,26 +87,47 @@ def _is_stack(trajectories) -> bool:
 def _events_section(results: list[RunResult], window: int, arm: bool) -> list[str]:
     """The Markdown lines of a stack comparison's events table: one row per run and insertion
     or removal (:func:`qpvfs.metrics.event_peaks`); none for any other comparison."""
-    from qpvfs.report.figures import event_label, stack_records
+    from qpvfs.report.figures import stack_records
 
     runs = {r.label: r.trajectory for r in results if r.iterations}
     if not _is_stack(runs.values()):
         return []
     records, kinds = stack_records(runs, window)
-    rows = [[label, event_label(r["level"], kinds.get(r["level"], ""), r["row"]), r["change"],
-             f"{r['t_first']:.4g}" + (f" to {r['t_last']:.4g}" if r["last"] > r["first"] else ""),
-             r["peak_acceleration"], r["peak_over_floor"]] for label, rs in records.items() for r in rs]
+    rows = [row for label, rs in records.items() for row in _event_rows(label, rs, kinds)]
     quiet = [label for label, rs in records.items() if not rs]
     return ["## Insertions and removals", "",
             markdown_table(["run", "level or row", "change", "t (s)", "peak accel", "peak / floor"], rows), "",
             "One row per insertion or removal: of a whole level (its activation leaving 0 until it reaches 1, "
             "or leaving 1 until it reaches 0) or of one of its rows (its weight, activation × h, doing so; a "
-            "run without a stack: its camera task's h); t is that transit. Peak accel is the largest ‖Δq̇‖/dt "
-            f"over it widened by {window} iterations, {_accel_unit(arm)}; peak / floor divides it by the run's "
+            "run without a stack: its camera task's h); t is that transit; partial: the weight went back (a "
+            "row entering its buffer and leaving it again) or the run ended first. A row's repeated insertions "
+            "(or removals) share a line: the first one's t, how many more, the largest peak. Peak accel is the "
+            f"largest ‖Δq̇‖/dt over the transit widened by {window} iterations, {_accel_unit(arm)}; peak / floor "
+            "divides it by the run's "
             "noise floor (the median ‖Δq̇‖/dt outside every widened transit; metrics.json's "
-            "continuity.noise_floor): near 1, the command does not feel the change. A stack run's rows are in "
-            "its metrics.json too (continuity.stack_events)."
+            "continuity.noise_floor): near 1, the command does not feel the change. A stack run's events are "
+            "in its metrics.json too, one by one (continuity.stack_events)."
             + (f" No insertion nor removal in: {', '.join(quiet)}." if quiet else ""), ""]
+
+
+def _event_rows(label: str, records: list[dict], kinds: dict[str, str]) -> list[list]:
+    """The events table's rows of one run: a whole level's insertions and removals one by one,
+    a row's of one change together (the first one's time, how many more, the largest peak)."""
+    from qpvfs.report.figures import event_label
+
+    groups: dict[object, list[dict]] = {}
+    for index, r in enumerate(records):
+        groups.setdefault(index if r["row"] is None else (r["level"], r["row"], r["change"], r["complete"]),
+                          []).append(r)
+    rows = []
+    for first, *more in groups.values():
+        worst = max([first, *more], key=lambda r: r["peak_acceleration"])
+        span = f"{first['t_first']:.4g}" + (f" to {first['t_last']:.4g}" if first["last"] > first["first"] else "")
+        change = first["change"] + ("" if all(r["complete"] for r in (first, *more)) else " (partial)")
+        rows.append([label, event_label(first["level"], kinds.get(first["level"], ""), first["row"]), change,
+                     span + (f" and {len(more)} more" if more else ""), worst["peak_acceleration"],
+                     worst["peak_over_floor"]])
+    return rows
 
 
 def write_comparison_report(comparison: Comparison, results: list[RunResult], out: Path, env: dict) -> dict:
