@@ -86,13 +86,10 @@ def _is_stack(trajectories) -> bool:
 
 def _events_section(results: list[RunResult], window: int, arm: bool) -> list[str]:
     """The Markdown lines of a stack comparison's events table: one row per run and insertion
-    or removal (:func:`qpvfs.metrics.event_peaks`); none for any other comparison."""
+    or removal (:func:`qpvfs.metrics.event_peaks`)."""
     from qpvfs.report.figures import stack_records
 
-    runs = {r.label: r.trajectory for r in results if r.iterations}
-    if not _is_stack(runs.values()):
-        return []
-    records, kinds = stack_records(runs, window)
+    records, kinds = stack_records({r.label: r.trajectory for r in results if r.iterations}, window)
     rows = [row for label, rs in records.items() for row in _event_rows(label, rs, kinds)]
     quiet = [label for label, rs in records.items() if not rs]
     return ["## Insertions and removals", "",
@@ -103,10 +100,9 @@ def _events_section(results: list[RunResult], window: int, arm: bool) -> list[st
             "row entering its buffer and leaving it again) or the run ended first. A row's repeated insertions "
             "(or removals) share a line: the first one's t, how many more, the largest peak. Peak accel is the "
             f"largest ‖Δq̇‖/dt over the transit widened by {window} iterations, {_accel_unit(arm)}; peak / floor "
-            "divides it by the run's "
-            "noise floor (the median ‖Δq̇‖/dt outside every widened transit; metrics.json's "
-            "continuity.noise_floor): near 1, the command does not feel the change. A stack run's events are "
-            "in its metrics.json too, one by one (continuity.stack_events)."
+            "divides it by the run's noise floor (the median ‖Δq̇‖/dt outside every widened transit; "
+            "metrics.json's continuity.noise_floor): near 1, the command does not feel the change. A stack "
+            "run's events are in its metrics.json too, one by one (continuity.stack_events)."
             + (f" No insertion nor removal in: {', '.join(quiet)}." if quiet else ""), ""]
 
 
@@ -146,7 +142,7 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
     header, rows = metrics_rows(runs)
     timing_header, timing_rows = metrics_rows(runs, timing_columns())
     arm = comparison.scenario.robot.kind != "free_camera"
-    stack = _is_stack(r.trajectory for r in results)
+    stack = _is_stack(r.trajectory for r in results if r.iterations)
     with staged_folder(inside(out, comparison.name)) as folder:
         figures = _figures(comparison, results, folder)
         inside(folder, "metrics.json").write_text(json_text(reproducible))
@@ -174,7 +170,7 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             f"{TIE_RTOL:.0%} of the best as a tie. The law's cost per iteration on the machine that "
             "ran this report: [timings.md](timings.md).", "",
             *_failures(runs),
-            *_events_section(results, comparison.window, arm),
+            *(_events_section(results, comparison.window, arm) if stack else []),
             "## Figures", "",
         ]
         for number, name in enumerate(figures, 1):
