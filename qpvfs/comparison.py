@@ -6,7 +6,8 @@ A comparison file ``comparisons/<name>.toml`` reads::
     description = "one line: what the comparison shows"
     scenario = "seed000_exp1"            # bundled scenario name (comparisons/scenarios/), or a
                                          # path relative to this file
-    figures = ["image", "velocity", "acceleration", "error", "activation", "secondary"]
+    figures = ["image", "velocity", "acceleration", "error", "activation", "secondary",
+               "levels", "joints", "jumps"]     # the last three: stack comparisons only
     iterations = 800                     # optional: horizon (default: the scenario's)
     window = 5                           # optional: iterations added on each side of a buffer transit
 

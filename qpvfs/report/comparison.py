@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from qpvfs.comparison import Comparison, run_metrics
 from qpvfs.metrics import METRICS
 from qpvfs.output import inside, staged_folder
@@ -69,6 +71,7 @@ def _figures(comparison: Comparison, results: list[RunResult], folder: Path) -> 
                "jumps": {"window": comparison.window}}
     stack = _is_stack(runs.values())
     joints = stack and any({"q", "q_lower", "q_upper"} <= set(traj) for traj in runs.values())
+    context["joints"] = {"buffer": _joint_buffer(comparison, runs)}
     names = []
     for name in comparison.figures:
         if ((name == "secondary" and comparison.scenario.secondary is None) or (name in STACK_FIGURES and not stack)
@@ -77,6 +80,16 @@ def _figures(comparison: Comparison, results: list[RunResult], folder: Path) -> 
         save(FIGURES[name](runs, **context.get(name, {})), inside(folder, f"{name}.png"))
         names.append(name)
     return names
+
+
+def _joint_buffer(comparison: Comparison, runs) -> np.ndarray | None:
+    """The width (rad, per joint) of the scenario's ``joint_limits`` level's buffer, None
+    without one: ``buffer`` x each joint's range."""
+    spec = next((level for level in comparison.scenario.levels if level.kind == "joint_limits"), None)
+    traj = next((t for t in runs.values() if "q_lower" in t), None)
+    if spec is None or traj is None:
+        return None
+    return spec.params["buffer"] * (np.asarray(traj["q_upper"]) - np.asarray(traj["q_lower"]))
 
 
 def _is_stack(trajectories) -> bool:
@@ -174,7 +187,8 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             "## Figures", "",
         ]
         for number, name in enumerate(figures, 1):
-            lines += [f"![{name}]({name}.png)", "", f"*Figure {number}. {caption(name, arm)}*", ""]
+            buffer = name == "joints" and any(level.kind == "joint_limits" for level in comparison.scenario.levels)
+            lines += [f"![{name}]({name}.png)", "", f"*Figure {number}. {caption(name, arm, buffer)}*", ""]
         inside(folder, "report.md").write_text("\n".join(lines))
     return document
 
