@@ -34,6 +34,7 @@ __all__ = [
     "TABLE_I_LAWS",
     "activation_sweep",
     "classify",
+    "command_sweep",
     "decoupled",
     "fully_redundant",
     "max_rate",
@@ -117,13 +118,22 @@ def activation_sweep(law, J: np.ndarray, e: np.ndarray, row: int, hs=SWEEP) -> n
     row = check_count("row", row)
     if row >= k:
         raise DomainError(f"row must index a row of J (0 <= row < {k}); got {row}")
-    hs = as_activation("hs", hs, as_vector("hs", hs).size)
     h = np.ones(k)
-    qdots = []
-    for value in hs:
+
+    def command(value: float) -> np.ndarray:
         h[row] = value
-        qdots.append(law(J, e, h))
-    return np.array(qdots)
+        return law(J, e, h)
+
+    return command_sweep(command, hs)
+
+
+def command_sweep(command: Callable[[float], np.ndarray], hs=SWEEP) -> np.ndarray:
+    """The commands (len(hs), n) ``command(h)`` for each activation h of hs (values in [0, 1]):
+    the sweep of :func:`activation_sweep` for any activation (a stack's row or level)."""
+    if not callable(command):
+        raise DomainError(f"command must be a callable of one activation returning a command; got {command!r}")
+    hs = as_activation("hs", hs, as_vector("hs", hs).size)
+    return np.array([command(value) for value in hs])
 
 
 def max_rate(hs, qdots: np.ndarray) -> float:

@@ -238,15 +238,17 @@ def test_report_progress_is_one_line_per_step_with_its_time_when_not_a_terminal(
     monkeypatch.setattr(index, "bundled_comparisons", lambda: [(str(scenario), "")])
     monkeypatch.setattr(index, "write_table1_report", lambda out, env: {"comparison": "table1", "description": "",
                                                                          "finding": "measured"})
+    monkeypatch.setattr(index, "write_stack_table1_report", lambda out, env: {
+        "comparison": "stack_table1", "description": "", "finding": "measured"})
     buffer = io.StringIO()
     index.report(None, tmp_path / "out", Console(file=buffer, force_terminal=False, width=300))
     lines = buffer.getvalue().splitlines()
     assert lines[0] == "1 comparisons, 5 runs, then Table I and the summary"
-    assert [re.sub(r"\(\d+\.\d s\)", "(T s)", line.split(":")[0]) for line in lines[1:4]] == [
-        "my_scenario (T s)", "table1 (T s)", "summary (T s)"]
-    assert re.fullmatch(r"wrote 3 reports and .*README\.md \(\d+ s\)", lines[4]) and len(lines) == 5
+    assert [re.sub(r"\(\d+\.\d s\)", "(T s)", line.split(":")[0]) for line in lines[1:5]] == [
+        "my_scenario (T s)", "table1 (T s)", "stack_table1 (T s)", "summary (T s)"]
+    assert re.fullmatch(r"wrote 4 reports and .*README\.md \(\d+ s\)", lines[5]) and len(lines) == 6
     timings = (tmp_path / "out" / "timings.md").read_text()
-    assert all(f"| {step} |" in timings for step in ("my_scenario", "table1", "summary", "total"))
+    assert all(f"| {step} |" in timings for step in ("my_scenario", "table1", "stack_table1", "summary", "total"))
 
 
 def test_classify_prints_full_verdicts_and_marks_mismatches_in_text(capsys, monkeypatch):

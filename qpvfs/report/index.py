@@ -18,6 +18,7 @@ from qpvfs.output import inside, out_folder, write_atomic
 from qpvfs.report.comparison import write_comparison_report
 from qpvfs.report.io import environment
 from qpvfs.report.peers import PEER_COMPARISONS, write_peers_report
+from qpvfs.report.stack_table_i import write_stack_table1_report
 from qpvfs.report.summary import write_summary_report
 from qpvfs.report.table_i import write_table1_report
 from qpvfs.report.tables import markdown_table, page_header, timings_header
@@ -72,6 +73,7 @@ def report(names: Sequence[str] | None = None, out: Path = Path("reports"), cons
                     console.print(f"  [red]{escape(label)}[/]: {escape(m['message'])}")
     if every:
         documents.append(step("table1", lambda: write_table1_report(out, env)))
+        documents.append(step("stack_table1", lambda: write_stack_table1_report(out, env)))
         compared = [d for d in documents if "runs" in d]
         documents.append(step("summary", lambda: write_summary_report(compared, out, env)))
     if peers:

@@ -1,0 +1,179 @@
+"""A Table I of the stack, measured (:mod:`qpvfs.hierarchy.table_i`), with every discontinuous
+cell named and explained; ``DIR/stack_table1/`` (report.md, metrics.json)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from qpvfs.output import inside, staged_folder
+from qpvfs.report.io import json_text
+from qpvfs.report.tables import markdown_table, page_header
+
+__all__ = ["CAUSES", "cause", "stack_table1_causes", "write_stack_table1_report"]
+
+#: why a cell is discontinuous (or failed), one sentence each (seed 000 and docs/hierarchy.md)
+CAUSES: dict[str, str] = {
+    "cancel": "classical: the activation cancels inside the pseudo-inverse, (H J~)^+ H = J~^+ for a "
+              "non-redundant row and any h > 0 (000 Corollary 4.1) and for a whole level's scalar activation "
+              "(Theorem 4.1), so the row or level switches in one step when it leaves 0.",
+    "damped_band": "classical with eta: the damped inverse (19) smooths only a band of h about eta wide "
+                   "(000 Sec. IV-D, Fig. 1), so with eta = 1e-6 the same jump happens for h in [1e-9, 1e-3].",
+    "damped_rounding": "classical with eta on a fully-redundant row: the level is rank-deficient and the damped "
+                       "inverse keeps its rounding-size singular values s ~ 1e-16 as s / eta^2 ~ 1e-4, a noise that "
+                       "changes with h (law (19) alone on a 5 x 7 rank-3 task measures the same, 5e7), where the "
+                       "exact damped inverse is continuous as (18) is.",
+    "rank_from_above": "continuous: J~_2 = J_2 P_1 loses rank as level 1's row or activation reaches 1 when "
+                       "level 2 conflicts with it, so q̇ grows as 1 / (1 - a) and drops at a = 1 (the damped "
+                       "variant bounds q̇ by 1 / (2 eta) but its slope still grows as 1 / eta^2).",
+    "daqp_unit_rows": "daqp's native hierarchy measures each violation on the row scaled to unit norm, so on a "
+                      "level it cannot realise (a fully-redundant one) the weight h has no effect and the row "
+                      "counts fully for every h > 0.",
+    "weighted_band": "weighted: soft priorities are smooth in every activation (damping > 0) but a row of weight "
+                     "factor^(i-1) h passes from ignored to felt where that weight is about the damping, h ~ 1e-6 "
+                     "at level 1: the (19) band again.",
+    "solver_floor": "the method's closed form is continuous on that case: the QP's answer is off it by the "
+                    "solver's error (the cell's Δ), which changes along the sweep and reads over the grid's "
+                    "steps as a rate (an error of 1e-10 over the smallest step, 1.2e-13, reads as 1e3).",
+    "ill_conditioned_qp": "the cascade fails: where J~_2's smallest singular value is about 1e-6 (level 1 "
+                          "nearly active, level 2 conflicting), the level's QP has a Hessian eigenvalue of 1e-12 "
+                          "that proxsuite declares dual infeasible.",
+}
+
+
+def cause(key: str, label: str, case: str, measured: dict) -> str | None:
+    """The :data:`CAUSES` key of a discontinuous or failed cell (None for a continuous one),
+    from its formulation ``key``, method ``label`` and ``case`` in ``measured``
+    (:func:`qpvfs.hierarchy.table_i.stack_table`); "unexplained" for none of them."""
+    from qpvfs.hierarchy.table_i import STACK_METHODS
+
+    cell = measured[key][label][case]
+    if "error" in cell:
+        return "ill_conditioned_qp"
+    if cell["verdict"] == "continuous":
+        return None
+    method, params = STACK_METHODS[label]
+    closed = measured.get("closed_form", {}).get(label, {}).get(case, {}).get("verdict")
+    if key == "hqp/daqp" and closed == "continuous":
+        return "daqp_unit_rows"
+    if key != "closed_form" and closed == "continuous":
+        return "solver_floor"
+    if method == "classical" and params.get("eta"):
+        return "damped_rounding" if case.endswith("fully_redundant") else "damped_band"
+    if method == "classical":
+        return "cancel"
+    if method == "continuous" and case in ("level1_row.conflicting", "level1_inserted.conflicting"):
+        return "rank_from_above"
+    if method == "weighted" and case.startswith("level1"):
+        return "weighted_band"
+    return "unexplained"
+
+
+def stack_table1_causes(measured: dict) -> dict[str, list[str]]:
+    """{cause: ["key label: case", ...]} over every discontinuous or failed cell."""
+    causes: dict[str, list[str]] = {}
+    for key, table in measured.items():
+        for label, row in table.items():
+            for case in row:
+                found = cause(key, label, case, measured)
+                if found:
+                    causes.setdefault(found, []).append(f"{key} {label}: {case}")
+    return causes
+
+
+def _summary(label: str, row: dict) -> str:
+    """'label continuous in every case' / '... discontinuous only in a, b' / '... continuous only in ...'."""
+    jumps = [case for case, cell in row.items() if cell.get("verdict") != "continuous"]
+    smooth = [case for case in row if case not in jumps]
+    if not jumps:
+        return f"{label} (closed form) continuous in every case"
+    if len(jumps) <= len(smooth):
+        return f"{label} (closed form) discontinuous only in {', '.join(jumps)}"
+    return f"{label} (closed form) continuous only in {', '.join(smooth) or 'no case'}"
+
+
+def _cell(cell: dict) -> str:
+    if "error" in cell:
+        return "failed"
+    mark = "" if cell["theory"] in (None, cell["verdict"]) else " **≠ theory**"
+    off = "" if cell["deviation"] is None else f"; Δ {cell['deviation']:.1g}"
+    return f"{cell['verdict']} ({cell['rate']:.2g}{off}){mark}"
+
+
+def _tables(measured: dict) -> list[str]:
+    """One table per formulation: a row per case, a column per method."""
+    lines = []
+    for key, table in measured.items():
+        labels = list(table)
+        cases = list(next(iter(table.values())))
+        rows = [[case, *(_cell(table[label][case]) for label in labels)] for case in cases]
+        lines += [f"### {key}", "", markdown_table(["case", *labels], rows, [str] * (len(labels) + 1)), ""]
+    return lines
+
+
+def write_stack_table1_report(out: Path, env: dict) -> dict:
+    """``out/stack_table1/``: the measured Table I of the stack, its definitions, the predicted
+    verdicts and every discontinuity named with its cause."""
+    from qpvfs.classify import CONTINUITY_THRESHOLD
+    from qpvfs.hierarchy.table_i import STACK_CASES, STACK_ETA, STACK_SWEEP, STACK_THEORY, stack_table
+
+    measured = stack_table()
+    causes = stack_table1_causes(measured)
+    cells = [(label, cell) for table in measured.values() for label, row in table.items() for cell in row.values()]
+    checked = [(label, cell) for label, cell in cells if cell["theory"] and "error" not in cell]
+    agree = sum(cell["verdict"] == cell["theory"] for _, cell in checked)
+    closed = measured["closed_form"]
+    finding = "; ".join([*(_summary(label, closed[label]) for label in ("classical", "continuous", "intermediate",
+                                                                        "weighted") if label in closed),
+                         f"{agree}/{len(checked)} verdicts as theory predicts"])
+    document = {"comparison": "stack_table1",
+                "description": "Table I of a two-level stack: each method and formulation of qpvfs.hierarchy "
+                               "as a row of level 1 or 2, or a whole level, is activated",
+                "versions": env["versions"],
+                "protocol": {"n": 7, "gain": 0.5, "seed": 0, "eta": STACK_ETA, "threshold": CONTINUITY_THRESHOLD,
+                             "sweep_points": int(STACK_SWEEP.size)},
+                "cases": STACK_CASES, "measured": measured, "causes": causes, "finding": finding}
+    theory = [[case, *(STACK_THEORY[label][case] for label in STACK_THEORY)] for case in STACK_CASES]
+    named = []
+    for key, sentence in CAUSES.items():
+        if key in causes:
+            named += [f"- **{key}**: {sentence}", f"  Cells: {'; '.join(causes[key])}."]
+    if "unexplained" in causes:
+        named += [f"- **unexplained**: {'; '.join(causes['unexplained'])}."]
+    lines = page_header("Table I of the stack, measured", env) + [
+        "Each method of `qpvfs.hierarchy` resolves a two-level stack (n = 7 joints, unit-norm rows, a unit-norm "
+        "error per level, gain 0.5, no g) while one activation moves from 1 to 0 on a grid geometric to 1e-12 at "
+        f"both ends ({STACK_SWEEP.size} points), every other activation at 1 (`qpvfs.hierarchy.table_i`). As "
+        "`qpvfs classify` does for seed 000's Table I, the rate is the largest ‖Δq̇‖/Δa between grid points and "
+        f"a rate above {CONTINUITY_THRESHOLD:g} is called discontinuous. The damped variants use eta = "
+        f"{STACK_ETA:g}, Table I's value for (19). Cells give the verdict and the rate; for a QP formulation, Δ is "
+        "its largest distance from the same method's closed form along the sweep, ‖q̇ − q̇_closed‖ (rad/s).", "",
+        f"**Finding.** {finding}.", "",
+        "## Definitions", "",
+        "- The class of a swept row is the class (seed 000 Defs. 3.3-3.6) of that row in its level's projected "
+        "Jacobian J~_i = J_i P_{i-1}, the level above fully active: *non-redundant* when J~_i is full row rank "
+        "(Def. 3.3); *redundant* when it is not (Def. 3.4) but the swept row is outside the span of the others, "
+        "the J_A of (11); *fully redundant* when every row, the swept one included, combines the others "
+        "(Def. 3.6, Corollary 3.1). At level 1, J~_1 = J_1: the paper's classes. At level 2 the combinations are "
+        "taken modulo the row space of level 1: the redundant case's dependent row is a combination of level "
+        "2's rows *plus* a combination of level 1's, and the fully-redundant level 2 is full row rank on its "
+        "own (non-redundant by the paper's test on J_2 alone), but rank 2 in level 1's null space.",
+        "- Level 2 *conflicts* with level 1 when their row spaces intersect (rank [J_1; J_2] < rank J_1 + "
+        "rank J_2: a direction level 2 asks for is one level 1 fixes); else it is *compatible*. In the "
+        "conflicting cases one row of J_2 is a combination of J_1's rows, the swept one included.",
+        "- A level is *inserted* by its `activation` from 0 to 1 (the grid run backwards).", "",
+        markdown_table(["case", "what is swept"], list(STACK_CASES.items()), [str, str]), "",
+        "## Predicted verdicts", "",
+        "classical is law (18) on J~_i (Table I's verdicts) and jumps at every level insertion (the activation "
+        "is a scalar); continuous is continuous except where J~_2 changes rank because of level 1; intermediate "
+        "has no activation in J~_i. The damped variants are predicted as their undamped method (seed 000 Sec. "
+        "IV-D: the damping only smooths a band of width about eta); weighted has no prediction.", "",
+        markdown_table(["case", *STACK_THEORY], theory, [str] * (len(STACK_THEORY) + 1)), "",
+        "## Measured", "", *_tables(measured),
+        "## The discontinuities, named", "",
+        "Every discontinuous or failed cell above, by cause (`qpvfs.report.stack_table_i.cause`).", "",
+        *named, "",
+    ]
+    with staged_folder(inside(out, "stack_table1")) as folder:
+        inside(folder, "metrics.json").write_text(json_text(document))
+        inside(folder, "report.md").write_text("\n".join(lines))
+    return document

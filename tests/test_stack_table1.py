@@ -1,0 +1,272 @@
+"""A Table I of the stack (qpvfs.hierarchy.table_i, reports/stack_table1/): the cases' defining
+properties, the verdicts theory predicts, identities between methods and formulations, the
+committed report's rates (golden), and the errors of the public functions."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qpvfs.classify import SWEEP, activation_sweep, command_sweep, max_rate
+from qpvfs.compiled import compiled
+from qpvfs.errors import DomainError, ShapeError, UnknownNameError
+from qpvfs.hierarchy import (
+    STACK_CASES,
+    STACK_FORMULATIONS,
+    STACK_SWEEP,
+    STACK_THEORY,
+    StackCase,
+    case_rate,
+    case_sweep,
+    get_stack,
+    stack_cases,
+    stack_table,
+)
+from qpvfs.laws import get_law
+from qpvfs.report.stack_table_i import CAUSES, cause, stack_table1_causes, write_stack_table1_report
+
+REPORT = Path(__file__).resolve().parents[1] / "reports" / "stack_table1"
+CONFLICTS = {"level1_row.conflicting", "level1_inserted.conflicting"}
+RATE_TOLERANCE = {"rtol": 1e-6, "atol": 0.0}
+
+
+@pytest.fixture(scope="module")
+def measured():
+    return stack_table()
+
+
+def _rank(M):
+    return np.linalg.matrix_rank(M, tol=1e-10)
+
+
+def _projected(case):
+    (J1, _), (J2, _) = case.levels
+    return J2 @ (np.eye(J1.shape[1]) - np.linalg.pinv(J1) @ J1)
+
+
+# The sweep.
+
+def test_command_sweep_generalises_the_activation_sweep(rng):
+    J, e = rng.standard_normal((4, 6)), rng.standard_normal(4)
+    law = get_law("continuous")
+    by_row = activation_sweep(law, J, e, 2)
+    by_callable = command_sweep(lambda h: law(J, e, np.array([1.0, 1.0, h, 1.0])))
+    np.testing.assert_array_equal(by_callable, by_row)
+    assert by_row.shape == (SWEEP.size, 6)
+
+
+def test_command_sweep_refuses_what_is_not_a_sweep():
+    with pytest.raises(DomainError, match=r"^command must be a callable of one activation returning a command; got 3"):
+        command_sweep(3)
+    with pytest.raises(DomainError, match=r"^hs must lie in \[0, 1\]; found 1.5 at index 1"):
+        command_sweep(np.ones, [1.0, 1.5])
+
+
+def test_stack_sweep_is_geometric_at_both_ends():
+    assert STACK_SWEEP[0] == 1.0 and STACK_SWEEP[-1] == 0.0 and np.all(np.diff(STACK_SWEEP) < 0.0)
+    assert {1e-12, 1.0 - 1e-12} <= set(STACK_SWEEP) and set(SWEEP) <= set(STACK_SWEEP)
+
+
+# The cases.
+
+def test_cases_are_unit_rows_with_unit_errors_on_seven_joints():
+    cases = stack_cases()
+    assert list(cases) == list(STACK_CASES)
+    for case in cases.values():
+        for J, e in case.levels:
+            assert J.shape[1] == 7
+            np.testing.assert_allclose(np.linalg.norm(J, axis=1), 1.0)
+            np.testing.assert_allclose(np.linalg.norm(e), 1.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_each_row_case_has_its_class_in_the_projected_jacobian(seed):
+    cases = stack_cases(seed)
+    for level, J_of in ((1, lambda c: c.levels[0][0]), (2, _projected)):
+        non, red, full = (cases[f"level{level}_row.{c}"] for c in ("non_redundant", "redundant", "fully_redundant"))
+        J = J_of(non)
+        assert _rank(J) == J.shape[0]  # Def. 3.3: full row rank
+        J = J_of(red)
+        assert _rank(J) < J.shape[0]  # Def. 3.4: redundant
+        assert _rank(np.delete(J, red.row, axis=0)) == _rank(J) - 1  # the swept row is the J_A of (11)
+        J = J_of(full)
+        assert all(_rank(np.delete(J, i, axis=0)) == _rank(J) for i in range(J.shape[0]))  # Def. 3.6
+    # modulo level 1: the fully-redundant level 2 is full row rank on its own
+    J2 = cases["level2_row.fully_redundant"].levels[1][0]
+    assert _rank(J2) == J2.shape[0] > _rank(_projected(cases["level2_row.fully_redundant"]))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_conflicting_cases_intersect_level_1_through_the_swept_row(seed):
+    def conflict(J1, J2):
+        return _rank(J1) + _rank(J2) - _rank(np.vstack([J1, J2]))
+
+    cases = stack_cases(seed)
+    for name, case in cases.items():
+        (J1, _), (J2, _) = case.levels
+        expected = 1 if name.endswith("conflicting") else 0
+        if name.startswith("level1_row") or name.endswith("patible") or name.endswith("conflicting"):
+            assert conflict(J1, J2) == expected, name
+    case = cases["level1_row.conflicting"]
+    (J1, _), (J2, _) = case.levels
+    assert conflict(np.delete(J1, case.row, axis=0), J2) == 0  # the swept row carries the conflict
+
+
+def test_a_case_places_its_activation_in_the_row_or_level_swept():
+    cases = stack_cases()
+    row = cases["level2_row.redundant"].at(0.25)
+    assert row[1].h[3] == 0.25 and row[1].h.sum() == 3.25 and row[0].h.sum() == 2 and row[1].activation == 1.0
+    level = cases["level1_inserted.compatible"].at(0.25)
+    assert level[0].activation == 0.25 and level[1].activation == 1.0 and np.all(level[0].h == 1.0)
+
+
+# Identities and the verdicts theory predicts.
+
+@pytest.mark.parametrize("name", list(STACK_CASES))
+def test_continuous_equals_classical_at_binary_activations(name):
+    case = stack_cases()[name]
+    ends = np.array([1.0, 0.0])
+    continuous, classical = (case_sweep(get_stack(m), case, ends) for m in ("continuous", "classical"))
+    np.testing.assert_allclose(continuous, classical, rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closed_form_verdicts_are_what_theory_predicts(seed, measured):
+    table = measured if seed == 0 else stack_table(
+        {"closed_form": ("closed_form", None, tuple(STACK_THEORY))}, seed=seed)
+    for label in STACK_THEORY:
+        got = {case: cell["verdict"] for case, cell in table["closed_form"][label].items()}
+        wrong = {case for case, v in got.items() if v != STACK_THEORY[label][case]}
+        # the damped classical's only misses: a rank-deficient fully-redundant level, whose
+        # rounding-size singular values the damped inverse amplifies (CAUSES["damped_rounding"])
+        expected = {"level1_row.fully_redundant", "level2_row.fully_redundant"} if label.startswith("classical, eta") else set()
+        assert wrong == expected, label
+
+
+def test_intermediate_is_continuous_in_every_activation_and_formulation(measured):
+    for key, table in measured.items():
+        for label, row in table.items():
+            if label.startswith("intermediate"):
+                assert all(cell["verdict"] == "continuous" for cell in row.values()), (key, label)
+
+
+def test_the_rank_change_from_above_grows_as_one_over_one_minus_a():
+    case = stack_cases()["level1_inserted.conflicting"]
+    a = 1.0 - np.array([1e-2, 1e-4])
+    norms = np.linalg.norm(case_sweep(get_stack("continuous"), case, a), axis=1)
+    np.testing.assert_allclose(norms[1] / norms[0], 100.0, rtol=1e-2)
+    assert np.linalg.norm(case_sweep(get_stack("continuous"), case, STACK_SWEEP), axis=1).max() > 1e11  # ~ 1 / (1 - a) at a = 1 - 1e-12
+    damped = case_sweep(get_stack("continuous", eta=1e-2), case, STACK_SWEEP)
+    assert np.linalg.norm(damped, axis=1).max() < 1 / (2 * 1e-2)  # the damped variant's bound, unit data
+
+
+def test_hqp_equals_the_closed_form_along_every_sweep_where_its_qps_are_well_conditioned(measured):
+    for label in ("continuous", "intermediate"):
+        for case, cell in measured["hqp/proxsuite"][label].items():
+            if case not in CONFLICTS:
+                assert cell["deviation"] < 1e-9, (label, case)
+    assert "error" in measured["hqp/proxsuite"]["continuous"]["level1_row.conflicting"]  # proxsuite's dual infeasibility
+
+
+def test_daqp_native_ignores_the_weights_of_a_level_it_cannot_realise(measured):
+    cells = measured["hqp/daqp"]["classical"]
+    for case in ("level1_row.fully_redundant", "level2_row.fully_redundant"):
+        assert cells[case]["verdict"] == "discontinuous" and cells[case]["deviation"] > 1e-2
+    for case in ("level1_row.non_redundant", "level2_row.non_redundant", "level2_inserted.compatible"):
+        assert cells[case]["deviation"] < 1e-9
+
+
+def test_every_discontinuous_or_failed_cell_is_named_with_a_cause(measured):
+    causes = stack_table1_causes(measured)
+    assert "unexplained" not in causes and set(causes) <= set(CAUSES)
+    named = sum(map(len, causes.values()))
+    assert named == sum(cell.get("verdict") != "continuous" for t in measured.values() for r in t.values()
+                        for cell in r.values())
+    assert cause("closed_form", "continuous", "level1_row.non_redundant", measured) is None
+    assert cause("closed_form", "continuous", "level1_inserted.conflicting", measured) == "rank_from_above"
+    assert cause("closed_form", "classical", "level2_inserted.compatible", measured) == "cancel"
+
+
+# The committed report (golden data).
+
+def _arrays(table: dict) -> dict[str, np.ndarray]:
+    return {f"{key} {label}": np.array([cell.get("rate", np.nan) for cell in row.values()])
+            for key, t in table.items() for label, row in t.items()}
+
+
+def test_the_measured_table_matches_the_committed_report(measured, ndarrays_regression, tmp_path):
+    golden = json.loads((REPORT / "metrics.json").read_text())["measured"]
+    verdicts = {(k, label, c): cell.get("verdict", "failed") for k, t in golden.items() for label, r in t.items()
+                for c, cell in r.items()}
+    assert {(k, label, c): cell.get("verdict", "failed") for k, t in measured.items() for label, r in t.items()
+            for c, cell in r.items()} == verdicts
+    if not compiled():  # the rates at the grid's finest steps carry the kernels' rounding (verdicts do not)
+        pytest.skip("the committed rates are the numba kernels'; QPVFS_KERNELS=numpy")
+    expected = tmp_path / "stack_table1.npz"
+    np.savez(expected, **_arrays(golden))
+    ndarrays_regression.check(_arrays(measured), fullpath=expected,
+                              default_tolerance=RATE_TOLERANCE)
+
+
+def test_the_report_names_the_cases_and_every_cause(measured, tmp_path, monkeypatch):
+    import qpvfs.hierarchy.table_i as table_i
+
+    monkeypatch.setattr(table_i, "stack_table", lambda: measured)
+    env = {"versions": {"qpvfs": "test"}}
+    document = write_stack_table1_report(tmp_path, env)
+    text = (tmp_path / "stack_table1" / "report.md").read_text()
+    assert document["comparison"] == "stack_table1" and document["finding"] in text
+    assert "intermediate (closed form) continuous in every case" in document["finding"]
+    assert all(f"| {case} |" in text for case in STACK_CASES)
+    assert all(f"**{key}**: {CAUSES[key]}" in text for key in document["causes"])
+    assert json.loads((tmp_path / "stack_table1" / "metrics.json").read_text())["measured"] == json.loads(
+        json.dumps(measured))
+
+
+# Errors of the public functions.
+
+def test_bad_inputs_are_named_errors():
+    stack, case = get_stack("continuous"), stack_cases()["level1_row.redundant"]
+    with pytest.raises(DomainError, match=r"^n must be an integer >= 6; got 5"):
+        stack_cases(n=5)
+    with pytest.raises(DomainError, match=r"^seed must be"):
+        stack_cases(seed=-1)
+    with pytest.raises(DomainError, match=r"^stack must be a qpvfs.hierarchy.Stack \(get_stack\(...\)\); got 'continuous'"):
+        case_sweep("continuous", case)
+    with pytest.raises(DomainError, match=r"^case must be a qpvfs.hierarchy.StackCase \(stack_cases\(\)\[name\]\); got 'x'"):
+        case_rate(stack, "x")
+    with pytest.raises(DomainError, match=r"^hs must lie in \[0, 1\]; found -0.5 at index 0"):
+        case_sweep(stack, case, [-0.5, 0.0])
+    with pytest.raises(DomainError, match=r"^h must lie in \[0, 1\]"):
+        case.at(2.0)
+    mixed = StackCase(((np.ones((2, 3)), np.ones(2)), (np.ones((1, 4)), np.ones(1))), 0, None)
+    with pytest.raises(ShapeError, match=r"^every level must have the same n; levels\[0\].J has n=3"):
+        case_sweep(stack, mixed)
+    J, e = case.levels[0]
+    with pytest.raises(DomainError, match=r"^level must index a level \(0 <= level < 1\); got 1"):
+        StackCase(((J, e),), 1, None)
+    with pytest.raises(DomainError, match=r"^row must index a row of level 0 \(0 <= row < 4\) or be None; got 4"):
+        StackCase(((J, e),), 0, 4)
+    with pytest.raises(DomainError, match=r"^levels must be a non-empty tuple of \(J, e\) pairs; got \[\]"):
+        StackCase([], 0, None)
+    with pytest.raises(ShapeError):
+        StackCase(((J, e[:2]),), 0, None)
+    with pytest.raises(DomainError, match=r"^formulations must be a dict key -> \(formulation, backend, method "
+                                          r"labels\); got \[\]"):
+        stack_table([])
+    with pytest.raises(DomainError, match=r"^formulations\['k'\] must be a tuple \(formulation, backend, method "
+                                          r"labels\); got \('closed_form', None, 'classical'\)"):
+        stack_table({"k": ("closed_form", None, "classical")})
+    with pytest.raises(UnknownNameError, match=r"^formulations\['k'\] names an unknown method label 'dls'; the "
+                                               r"labels are \['classical', "):
+        stack_table({"k": ("closed_form", None, ("dls",))})
+    with pytest.raises(UnknownNameError, match=r"^method 'continuous' has no formulation 'wls'; the valid pairs"):
+        stack_table({"k": ("wls", "numpy", ("continuous",))})
+
+
+def test_the_default_formulations_are_every_valid_pair_run():
+    assert {key: (f, b) for key, (f, b, _) in STACK_FORMULATIONS.items()} == {
+        "closed_form": ("closed_form", None), "hqp/proxsuite": ("hqp", "proxsuite"), "hqp/daqp": ("hqp", "daqp"),
+        "wls/numpy": ("wls", "numpy"), "wls/proxsuite": ("wls", "proxsuite")}
+    assert max_rate(STACK_SWEEP, np.outer(STACK_SWEEP, np.ones(2))) == pytest.approx(np.sqrt(2.0))
