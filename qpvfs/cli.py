@@ -83,27 +83,38 @@ def _report(args: argparse.Namespace) -> list[dict]:
     return report(args.comparisons, args.out)
 
 
+def _print_columns(console, title: str, header: list[str], rows: list[list[str]]) -> None:
+    """A bold title, then plain columns never truncated whatever the width; a row whose last
+    column is "DIFFERS" in red (the text says it too)."""
+    from rich.markup import escape
+
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    console.print(title, style="bold", soft_wrap=True)
+    for row in [header, *rows]:
+        line = escape("  ".join(text.ljust(width) for text, width in zip(row, widths)).rstrip())
+        console.print(f"[red]{line}[/]" if row[-1] == "DIFFERS" else line, soft_wrap=True)
+
+
 def _classify(args: argparse.Namespace) -> dict:
     """Print the measured Table I: per formulation, one line per law and Jacobian class with
     the verdict, the rate and the paper's verdict in full (plain columns, never truncated
-    whatever the width); a differing verdict says so in text ("DIFFERS"), not only in colour."""
+    whatever the width); a differing verdict says so in text ("DIFFERS"), not only in colour.
+    ``--stack``: the Table I of a stack (:func:`_classify_stack`)."""
     from rich.console import Console
     from rich.markup import escape
 
     from qpvfs.report import table1
 
     console = Console(highlight=False)
+    if args.stack:
+        return _classify_stack(console)
     measured = table1()
     header = ["law", "Jacobian class", "measured", "rate ‖Δq̇‖/Δh", "paper", "vs paper"]
     for key, table_data in measured.items():
         rows = [[law, cls, cell["verdict"], f"{cell['rate']:.2e}", cell["paper"],
                  "same" if cell["verdict"] == cell["paper"] else "DIFFERS"]
                 for law, row in table_data.items() if "error" not in row for cls, cell in row.items()]
-        widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
-        console.print(f"Table I measured, {key}", style="bold", soft_wrap=True)
-        for row in [header, *rows]:
-            line = escape("  ".join(text.ljust(width) for text, width in zip(row, widths)).rstrip())
-            console.print(f"[red]{line}[/]" if row[-1] == "DIFFERS" else line, soft_wrap=True)
+        _print_columns(console, f"Table I measured, {key}", header, rows)
         for law, row in table_data.items():
             if "error" in row:
                 console.print(escape(f"{law}: not run on {key}: {row['error']}"), soft_wrap=True)
@@ -111,6 +122,33 @@ def _classify(args: argparse.Namespace) -> dict:
     mismatches = sum(c["verdict"] != c["paper"] for t in measured.values() for row in t.values()
                      if "error" not in row for c in row.values())
     console.print(f"{mismatches} verdicts differ from the paper's Table I (marked DIFFERS)", soft_wrap=True)
+    return measured
+
+
+def _classify_stack(console) -> dict:
+    """Print the Table I of a stack (:func:`qpvfs.hierarchy.stack_table`): per formulation,
+    one line per method and case with the verdict, the rate and the predicted verdict."""
+    from rich.markup import escape
+
+    from qpvfs.hierarchy import stack_table
+
+    measured = stack_table()
+    header = ["method", "case", "measured", "rate ‖Δq̇‖/Δa", "theory", "vs theory"]
+    for key, table_data in measured.items():
+        rows = [[label, case, cell.get("verdict", "failed"), f"{cell['rate']:.2e}" if "rate" in cell else "-",
+                 cell["theory"] or "-", "-" if not cell["theory"] or "error" in cell
+                 else "same" if cell["verdict"] == cell["theory"] else "DIFFERS"]
+                for label, row in table_data.items() for case, cell in row.items()]
+        _print_columns(console, f"Table I of the stack measured, {key}", header, rows)
+        for label, row in table_data.items():
+            for case, cell in row.items():
+                if "error" in cell:
+                    console.print(escape(f"{label}, {case}: failed on {key}: {cell['error']}"), soft_wrap=True)
+        console.print()
+    mismatches = sum(c.get("verdict") != c["theory"] for t in measured.values() for row in t.values()
+                     for c in row.values() if c["theory"] and "error" not in c)
+    console.print(f"{mismatches} verdicts differ from theory (marked DIFFERS); reports/stack_table1/report.md "
+                  "names the cause of each discontinuity", soft_wrap=True)
     return measured
 
 
@@ -148,6 +186,8 @@ def _parser() -> argparse.ArgumentParser:
     report.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: %(default)s)")
     report.set_defaults(func=_report)
     classify = add("classify", help="measure Table I of seed 000 in every formulation")
+    classify.add_argument("--stack", action="store_true",
+                          help="measure the Table I of a two-level stack of tasks instead (qpvfs.hierarchy)")
     classify.set_defaults(func=_classify)
     add_run_parser(commands, parents=[common], epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_scenarios_parser(commands, parents=[common])

@@ -3,6 +3,7 @@ properties, the verdicts theory predicts, identities between methods and formula
 committed report's rates (golden), and the errors of the public functions."""
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -180,7 +181,7 @@ def test_daqp_native_ignores_the_weights_of_a_level_it_cannot_realise(measured):
 def test_every_discontinuous_or_failed_cell_is_named_with_a_cause(measured):
     causes = stack_table1_causes(measured)
     assert "unexplained" not in causes and set(causes) <= set(CAUSES)
-    named = sum(map(len, causes.values()))
+    named = sum(len(cases) for where in causes.values() for cases in where.values())
     assert named == sum(cell.get("verdict") != "continuous" for t in measured.values() for r in t.values()
                         for cell in r.values())
     assert cause("closed_form", "continuous", "level1_row.non_redundant", measured) is None
@@ -270,3 +271,35 @@ def test_the_default_formulations_are_every_valid_pair_run():
         "closed_form": ("closed_form", None), "hqp/proxsuite": ("hqp", "proxsuite"), "hqp/daqp": ("hqp", "daqp"),
         "wls/numpy": ("wls", "numpy"), "wls/proxsuite": ("wls", "proxsuite")}
     assert max_rate(STACK_SWEEP, np.outer(STACK_SWEEP, np.ones(2))) == pytest.approx(np.sqrt(2.0))
+
+
+def test_distances_are_taken_where_the_closed_form_is_continuous(measured):
+    from qpvfs.report.stack_table_i import _distances
+
+    rows = {(key, label): rest for key, label, *rest in _distances(measured)}
+    assert rows[("hqp/daqp", "classical")][1] == "level1_row.fully_redundant"  # h has no effect in daqp
+    assert float(rows[("hqp/daqp", "classical")][0]) > 1e-2
+    assert float(rows[("hqp/proxsuite", "intermediate")][0]) < 1e-9
+    assert rows[("hqp/proxsuite", "continuous")][2] == "level1_row.conflicting"
+
+
+def test_classify_stack_prints_every_cell_and_counts_what_differs_from_theory(capsys, monkeypatch):
+    import qpvfs.hierarchy
+    from qpvfs.cli import EXIT_OK, main
+
+    cell = {"rate": 2.5e11, "verdict": "discontinuous", "theory": "discontinuous", "deviation": None}
+    measured = {"closed_form": {"classical": {"level1_row.fully_redundant": {**cell, "theory": "continuous"},
+                                              "level2_inserted.compatible": cell},
+                                "weighted": {"level1_row.redundant": {**cell, "theory": None}}},
+                "hqp/proxsuite": {"continuous": {"level1_row.conflicting": {"error": "dual infeasible",
+                                                                            "theory": "discontinuous"}}}}
+    monkeypatch.setattr(qpvfs.hierarchy, "stack_table", lambda: measured)
+    assert main(["classify", "--stack"]) == EXIT_OK
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "Table I of the stack measured, closed_form"
+    assert re.fullmatch(r"classical +level1_row\.fully_redundant +discontinuous +2\.50e\+11 +continuous +DIFFERS", lines[2])
+    assert re.fullmatch(r"classical +level2_inserted\.compatible +discontinuous +2\.50e\+11 +discontinuous +same", lines[3])
+    assert re.fullmatch(r"weighted +level1_row\.redundant +discontinuous +2\.50e\+11 +- +-", lines[4])
+    assert re.fullmatch(r"continuous +level1_row\.conflicting +failed +- +discontinuous +-", lines[8])
+    assert "continuous, level1_row.conflicting: failed on hqp/proxsuite: dual infeasible" in lines
+    assert lines[-1].startswith("1 verdicts differ from theory (marked DIFFERS)")

@@ -28,9 +28,10 @@ CAUSES: dict[str, str] = {
     "daqp_unit_rows": "daqp's native hierarchy measures each violation on the row scaled to unit norm, so on a "
                       "level it cannot realise (a fully-redundant one) the weight h has no effect and the row "
                       "counts fully for every h > 0.",
-    "weighted_band": "weighted: soft priorities are smooth in every activation (damping > 0) but a row of weight "
-                     "factor^(i-1) h passes from ignored to felt where that weight is about the damping, h ~ 1e-6 "
-                     "at level 1: the (19) band again.",
+    "weighted_band": "weighted: soft priorities are smooth in every activation (damping > 0), but a row of weight "
+                     "factor^(i-1) h passes from ignored to felt where that weight is about the damping: h ~ 1e-6 at "
+                     "level 1, the (19) band again, a jump in practice (at level 2, factor 1e-3, the band is h ~ 1e-3 "
+                     "and the rate stays below the threshold).",
     "solver_floor": "the method's closed form is continuous on that case: the QP's answer is off it by the "
                     "solver's error (the cell's Δ), which changes along the sweep and reads over the grid's "
                     "steps as a rate (an error of 1e-10 over the smallest step, 1.2e-13, reads as 1e3).",
@@ -68,15 +69,15 @@ def cause(key: str, label: str, case: str, measured: dict) -> str | None:
     return "unexplained"
 
 
-def stack_table1_causes(measured: dict) -> dict[str, list[str]]:
-    """{cause: ["key label: case", ...]} over every discontinuous or failed cell."""
-    causes: dict[str, list[str]] = {}
+def stack_table1_causes(measured: dict) -> dict[str, dict[str, list[str]]]:
+    """{cause: {"formulation method": [case, ...]}} over every discontinuous or failed cell."""
+    causes: dict[str, dict[str, list[str]]] = {}
     for key, table in measured.items():
         for label, row in table.items():
             for case in row:
                 found = cause(key, label, case, measured)
                 if found:
-                    causes.setdefault(found, []).append(f"{key} {label}: {case}")
+                    causes.setdefault(found, {}).setdefault(f"{key} {label}", []).append(case)
     return causes
 
 
@@ -110,6 +111,23 @@ def _tables(measured: dict) -> list[str]:
     return lines
 
 
+def _distances(measured: dict) -> list[list[str]]:
+    """[formulation, method, largest deviation, its case, failed cases] per QP formulation's method,
+    over the cases where the method's closed form is continuous (where the two must agree)."""
+    rows = []
+    for key, table in measured.items():
+        for label, row in table.items():
+            closed = measured["closed_form"][label]
+            solved = {case: cell["deviation"] for case, cell in row.items()
+                      if cell.get("deviation") is not None and closed[case]["verdict"] == "continuous"}
+            failed = [case for case, cell in row.items() if "error" in cell]
+            if key == "closed_form" or not (solved or failed):
+                continue
+            worst = max(solved, key=solved.get) if solved else None
+            rows.append([key, label, f"{solved[worst]:.1g}" if worst else "–", worst or "–", ", ".join(failed) or "–"])
+    return rows
+
+
 def write_stack_table1_report(out: Path, env: dict) -> dict:
     """``out/stack_table1/``: the measured Table I of the stack, its definitions, the predicted
     verdicts and every discontinuity named with its cause."""
@@ -134,11 +152,10 @@ def write_stack_table1_report(out: Path, env: dict) -> dict:
                 "cases": STACK_CASES, "measured": measured, "causes": causes, "finding": finding}
     theory = [[case, *(STACK_THEORY[label][case] for label in STACK_THEORY)] for case in STACK_CASES]
     named = []
-    for key, sentence in CAUSES.items():
+    for key in [*CAUSES, "unexplained"]:
         if key in causes:
-            named += [f"- **{key}**: {sentence}", f"  Cells: {'; '.join(causes[key])}."]
-    if "unexplained" in causes:
-        named += [f"- **unexplained**: {'; '.join(causes['unexplained'])}."]
+            named += [f"- **{key}**: {CAUSES.get(key, 'no cause found.')}"]
+            named += [f"  - `{where}`: {', '.join(cases)}" for where, cases in causes[key].items()]
     lines = page_header("Table I of the stack, measured", env) + [
         "Each method of `qpvfs.hierarchy` resolves a two-level stack (n = 7 joints, unit-norm rows, a unit-norm "
         "error per level, gain 0.5, no g) while one activation moves from 1 to 0 on a grid geometric to 1e-12 at "
@@ -169,6 +186,11 @@ def write_stack_table1_report(out: Path, env: dict) -> dict:
         "IV-D: the damping only smooths a band of width about eta); weighted has no prediction.", "",
         markdown_table(["case", *STACK_THEORY], theory, [str] * (len(STACK_THEORY) + 1)), "",
         "## Measured", "", *_tables(measured),
+        "## Distance from the closed form", "",
+        "The largest Δ of each QP formulation over the cases where the method's closed form is continuous (where "
+        "the two must agree; the case named), and the cases where the formulation fails.", "",
+        markdown_table(["formulation", "method", "largest Δ (rad/s)", "at", "failed"], _distances(measured),
+                       [str] * 5), "",
         "## The discontinuities, named", "",
         "Every discontinuous or failed cell above, by cause (`qpvfs.report.stack_table_i.cause`).", "",
         *named, "",
