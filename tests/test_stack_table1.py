@@ -141,7 +141,8 @@ def test_closed_form_verdicts_are_what_theory_predicts(seed, measured):
         wrong = {case for case, v in got.items() if v != STACK_THEORY[label][case]}
         # the damped classical's only misses: a rank-deficient fully-redundant level, whose
         # rounding-size singular values the damped inverse amplifies (CAUSES["damped_rounding"])
-        expected = {"level1_row.fully_redundant", "level2_row.fully_redundant"} if label.startswith("classical, eta") else set()
+        damped_classical = label.startswith("classical, eta")
+        expected = {"level1_row.fully_redundant", "level2_row.fully_redundant"} if damped_classical else set()
         assert wrong == expected, label
 
 
@@ -157,7 +158,8 @@ def test_the_rank_change_from_above_grows_as_one_over_one_minus_a():
     a = 1.0 - np.array([1e-2, 1e-4])
     norms = np.linalg.norm(case_sweep(get_stack("continuous"), case, a), axis=1)
     np.testing.assert_allclose(norms[1] / norms[0], 100.0, rtol=1e-2)
-    assert np.linalg.norm(case_sweep(get_stack("continuous"), case, STACK_SWEEP), axis=1).max() > 1e11  # ~ 1 / (1 - a) at a = 1 - 1e-12
+    undamped = case_sweep(get_stack("continuous"), case, STACK_SWEEP)
+    assert np.linalg.norm(undamped, axis=1).max() > 1e11  # ~ 1 / (1 - a) at a = 1 - 1e-12
     damped = case_sweep(get_stack("continuous", eta=1e-2), case, STACK_SWEEP)
     assert np.linalg.norm(damped, axis=1).max() < 1 / (2 * 1e-2)  # the damped variant's bound, unit data
 
@@ -167,7 +169,8 @@ def test_hqp_equals_the_closed_form_along_every_sweep_where_its_qps_are_well_con
         for case, cell in measured["hqp/proxsuite"][label].items():
             if case not in CONFLICTS:
                 assert cell["deviation"] < 1e-9, (label, case)
-    assert "error" in measured["hqp/proxsuite"]["continuous"]["level1_row.conflicting"]  # proxsuite's dual infeasibility
+    # proxsuite's dual infeasibility where J~_2's singular value is about 1e-6
+    assert "dual_infeasible" in measured["hqp/proxsuite"]["continuous"]["level1_row.conflicting"]["error"].lower()
 
 
 def test_daqp_native_ignores_the_weights_of_a_level_it_cannot_realise(measured):
@@ -233,9 +236,11 @@ def test_bad_inputs_are_named_errors():
         stack_cases(n=5)
     with pytest.raises(DomainError, match=r"^seed must be"):
         stack_cases(seed=-1)
-    with pytest.raises(DomainError, match=r"^stack must be a qpvfs.hierarchy.Stack \(get_stack\(...\)\); got 'continuous'"):
+    with pytest.raises(DomainError, match=r"^stack must be a qpvfs.hierarchy.Stack \(get_stack\(...\)\); got "
+                                          r"'continuous'"):
         case_sweep("continuous", case)
-    with pytest.raises(DomainError, match=r"^case must be a qpvfs.hierarchy.StackCase \(stack_cases\(\)\[name\]\); got 'x'"):
+    with pytest.raises(DomainError, match=r"^case must be a qpvfs.hierarchy.StackCase \(stack_cases\(\)\[name\]\); "
+                                          r"got 'x'"):
         case_rate(stack, "x")
     with pytest.raises(DomainError, match=r"^hs must lie in \[0, 1\]; found -0.5 at index 0"):
         case_sweep(stack, case, [-0.5, 0.0])
@@ -297,8 +302,10 @@ def test_classify_stack_prints_every_cell_and_counts_what_differs_from_theory(ca
     assert main(["classify", "--stack"]) == EXIT_OK
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "Table I of the stack measured, closed_form"
-    assert re.fullmatch(r"classical +level1_row\.fully_redundant +discontinuous +2\.50e\+11 +continuous +DIFFERS", lines[2])
-    assert re.fullmatch(r"classical +level2_inserted\.compatible +discontinuous +2\.50e\+11 +discontinuous +same", lines[3])
+    assert re.fullmatch(r"classical +level1_row\.fully_redundant +discontinuous +2\.50e\+11 +continuous +DIFFERS",
+                        lines[2])
+    assert re.fullmatch(r"classical +level2_inserted\.compatible +discontinuous +2\.50e\+11 +discontinuous +same",
+                        lines[3])
     assert re.fullmatch(r"weighted +level1_row\.redundant +discontinuous +2\.50e\+11 +- +-", lines[4])
     assert re.fullmatch(r"continuous +level1_row\.conflicting +failed +- +discontinuous +-", lines[8])
     assert "continuous, level1_row.conflicting: failed on hqp/proxsuite: dual infeasible" in lines

@@ -65,9 +65,10 @@ STACK_METHODS: dict[str, tuple[str, dict]] = {
     "weighted": ("weighted", {}),
 }
 _UNDAMPED = ("classical", "continuous", "intermediate")
-#: key -> (formulation, backend, method labels run): every formulation of docs/hierarchy.md on
-#: the backends whose accuracy the measurement resolves (the damped QPs' ridge eta^2 = 1e-12
-#: is below proxsuite's 100 eps_abs; wls on numpy is exact, on proxsuite to its eps_abs).
+#: key -> (formulation, backend, method labels run): every formulation of docs/hierarchy.md;
+#: the damped variants are not run on hqp/proxsuite (their QPs' ridge eta^2 = 1e-12 is below
+#: proxsuite's 100 eps_abs = 1e-7: the answers would be its tolerance); wls on the exact numpy
+#: backend and on proxsuite.
 STACK_FORMULATIONS: dict[str, tuple[str, str | None, tuple[str, ...]]] = {
     "closed_form": ("closed_form", None, tuple(STACK_METHODS)),
     "hqp/proxsuite": ("hqp", "proxsuite", _UNDAMPED),
@@ -94,10 +95,11 @@ STACK_THEORY: dict[str, dict[str, str]] = {
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StackCase:
-    """Two levels (J_i, e_i) and the activation swept: row ``row`` of level ``level`` (0 or 1),
-    or that level's whole activation when ``row`` is None."""
+    """The levels (J_i, e_i) in decreasing priority (stored as checked float64 arrays) and the
+    activation swept: row ``row`` of level ``level`` (0-based), or that level's whole
+    activation when ``row`` is None."""
 
     levels: tuple[tuple[np.ndarray, np.ndarray], ...]
     level: int
@@ -108,6 +110,7 @@ class StackCase:
                 and all(isinstance(pair, tuple) and len(pair) == 2 for pair in self.levels)):
             raise DomainError(f"levels must be a non-empty tuple of (J, e) pairs; got {self.levels!r}")
         checked = [Level(J, e) for J, e in self.levels]  # each (J, e) checked as a Level's
+        object.__setattr__(self, "levels", tuple((level.J, level.e) for level in checked))
         if check_count("level", self.level) >= len(checked):
             raise DomainError(f"level must index a level (0 <= level < {len(checked)}); got {self.level}")
         k = checked[self.level].J.shape[0]
@@ -189,7 +192,7 @@ def stack_table(formulations=STACK_FORMULATIONS, seed: int = 0, n: int = 7, gain
         raise DomainError(f"formulations must be a dict key -> (formulation, backend, method labels); "
                           f"got {formulations!r}")
     cases = stack_cases(seed, n)
-    closed: dict[tuple[str, str], np.ndarray] = {}
+    closed: dict[tuple[str, str], np.ndarray] = {}  # (label, case) -> the closed form's sweep
 
     def reference(label: str, name: str) -> np.ndarray:
         if (label, name) not in closed:
@@ -199,20 +202,13 @@ def stack_table(formulations=STACK_FORMULATIONS, seed: int = 0, n: int = 7, gain
 
     table = {}
     for key, entry in formulations.items():
-        if not (isinstance(entry, tuple) and len(entry) == 3 and isinstance(entry[2], tuple)):
-            raise DomainError(f"formulations[{key!r}] must be a tuple (formulation, backend, method labels); "
-                              f"got {entry!r}")
-        formulation, backend, labels = entry
-        unknown = [label for label in labels if label not in STACK_METHODS]
-        if unknown:
-            raise UnknownNameError(f"formulations[{key!r}] names an unknown method label {unknown[0]!r}; "
-                                   f"the labels are {list(STACK_METHODS)}")
+        formulation, backend, labels = _entry(key, entry)
         table[key] = {}
         for label in labels:
             method, params = STACK_METHODS[label]
             stack = get_stack(method, formulation, backend, gain, **params)
             theory = STACK_THEORY.get(label, {})
-            row = {}
+            row = table[key][label] = {}
             for name, case in cases.items():
                 try:
                     qdots = case_sweep(stack, case)
@@ -226,5 +222,16 @@ def stack_table(formulations=STACK_FORMULATIONS, seed: int = 0, n: int = 7, gain
                 rate = max_rate(STACK_SWEEP, qdots)
                 row[name] = {"rate": rate, "verdict": verdict(rate), "theory": theory.get(name),
                              "deviation": deviation}
-            table[key][label] = row
     return table
+
+
+def _entry(key, entry) -> tuple[str, str | None, tuple[str, ...]]:
+    """A ``formulations`` entry (formulation, backend, method labels), checked."""
+    if not (isinstance(entry, tuple) and len(entry) == 3 and isinstance(entry[2], tuple)):
+        raise DomainError(f"formulations[{key!r}] must be a tuple (formulation, backend, method labels); "
+                          f"got {entry!r}")
+    unknown = [label for label in entry[2] if label not in STACK_METHODS]
+    if unknown:
+        raise UnknownNameError(f"formulations[{key!r}] names an unknown method label {unknown[0]!r}; "
+                               f"the labels are {list(STACK_METHODS)}")
+    return entry

@@ -124,7 +124,8 @@ def _distances(measured: dict) -> list[list[str]]:
             if key == "closed_form" or not (solved or failed):
                 continue
             worst = max(solved, key=solved.get) if solved else None
-            rows.append([key, label, f"{solved[worst]:.1g}" if worst else "–", worst or "–", ", ".join(failed) or "–"])
+            largest = f"{solved[worst]:.1g}" if worst else "–"
+            rows.append([key, label, largest, worst or "–", ", ".join(failed) or "–"])
     return rows
 
 
@@ -163,7 +164,8 @@ def write_stack_table1_report(out: Path, env: dict) -> dict:
         "`qpvfs classify` does for seed 000's Table I, the rate is the largest ‖Δq̇‖/Δa between grid points and "
         f"a rate above {CONTINUITY_THRESHOLD:g} is called discontinuous. The damped variants use eta = "
         f"{STACK_ETA:g}, Table I's value for (19). Cells give the verdict and the rate; for a QP formulation, Δ is "
-        "its largest distance from the same method's closed form along the sweep, ‖q̇ − q̇_closed‖ (rad/s).", "",
+        "its largest distance from the same method's closed form along the sweep, ‖q̇ − q̇_closed‖ "
+        "(rad/s).", "",
         f"**Finding.** {finding}.", "",
         "## Definitions", "",
         "- The class of a swept row is the class (seed 000 Defs. 3.3-3.6) of that row in its level's projected "
