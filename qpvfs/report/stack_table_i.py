@@ -35,9 +35,11 @@ CAUSES: dict[str, str] = {
     "solver_floor": "the method's closed form is continuous on that case: the QP's answer is off it by the "
                     "solver's error (the cell's Δ), which changes along the sweep and reads over the grid's "
                     "steps as a rate (an error of 1e-10 over the smallest step, 1.2e-13, reads as 1e3).",
-    "ill_conditioned_qp": "the cascade fails: where J~_2's smallest singular value is about 1e-6 (level 1 "
-                          "nearly active, level 2 conflicting), the level's QP has a Hessian eigenvalue of 1e-12 "
-                          "that proxsuite declares dual infeasible.",
+    "ill_conditioned_qp": "the cascade fails: where J~_2's smallest singular value is 5e-9 to 5e-8 (level 1's "
+                          "row at 1 - h in [4.5e-7, 5e-6], level 2 conflicting), level 2's QP has a Hessian "
+                          "eigenvalue of 1e-17 to 1e-15, which proxsuite declares dual infeasible (closer to h = 1 "
+                          "it answers, far below the closed form's 1 / (1 - h) growth: 287 against 5.6e8 rad/s at "
+                          "1 - h = 1e-7).",
 }
 
 
