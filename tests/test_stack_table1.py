@@ -8,10 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from strategies import fuzz_settings
 
 from qpvfs.classify import SWEEP, activation_sweep, command_sweep, max_rate
 from qpvfs.compiled import compiled
-from qpvfs.errors import DomainError, ShapeError, UnknownNameError
+from qpvfs.errors import DomainError, QpvfsError, ShapeError, UnknownNameError
 from qpvfs.hierarchy import (
     STACK_CASES,
     STACK_FORMULATIONS,
@@ -310,3 +313,24 @@ def test_classify_stack_prints_every_cell_and_counts_what_differs_from_theory(ca
     assert re.fullmatch(r"continuous +level1_row\.conflicting +failed +- +discontinuous +-", lines[8])
     assert "continuous, level1_row.conflicting: failed on hqp/proxsuite: dual infeasible" in lines
     assert lines[-1].startswith("1 verdicts differ from theory (marked DIFFERS)")
+
+
+_GARBAGE = st.one_of(st.none(), st.booleans(), st.integers(-3, 12), st.floats(allow_nan=True), st.text(max_size=3),
+                     st.lists(st.floats(-2, 2), max_size=3), st.tuples(st.integers(-1, 3), st.integers(-1, 3)))
+
+
+@pytest.mark.fuzz
+@fuzz_settings
+@given(seed=_GARBAGE, n=_GARBAGE, level=_GARBAGE, row=_GARBAGE, value=_GARBAGE)
+def test_garbage_to_the_public_functions_is_a_qpvfs_error_or_a_finite_sweep(seed, n, level, row, value):
+    try:
+        cases = stack_cases(seed, n)
+    except QpvfsError:
+        cases = stack_cases()
+    J, e = cases["level2_row.redundant"].levels[1]
+    try:
+        case = StackCase(((J, e), (J, e)), level, row)
+        qdots = case_sweep(get_stack("continuous"), case, [1.0, value])
+    except QpvfsError:
+        return
+    assert qdots.shape == (2, 7) and np.all(np.isfinite(qdots))
