@@ -171,8 +171,11 @@ def _finite_result(what: str, out: np.ndarray, rtol: float | None) -> np.ndarray
 
 def _damped_pinv(J: np.ndarray, eta: float) -> np.ndarray:
     """V diag(s / (s^2 + eta^2)) U^T from the SVD of J's nonzero rows (a zero row's column
-    is zero): in the SVD of all of J, zero rows leave singular values of rounding size,
-    ~eps ||J||, which s / eta^2 amplifies (at eta = 1e-9, up to 440x the result)."""
+    is zero), its singular values at or below :func:`pinv`'s cut (max(k, n) eps s_max)
+    counted as 0: zero rows, and the rank deficiency of a rank-deficient J (an arm's 8 x 7
+    camera task of rank 6), leave singular values of rounding size, ~eps ||J||, which
+    s / eta^2 amplifies (at eta = 1e-9, up to 440x the result; at eta = 1e-6, 1e-4 of it,
+    a noise that changes with h and read as a jump in a Table I sweep)."""
     rows = np.flatnonzero(np.any(J != 0.0, axis=1))
     if rows.size < J.shape[0]:
         out = np.zeros(J.shape[::-1])
@@ -180,7 +183,8 @@ def _damped_pinv(J: np.ndarray, eta: float) -> np.ndarray:
             out[:, rows] = _damped_pinv(J[rows], eta)
         return out
     u, s, vt = _svd(J)
-    return vt.T @ ((s / (s * s + eta * eta))[:, None] * u.T)
+    gain = np.where(s > _default_rtol(J.shape) * s[:1], s / (s * s + eta * eta), 0.0)
+    return vt.T @ (gain[:, None] * u.T)
 
 
 def damped_pinv(J, eta: float) -> np.ndarray:

@@ -329,3 +329,18 @@ class TestNormProjectorScale:
             np.testing.assert_array_equal(norm_projector(J, scale * e), np.eye(6))
         for scale in (1e-45, 1e45):
             np.testing.assert_array_equal(norm_projector(scale * J, e), np.eye(6))
+
+
+@pytest.mark.parametrize("reference", [False, True], ids=["kernels", "numpy"])
+@pytest.mark.parametrize("eta", [1e-9, 1e-6, 1e-2])
+def test_the_damped_inverse_of_a_rank_deficient_task_is_the_exact_one(reference, eta):
+    """Regression: a 5 x 7 task of rank 3 has two singular values of rounding size; as
+    s / (s^2 + eta^2) they added up to 7.5e-5 (eta = 1e-6) of noise to (31)-(32). The exact
+    damped inverse of J = U_3 S V_3^T is V_3 diag(s / (s^2 + eta^2)) U_3^T."""
+    rng = np.random.default_rng(12)
+    U, _ = np.linalg.qr(rng.standard_normal((5, 3)))
+    V, _ = np.linalg.qr(rng.standard_normal((7, 3)))
+    s = np.array([2.0, 1.0, 0.3])
+    exact = V @ np.diag(s / (s * s + eta * eta)) @ U.T
+    with numpy_reference() if reference else contextlib.nullcontext():
+        np.testing.assert_allclose(damped_pinv(U @ np.diag(s) @ V.T, eta), exact, atol=1e-12 * np.abs(exact).max())

@@ -416,8 +416,12 @@ def _jacobi_damped_into(A, rows, m, eta, out) -> bool:
     top, low = s.max(), s.min()
     if not top <= KAPPA_DAMPED * math.sqrt(low * low + eta * eta):
         return False
-    # B = (Q V^T) S U^T: B^dagger = sum_j u_j (Q v_j)^T s_j / (s_j^2 + eta^2), u_j = W[j] / s_j
+    # B = (Q V^T) S U^T: B^dagger = sum_j u_j (Q v_j)^T s_j / (s_j^2 + eta^2), u_j = W[j] / s_j;
+    # s_j at or below the reference's cut counted as 0
+    cut = max(m, n) * EPS * top
     for j in range(q):
+        if s[j] <= cut:
+            continue
         f = 1.0 / (s[j] * s[j] + eta * eta)
         for c in range(q):
             for x in range(q):
@@ -442,9 +446,10 @@ def damped_pinv_into(A: np.ndarray, eta: float, out: np.ndarray) -> None:
     for i in range(m):
         A_r[i] = A[rows[i]]
     u, s, vt = np.linalg.svd(A_r, full_matrices=False)
-    X = np.empty(u.shape[::-1])  # diag(s / (s^2 + eta^2)) U^T
+    X = np.empty(u.shape[::-1])  # diag(s / (s^2 + eta^2)) U^T, s at or below the cut as 0
+    cut = max(m, A.shape[1]) * EPS * (s[0] if s.size else 0.0)
     for j in range(s.size):
-        f = s[j] / (s[j] * s[j] + eta * eta)
+        f = s[j] / (s[j] * s[j] + eta * eta) if s[j] > cut else 0.0
         for i in range(m):
             X[j, i] = f * u[i, j]
     X = np.dot(vt.T, X)
