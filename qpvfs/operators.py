@@ -169,21 +169,23 @@ def _finite_result(what: str, out: np.ndarray, rtol: float | None) -> np.ndarray
     return out
 
 
-def _damped_pinv(J: np.ndarray, eta: float) -> np.ndarray:
+def _damped_pinv(J: np.ndarray, eta: float, rtol: float | None = None) -> np.ndarray:
     """V diag(s / (s^2 + eta^2)) U^T from the SVD of J's nonzero rows (a zero row's column
     is zero), its singular values at or below :func:`pinv`'s cut (max(k, n) eps s_max)
     counted as 0: zero rows, and the rank deficiency of a rank-deficient J (an arm's 8 x 7
     camera task of rank 6), leave singular values of rounding size, ~eps ||J||, which
     s / eta^2 amplifies (at eta = 1e-9, up to 440x the result; at eta = 1e-6, 1e-4 of it,
-    a noise that changes with h and read as a jump in a Table I sweep)."""
+    a noise that changes with h and read as a jump in a Table I sweep); ``rtol`` replaces
+    that relative cut (a projected task's, :func:`qpvfs.hierarchy.methods.projected_rtol`)."""
     rows = np.flatnonzero(np.any(J != 0.0, axis=1))
     if rows.size < J.shape[0]:
         out = np.zeros(J.shape[::-1])
         if rows.size:
-            out[:, rows] = _damped_pinv(J[rows], eta)
+            out[:, rows] = _damped_pinv(J[rows], eta, rtol)
         return out
     u, s, vt = _svd(J)
-    gain = np.where(s > _default_rtol(J.shape) * s[:1], s / (s * s + eta * eta), 0.0)
+    cut = (_default_rtol(J.shape) if rtol is None else rtol) * s[:1]
+    gain = np.where(s > cut, s / (s * s + eta * eta), 0.0)
     return vt.T @ (gain[:, None] * u.T)
 
 

@@ -210,10 +210,11 @@ def test_a_level_below_levels_that_hold_every_direction_adds_nothing():
     camera = U[:, :6] @ np.diag([4.0, 2.7, 0.7, 0.02, 0.01, 0.005]) @ Vt[:6]
     joints = Level(np.eye(7), rng.standard_normal(7) * 1e-2, np.r_[1e-97, 1e-90, 1e-100, 0, 0, 0, 0])
     levels = [joints, Level(camera, rng.standard_normal(8))]
-    stack = get_stack("classical")
-    with_posture = stack.command([*levels, Level(np.eye(7), rng.standard_normal(7))])
-    np.testing.assert_allclose(with_posture.qdot, stack(levels), atol=1e-9)
-    assert np.abs(with_posture.projector).max() < 1e-12
+    posture = Level(np.eye(7), rng.standard_normal(7))
+    for stack in (get_stack("classical"), get_stack("classical", "hqp", "proxsuite")):
+        with_posture = stack.command([*levels, posture])
+        np.testing.assert_allclose(with_posture.qdot, stack(levels), atol=1e-9)
+        assert np.abs(with_posture.projector).max() < 1e-12
 
 
 # --- hqp and wls -------------------------------------------------------------------------

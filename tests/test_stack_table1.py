@@ -31,7 +31,6 @@ from qpvfs.laws import get_law
 from qpvfs.report.stack_table_i import CAUSES, cause, stack_table1_causes, write_stack_table1_report
 
 REPORT = Path(__file__).resolve().parents[1] / "reports" / "stack_table1"
-CONFLICTS = {"level1_row.conflicting", "level1_inserted.conflicting"}
 RATE_TOLERANCE = {"rtol": 1e-6, "atol": 0.0}
 
 
@@ -142,10 +141,10 @@ def test_closed_form_verdicts_are_what_theory_predicts(seed, measured):
     for label in STACK_THEORY:
         got = {case: cell["verdict"] for case, cell in table["closed_form"][label].items()}
         wrong = {case for case, v in got.items() if v != STACK_THEORY[label][case]}
-        # the damped classical's only misses: a rank-deficient fully-redundant level, whose
-        # rounding-size singular values the damped inverse amplifies (CAUSES["damped_rounding"])
+        # the damped classical's only miss: level 2 fully redundant modulo level 1, where the
+        # damped P_1 leaks a singular value ~ eta^2 into J~_2 (CAUSES["damped_leak"])
         damped_classical = label.startswith("classical, eta")
-        expected = {"level1_row.fully_redundant", "level2_row.fully_redundant"} if damped_classical else set()
+        expected = {"level2_row.fully_redundant"} if damped_classical else set()
         assert wrong == expected, label
 
 
@@ -156,24 +155,25 @@ def test_intermediate_is_continuous_in_every_activation_and_formulation(measured
                 assert all(cell["verdict"] == "continuous" for cell in row.values()), (key, label)
 
 
-def test_the_rank_change_from_above_grows_as_one_over_one_minus_a():
+def test_a_conflicting_level_stays_bounded_as_the_level_above_reaches_full_activation():
+    """Level 2 conflicting with level 1, level 1 inserted: the level-by-level blend of issue 14
+    grew as 1 / (1 - a) (6.9e11 rad/s at a = 1 - 1e-12); the blend of classical's solutions
+    is exactly linear in that one activation, between its ends."""
     case = stack_cases()["level1_inserted.conflicting"]
-    a = 1.0 - np.array([1e-2, 1e-4])
-    norms = np.linalg.norm(case_sweep(get_stack("continuous"), case, a), axis=1)
-    np.testing.assert_allclose(norms[1] / norms[0], 100.0, rtol=1e-2)
-    undamped = case_sweep(get_stack("continuous"), case, STACK_SWEEP)
-    assert np.linalg.norm(undamped, axis=1).max() > 1e11  # ~ 1 / (1 - a) at a = 1 - 1e-12
-    damped = case_sweep(get_stack("continuous", eta=1e-2), case, STACK_SWEEP)
-    assert np.linalg.norm(damped, axis=1).max() < 1 / (2 * 1e-2)  # the damped variant's bound, unit data
+    sweep = case_sweep(get_stack("continuous"), case, STACK_SWEEP)
+    ends = case_sweep(get_stack("classical"), case, np.array([1.0, 0.0]))
+    np.testing.assert_allclose(sweep, np.outer(STACK_SWEEP, ends[0]) + np.outer(1.0 - STACK_SWEEP, ends[1]),
+                               atol=1e-10)
 
 
-def test_hqp_equals_the_closed_form_along_every_sweep_where_its_qps_are_well_conditioned(measured):
+def test_hqp_equals_the_closed_form_along_every_sweep_of_the_continuous_methods(measured):
+    """To 1e-9 rad/s, except where level 2 conflicts with level 1: there the classical
+    solution with the swept row off is ill-conditioned (|q̇| = 78 rad/s for unit data) and
+    proxsuite's answer is off by its tolerance times that conditioning (2e-6, 2.6e-8 of it)."""
+    conflicts = {"level1_row.conflicting", "level1_inserted.conflicting"}
     for label in ("continuous", "intermediate"):
         for case, cell in measured["hqp/proxsuite"][label].items():
-            if case not in CONFLICTS:
-                assert cell["deviation"] < 1e-9, (label, case)
-    # proxsuite's dual infeasibility where J~_2's singular value is about 1e-6
-    assert "dual_infeasible" in measured["hqp/proxsuite"]["continuous"]["level1_row.conflicting"]["error"].lower()
+            assert "error" not in cell and cell["deviation"] < (1e-7 * 78 if case in conflicts else 1e-9), (label, case)
 
 
 def test_daqp_native_ignores_the_weights_of_a_level_it_cannot_realise(measured):
@@ -191,7 +191,8 @@ def test_every_discontinuous_or_failed_cell_is_named_with_a_cause(measured):
     assert named == sum(cell.get("verdict") != "continuous" for t in measured.values() for r in t.values()
                         for cell in r.values())
     assert cause("closed_form", "continuous", "level1_row.non_redundant", measured) is None
-    assert cause("closed_form", "continuous", "level1_inserted.conflicting", measured) == "rank_from_above"
+    assert cause("closed_form", "continuous", "level1_inserted.conflicting", measured) is None
+    assert cause("closed_form", "classical, eta=1e-06", "level2_row.fully_redundant", measured) == "damped_leak"
     assert cause("closed_form", "classical", "level2_inserted.compatible", measured) == "cancel"
 
 
@@ -288,7 +289,7 @@ def test_distances_are_taken_where_the_closed_form_is_continuous(measured):
     assert rows[("hqp/daqp", "classical")][1] == "level1_row.fully_redundant"  # h has no effect in daqp
     assert float(rows[("hqp/daqp", "classical")][0]) > 1e-2
     assert float(rows[("hqp/proxsuite", "intermediate")][0]) < 1e-9
-    assert rows[("hqp/proxsuite", "continuous")][2] == "level1_row.conflicting"
+    assert rows[("hqp/proxsuite", "continuous")][2] == "–"  # no case fails (two did before the blend)
 
 
 def test_classify_stack_prints_every_cell_and_counts_what_differs_from_theory(capsys, monkeypatch):

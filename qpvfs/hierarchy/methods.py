@@ -67,11 +67,11 @@ def inverse_and_projector(M: np.ndarray, eta: float, rtol: float) -> tuple[np.nd
     """(M^+, M^+ M) with singular values at most rtol sigma_max cut, M^+ M = V V^T over the
     kept ones (a projector to eps, where the product rounds to kappa eps); with eta > 0 the
     damped M^dagger of (31)-(32) and M^dagger M."""
-    if eta:
-        X = _damped_pinv(M, eta)
-        return X, X @ M
     if not np.isfinite(rtol):  # J~ = 0: the levels above took every direction
         return np.zeros(M.shape[::-1]), np.zeros((M.shape[1],) * 2)
+    if eta:
+        X = _damped_pinv(M, eta, rtol)
+        return X, X @ M
     u, s, vt = _rank_factors(M, rtol)
     if s.size and s[-1] <= rtol * s[0]:  # M = 0 within rtol: nothing kept
         return np.zeros(M.shape[::-1]), np.zeros((M.shape[1],) * 2)

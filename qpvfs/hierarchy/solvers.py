@@ -154,8 +154,9 @@ class Cascade:
         return V, V.T @ V, (vt[rank:] if rank < n else None)
 
     def __call__(self, method, levels, gains, g, hards, n):
-        P, qdot, hard = np.eye(n), np.zeros(n), None
+        P, qdot, hard, held = np.eye(n), np.zeros(n), None, np.zeros((0, n))
         ridge = method.eta**2 if method.eta else self.ridge
+        exact = all(rows is None for rows in hards)  # no hard rows read the free directions of P
         for i, (level, gain, rows) in enumerate(zip(levels, gains, hards)):
             hard = _merge(hard, rows)
             if not level.J.shape[0]:
@@ -174,7 +175,10 @@ class Cascade:
                 except SolverError as err:
                     raise _infeasible(err, f"levels[{i}]") from err
                 N += w * N_M
-            qdot, P = qdot + dq, P - N  # V V^T per piece (the hard rows' free directions read it)
+            if exact:
+                qdot, (P, held) = qdot + dq, _next_projector(method, level, P, N, held)
+            else:  # with hard rows, P - N: the exact projector left proxsuite's QP of the part due to g
+                qdot, P = qdot + dq, P - N  # degenerate on test_hierarchy's inequality stacks (not root-caused)
         return self._last(qdot, P, g, hard)
 
     def _update(self, M, t, null, ridge):

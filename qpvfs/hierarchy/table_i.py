@@ -80,11 +80,11 @@ STACK_FORMULATIONS: dict[str, tuple[str, str | None, tuple[str, ...]]] = {
 
 def _theory(method: str) -> dict[str, str]:
     """The predicted verdicts: classical is law (18) on J~_i (Table I) and jumps at any level
-    insertion (Theorem 4.1); continuous is continuous but where level 2 loses rank as level
-    1's row or activation reaches 1; intermediate depends on no activation through J~_i."""
+    insertion (Theorem 4.1); continuous, the multilinear blend of classical's solutions at
+    the binary activations (40), is continuous in every activation; intermediate depends on
+    no activation through J~_i."""
     jumps = {"classical": {c for c in STACK_CASES if not c.endswith("fully_redundant")},
-             "continuous": {"level1_row.conflicting", "level1_inserted.conflicting"},
-             "intermediate": set()}[method]
+             "continuous": set(), "intermediate": set()}[method]
     return {c: "discontinuous" if c in jumps else "continuous" for c in STACK_CASES}
 
 

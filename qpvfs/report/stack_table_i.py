@@ -18,13 +18,10 @@ CAUSES: dict[str, str] = {
               "(Theorem 4.1), so the row or level switches in one step when it leaves 0.",
     "damped_band": "classical with eta: the damped inverse (19) smooths only a band of h about eta wide "
                    "(000 Sec. IV-D, Fig. 1), so with eta = 1e-6 the same jump happens for h in [1e-9, 1e-3].",
-    "damped_rounding": "classical with eta on a fully-redundant row: the level is rank-deficient and the damped "
-                       "inverse keeps its rounding-size singular values s ~ 1e-16 as s / eta^2 ~ 1e-4, a noise that "
-                       "changes with h (law (19) alone on a 5 x 7 rank-3 task measures the same, 5e7), where the "
-                       "exact damped inverse is continuous as (18) is.",
-    "rank_from_above": "continuous: J~_2 = J_2 P_1 loses rank as level 1's row or activation reaches 1 when "
-                       "level 2 conflicts with it, so q̇ grows as 1 / (1 - a) and drops at a = 1 (the damped "
-                       "variant bounds q̇ by 1 / (2 eta) but its slope still grows as 1 / eta^2).",
+    "damped_leak": "classical with eta, a level 2 fully redundant modulo level 1: the damped P_1 = I - X_1 M_1 "
+                   "keeps about eta^2 / sigma^2 of level 1's directions, so J~_2 has a singular value of that size "
+                   "(~1e-12) where the undamped one has none, and the damped inverse turns it into an O(1) term that "
+                   "changes with h.",
     "daqp_unit_rows": "daqp's native hierarchy measures each violation on the row scaled to unit norm, so on a "
                       "level it cannot realise (a fully-redundant one) the weight h has no effect and the row "
                       "counts fully for every h > 0.",
@@ -35,11 +32,7 @@ CAUSES: dict[str, str] = {
     "solver_floor": "the method's closed form is continuous on that case: the QP's answer is off it by the "
                     "solver's error (the cell's Δ), which changes along the sweep and reads over the grid's "
                     "steps as a rate (an error of 1e-10 over the smallest step, 1.2e-13, reads as 1e3).",
-    "ill_conditioned_qp": "the cascade fails: where J~_2's smallest singular value is 5e-9 to 5e-8 (level 1's "
-                          "row at 1 - h in [4.5e-7, 5e-6], level 2 conflicting), level 2's QP has a Hessian "
-                          "eigenvalue of 1e-17 to 1e-15, which proxsuite declares dual infeasible (closer to h = 1 "
-                          "it answers, far below the closed form's 1 / (1 - h) growth: 287 against 5.6e8 rad/s at "
-                          "1 - h = 1e-7).",
+    "solver_failed": "the QP formulation failed on part of the sweep (the cell gives the solver's status).",
 }
 
 
@@ -51,7 +44,7 @@ def cause(key: str, label: str, case: str, measured: dict) -> str | None:
 
     cell = measured[key][label][case]
     if "error" in cell:
-        return "ill_conditioned_qp"
+        return "solver_failed"
     if cell["verdict"] == "continuous":
         return None
     method, params = STACK_METHODS[label]
@@ -61,11 +54,9 @@ def cause(key: str, label: str, case: str, measured: dict) -> str | None:
     if key != "closed_form" and closed == "continuous":
         return "solver_floor"
     if method == "classical" and params.get("eta"):
-        return "damped_rounding" if case.endswith("fully_redundant") else "damped_band"
+        return "damped_leak" if case == "level2_row.fully_redundant" else "damped_band"
     if method == "classical":
         return "cancel"
-    if method == "continuous" and case in ("level1_row.conflicting", "level1_inserted.conflicting"):
-        return "rank_from_above"
     if method == "weighted" and case.startswith("level1"):
         return "weighted_band"
     return "unexplained"
@@ -185,8 +176,8 @@ def write_stack_table1_report(out: Path, env: dict) -> dict:
         markdown_table(["case", "what is swept"], list(STACK_CASES.items()), [str, str]), "",
         "## Predicted verdicts", "",
         "classical is law (18) on J~_i (Table I's verdicts) and jumps at every level insertion (the activation "
-        "is a scalar); continuous is continuous except where J~_2 changes rank because of level 1; intermediate "
-        "has no activation in J~_i. The damped variants are predicted as their undamped method (seed 000 Sec. "
+        "is a scalar); continuous, the multilinear blend of classical's solutions at the binary activations "
+        "((40) over the stack), is continuous in every activation; intermediate has no activation in J~_i. The damped variants are predicted as their undamped method (seed 000 Sec. "
         "IV-D: the damping only smooths a band of width about eta); weighted has no prediction.", "",
         markdown_table(["case", *STACK_THEORY], theory, [str] * (len(STACK_THEORY) + 1)), "",
         "## Measured", "", *_tables(measured),
