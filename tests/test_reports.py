@@ -52,4 +52,4 @@ def test_every_bundled_comparison_has_a_committed_report():
     names = {name for name, _ in bundled_comparisons()}
     assert names and all((REPORTS / name / "report.md").is_file() for name in names)
     index = (REPORTS / "README.md").read_text()
-    assert all(f"({name}/report.md)" in index for name in names | {"summary", "table1"})
+    assert all(f"({name}/report.md)" in index for name in names | {"summary", "table1", "stack_table1"})

@@ -1,5 +1,5 @@
-"""``qpvfs report``: run the comparisons, write their reports (with Table I and the summary
-when all are run, the peers report when the four peer comparisons are) and ``DIR/README.md``,
+"""``qpvfs report``: run the comparisons, write their reports (with Table I, the stack's Table I and
+the summary when all are run, the peers report when the four peer comparisons are) and ``DIR/README.md``,
 the index with one line of findings per report.
 
 Writing is atomic per report: files go to a hidden staging folder that replaces the
