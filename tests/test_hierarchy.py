@@ -446,7 +446,9 @@ def test_bad_parameters_are_named_errors():
         (dict(method="classical", formulation="hqp", backend="numpy", ridge=-1.0), DomainError, r"ridge must be >= 0"),
         (dict(method="classical", backend="numpy"), DomainError, r"closed_form formulation takes no backend"),
         (dict(method="weighted", formulation="wls", backend="proxsuite", damping=1e-12), DomainError,
-         r"below what backend 'proxsuite' resolves"),
+         r"weighted wls damps by damping = 1e-12, below what backend 'proxsuite' resolves"),
+        (dict(method="continuous", formulation="hqp", backend="proxsuite", eta=1e-6), DomainError,
+         r"hqp 'continuous' damps by eta\^2 = 1e-12, below what backend 'proxsuite' resolves \(100 x eps_abs"),
     ]
     for kwargs, error, message in cases:
         with pytest.raises(error, match=message):

@@ -173,7 +173,7 @@ class Cascade:
                     dq += w * (self._update(M, t, null, ridge) if hard is None
                                else self._within(M, t, null, ridge, hard, free, qdot))
                 except SolverError as err:
-                    raise _infeasible(err, f"levels[{i}]") from err
+                    raise _infeasible(err, f"levels[{i}]", hard) from err
                 N += w * N_M
             if exact:
                 qdot, (P, held) = qdot + dq, _next_projector(method, level, P, N, held)
@@ -234,7 +234,7 @@ class Cascade:
             try:
                 return self._reduced(eye, qdot + target, 0.0, hard, B, qdot) - qdot
             except SolverError as err:
-                raise _infeasible(err, "the part due to g") from err
+                raise _infeasible(err, "the part due to g", hard) from err
 
         if not _feasible(hard, qdot):
             qdot = qdot + last(np.zeros(n))
@@ -243,10 +243,11 @@ class Cascade:
         return qdot, secondary, lambda: _active_projector(eye - B @ B.T, hard, total)
 
 
-def _infeasible(err: SolverError, where: str) -> SolverError:
-    """The cascade's error at ``where``: a level's hard rows may not hold with the levels above fixed."""
-    return SolverError(f"hqp stack, {where}: {err} (the hard rows of this level and the levels above may not hold "
-                       f"with what the levels above fixed)", status=err.status, problem=err.problem)
+def _infeasible(err: SolverError, where: str, hard) -> SolverError:
+    """The cascade's error at ``where``: with ``hard`` rows, they may not hold with the levels above fixed."""
+    why = (" (the hard rows of this level and the levels above may not hold with what the levels above fixed)"
+           if hard is not None else "")
+    return SolverError(f"hqp stack, {where}: {err}{why}", status=err.status, problem=err.problem)
 
 
 #: daqp's exit flags of a solution: optimal, optimal with soft slack, no freedom left for

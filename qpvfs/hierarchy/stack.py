@@ -124,9 +124,11 @@ def get_stack(method: str, formulation: str = "closed_form", backend=None, gain:
     backend = backend if isinstance(backend, Backend) else get_backend(DEFAULT_BACKEND if backend is None else backend)
     shown["backend"] = backend.name
     if formulation == "wls":
-        _check_resolution(built.damping, backend)
+        _check_resolution(built.damping, backend, "weighted wls damps by damping")
         return Stack(built, formulation, WeightedWls(backend), gain, backend.name, shown)
     own["ridge"] = check_nonnegative("ridge", own["ridge"])
+    if built.eta:  # the damped QPs' ridge is eta^2
+        _check_resolution(built.eta ** 2, backend, f"hqp {method!r} damps by eta^2")
     return Stack(built, formulation, _blended(method, Cascade(backend, own["ridge"])), gain, backend.name, shown)
 
 
@@ -135,10 +137,11 @@ def _blended(method: str, solver):
     return Blend(solver) if method == "continuous" else solver
 
 
-def _check_resolution(damping: float, backend: Backend) -> None:
-    """Refuse a damping the backend cannot resolve (as :func:`qpvfs.formulations.make_law`)."""
+def _check_resolution(damping: float, backend: Backend, what: str) -> None:
+    """Refuse a damping the backend cannot resolve (as :func:`qpvfs.formulations.make_law`):
+    ``what`` says which ("weighted wls damps by damping")."""
     floor = RESOLUTION_FACTOR * float(backend.settings.get("eps_abs", 0.0))
     if damping < floor:
-        raise DomainError(f"weighted wls damps by damping = {damping:g}, below what backend {backend.name!r} "
-                          f"resolves ({RESOLUTION_FACTOR:g} x eps_abs = {floor:g}); raise damping, lower the "
-                          f"backend's eps_abs, or use an exact backend (numpy, qpsolvers:daqp, qpsolvers:quadprog)")
+        raise DomainError(f"{what} = {damping:g}, below what backend {backend.name!r} resolves "
+                          f"({RESOLUTION_FACTOR:g} x eps_abs = {floor:g}); raise it, lower the backend's eps_abs, "
+                          f"or use an exact backend (numpy, qpsolvers:daqp, qpsolvers:quadprog)")
