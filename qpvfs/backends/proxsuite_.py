@@ -5,6 +5,7 @@ use and then only updated; each solve warm-starts from the previous result of th
 object (``WARM_START_WITH_PREVIOUS_RESULT``). A varying feature set that comes back to
 an earlier size reuses the earlier object. ProxQP is its portable build (:func:`portable_proxqp`):
 a solve's result depends only on its inputs and the object's history, not on the heap.
+:meth:`ProxsuiteBackend.solve_task` is the formulations' compiled path to these objects.
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ import types
 
 import numpy as np
 
-from qpvfs.backends.base import QP, Backend, Solution
+from qpvfs.backends.base import ATOL_FACTOR, DUAL_RTOL, MAX_QP_MAGNITUDE, PRIMAL_RTOL, QP, Backend, Solution
+from qpvfs.backends.problem import _HIGH, _LOW, _SMALL, TINY
+from qpvfs.kernels import qp as kernels
 
 __all__ = ["ProxsuiteBackend"]
 
@@ -82,13 +85,74 @@ class ProxsuiteBackend(Backend):
                 "eps_dual_inf": 1e-12, "max_iter": MAX_ITER, "max_iter_in": MAX_ITER_IN,
                 "rho": 1e-12, "warm_start": True}
     positive = frozenset({"max_iter", "max_iter_in"})
+    #: a solve of :meth:`solve_task` handed to the reference path (:meth:`_solve` reads it)
+    _ran = None
+    #: the µs of the last update and solve that :meth:`solve_task` returned itself (``qpvfs bench``)
+    task_solve_us = 0.0
+
+    def __init__(self, **settings):
+        super().__init__(**settings)
+        #: n -> the arrays :meth:`solve_task` builds its QPs in: P, q, their statistics
+        self._arrays: dict[tuple, tuple] = {}
 
     @property
     def regularization(self) -> float:
         """ProxQP's primal proximal parameter rho."""
         return self.settings["rho"]
 
+    def solve_task(self, M: np.ndarray, r: np.ndarray, weight: float, target: np.ndarray | None,
+                   A: np.ndarray | None = None, b: np.ndarray | None = None) -> np.ndarray | None:
+        """x of min ||M x - r||^2 + weight ||x - target||^2 s.t. A x = b (target None: 0; A
+        None: no row), or None, without a solve, where :meth:`solve` must decide: no object
+        of this shape yet, a retry pending, a data check failed or a QP to scale.
+
+        :func:`qpvfs.formulations.qp.task_qp`'s QP solved as by ``solve(qp, built=True)``,
+        the same data, solve and verdict bit for bit, in fewer steps: P = M^T M and q are
+        built in this shape's arrays by numpy's products and a kernel, checked by
+        :func:`~qpvfs.kernels.qp.task_data`, solved by the kept object, the result verified
+        by :func:`~qpvfs.kernels.qp.task_verified`; a failure goes to the reference path
+        with this very solve (its message, its retries)."""
+        n, n_eq = M.shape[1], 0 if A is None else A.shape[0]
+        solver = self._objects.get((n, n_eq, 0))
+        if solver is None or self._cold:
+            return None
+        P, q, stats = self._arrays.get(n) or self._arrays.setdefault(n, (np.empty((n, n)), np.empty(n), np.empty(10)))
+        np.dot(M.T, M, out=P)  # task_qp's products (numpy's syrk and gemv): the same bits
+        np.dot(M.T, r, out=q)
+        rows, rhs = (kernels.NO_ROWS, _EMPTY) if A is None else (A, b)
+        if not kernels.task_data(P, q, weight, _EMPTY if target is None else target, rows, rhs,
+                                 MAX_QP_MAGNITUDE, TINY, _SMALL, _LOW, _HIGH, stats):
+            return None
+        start = time.perf_counter()
+        solver.update(P, q, A, b, None, None, None)
+        solver.solve()
+        elapsed_us = (time.perf_counter() - start) * 1e6
+        res, x = solver.results, np.empty(n)
+        if res.info.status == _SOLVED and kernels.task_verified(
+                P, q, rows, rhs, res.x, res.y if n_eq else _EMPTY, stats, ATOL_FACTOR * self.atol,
+                PRIMAL_RTOL, DUAL_RTOL, x):
+            self.task_solve_us = elapsed_us
+            return x
+        self._ran = solver, elapsed_us
+        qp = QP(P.copy(), q.copy(), None if A is None else A.copy(), None if A is None else b.copy())
+        values = stats.tolist()
+        return self._retried(qp, values[:5], values[5:], stats.copy()).x
+
     def _solve(self, qp: QP) -> Solution:
+        ran, self._ran = self._ran, None  # a solve of solve_task's, for its verdict
+        solver, elapsed_us = ran or self._run(qp)
+        shape, res = qp.shape, solver.results
+        info = res.info
+        if info.status != _SOLVED:
+            self.fail(qp, info.status.name, detail=f"{info.iter} iterations ({info.iter_ext} "
+                      f"outer), primal residual {info.pri_res:.3g}, dual residual {info.dua_res:.3g}")
+        # copies: the next solve overwrites the solver's result vectors
+        y = res.y.copy() if shape[1] else _EMPTY
+        z = res.z.copy() if shape[2] else _EMPTY
+        return Solution(res.x.copy(), y, z, "solved", info.iter, elapsed_us, self.name)
+
+    def _run(self, qp: QP) -> tuple:
+        """(the object that solved ``qp``, the µs its update and solve took)."""
         shape = qp.shape
         solver = self._objects.get(shape)
         start = time.perf_counter()
@@ -99,16 +163,7 @@ class ProxsuiteBackend(Backend):
         else:
             solver.update(qp.P, qp.q, qp.A, qp.b, qp.C, qp.l, qp.u)
         solver.solve()
-        elapsed_us = (time.perf_counter() - start) * 1e6
-        res = solver.results
-        info = res.info
-        if info.status != _SOLVED:
-            self.fail(qp, info.status.name, detail=f"{info.iter} iterations ({info.iter_ext} "
-                      f"outer), primal residual {info.pri_res:.3g}, dual residual {info.dua_res:.3g}")
-        # copies: the next solve overwrites the solver's result vectors
-        y = res.y.copy() if shape[1] else _EMPTY
-        z = res.z.copy() if shape[2] else _EMPTY
-        return Solution(res.x.copy(), y, z, "solved", info.iter, elapsed_us, self.name)
+        return solver, (time.perf_counter() - start) * 1e6
 
     def _create(self, qp: QP, retry: int = 0):
         """A ProxQP object for ``qp`` with the settings, or those of retry ``retry``

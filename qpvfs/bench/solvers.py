@@ -47,21 +47,33 @@ def _inputs(seed: int = 0, b: int = 2):
 
 
 def _raw_us(command, backend, calls: int = 64) -> float:
-    """Mean raw solver time (update + solve, summed over the QPs) of ``calls`` commands."""
+    """Mean raw solver time (update + solve, summed over the QPs) of ``calls`` commands, on
+    the reference path (``_solve``) and the compiled one (``solve_task``, where it solves)."""
     times: list[float] = []
-    solve = backend._solve
+    solve, task = backend._solve, getattr(backend, "solve_task", None)
 
     def timed(qp):
         sol = solve(qp)
         times.append(sol.solve_time_us)
         return sol
 
+    def timed_task(*args):
+        count = len(times)
+        x = task(*args)
+        if x is not None and len(times) == count:  # solved on the compiled path itself
+            times.append(backend.task_solve_us)
+        return x
+
     backend._solve = timed
+    if task is not None:
+        backend.solve_task = timed_task
     try:
         for _ in range(calls):
             command()
     finally:
         del backend._solve
+        if task is not None:
+            del backend.solve_task
     return float(np.sum(times) / calls)
 
 

@@ -52,6 +52,8 @@ class FormulatedLaw:
         self.params = {**(law.params if params is None else params), **formulation.params, **backend}
         #: whether a constraint reads context.s or context.q
         self.needs_context = any(c.needs for c in self.constraints)
+        #: whether the formulation's solutions are verified finite (a QP on a backend)
+        self._verified = formulation.backend is not None
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, {self.formulation.name!r}, {self.params})"
@@ -69,6 +71,11 @@ class FormulatedLaw:
         output is still guarded."""
         terms = self.law.terms(J, e, h)
         hard = stack(self.constraints, J, e, h, context)
+        if hard is None and g is None and self._verified and _unit(terms):
+            # one QP's solution, verified finite by the backend: nothing to sum, nothing to guard
+            task = terms[0].task
+            return Command(self.formulation.solve(task, None), np.zeros(J.shape[1]),
+                           lambda: self.formulation.projector(task))
         parts = self._free(terms, g, J.shape[1]) if hard is None else self._within(terms, g, hard, J.shape[1])
         return guarded_command(self.name, *parts)
 
@@ -77,7 +84,7 @@ class FormulatedLaw:
 
     def _free(self, terms, g, n):
         solve, projector = self.formulation.solve, self.formulation.projector
-        if len(terms) == 1 and terms[0].main == 1.0 and terms[0].secondary == 1.0:
+        if _unit(terms):
             task = terms[0].task  # one task of unit weights (most laws): no sums to form
             return (solve(task, None), None if g is None else solve(task.without_error(), g),
                     lambda: projector(task))
@@ -122,6 +129,11 @@ class FormulatedLaw:
         if np.all((Cq >= l - slack) & (Cq <= u + slack)):
             return qdot
         return self.formulation.solve(empty_task(qdot.shape[0]), qdot, hard)
+
+
+def _unit(terms) -> bool:
+    """Whether the law is one task of unit weights (most laws)."""
+    return len(terms) == 1 and terms[0].main == 1.0 and terms[0].secondary == 1.0
 
 
 def _active_projector(M: np.ndarray, hard: Hard, qdot: np.ndarray, tol: float = 1e-7):

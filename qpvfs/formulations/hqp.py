@@ -26,7 +26,8 @@ from __future__ import annotations
 import numpy as np
 
 from qpvfs.backends import Backend
-from qpvfs.formulations.qp import task_qp
+from qpvfs.compiled import compiled
+from qpvfs.formulations.qp import solve_task
 from qpvfs.task import Hard, Task, empty_task
 from qpvfs.formulations.wls import damped_projector
 from qpvfs.validation import check_nonnegative
@@ -44,6 +45,8 @@ class Hqp:
         self.backend = backend
         self.params = self.check_params(ridge=ridge, rtol=rtol)
         self.ridge, self.rtol = self.params["ridge"], self.params["rtol"]
+        #: whether the backend's compiled path is taken (:func:`~qpvfs.formulations.qp.solve_task`)
+        self.fast = compiled() and hasattr(backend, "solve_task")
 
     @staticmethod
     def check_params(ridge: float = 1e-12, rtol: float | None = None) -> dict:
@@ -58,19 +61,20 @@ class Hqp:
 
     def solve(self, task: Task, g: np.ndarray | None, hard: Hard = None) -> np.ndarray:
         """The cascade's qdot for ``task``, secondary motion ``g`` and hard constraints."""
+        backend, fast = self.backend, self.fast
         if task.damping:
-            return self.backend.solve(task_qp(task, task.damping, g, hard), built=True).x
+            return solve_task(backend, task, task.damping, g, hard, fast=fast)
         Vr = self._row_space(task)
         last = empty_task(task.M.shape[1])  # min ||qdot - g||^2
         if not Vr.shape[0]:
-            return self.backend.solve(task_qp(last, 1.0, g, hard), built=True).x
+            return solve_task(backend, last, 1.0, g, hard, fast=fast)
         if hard is None and not task.r.any():  # min ||M qdot||^2: qdot_1 = 0 exactly
             first = np.zeros(task.M.shape[1])
         else:
-            first = self.backend.solve(task_qp(task, self.ridge, None, hard), built=True).x
+            first = solve_task(backend, task, self.ridge, None, hard, fast=fast)
         if Vr.shape[0] == task.M.shape[1]:  # level 1 fixes every direction: nothing left
             return first
-        return self.backend.solve(task_qp(last, 1.0, g, hard, Vr, Vr @ first), built=True).x
+        return solve_task(backend, last, 1.0, g, hard, Vr, Vr @ first, fast=fast)
 
     def projector(self, task: Task) -> np.ndarray:
         """The matrix the cascade applies to g: I - V_r V_r^T (damped: as ``wls``)."""

@@ -16,7 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from qpvfs.backends import Backend
-from qpvfs.formulations.qp import task_qp
+from qpvfs.compiled import compiled
+from qpvfs.formulations.qp import solve_task
 from qpvfs.task import Hard, Task
 from qpvfs.validation import check_positive
 
@@ -33,6 +34,8 @@ class Wls:
         self.backend = backend
         self.params = self.check_params(eps=eps)
         self.eps = self.params["eps"]
+        #: whether the backend's compiled path is taken (:func:`~qpvfs.formulations.qp.solve_task`)
+        self.fast = compiled() and hasattr(backend, "solve_task")
 
     @staticmethod
     def check_params(eps: float = 1e-6) -> dict:
@@ -46,7 +49,7 @@ class Wls:
 
     def solve(self, task: Task, g: np.ndarray | None, hard: Hard = None) -> np.ndarray:
         """qdot minimising ||M qdot - r||^2 + eps ||qdot - g||^2 within ``hard``."""
-        return self.backend.solve(task_qp(task, task.damping or self.eps, g, hard), built=True).x
+        return solve_task(self.backend, task, task.damping or self.eps, g, hard, fast=self.fast)
 
     def projector(self, task: Task) -> np.ndarray:
         """The matrix the unconstrained solution applies to g: eps (M^T M + eps I)^-1."""

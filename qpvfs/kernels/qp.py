@@ -15,7 +15,10 @@ import numpy as np
 
 from qpvfs.compiled import jit
 
-__all__ = ["qp_stats", "verified"]
+__all__ = ["NO_ROWS", "NO_VECTOR", "qp_stats", "task_data", "task_verified", "verified"]
+
+#: an absent block, for the kernels
+NO_ROWS, NO_VECTOR = np.zeros((0, 0)), np.zeros(0)
 
 
 @jit
@@ -92,6 +95,31 @@ def _length(v) -> float:
 
 
 @jit
+def _dot(a, b) -> float:
+    total = 0.0
+    for i in range(a.shape[0]):
+        total += a[i] * b[i]
+    return total
+
+
+@jit
+def _times(M, x):
+    """M @ x, as loops (no BLAS call: faster at these sizes)."""
+    out = np.empty(M.shape[0])
+    for i in range(M.shape[0]):
+        out[i] = _dot(M[i], x)
+    return out
+
+
+@jit
+def _add_transposed(r, M, y) -> None:
+    """r += M^T y."""
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            r[j] += M[i, j] * y[i]
+
+
+@jit
 def verified(P, q, A, b, C, l, u, x, y, z, norms, atol: float, primal_rtol: float,
              dual_rtol: float, gap: bool) -> bool:
     """Whether ``x``, ``y``, ``z`` pass every check of the reference ``verify`` (finite x,
@@ -101,26 +129,26 @@ def verified(P, q, A, b, C, l, u, x, y, z, norms, atol: float, primal_rtol: floa
         if not math.isfinite(v):
             return False
     nx = _length(x)
-    Px = P @ x
+    Px = _times(P, x)
     r = Px + q
     scale = nP * nx + nq
     if A.shape[0]:
-        res = A @ x - b
+        res = _times(A, x) - b
         if not math.sqrt(_sq(res)) <= atol + primal_rtol * (nA * nx + nb):
             return False
         if y.shape[0] == A.shape[0]:
-            r += A.T @ y
+            _add_transposed(r, A, y)
             scale += nA * _length(y)
     gap_sum = gap_tol = 0.0
     if C.shape[0]:
-        Cx = C @ x
+        Cx = _times(C, x)
         base = atol + primal_rtol * nC * nx
         for i in range(C.shape[0]):  # each row allowed its own bound's magnitude
             if not (l[i] - Cx[i] - primal_rtol * abs(l[i]) <= base
                     and Cx[i] - u[i] - primal_rtol * abs(u[i]) <= base):
                 return False
         if z.shape[0] == C.shape[0]:
-            r += C.T @ z
+            _add_transposed(r, C, z)
             scale += nC * _length(z)
             if gap:
                 abs_z = reach_z = 0.0
@@ -132,11 +160,42 @@ def verified(P, q, A, b, C, l, u, x, y, z, norms, atol: float, primal_rtol: floa
                     gap_sum += abs(z[i]) * max(slack, 0.0)
                     abs_z += abs(z[i])
                     reach_z += abs(z[i]) * reach
-                gap_tol = atol * abs_z + dual_rtol * (abs(x @ Px) + abs(q @ x) + reach_z)
+                gap_tol = atol * abs_z + dual_rtol * (abs(_dot(x, Px)) + abs(_dot(q, x)) + reach_z)
     if not math.sqrt(_sq(r)) <= atol + dual_rtol * scale:
         return False
     return gap_sum <= gap_tol
 
 
-#: an absent block, for the kernels
-NO_ROWS, NO_VECTOR = np.zeros((0, 0)), np.zeros(0)
+@jit
+def task_data(P, q, weight: float, target, A, b, limit: float, tiny: float, small: float,
+              low: float, high: float, out) -> bool:
+    """The QP of :func:`qpvfs.formulations.qp.task_qp` in place, from P = M^T M and q = M^T r:
+    P += weight I, q = -q - weight target (an empty target: none), by the same floating-point
+    operations; then whether :func:`qp_stats` passes it with the equalities A x = b (out as
+    there) and :func:`qpvfs.backends.problem.unit_scales` leaves it as it is (its common
+    case: 0 < ||P|| < ``small``, ||q|| / ||P|| and ||b|| / ||A|| below ``small``, the squared
+    row norms of A within (``low``, ``high``))."""
+    n = q.shape[0]
+    for i in range(n):
+        for j in range(n):
+            P[i, j] += weight * (1.0 if i == j else 0.0)
+        q[i] = -q[i]
+        if target.shape[0]:
+            q[i] -= weight * target[i]
+    if not qp_stats(P, q, A, b, NO_ROWS, NO_VECTOR, NO_VECTOR, limit, tiny, out):
+        return False
+    nP, nA = out[0], out[2]
+    size = max(out[1] / nP, out[3] / nA if nA else 0.0)
+    return 0.0 < nP < small and size < small and (not A.shape[0] or (low < out[5] and out[6] < high))
+
+
+@jit
+def task_verified(P, q, A, b, x, y, norms, atol: float, primal_rtol: float, dual_rtol: float,
+                  out) -> bool:
+    """Whether :func:`verified` passes ``x``, ``y`` as a solution of the QP of P, q and A x = b
+    (no inequality); if so, x is copied into ``out``."""
+    if not verified(P, q, A, b, NO_ROWS, NO_VECTOR, NO_VECTOR, x, y, NO_VECTOR, norms, atol,
+                    primal_rtol, dual_rtol, False):
+        return False
+    out[:] = x
+    return True
