@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from qpvfs.backends import get_backend
+from qpvfs.backends.base import _built_stats
+from qpvfs.backends.problem import unit_scales
 from qpvfs.bench.solvers import _raw_us
 from qpvfs.command import Context
 from qpvfs.compiled import numpy_reference
@@ -33,6 +35,33 @@ def tasks(rng, count=40):
             yield empty_task(n), 1.0, target, A, A @ rng.standard_normal(n)
         else:
             yield task, weight, target, None, None
+
+
+@pytest.mark.parametrize("scale", [1e-160, 1e-9, 1.0, 2.0**15, 1e6, 1e151])
+def test_the_data_kernel_builds_task_qps_qp_and_its_checks(scale):
+    """task_data's P and q are task_qp's bit for bit; its statistics are the compiled data
+    check's; it passes exactly the QPs that pass that check and need no scaling."""
+    rng = np.random.default_rng(5)
+    backend, verdicts = get_backend("proxsuite"), set()
+    for task, weight, target, A, b in tasks(rng, 24):
+        task = Task(scale * task.M, task.r, task.damping)
+        qp = task_qp(task, weight, target, None, A, b)
+        n = qp.n
+        work = np.empty(n * n + n + 10)
+        P, q, stats = kernels.workspace_parts(work, n)
+        np.dot(task.M.T, task.M, out=P)
+        np.dot(task.M.T, task.r, out=q)
+        rows, rhs = (kernels.NO_ROWS, np.zeros(0)) if A is None else (A, b)
+        passed = kernels.task_data(work, n, weight, np.zeros(0) if target is None else target, rows, rhs,
+                                   backend._limits)
+        np.testing.assert_array_equal(P, qp.P)
+        np.testing.assert_array_equal(q, qp.q)
+        reference = _built_stats(qp)
+        if reference is not None:
+            np.testing.assert_array_equal(stats, reference[2])
+        assert passed == (reference is not None and unit_scales(qp, *reference[:2]) is None)
+        verdicts.add(passed)
+    assert True in verdicts and (False in verdicts or scale in (1e-9, 1.0))  # equality QPs pass at any scale
 
 
 def test_solve_task_equals_the_reference_bit_for_bit():
@@ -137,3 +166,11 @@ def test_the_bench_counts_the_compiled_paths_solves():
     raw = _raw_us(lambda: law.command_unchecked(J, e, np.ones(8), None), law.formulation.backend, calls=8)
     assert 0.0 < raw < 1e4
     assert "solve_task" not in vars(law.formulation.backend)  # the instrumentation removed
+
+
+def test_a_zero_hessian_goes_to_the_reference():
+    """A zero P (hqp's level 1 with ridge = 0 on a zero task): the data kernel's common-case
+    test must not divide by ||P|| (it raised ZeroDivisionError); the reference decides."""
+    backend = get_backend("proxsuite")
+    backend.solve(task_qp(Task(np.eye(3), np.ones(3)), 1.0, None), built=True)  # a kept object
+    assert backend.solve_task(np.zeros((2, 3)), np.zeros(2), 0.0, None) is None

@@ -92,8 +92,18 @@ class ProxsuiteBackend(Backend):
 
     def __init__(self, **settings):
         super().__init__(**settings)
-        #: n -> the arrays :meth:`solve_task` builds its QPs in: P, q, their statistics
-        self._arrays: dict[tuple, tuple] = {}
+        #: n -> (the array :meth:`solve_task` builds its QPs in, its views P and q)
+        self._arrays: dict[int, tuple] = {}
+        #: what :meth:`solve_task`'s kernels compare with: the data limits of the reference's
+        #: checks (:meth:`QP.norms_quiet`, :func:`~qpvfs.backends.problem.unit_scales`), the
+        #: verification's tolerances (:meth:`_verified`)
+        self._limits = np.array([MAX_QP_MAGNITUDE, TINY, _SMALL, _LOW, _HIGH, ATOL_FACTOR * self.atol,
+                                 PRIMAL_RTOL, DUAL_RTOL])
+
+    def __getstate__(self) -> dict:
+        """Without the solver objects nor :meth:`solve_task`'s arrays (a copy would part the
+        views P and q from the array the kernels read): rebuilt on the next solve."""
+        return {**super().__getstate__(), "_arrays": {}}
 
     @property
     def regularization(self) -> float:
@@ -116,12 +126,16 @@ class ProxsuiteBackend(Backend):
         solver = self._objects.get((n, n_eq, 0))
         if solver is None or self._cold:
             return None
-        P, q, stats = self._arrays.get(n) or self._arrays.setdefault(n, (np.empty((n, n)), np.empty(n), np.empty(10)))
+        arrays = self._arrays.get(n)
+        if arrays is None:
+            work = np.empty(n * n + n + 10)
+            arrays = self._arrays[n] = (work, *kernels.workspace_parts(work, n)[:2])
+        work, P, q = arrays
         np.dot(M.T, M, out=P)  # task_qp's products (numpy's syrk and gemv): the same bits
         np.dot(M.T, r, out=q)
         rows, rhs = (kernels.NO_ROWS, _EMPTY) if A is None else (A, b)
-        if not kernels.task_data(P, q, weight, _EMPTY if target is None else target, rows, rhs,
-                                 MAX_QP_MAGNITUDE, TINY, _SMALL, _LOW, _HIGH, stats):
+        target = _EMPTY if target is None else target
+        if not kernels.task_data(work, n, weight, target, rows, rhs, self._limits):
             return None
         start = time.perf_counter()
         solver.update(P, q, A, b, None, None, None)
@@ -129,14 +143,14 @@ class ProxsuiteBackend(Backend):
         elapsed_us = (time.perf_counter() - start) * 1e6
         res, x = solver.results, np.empty(n)
         if res.info.status == _SOLVED and kernels.task_verified(
-                P, q, rows, rhs, res.x, res.y if n_eq else _EMPTY, stats, ATOL_FACTOR * self.atol,
-                PRIMAL_RTOL, DUAL_RTOL, x):
+                work, n, rows, rhs, res.x, res.y if n_eq else _EMPTY, self._limits, x):
             self.task_solve_us = elapsed_us
             return x
         self._ran = solver, elapsed_us
         qp = QP(P.copy(), q.copy(), None if A is None else A.copy(), None if A is None else b.copy())
+        stats = work[n * n + n:].copy()
         values = stats.tolist()
-        return self._retried(qp, values[:5], values[5:], stats.copy()).x
+        return self._retried(qp, values[:5], values[5:], stats).x
 
     def _solve(self, qp: QP) -> Solution:
         ran, self._ran = self._ran, None  # a solve of solve_task's, for its verdict

@@ -1,5 +1,7 @@
 """Compiled kernels of the QP path: the data statistics and the result verification of
-:meth:`qpvfs.backends.Backend.solve`, each one pass over the data.
+:meth:`qpvfs.backends.Backend.solve`, each one pass over the data; and those of the
+formulations' path to ProxQP (:meth:`qpvfs.backends.proxsuite_.ProxsuiteBackend.solve_task`):
+a task's QP finished in place (:func:`task_data`) and its result verified (:func:`task_verified`).
 
 The numpy code stays the reference (:meth:`qpvfs.backends.problem.QP.norms_quiet`,
 :func:`qpvfs.backends.problem.unit_scales`, :func:`qpvfs.backends.verification.verify`):
@@ -15,7 +17,7 @@ import numpy as np
 
 from qpvfs.compiled import jit
 
-__all__ = ["NO_ROWS", "NO_VECTOR", "qp_stats", "task_data", "task_verified", "verified"]
+__all__ = ["NO_ROWS", "NO_VECTOR", "qp_stats", "task_data", "task_verified", "verified", "workspace_parts"]
 
 #: an absent block, for the kernels
 NO_ROWS, NO_VECTOR = np.zeros((0, 0)), np.zeros(0)
@@ -167,35 +169,45 @@ def verified(P, q, A, b, C, l, u, x, y, z, norms, atol: float, primal_rtol: floa
 
 
 @jit
-def task_data(P, q, weight: float, target, A, b, limit: float, tiny: float, small: float,
-              low: float, high: float, out) -> bool:
-    """The QP of :func:`qpvfs.formulations.qp.task_qp` in place, from P = M^T M and q = M^T r:
-    P += weight I, q = -q - weight target (an empty target: none), by the same floating-point
-    operations; then whether :func:`qp_stats` passes it with the equalities A x = b (out as
-    there) and :func:`qpvfs.backends.problem.unit_scales` leaves it as it is (its common
-    case: 0 < ||P|| < ``small``, ||q|| / ||P|| and ||b|| / ||A|| below ``small``, the squared
-    row norms of A within (``low``, ``high``))."""
-    n = q.shape[0]
+def workspace_parts(work, n: int):
+    """P (n, n), q (n) and the statistics (10) of :meth:`ProxsuiteBackend.solve_task`'s QP: views
+    of one array (the kernels take it whole: numba's dispatch costs about 50 ns an argument)."""
+    return work[: n * n].reshape((n, n)), work[n * n: n * n + n], work[n * n + n: n * n + n + 10]
+
+
+@jit
+def task_data(work, n: int, weight: float, target, A, b, limits) -> bool:
+    """The QP of :func:`qpvfs.formulations.qp.task_qp` in place in ``work``'s P and q
+    (:func:`workspace_parts`), which hold M^T M and M^T r: P += weight I, q = -q - weight
+    target (an empty target: none), by the same floating-point operations; then whether
+    :func:`qp_stats` passes it with the equalities A x = b (the statistics as its ``out``) and
+    :func:`qpvfs.backends.problem.unit_scales` leaves it as it is (its common case: 0 < ||P||
+    < small, ||q|| / ||P|| and ||b|| / ||A|| below small, the squared row norms of A within
+    (low, high)). ``limits``: the largest magnitude, tiny, small, low, high."""
+    P, q, out = workspace_parts(work, n)
     for i in range(n):
         for j in range(n):
             P[i, j] += weight * (1.0 if i == j else 0.0)
         q[i] = -q[i]
         if target.shape[0]:
             q[i] -= weight * target[i]
-    if not qp_stats(P, q, A, b, NO_ROWS, NO_VECTOR, NO_VECTOR, limit, tiny, out):
+    if not qp_stats(P, q, A, b, NO_ROWS, NO_VECTOR, NO_VECTOR, limits[0], limits[1], out):
         return False
-    nP, nA = out[0], out[2]
-    size = max(out[1] / nP, out[3] / nA if nA else 0.0)
-    return 0.0 < nP < small and size < small and (not A.shape[0] or (low < out[5] and out[6] < high))
+    nP, nA, small = out[0], out[2], limits[2]
+    if not 0.0 < nP < small:
+        return False
+    rows_in_range = not A.shape[0] or (limits[3] < out[5] and out[6] < limits[4])
+    return max(out[1] / nP, out[3] / nA if nA else 0.0) < small and rows_in_range
 
 
 @jit
-def task_verified(P, q, A, b, x, y, norms, atol: float, primal_rtol: float, dual_rtol: float,
-                  out) -> bool:
-    """Whether :func:`verified` passes ``x``, ``y`` as a solution of the QP of P, q and A x = b
-    (no inequality); if so, x is copied into ``out``."""
-    if not verified(P, q, A, b, NO_ROWS, NO_VECTOR, NO_VECTOR, x, y, NO_VECTOR, norms, atol,
-                    primal_rtol, dual_rtol, False):
+def task_verified(work, n: int, A, b, x, y, limits, out) -> bool:
+    """Whether :func:`verified` passes ``x``, ``y`` as a solution of the QP of ``work`` (after
+    :func:`task_data`) and A x = b; if so, x is copied into ``out``. ``limits[5:8]``: atol and
+    the primal and dual relative tolerances."""
+    P, q, stats = workspace_parts(work, n)
+    if not verified(P, q, A, b, NO_ROWS, NO_VECTOR, NO_VECTOR, x, y, NO_VECTOR, stats, limits[5],
+                    limits[6], limits[7], False):
         return False
     out[:] = x
     return True
