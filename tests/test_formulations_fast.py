@@ -10,12 +10,14 @@ from qpvfs.backends.base import _built_stats
 from qpvfs.backends.problem import unit_scales
 from qpvfs.bench.solvers import _raw_us
 from qpvfs.command import Context
-from qpvfs.compiled import numpy_reference
+from qpvfs.compiled import compiled, numpy_reference
 from qpvfs.errors import SolverError
 from qpvfs.formulations.qp import solve_task, task_qp
 from qpvfs.kernels import qp as kernels
 from qpvfs.laws import get_law
 from qpvfs.task import Task, empty_task
+
+pytestmark = pytest.mark.skipif(not compiled(), reason="QPVFS_KERNELS=numpy")
 
 
 def tasks(rng, count=40):
