@@ -265,3 +265,18 @@ def test_report_config_refuses_sizes_it_cannot_sweep(kwargs, match):
 
     with pytest.raises(DomainError, match=match):
         ReportConfig(**kwargs)
+
+
+def test_the_raw_solver_time_is_a_median_over_commands():
+    """One preempted command (5 ms) does not move the raw time (a mean of 64 calls moved
+    by 78 µs, above the commands' own median)."""
+    from qpvfs.backends import Solution
+    from qpvfs.bench.solvers import _raw_us
+
+    class Recorded:
+        def _solve(self, qp):
+            return Solution(np.zeros(1), solve_time_us=next(times))
+
+    times = iter([1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 5000.0, 5000.0])  # two QPs a command
+    backend = Recorded()
+    assert _raw_us(lambda: (backend._solve(None), backend._solve(None)), backend, calls=4) == 3.0

@@ -176,3 +176,4 @@ def test_a_zero_hessian_goes_to_the_reference():
     backend = get_backend("proxsuite")
     backend.solve(task_qp(Task(np.eye(3), np.ones(3)), 1.0, None), built=True)  # a kept object
     assert backend.solve_task(np.zeros((2, 3)), np.zeros(2), 0.0, None) is None
+

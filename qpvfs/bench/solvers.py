@@ -3,8 +3,8 @@
 :func:`solver_bench` times one control iteration (``law.command``) at k = 8, n = 6 with the
 error changing between calls (a cycle of 32 perturbed errors, so that warm starts do not
 see the same problem twice). ``overhead_us`` is the median minus the raw solver time per
-call (the solvers' update + solve, summed over the QPs of one command, measured after the
-timing): qpvfs's own cost.
+call (the solvers' update + solve, summed over the QPs of one command, its median over
+further calls made after the timing): qpvfs's own cost.
 """
 
 from __future__ import annotations
@@ -47,8 +47,10 @@ def _inputs(seed: int = 0, b: int = 2):
 
 
 def _raw_us(command, backend, calls: int = 64) -> float:
-    """Mean raw solver time (update + solve, summed over the QPs) of ``calls`` commands, on
-    the reference path (``_solve``) and the compiled one (``solve_task``, where it solves)."""
+    """Median over ``calls`` commands of the raw solver time (update + solve, summed over the
+    QPs of a command; a median as the rows', not a mean that one preemption of the process
+    skews by its milliseconds), on the reference path (``_solve``) and the compiled one
+    (``solve_task``, where it solves)."""
     times: list[float] = []
     solve, task = backend._solve, getattr(backend, "solve_task", None)
 
@@ -67,14 +69,17 @@ def _raw_us(command, backend, calls: int = 64) -> float:
     backend._solve = timed
     if task is not None:
         backend.solve_task = timed_task
+    totals = []
     try:
         for _ in range(calls):
+            start = len(times)
             command()
+            totals.append(sum(times[start:]))
     finally:
         del backend._solve
         if task is not None:
             del backend.solve_task
-    return float(np.sum(times) / calls)
+    return float(np.median(totals))
 
 
 def _row(name: str, command, backend=None) -> dict:
