@@ -1,6 +1,7 @@
 """Cost of the first call, measured in fresh interpreters: ``import qpvfs``, then one
-iteration of every closed-loop case of the bench and one wls QP on proxsuite (which
-compiles or loads the numba kernels and loads the solver's extension).
+iteration of every closed-loop case of the bench and two wls commands on proxsuite (which
+compile or load the numba kernels and load the solver's extension; the second takes the
+compiled path of the kept ProxQP object, whose kernels the first does not reach).
 
 The numba cache lives in a temporary ``NUMBA_CACHE_DIR``: the first interpreter finds it
 empty (cold: every kernel compiled), the second finds what the first wrote (warm). The
@@ -32,7 +33,9 @@ for _, source, label in BENCH_CASES:
     ClosedLoop(scenario, scenario.run(label), iterations=1).step(0)
 import numpy as np
 from qpvfs.laws import get_law
-get_law("classical", "wls", "proxsuite").command(np.eye(8, 6), np.ones(8))
+law = get_law("classical", "wls", "proxsuite")
+law.command(np.eye(8, 6), np.ones(8))
+law.command(np.eye(8, 6), 2.0 * np.ones(8))
 t2 = time.perf_counter()
 print(json.dumps({"import_s": t1 - t0, "first_calls_s": t2 - t1}))
 """
