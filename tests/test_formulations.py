@@ -598,6 +598,30 @@ def test_hqp_factors_the_task_once_per_command(monkeypatch):
     assert len(calls) == 1  # was 2: once for the main part, once for the part due to g
 
 
+@pytest.mark.parametrize("backend", ["numpy", "proxsuite"])
+def test_hqp_with_g_is_one_two_level_cascade(backend):
+    """A command with g and no hard row is the cascade with g, two QPs (it was three: the
+    cascade without g, then that of the r = 0 twin with g); its part due to g is the
+    cascade's projector applied to g, the main part the closed form's."""
+    rng = np.random.default_rng(9)
+    J, e, g = rng.standard_normal((8, 6)) @ rng.standard_normal((6, 7)), rng.standard_normal(8), rng.standard_normal(7)
+    law = get_law("classical", "hqp", backend)
+    law(J, e, None, g)  # the solver objects (proxsuite: its compiled path from the next call on)
+    solves = []
+    formulation = law.formulation
+    solve = formulation.backend.solve
+    formulation.backend.solve = lambda qp, **kw: solves.append(qp) or solve(qp, **kw)
+    if backend == "proxsuite":
+        task = formulation.backend.solve_task
+        formulation.backend.solve_task = lambda *a: solves.append(a) or task(*a)
+    cmd = law.command(J, e, None, g)
+    assert len(solves) == 2
+    np.testing.assert_allclose(cmd.secondary, cmd.projector @ g, rtol=0, atol=1e-14)
+    closed = get_law("classical").command(J, e, None, g)
+    np.testing.assert_allclose(cmd.qdot - cmd.secondary, closed.qdot - closed.secondary, atol=1e-6)
+    np.testing.assert_allclose(cmd.qdot, closed.qdot, atol=1e-6)
+
+
 @pytest.mark.parametrize("k, n", [(0, 3), (1, 6), (8, 6), (3, 7), (40, 20)])
 def test_task_qp_builds_what_solve_built_skips_checking(k, n):
     """Backend.solve(qp, built=True) skips the type, shape and symmetry checks: task_qp's P

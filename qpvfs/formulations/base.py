@@ -5,7 +5,9 @@ main_t and secondary_t; a formulation solves one task as x_t(g) = solve(task_t, 
 (closed form, ``wls`` or ``hqp``; ``g`` None: no secondary motion). The command is
 
 - without constraints: qdot = sum_t main_t x_t(None) + sum_t secondary_t x_t'(g), t' the task
-  t with r = 0 (x_t' is the projection of g on the null space of the task: linear in g);
+  t with r = 0 (x_t' is the projection of g on the null space of the task: linear in g); a
+  law of one task of unit weights takes the formulation's ``split(task, g)`` where it has
+  one (``hqp``: one cascade with g, and its projector applied to g);
 - with hard rows (C, l, u) stacked from the constraints: qdot = sum_t main_t x_t(None) +
   sum_t secondary_t (x_t(g) - x_t(None)) (the tasks are no longer linear in g).
 
@@ -86,6 +88,9 @@ class FormulatedLaw:
         solve, projector = self.formulation.solve, self.formulation.projector
         if _unit(terms):
             task = terms[0].task  # one task of unit weights (most laws): no sums to form
+            split = getattr(self.formulation, "split", None)
+            if g is not None and split is not None:  # the formulation's own parts (hqp)
+                return (*split(task, g), lambda: projector(task))
             return (solve(task, None), None if g is None else solve(task.without_error(), g),
                     lambda: projector(task))
         main = _weighted_sum(((t.main, solve(t.task, None)) for t in terms if t.main), n)

@@ -10,7 +10,10 @@ where it is level 2 with g = 0. The cascade thus returns the closed form
 M^+ r + (I - M^+ M) g, seed 003's (1)-(2) and (8) included, up to level 1's ridge (below).
 Two solves are skipped because their answer is known: level 1 of a task with r = 0 and no
 hard constraints (qdot_1 = 0), and every later level once level 1 has rank n (nothing is
-left to them).
+left to them). Without hard rows a command with g is one cascade (:meth:`Hqp.split`): its
+part due to g is (I - V_r^T V_r) g, the matrix the cascade applies to g, and its main part
+the rest (within hard rows it is the difference of the cascades with and without g,
+:mod:`qpvfs.formulations.base`).
 
 ``ridge`` (default 1e-12, unit of M^T M) is added to level 1's Hessian M^T M so that solvers
 needing a positive-definite Hessian (quadprog, daqp) accept a rank-deficient task. Level 1
@@ -75,6 +78,17 @@ class Hqp:
         if Vr.shape[0] == task.M.shape[1]:  # level 1 fixes every direction: nothing left
             return first
         return solve_task(backend, last, 1.0, g, hard, Vr, Vr @ first, fast=fast)
+
+    def split(self, task: Task, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(main, secondary) of the command of ``task`` with ``g``, without hard rows: qdot is
+        the cascade with g (level 1, then level 2 with g: two QPs), its part due to g the
+        projector's (I - V_r^T V_r) g (the cascade is linear in g), main the rest. A damped
+        task (one QP): the two QPs, without g and of its r = 0 twin with g."""
+        if task.damping:
+            return self.solve(task, None), self.solve(task.without_error(), g)
+        qdot, Vr = self.solve(task, g), self._row_space(task)
+        secondary = np.zeros(g.shape[0]) if Vr.shape[0] == g.shape[0] else g - Vr.T @ (Vr @ g)
+        return qdot - secondary, secondary
 
     def projector(self, task: Task) -> np.ndarray:
         """The matrix the cascade applies to g: I - V_r V_r^T (damped: as ``wls``)."""
