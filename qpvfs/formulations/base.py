@@ -5,7 +5,9 @@ main_t and secondary_t; a formulation solves one task as x_t(g) = solve(task_t, 
 (closed form, ``wls`` or ``hqp``; ``g`` None: no secondary motion). The command is
 
 - without constraints: qdot = sum_t main_t x_t(None) + sum_t secondary_t x_t'(g), t' the task
-  t with r = 0 (x_t' is the projection of g on the null space of the task: linear in g);
+  t with r = 0 (x_t' is the projection of g on the null space of the task: linear in g); a
+  law of one task of unit weights takes the formulation's ``split(task, g)`` where it has
+  one (``hqp``: one cascade with g, and its projector applied to g);
 - with hard rows (C, l, u) stacked from the constraints: qdot = sum_t main_t x_t(None) +
   sum_t secondary_t (x_t(g) - x_t(None)) (the tasks are no longer linear in g).
 
@@ -52,6 +54,8 @@ class FormulatedLaw:
         self.params = {**(law.params if params is None else params), **formulation.params, **backend}
         #: whether a constraint reads context.s or context.q
         self.needs_context = any(c.needs for c in self.constraints)
+        #: whether the formulation's solutions are verified finite (a QP on a backend)
+        self._verified = formulation.backend is not None
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, {self.formulation.name!r}, {self.params})"
@@ -69,6 +73,11 @@ class FormulatedLaw:
         output is still guarded."""
         terms = self.law.terms(J, e, h)
         hard = stack(self.constraints, J, e, h, context)
+        if hard is None and g is None and self._verified and _unit(terms):
+            # one QP's solution, verified finite by the backend: nothing to sum, nothing to guard
+            task = terms[0].task
+            return Command(self.formulation.solve(task, None), np.zeros(J.shape[1]),
+                           lambda: self.formulation.projector(task))
         parts = self._free(terms, g, J.shape[1]) if hard is None else self._within(terms, g, hard, J.shape[1])
         return guarded_command(self.name, *parts)
 
@@ -77,8 +86,11 @@ class FormulatedLaw:
 
     def _free(self, terms, g, n):
         solve, projector = self.formulation.solve, self.formulation.projector
-        if len(terms) == 1 and terms[0].main == 1.0 and terms[0].secondary == 1.0:
+        if _unit(terms):
             task = terms[0].task  # one task of unit weights (most laws): no sums to form
+            split = getattr(self.formulation, "split", None)
+            if g is not None and split is not None:  # the formulation's own parts (hqp)
+                return (*split(task, g), lambda: projector(task))
             return (solve(task, None), None if g is None else solve(task.without_error(), g),
                     lambda: projector(task))
         main = _weighted_sum(((t.main, solve(t.task, None)) for t in terms if t.main), n)
@@ -122,6 +134,11 @@ class FormulatedLaw:
         if np.all((Cq >= l - slack) & (Cq <= u + slack)):
             return qdot
         return self.formulation.solve(empty_task(qdot.shape[0]), qdot, hard)
+
+
+def _unit(terms) -> bool:
+    """Whether the law is one task of unit weights (most laws)."""
+    return len(terms) == 1 and terms[0].main == 1.0 and terms[0].secondary == 1.0
 
 
 def _active_projector(M: np.ndarray, hard: Hard, qdot: np.ndarray, tol: float = 1e-7):
