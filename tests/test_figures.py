@@ -108,17 +108,22 @@ def test_every_axis_has_a_unit_and_the_arm_shows_joint_velocities_in_rad_s():
     assert "rad/s²" in acceleration_figure(arm, arm=True).axes[0].get_ylabel()
 
 
+def text_boxes(fig):
+    """The drawn extents of a figure's legends and its visible axes' titles, labels and legends."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    boxes = [fig_legend.get_window_extent(renderer) for fig_legend in fig.legends]
+    for ax in (ax for ax in fig.axes if ax.get_visible()):
+        boxes += [t.get_window_extent(renderer) for t in (ax.title, ax.xaxis.label, ax.yaxis.label) if t.get_text()]
+        if ax.get_legend():
+            boxes.append(ax.get_legend().get_window_extent(renderer))
+    return boxes
+
+
 def test_titles_labels_and_legends_do_not_overlap():
     many = {f"run {i}": run(jump_at=10 + i) for i in range(7)}
     for name, fig in _every_figure(many, arm=False).items():
-        fig.canvas.draw()
-        renderer = fig.canvas.get_renderer()
-        boxes = [fig_legend.get_window_extent(renderer) for fig_legend in fig.legends]
-        for ax in (ax for ax in fig.axes if ax.get_visible()):
-            boxes += [t.get_window_extent(renderer) for t in (ax.title, ax.xaxis.label, ax.yaxis.label) if t.get_text()]
-            if ax.get_legend():
-                boxes.append(ax.get_legend().get_window_extent(renderer))
-        for one, other in itertools.combinations(boxes, 2):
+        for one, other in itertools.combinations(text_boxes(fig), 2):
             assert not one.overlaps(other), name
 
 

@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from stack_runs import stack_run
+from test_figures import text_boxes
 
 from qpvfs.comparison import FIGURE_NAMES, load_comparison
 from qpvfs.errors import DomainError, ShapeError
@@ -141,14 +142,7 @@ def test_the_stack_figures_keep_text_apart_and_readable_with_many_runs():
 
     many = {f"run {i}": stack_run() for i in range(7)}
     for fig in (levels_figure(many), joints_figure(many, buffer=0.1), jumps_figure(many)):
-        fig.canvas.draw()
-        renderer = fig.canvas.get_renderer()
-        boxes = [legend.get_window_extent(renderer) for legend in fig.legends]
-        for ax in (ax for ax in fig.axes if ax.get_visible()):
-            boxes += [t.get_window_extent(renderer) for t in (ax.title, ax.xaxis.label, ax.yaxis.label) if t.get_text()]
-            if ax.get_legend():
-                boxes.append(ax.get_legend().get_window_extent(renderer))
-        assert not any(one.overlaps(other) for one, other in itertools.combinations(boxes, 2))
+        assert not any(one.overlaps(other) for one, other in itertools.combinations(text_boxes(fig), 2))
         fonts = [t.get_fontsize() for t in fig.findobj(lambda a: hasattr(a, "get_fontsize") and a.get_text())]
         assert fonts and min(fonts) >= MIN_FONT
     twenty = {f"run {i}": stack_run() for i in range(20)}
