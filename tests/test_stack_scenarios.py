@@ -106,6 +106,14 @@ def test_a_step_removal_jumps_for_every_method_and_a_ramp_only_for_classical():
      "no constraints with formulation 'closed_form'"),
     (lambda d: d["runs"][0].update(formulation="wls"), "runs[0].formulation", "one of"),
     (lambda d: d["runs"][4].update(params={"ridge": -1.0}), "runs[4].params", "ridge"),
+    (lambda d: d["runs"][4].update(backend="daqp"), "runs[4].backend",
+     "backend 'daqp' (daqp's native hierarchical QP) solves the 'classical' method"),
+    (lambda d: d["runs"][4].update(backend="cplex"), "runs[4].backend", "one of"),
+    (lambda d: d["levels"][0].update(schedule="always"), "levels[0].schedule", "a table"),
+    (lambda d: d["levels"][2].update(schedule={"kind": "step", "at": [1.0], "initial": 0.5}),
+     "levels[2].schedule.initial", "0 or 1"),
+    (lambda d: d["levels"][2].update(gain=0.0), "levels[2].gain", "> 0"),
+    (lambda d: d["levels"][2].update(q_ref=[0.0] * 6), "levels.posture.q_ref", "7 joint positions"),
 ])
 def test_bad_stack_entries_name_their_key(change, key, expected):
     data = _data()
@@ -169,3 +177,14 @@ def test_every_closed_form_stack_run_equals_its_hqp_cascade(name):
             np.testing.assert_allclose(cascade.command(levels, g, context=context).qdot, ref,
                                        atol=HQP_TOL["proxsuite"] * condition * (1.0 + np.abs(ref).max()),
                                        err_msg=f"{name}: {run.label}, iteration {i}")
+
+
+def test_a_free_camera_runs_a_stack_of_camera_tasks():
+    """image_points and point_centering need no joints: the centring stack on a free camera
+    converges, and its command is the camera twist (v = qdot)."""
+    data = _data("stack_centering_arm7")
+    data["robot"] = {"kind": "free_camera"}
+    scenario = load_scenario(data)
+    result = simulate(scenario, scenario.run("continuous_ramp"))
+    assert result.converged and result.final_error < 1e-7
+    np.testing.assert_array_equal(result.trajectory["v"], result.trajectory["qdot"])

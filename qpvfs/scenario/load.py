@@ -190,12 +190,22 @@ def parse_stack_runs(data: dict, source: str, levels: tuple[str, ...]) -> tuple[
         try:
             spec.build_law()
         except QpvfsError as err:
-            raise table.fail("params", f"parameters of stack method {method!r} ({formulation}) ({err})",
-                             spec.params) from None
+            raise _stack_error(table, spec, err) from None
         if any(other.label == spec.label for other in specs):
             raise table.fail("label", "a label unique in the scenario", spec.label)
         specs.append(spec)
     return tuple(specs)
+
+
+def _stack_error(table: TomlTable, spec: StackRunSpec, err: QpvfsError) -> ScenarioError:
+    """The key to blame for a stack that does not build: its backend if it builds on no
+    parameters either (daqp's native hierarchy is classical only), else its parameters."""
+    try:
+        replace(spec, params={}).build_law()
+    except QpvfsError:
+        return table.fail("backend", f"a backend of stack method {spec.law!r} ({spec.formulation}) ({err})",
+                          spec.backend)
+    return table.fail("params", f"parameters of stack method {spec.law!r} ({spec.formulation}) ({err})", spec.params)
 
 
 def _constraints(table: TomlTable) -> tuple[dict, ...]:
