@@ -188,3 +188,13 @@ def test_a_free_camera_runs_a_stack_of_camera_tasks():
     result = simulate(scenario, scenario.run("continuous_ramp"))
     assert result.converged and result.final_error < 1e-7
     np.testing.assert_array_equal(result.trajectory["v"], result.trajectory["qdot"])
+
+
+def test_a_run_without_the_level_a_rule_reads_is_refused():
+    data = _data("stack_centering_arm7")
+    run = next(r for r in data["runs"] if r["label"] == "continuous_rule")
+    run["levels"] = ["centre_rule"]  # its rule reads "camera"
+    with pytest.raises(ScenarioError, match=r"key 'runs\[\d+\]\.levels': run 'continuous_rule' stacks level "
+                                            r"'centre_rule', whose rule reads level 'camera', which the run does "
+                                            r"not stack"):
+        load_scenario(data)

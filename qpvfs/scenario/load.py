@@ -289,6 +289,10 @@ def _check_build(scenario: Scenario, source: str) -> None:
         raise ScenarioError(f"{source}: {err}") from None
     for i, run in enumerate(scenario.runs if scenario.levels else ()):
         try:
+            scenario.stack_levels(run)
+        except ScenarioError as err:
+            raise ScenarioError(f"{source}: key 'runs[{i}].levels': {err}") from None
+        try:
             for entry in hard_rows(run.constraints, robot, scenario.dt):
                 make_constraint(entry)
         except QpvfsError as err:

@@ -112,9 +112,16 @@ class Scenario:
     levels: tuple[LevelSpec, ...] = ()
 
     def stack_levels(self, run: RunSpec) -> tuple[LevelSpec, ...]:
-        """The levels ``run`` stacks, in priority order (every level for None)."""
+        """The levels ``run`` stacks, in priority order (every level for None); a level whose
+        ``rule`` schedule reads a level the run does not stack is a :class:`ScenarioError`."""
         chosen = getattr(run, "levels", None)
-        return self.levels if chosen is None else tuple(spec for spec in self.levels if spec.name in chosen)
+        specs = self.levels if chosen is None else tuple(spec for spec in self.levels if spec.name in chosen)
+        names = [spec.name for spec in specs]
+        for spec in specs:
+            if spec.schedule.kind == "rule" and spec.schedule.level not in names:
+                raise ScenarioError(f"run {run.label!r} stacks level {spec.name!r}, whose rule reads level "
+                                    f"{spec.schedule.level!r}, which the run does not stack (its levels: {names})")
+        return specs
 
     def build_robot(self) -> Robot:
         """A fresh robot at the initial pose (the target placed for an arm)."""
