@@ -523,3 +523,21 @@ def test_the_bench_rows_give_each_method_against_its_closed_form_at_depth_one():
                                                                                   "classical hqp daqp") for d in DEPTHS]
     assert rows[0]["x_depth1"] == 1.0 and all(row["x_depth1"] == row["ratio"] / rows[0]["ratio"] for row in rows)
     assert {row["sweep"] for row in rows} == {"depth"} and [row["size"] for row in rows[:4]] == list(DEPTHS)
+
+
+@pytest.mark.parametrize("shape, rank", [((4, 7), 4), ((9, 7), 7), ((8, 7), 6), ((5, 7), 3), ((3, 7), 0)])
+def test_the_null_projector_of_the_rows_held_is_the_reference_s(shape, rank):
+    """The kernels' projector onto null(A) (QR or Jacobi where certified) equals the numpy
+    SVD's to 1e-12, is a projector of rank n - rank A, and A P = 0 to eps."""
+    from qpvfs.compiled import numpy_reference
+    from qpvfs.hierarchy.methods import null_projector
+
+    rng = np.random.default_rng(rank)
+    A = rng.standard_normal((shape[0], rank)) @ rng.standard_normal((rank, shape[1])) if rank else np.zeros(shape)
+    fast = null_projector(A)
+    with numpy_reference():
+        reference = null_projector(A)
+    np.testing.assert_allclose(fast, reference, atol=1e-12)
+    np.testing.assert_allclose(fast @ fast, fast, atol=1e-13)
+    assert np.abs(A @ fast).max() < 1e-13 * max(1.0, np.abs(A).max())
+    assert round(np.trace(fast)) == shape[1] - rank

@@ -32,7 +32,9 @@ import numpy as np
 
 from qpvfs.errors import BufferTooLargeError, DomainError
 from qpvfs.hierarchy.level import Level
-from qpvfs.operators import DEFAULT_MAX_BUFFER, _damped_pinv, _default_rtol, _rank_factors, _subset_table
+from qpvfs.compiled import compiled
+from qpvfs.kernels import linalg as kernels
+from qpvfs.operators import DEFAULT_MAX_BUFFER, _compiled_pinv, _damped_pinv, _default_rtol, _pinv, _subset_table
 from qpvfs.task import Task
 from qpvfs.validation import check_count, check_damping, check_positive
 
@@ -56,26 +58,25 @@ def null_projector(A: np.ndarray) -> np.ndarray:
     sigma_max): the projector onto null(A) from one SVD of the rows the levels above hold.
     The recursion P_{i-1} - N_i carries the errors of every level's V, eps kappa (3e-15 to
     4e-14 on an arm's camera task), which the next level's pseudo-inverse amplifies; this
-    one is within eps, and exactly of rank dim null(A)."""
+    one is within eps (the kernels' QR where certified, else the SVD: exactly of rank
+    dim null(A))."""
+    P = np.empty((A.shape[1],) * 2)
+    if compiled() and kernels.null_projector_into(A, _default_rtol(A.shape), P):
+        return P
     _, s, vt = np.linalg.svd(A, full_matrices=True)
     rank = int(np.count_nonzero(s > _default_rtol(A.shape) * s[0])) if s.size and s[0] > 0.0 else 0
     W = vt[rank:]
     return W.T @ W
 
 
-def inverse_and_projector(M: np.ndarray, eta: float, rtol: float) -> tuple[np.ndarray, np.ndarray]:
-    """(M^+, M^+ M) with singular values at most rtol sigma_max cut, M^+ M = V V^T over the
-    kept ones (a projector to eps, where the product rounds to kappa eps); with eta > 0 the
-    damped M^dagger of (31)-(32) and M^dagger M."""
+def inverse(M: np.ndarray, eta: float, rtol: float) -> np.ndarray:
+    """M^+ with singular values at most rtol sigma_max cut (the kernels' pseudo-inverse), or
+    with eta > 0 the damped M^dagger of (31)-(32) (the same cut)."""
     if not np.isfinite(rtol):  # J~ = 0: the levels above took every direction
-        return np.zeros(M.shape[::-1]), np.zeros((M.shape[1],) * 2)
+        return np.zeros(M.shape[::-1])
     if eta:
-        X = _damped_pinv(M, eta, rtol)
-        return X, X @ M
-    u, s, vt = _rank_factors(M, rtol)
-    if s.size and s[-1] <= rtol * s[0]:  # M = 0 within rtol: nothing kept
-        return np.zeros(M.shape[::-1]), np.zeros((M.shape[1],) * 2)
-    return (vt.T / s) @ u.T, vt.T @ vt
+        return _damped_pinv(M, eta, rtol)
+    return _compiled_pinv(M, rtol) if compiled() else _pinv(M, rtol)
 
 
 def _params(method, params: dict) -> dict:
@@ -106,9 +107,10 @@ class Method:
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.params})"
 
-    def step(self, Jt: np.ndarray, r: np.ndarray, level, rtol: float) -> tuple[np.ndarray, np.ndarray]:
+    def step(self, Jt: np.ndarray, r: np.ndarray, level, rtol: float) -> tuple[np.ndarray, np.ndarray | None]:
         """(X_i r_i, N_i) for the projected Jacobian ``Jt`` = J~_i and ``r`` = r_i, singular
-        values at most ``rtol`` sigma_max cut (:func:`projected_rtol`)."""
+        values at most ``rtol`` sigma_max cut (:func:`projected_rtol`); N_i is None where
+        P_i comes from the rows :meth:`held` (:func:`null_projector`)."""
         raise NotImplementedError
 
     def held(self, level) -> np.ndarray | None:
@@ -129,8 +131,9 @@ class Classical(Method):
 
     def step(self, Jt, r, level, rtol):
         w = level.weights
-        X, N = inverse_and_projector(w[:, None] * Jt, self.eta, rtol)
-        return X @ (w * r), N
+        M = w[:, None] * Jt
+        X = inverse(M, self.eta, rtol)
+        return X @ (w * r), X @ M if self.eta else None
 
     def held(self, level):
         """The rows with a h above max(k, n) eps of the level's largest (below, the row is
@@ -206,8 +209,8 @@ class Intermediate(Method):
     name, equation = "intermediate", "intermediate desired values, recursive"
 
     def step(self, Jt, r, level, rtol):
-        X, N = inverse_and_projector(Jt, self.eta, rtol)
-        return X @ (level.weights * r), N
+        X = inverse(Jt, self.eta, rtol)
+        return X @ (level.weights * r), X @ Jt if self.eta else None
 
     def held(self, level):
         return None if self.eta else level.J

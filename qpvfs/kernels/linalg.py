@@ -55,6 +55,7 @@ __all__ = [
     "norm_direction",
     "norm_of",
     "norm_projector_into",
+    "null_projector_into",
     "pinv_into",
     "projector_into",
     "switching_weight",
@@ -456,6 +457,22 @@ def damped_pinv_into(A: np.ndarray, eta: float, out: np.ndarray) -> None:
     for i in range(m):
         for c in range(A.shape[1]):
             out[c, rows[i]] = X[c, i]
+
+
+@jit
+def null_projector_into(A: np.ndarray, rtol: float, P: np.ndarray) -> bool:
+    """P (n, n) <- I - A^+ A, the projector onto null(A), from the QR or the Jacobi SVD of
+    A's nonzero rows where :func:`factored_pinv_into` certifies them (within about eps,
+    whatever kappa, on the QR path); False, P undefined, otherwise: the caller takes gesdd."""
+    n = A.shape[1]
+    P[:, :] = 0.0
+    rows = np.empty(A.shape[0], dtype=np.int64)
+    m = _nonzero_rows(A, rows)
+    if m and not factored_pinv_into(A, rows, m, rtol, -1.0, np.zeros((n, A.shape[0])), P):
+        return False
+    for i in range(n):
+        P[i, i] += 1.0
+    return True
 
 
 @jit
