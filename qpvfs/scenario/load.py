@@ -133,24 +133,35 @@ def parse_runs(data: dict, source: str, levels: tuple[str, ...] = ()) -> tuple[R
         formulation = table.string("formulation", ("closed_form", *FORMULATIONS), default="closed_form")
         closed = formulation == "closed_form"
         law = table.string("law", tuple(LAWS) if closed else tuple(law_names()))
-        if closed and "backend" in table.data:
-            raise table.fail("backend", "no backend with formulation 'closed_form' (it solves no QP)", table.data["backend"])
-        backend = None if closed else table.string("backend", tuple(available_backends()), default="proxsuite")
+        backend, constraints = _solver_keys(table, closed, tuple(available_backends()))
         params = dict(table.table("params", {}).data)
-        constraints = _constraints(table)
-        if closed and constraints:
-            raise table.fail("constraints", "no constraints with formulation 'closed_form' (a QP formulation "
-                                            "takes them)", list(constraints))
         label = table.get("label", LABEL_RULE, is_label, law)
-        spec = RunSpec(label, law, params, formulation, backend, constraints)
-        try:
-            spec.build_law()
-        except QpvfsError as err:
-            raise _law_error(table, spec, err) from None
-        if any(other.label == spec.label for other in specs):
-            raise table.fail("label", "a label unique in the scenario", spec.label)
-        specs.append(spec)
+        _append(specs, table, RunSpec(label, law, params, formulation, backend, constraints), _law_error)
     return tuple(specs)
+
+
+def _solver_keys(table: TomlTable, closed: bool, backends: tuple[str, ...]) -> tuple[str | None, tuple[dict, ...]]:
+    """(backend, constraints) of a run: neither with formulation 'closed_form', which solves no QP."""
+    if closed and "backend" in table.data:
+        raise table.fail("backend", "no backend with formulation 'closed_form' (it solves no QP)", table.data["backend"])
+    backend = None if closed else table.string("backend", backends, default="proxsuite")
+    constraints = _constraints(table)
+    if closed and constraints:
+        raise table.fail("constraints", "no constraints with formulation 'closed_form' (a QP formulation "
+                                        "takes them)", list(constraints))
+    return backend, constraints
+
+
+def _append(specs: list, table: TomlTable, spec: RunSpec, blame) -> None:
+    """``spec`` appended to ``specs`` once its law builds (else ``blame(table, spec, err)``,
+    the key's error) and its label is unique."""
+    try:
+        spec.build_law()
+    except QpvfsError as err:
+        raise blame(table, spec, err) from None
+    if any(other.label == spec.label for other in specs):
+        raise table.fail("label", "a label unique in the scenario", spec.label)
+    specs.append(spec)
 
 
 def _run_tables(data: dict, source: str) -> list[tuple[int, TomlTable]]:
@@ -172,28 +183,15 @@ def parse_stack_runs(data: dict, source: str, levels: tuple[str, ...]) -> tuple[
         table.check_keys({"label", "method", "params", "formulation", "backend", "levels", "constraints"})
         method = table.string("method", tuple(METHODS))
         formulation = table.string("formulation", METHODS[method].formulations, default="closed_form")
-        closed = formulation == "closed_form"
-        if closed and "backend" in table.data:
-            raise table.fail("backend", "no backend with formulation 'closed_form' (it solves no QP)", table.data["backend"])
-        backends = (*available_backends(), NATIVE_BACKEND)
-        backend = None if closed else table.string("backend", backends, default="proxsuite")
+        backend, constraints = _solver_keys(table, formulation == "closed_form",
+                                            (*available_backends(), NATIVE_BACKEND))
         chosen = table.get("levels", f"a non-empty list of level names from {list(levels)}",
                            lambda v: isinstance(v, list) and v and all(x in levels for x in v)
                            and len(set(v)) == len(v), None)
-        constraints = _constraints(table)
-        if closed and constraints:
-            raise table.fail("constraints", "no constraints with formulation 'closed_form' (a QP formulation "
-                                            "takes them)", list(constraints))
         label = table.get("label", LABEL_RULE, is_label, method)
         spec = StackRunSpec(label, method, dict(table.table("params", {}).data), formulation, backend, constraints,
                             None if chosen is None else tuple(chosen))
-        try:
-            spec.build_law()
-        except QpvfsError as err:
-            raise _stack_error(table, spec, err) from None
-        if any(other.label == spec.label for other in specs):
-            raise table.fail("label", "a label unique in the scenario", spec.label)
-        specs.append(spec)
+        _append(specs, table, spec, _stack_error)
     return tuple(specs)
 
 
