@@ -188,10 +188,18 @@ def test_the_installed_script_runs_a_scenario(tmp_path):
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["classical.npz", "classical_gain_norm.npz"]
 
 
+def _default_sigint() -> None:
+    """In the child, before exec: Ctrl-C's default disposition. A test runner started in the
+    background of a non-interactive shell ignores SIGINT, its children inherit that, and
+    Python then leaves SIGINT ignored (as a program in such a background job should)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_sigint_stops_a_process_with_130_and_no_partial_file(tmp_path):
     process = subprocess.Popen([sys.executable, "-m", "qpvfs", "run", "seed003_case2", "--law", "norm",
                                 "--iterations", "1000000", "--out", "out"],
-                               cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=_default_sigint)
     deadline = time.monotonic() + 60
     while not (tmp_path / "out").is_dir() and time.monotonic() < deadline:  # --out is made before the run
         time.sleep(0.05)
