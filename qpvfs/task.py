@@ -13,6 +13,8 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
+from qpvfs.compiled import compiled
+from qpvfs.kernels.laws import row_task_into
 from qpvfs.operators import _norm_direction
 
 __all__ = ["Hard", "Task", "Term", "empty_task", "identity", "norm_task", "row_task"]
@@ -66,7 +68,12 @@ def identity(n: int) -> np.ndarray:
 def row_task(J: np.ndarray, e: np.ndarray, jac_rows: np.ndarray, err_rows: np.ndarray,
              gain: float, damping: float = 0.0) -> Task:
     """min ||diag(jac_rows) J qdot + gain diag(err_rows) e||^2: each row of J and of e
-    weighted (by h, or by the binary H^ of seed 000 Sec. IV-A)."""
+    weighted (by h, or by the binary H^ of seed 000 Sec. IV-A); on the compiled path by one
+    kernel (:func:`~qpvfs.kernels.laws.row_task_into`, the same arrays bit for bit)."""
+    if compiled():
+        M, r = np.empty(J.shape), np.empty(e.shape)
+        row_task_into(J, e, jac_rows, err_rows, gain, M, r)
+        return Task(M, r, damping)
     return Task(jac_rows[:, None] * J, -gain * (err_rows * e), damping)
 
 

@@ -15,7 +15,7 @@ from qpvfs.errors import SolverError
 from qpvfs.formulations.qp import solve_task, task_qp
 from qpvfs.kernels import qp as kernels
 from qpvfs.laws import get_law
-from qpvfs.task import Task, empty_task
+from qpvfs.task import Task, empty_task, row_task
 
 pytestmark = pytest.mark.skipif(not compiled(), reason="QPVFS_KERNELS=numpy")
 
@@ -41,21 +41,20 @@ def tasks(rng, count=40):
 
 @pytest.mark.parametrize("scale", [1e-160, 1e-9, 1.0, 2.0**15, 1e6, 1e151])
 def test_the_data_kernel_builds_task_qps_qp_and_its_checks(scale):
-    """task_data's P and q are task_qp's bit for bit; its statistics are the compiled data
+    """task_data's P and q are the numpy reference task_qp's bit for bit; its statistics are the compiled data
     check's; it passes exactly the QPs that pass that check and need no scaling."""
     rng = np.random.default_rng(5)
     backend, verdicts = get_backend("proxsuite"), set()
     for task, weight, target, A, b in tasks(rng, 24):
         task = Task(scale * task.M, task.r, task.damping)
-        qp = task_qp(task, weight, target, None, A, b)
+        with numpy_reference():
+            qp = task_qp(task, weight, target, None, A, b)
         n = qp.n
         work = np.empty(n * n + n + 10)
         P, q, stats = kernels.workspace_parts(work, n)
-        np.dot(task.M.T, task.M, out=P)
-        np.dot(task.M.T, task.r, out=q)
         rows, rhs = (kernels.NO_ROWS, np.zeros(0)) if A is None else (A, b)
-        passed = kernels.task_data(work, n, weight, np.zeros(0) if target is None else target, rows, rhs,
-                                   backend._limits)
+        passed = kernels.task_data(work, n, task.M, task.r, weight, np.zeros(0) if target is None else target,
+                                   rows, rhs, backend._limits)
         np.testing.assert_array_equal(P, qp.P)
         np.testing.assert_array_equal(q, qp.q)
         reference = _built_stats(qp)
@@ -64,6 +63,44 @@ def test_the_data_kernel_builds_task_qps_qp_and_its_checks(scale):
         assert passed == (reference is not None and unit_scales(qp, *reference[:2]) is None)
         verdicts.add(passed)
     assert True in verdicts and (False in verdicts or scale in (1e-9, 1.0))  # equality QPs pass at any scale
+
+
+def test_the_compiled_products_are_the_references_bit_for_bit():
+    """task_qp's P and q on the compiled path (task_products) and on the numpy reference are
+    the same bits, on rows whose magnitudes span 16 decades (where any other summation order
+    rounds differently), from no row to 40, one column included (where numpy's add.reduce
+    would sum pairwise), with and without target; and P is exactly symmetric."""
+    rng = np.random.default_rng(11)
+    for _ in range(400):
+        m, n = int(rng.integers(0, 41)), int(rng.integers(1, 13))
+        M = rng.standard_normal((m, n)) * 10.0 ** rng.uniform(-8, 8, (m, 1))
+        task = Task(M, rng.standard_normal(m) * 10.0 ** rng.uniform(-8, 8, m))
+        weight, target = float(rng.choice([0.0, 1e-12, 1.0])), rng.standard_normal(n) if m % 2 else None
+        fast = task_qp(task, weight, target)
+        with numpy_reference():
+            slow = task_qp(task, weight, target)
+        assert np.array_equal(fast.P, slow.P) and np.array_equal(fast.q, slow.q)
+        assert np.array_equal(fast.P, fast.P.T)
+        np.testing.assert_allclose(slow.P, M.T @ M + weight * np.eye(n), rtol=1e-12, atol=1e-12 * np.abs(M).max(initial=0) ** 2)
+
+
+def test_the_row_task_kernel_gives_numpys_arrays_bit_for_bit():
+    """row_task on the compiled path (one kernel) and on the numpy reference: the same M and r,
+    with h, binary rows, zero rows and magnitudes spanning 300 decades."""
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        k, n = int(rng.integers(0, 12)), int(rng.integers(1, 9))
+        J = rng.standard_normal((k, n)) * 10.0 ** rng.uniform(-150, 150, (k, 1))
+        e = rng.standard_normal(k) * 10.0 ** rng.uniform(-150, 150, k)
+        jac, err = rng.uniform(0, 1, k) * (rng.uniform(size=k) > 0.3), (rng.uniform(size=k) > 0.5).astype(float)
+        gain, damping = float(rng.uniform(0.01, 2.0)), float(rng.choice([0.0, 1e-4]))
+        fast = row_task(J, e, jac, err, gain, damping)
+        with numpy_reference():
+            slow = row_task(J, e, jac, err, gain, damping)
+        assert fast.damping == slow.damping and fast.M.shape == slow.M.shape
+        np.testing.assert_array_equal(fast.M, slow.M)
+        np.testing.assert_array_equal(fast.r, slow.r)
+        assert np.array_equal(np.signbit(fast.r), np.signbit(slow.r))
 
 
 def test_solve_task_equals_the_reference_bit_for_bit():
@@ -89,6 +126,8 @@ def test_solve_task_equals_the_reference_bit_for_bit():
 @pytest.mark.parametrize("name, formulation, params", [
     ("classical", "wls", {}), ("classical", "hqp", {}), ("dls", "hqp", {"eta": 1e-2}),
     ("continuous", "wls", {}), ("continuous", "hqp", {}), ("large_projection", "hqp", {}),
+    ("classical", "wls", {"gain_schedule": "norm"}), ("approx_jacobian", "wls", {}), ("approx_error", "hqp", {}),
+    ("dls", "wls", {"eta": 1e-2}), ("norm", "wls", {}),
     ("joint_limits", "wls", {"q_min": -np.ones(7), "q_max": np.ones(7), "qdot_max": np.full(7, 0.3)}),
 ])
 def test_laws_equal_the_reference_bit_for_bit(name, formulation, params):

@@ -340,3 +340,24 @@ def test_laws_pickle(name):
     again = pickle.loads(pickle.dumps(law))
     assert type(again) is type(law) and again.params == law.params
     np.testing.assert_array_equal(again(J, e, h, g), law(J, e, h, g))
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+def test_a_law_defines_task_exactly_when_its_terms_are_that_one_task(name):
+    """Law.task is the formulations' path without the list of terms: where a law has it, its
+    terms are [Term(task)] at every input; where it has none (a law of several terms, also
+    one that inherits from a law of one task: continuous), some input gives several terms
+    or weights other than 1 (else it should define task)."""
+    law, rng = get_law(name), np.random.default_rng(3)
+    unit = []
+    for scale in (1e-3, 0.05, 0.3, 1.0, 10.0):
+        J, e, h = rng.standard_normal((8, 6)), scale * rng.standard_normal(8), np.ones(8)
+        h[:2] = (0.3, 0.6)
+        terms = law.terms(J, e, h)
+        unit.append(len(terms) == 1 and terms[0].main == terms[0].secondary == 1.0)
+        if law.task is not None:
+            task = law.task(J, e, h)
+            assert unit[-1] and terms[0].task.damping == task.damping
+            np.testing.assert_array_equal(terms[0].task.M, task.M)
+            np.testing.assert_array_equal(terms[0].task.r, task.r)
+    assert all(unit) == (law.task is not None)

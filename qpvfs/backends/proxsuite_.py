@@ -117,9 +117,9 @@ class ProxsuiteBackend(Backend):
         of this shape yet, a retry pending, a data check failed or a QP to scale.
 
         :func:`qpvfs.formulations.qp.task_qp`'s QP solved as by ``solve(qp, built=True)``,
-        the same data, solve and verdict bit for bit, in fewer steps: P = M^T M and q are
-        built in this shape's arrays by numpy's products and a kernel, checked by
-        :func:`~qpvfs.kernels.qp.task_data`, solved by the kept object, the result verified
+        the same data, solve and verdict bit for bit, in fewer steps: P and q are built in
+        this shape's arrays and checked by one kernel (:func:`~qpvfs.kernels.qp.task_data`),
+        solved by the kept object, the result verified
         by :func:`~qpvfs.kernels.qp.task_verified`; a failure goes to the reference path
         with this very solve (its message, its retries)."""
         n, n_eq = M.shape[1], 0 if A is None else A.shape[0]
@@ -131,19 +131,18 @@ class ProxsuiteBackend(Backend):
             work = np.empty(n * n + n + 10)
             arrays = self._arrays[n] = (work, *kernels.workspace_parts(work, n)[:2])
         work, P, q = arrays
-        np.dot(M.T, M, out=P)  # task_qp's products (numpy's syrk and gemv): the same bits
-        np.dot(M.T, r, out=q)
-        rows, rhs = (kernels.NO_ROWS, _EMPTY) if A is None else (A, b)
-        target = _EMPTY if target is None else target
-        if not kernels.task_data(work, n, weight, target, rows, rhs, self._limits):
+        free = A is None and target is None  # the common QP: the kernels of fewer arguments
+        if not (kernels.free_task_data(work, n, M, r, weight, self._limits) if free else kernels.task_data(
+                work, n, M, r, weight, _EMPTY if target is None else target, *_rows(A, b), self._limits)):
             return None
         start = time.perf_counter()
         solver.update(P, q, A, b, None, None, None)
         solver.solve()
         elapsed_us = (time.perf_counter() - start) * 1e6
         res, x = solver.results, np.empty(n)
-        if res.info.status == _SOLVED and kernels.task_verified(
-                work, n, rows, rhs, res.x, res.y if n_eq else _EMPTY, self._limits, x):
+        if res.info.status == _SOLVED and (
+                kernels.free_task_verified(work, n, res.x, self._limits, x) if free else kernels.task_verified(
+                    work, n, *_rows(A, b), res.x, res.y if n_eq else _EMPTY, self._limits, x)):
             self.task_solve_us = elapsed_us
             return x
         self._ran = solver, elapsed_us
@@ -210,6 +209,11 @@ class ProxsuiteBackend(Backend):
         super()._forget()
         self._cold = attempt if attempt <= 2 else 0
         return bool(self._cold)
+
+
+def _rows(A: np.ndarray | None, b: np.ndarray | None) -> tuple:
+    """(A, b) for the kernels: the empty block for no equality row."""
+    return (kernels.NO_ROWS, _EMPTY) if A is None else (A, b)
 
 
 def duality_gap(settings: dict) -> dict:

@@ -54,8 +54,9 @@ class FormulatedLaw:
         self.params = {**(law.params if params is None else params), **formulation.params, **backend}
         #: whether a constraint reads context.s or context.q
         self.needs_context = any(c.needs for c in self.constraints)
-        #: whether the formulation's solutions are verified finite (a QP on a backend)
-        self._verified = formulation.backend is not None
+        #: whether a command without g is one verified QP's solution: a law of one task
+        #: (:attr:`~qpvfs.laws.base.Law.task`) without constraints, on a backend
+        self._one_qp = law.task is not None and not self.constraints and formulation.backend is not None
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, {self.formulation.name!r}, {self.params})"
@@ -71,13 +72,13 @@ class FormulatedLaw:
     def command_unchecked(self, J, e, h, g, context: Context | None = None) -> Command:
         """:meth:`command` on inputs already known valid (the closed loop's hot path); the
         output is still guarded."""
-        terms = self.law.terms(J, e, h)
-        hard = stack(self.constraints, J, e, h, context)
-        if hard is None and g is None and self._verified and _unit(terms):
+        if self._one_qp and g is None:
             # one QP's solution, verified finite by the backend: nothing to sum, nothing to guard
-            task = terms[0].task
+            task = self.law.task(J, e, h)
             return Command(self.formulation.solve(task, None), np.zeros(J.shape[1]),
                            lambda: self.formulation.projector(task))
+        terms = self.law.terms(J, e, h)
+        hard = stack(self.constraints, J, e, h, context)
         parts = self._free(terms, g, J.shape[1]) if hard is None else self._within(terms, g, hard, J.shape[1])
         return guarded_command(self.name, *parts)
 

@@ -33,7 +33,7 @@ from qpvfs.kernels.linalg import (
     switching_weight,
 )
 
-__all__ = ["classical", "continuous", "inverse", "norm", "switched"]
+__all__ = ["classical", "continuous", "inverse", "norm", "row_task_into", "switched"]
 
 #: :class:`qpvfs.laws.seed003._SwitchedLaw` kinds: the main part of eqs. (27), (29), (31)
 NORM_SWITCHED, LARGE_PROJECTION, ADAPTIVE = 0, 1, 2
@@ -64,6 +64,17 @@ def _active(J: np.ndarray, e: np.ndarray, h: np.ndarray):
         for c in range(n):
             A[i, c] = h[i] * J[i, c]
     return A, ee
+
+
+@jit
+def row_task_into(J, e, jac_rows, err_rows, gain: float, M, r) -> None:
+    """M <- diag(jac_rows) J, r <- -gain diag(err_rows) e: :func:`qpvfs.task.row_task`'s
+    arrays by numpy's floating-point operations (the same bits)."""
+    k, n = J.shape
+    for i in range(k):
+        r[i] = -gain * (err_rows[i] * e[i])
+        for c in range(n):
+            M[i, c] = jac_rows[i] * J[i, c]
 
 
 @jit

@@ -1,7 +1,8 @@
 """Compiled kernels of the QP path: the data statistics and the result verification of
 :meth:`qpvfs.backends.Backend.solve`, each one pass over the data; and those of the
 formulations' path to ProxQP (:meth:`qpvfs.backends.proxsuite_.ProxsuiteBackend.solve_task`):
-a task's QP finished in place (:func:`task_data`) and its result verified (:func:`task_verified`).
+a task's QP built in place (:func:`task_data`, by :func:`task_products`: the reference's
+products bit for bit) and its result verified (:func:`task_verified`).
 
 The numpy code stays the reference (:meth:`qpvfs.backends.problem.QP.norms_quiet`,
 :func:`qpvfs.backends.problem.unit_scales`, :func:`qpvfs.backends.verification.verify`):
@@ -17,7 +18,8 @@ import numpy as np
 
 from qpvfs.compiled import jit
 
-__all__ = ["NO_ROWS", "NO_VECTOR", "qp_stats", "task_data", "task_verified", "verified", "workspace_parts"]
+__all__ = ["NO_ROWS", "NO_VECTOR", "free_task_data", "free_task_verified", "qp_stats", "task_data",
+           "task_products", "task_verified", "verified", "workspace_parts"]
 
 #: an absent block, for the kernels
 NO_ROWS, NO_VECTOR = np.zeros((0, 0)), np.zeros(0)
@@ -176,21 +178,38 @@ def workspace_parts(work, n: int):
 
 
 @jit
-def task_data(work, n: int, weight: float, target, A, b, limits) -> bool:
-    """The QP of :func:`qpvfs.formulations.qp.task_qp` in place in ``work``'s P and q
-    (:func:`workspace_parts`), which hold M^T M and M^T r: P += weight I, q = -q - weight
-    target (an empty target: none), by the same floating-point operations; then whether
-    :func:`qp_stats` passes it with the equalities A x = b (the statistics as its ``out``) and
+def task_products(M, r, weight: float, target, P, q) -> None:
+    """P <- M^T M + weight I, q <- -M^T r - weight target (an empty target: none): the QP of
+    :func:`qpvfs.formulations.qp.task_qp` by its reference's floating-point operations, bit
+    for bit: each entry summed over the rows of M in their order from the first row's
+    product (``np.add.accumulate``), then weight I added to every entry (+0.0 off the
+    diagonal); q negated, then weight target subtracted."""
+    m, n = M.shape
+    for i in range(n):
+        for j in range(i, n):
+            acc = M[0, i] * M[0, j] if m else 0.0
+            for k in range(1, m):
+                acc += M[k, i] * M[k, j]
+            P[i, j] = acc + weight * (1.0 if i == j else 0.0)
+            P[j, i] = acc + weight * (1.0 if i == j else 0.0)
+        acc = M[0, i] * r[0] if m else 0.0
+        for k in range(1, m):
+            acc += M[k, i] * r[k]
+        q[i] = -acc
+        if target.shape[0]:
+            q[i] -= weight * target[i]
+
+
+@jit
+def task_data(work, n: int, M, r, weight: float, target, A, b, limits) -> bool:
+    """:func:`task_products` of the task min ||M x - r||^2 in ``work``'s P and q
+    (:func:`workspace_parts`); then whether :func:`qp_stats` passes the QP with the
+    equalities A x = b (the statistics as its ``out``) and
     :func:`qpvfs.backends.problem.unit_scales` leaves it as it is (its common case: 0 < ||P||
     < small, ||q|| / ||P|| and ||b|| / ||A|| below small, the squared row norms of A within
     (low, high)). ``limits``: the largest magnitude, tiny, small, low, high."""
     P, q, out = workspace_parts(work, n)
-    for i in range(n):
-        for j in range(n):
-            P[i, j] += weight * (1.0 if i == j else 0.0)
-        q[i] = -q[i]
-        if target.shape[0]:
-            q[i] -= weight * target[i]
+    task_products(M, r, weight, target, P, q)
     if not qp_stats(P, q, A, b, NO_ROWS, NO_VECTOR, NO_VECTOR, limits[0], limits[1], out):
         return False
     nP, nA, small = out[0], out[2], limits[2]
@@ -211,3 +230,16 @@ def task_verified(work, n: int, A, b, x, y, limits, out) -> bool:
         return False
     out[:] = x
     return True
+
+
+@jit
+def free_task_data(work, n: int, M, r, weight: float, limits) -> bool:
+    """:func:`task_data` of a QP without target nor equality rows (``wls`` without g, level 1
+    of ``hqp``), in fewer arguments: numba's dispatch costs about 0.1 µs an array."""
+    return task_data(work, n, M, r, weight, NO_VECTOR, NO_ROWS, NO_VECTOR, limits)
+
+
+@jit
+def free_task_verified(work, n: int, x, limits, out) -> bool:
+    """:func:`task_verified` of :func:`free_task_data`'s QP."""
+    return task_verified(work, n, NO_ROWS, NO_VECTOR, x, NO_VECTOR, limits, out)

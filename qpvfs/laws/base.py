@@ -39,7 +39,7 @@ class Law:
 
     Subclasses set ``name``, ``equation``, ``defaults`` (parameter -> default value),
     extend :meth:`_check_params` for parameters beyond ``gain``, and implement
-    :meth:`terms`; they may implement :meth:`closed_form` (a fast path) and set
+    :meth:`terms` (or :attr:`task`, a law of one task); they may implement :meth:`closed_form` (a fast path) and set
     :attr:`kernel` with :meth:`_kernel_params` (its compiled twin). ``damping_param`` names
     the parameter eta of a law whose tasks are damped by eta^2 (law (19)).
     """
@@ -50,6 +50,10 @@ class Law:
     damping_param: ClassVar[str | None] = None
     #: closed forms read no Context
     needs_context: ClassVar[bool] = False
+    #: ``task(J, e, h) -> Task`` of a law that is one task of unit weights (most laws): its
+    #: :meth:`terms` are ``[Term(task)]``, and the formulations take it without the list
+    #: (:class:`qpvfs.formulations.base.FormulatedLaw`); None for a law of several terms
+    task = None
     #: the optional fast path ``closed_form(J, e, h) -> (main, projector)``: None for none
     closed_form = None
     #: the compiled closed form, ``kernel(J, e, h, g, *self._kernel_params(), qdot,
@@ -77,8 +81,11 @@ class Law:
 
     def terms(self, J: np.ndarray, e: np.ndarray, h: np.ndarray) -> list[Term]:
         """The law at (J, e, h): qdot = sum_t main_t x_t(None) + sum_t secondary_t x_t(g),
-        x_t the solution of task t (:mod:`qpvfs.formulations`)."""
-        raise NotImplementedError
+        x_t the solution of task t (:mod:`qpvfs.formulations`); ``[Term(task)]`` of a law
+        that defines :attr:`task`."""
+        if self.task is None:
+            raise NotImplementedError
+        return [Term(self.task(J, e, h))]
 
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self.params.items())

@@ -12,7 +12,7 @@ from typing import ClassVar
 from qpvfs.constraints import ErrorDecrease, JointLimits, Visibility
 from qpvfs.errors import DomainError
 from qpvfs.laws.base import Law
-from qpvfs.task import empty_task, Term
+from qpvfs.task import empty_task
 
 __all__ = ["LAWS", "SHORTHANDS", "SecondaryOnly", "Shorthand", "register_law", "register_shorthand"]
 
@@ -38,8 +38,8 @@ class SecondaryOnly(Law):
     def _check_params(self):
         pass
 
-    def terms(self, J, e, h):
-        return [Term(empty_task(J.shape[1]))]
+    def task(self, J, e, h):
+        return empty_task(J.shape[1])
 
 
 class Shorthand:

@@ -39,9 +39,9 @@ class _InverseLaw(Law):
     def _rows(self, h: np.ndarray):
         raise NotImplementedError
 
-    def terms(self, J, e, h):
+    def task(self, J, e, h):
         jac, err = self._rows(h)
-        return [Term(row_task(J, e, jac, err, self.gain))]
+        return row_task(J, e, jac, err, self.gain)
 
     def closed_form(self, J, e, h):
         M, N = self._operators(J, h)
@@ -100,8 +100,8 @@ class DampedLeastSquares(_InverseLaw):
     def _kernel_params(self):
         return (self.gain, False, False, self.eta)
 
-    def terms(self, J, e, h):
-        return [Term(row_task(J, e, h, h, self.gain, self.eta**2))]
+    def task(self, J, e, h):
+        return row_task(J, e, h, h, self.gain, self.eta**2)
 
     def _operators(self, J, h):
         A = h[:, None] * J
@@ -149,6 +149,8 @@ class Continuous(_InverseLaw):
     def _check_params(self):
         super()._check_params()
         self.max_buffer = check_count("max_buffer", self.params["max_buffer"])
+
+    task = None  # 2^b terms
 
     def _kernel_params(self):
         return self.gain, self.max_buffer

@@ -18,7 +18,7 @@ from qpvfs.kernels import laws as kernels
 from qpvfs.laws.base import Law, active_task
 from qpvfs.laws.registry import register_law
 from qpvfs.operators import _blend_projectors, _identity, _norm, _norm_direction, _norm_projector, _rank_factors
-from qpvfs.task import Task, Term, norm_task
+from qpvfs.task import Task, Term, norm_task, row_task
 from qpvfs.validation import check_thresholds
 
 __all__ = ["Classical", "LargeProjection", "LargeProjectionAdaptive", "Norm", "NormSwitched"]
@@ -71,9 +71,9 @@ class Classical(Law):
             return self.gain * float(np.linalg.norm(e))
         return self.gain
 
-    def terms(self, J, e, h):
-        J, e = active_task(J, e, h)
-        return [Term(Task(J, -self._gain(e) * e))]
+    def task(self, J, e, h):  # (HJ, -gain He) of eq. (9): row_task's arrays are active_task's
+        norm = self.params["gain_schedule"] == "norm"
+        return row_task(J, e, h, h, self._gain(h * e) if norm else self.gain)
 
     def closed_form(self, J, e, h):
         J, e = active_task(J, e, h)
@@ -87,8 +87,8 @@ class Norm(Law):
     name, equation = "norm", "003 (8), (10)"
     kernel = staticmethod(kernels.norm)
 
-    def terms(self, J, e, h):
-        return [Term(norm_task(*active_task(J, e, h), self.gain))]
+    def task(self, J, e, h):
+        return norm_task(*active_task(J, e, h), self.gain)
 
     def closed_form(self, J, e, h):
         J, e = active_task(J, e, h)
