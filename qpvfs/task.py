@@ -14,6 +14,7 @@ from functools import cached_property, lru_cache
 import numpy as np
 
 from qpvfs.compiled import compiled
+from qpvfs.errors import ShapeError
 from qpvfs.kernels.laws import row_task_into
 from qpvfs.operators import _norm_direction
 
@@ -32,6 +33,11 @@ class Task:
     M: np.ndarray
     r: np.ndarray
     damping: float = 0.0
+
+    def __post_init__(self):
+        """The shapes every formulation reads (the compiled ones index M and r as given)."""
+        if self.M.ndim != 2 or self.r.shape != self.M.shape[:1]:
+            raise ShapeError(f"Task: M must be (m, n) and r (m,); got shapes {self.M.shape} and {self.r.shape}")
 
     @cached_property
     def row_factors(self) -> tuple[np.ndarray, np.ndarray]:
@@ -71,9 +77,12 @@ def row_task(J: np.ndarray, e: np.ndarray, jac_rows: np.ndarray, err_rows: np.nd
     weighted (by h, or by the binary H^ of seed 000 Sec. IV-A); on the compiled path by one
     kernel (:func:`~qpvfs.kernels.laws.row_task_into`, the same arrays bit for bit)."""
     if compiled():
-        M, r = np.empty(J.shape), np.empty(e.shape)
-        row_task_into(J, e, jac_rows, err_rows, gain, M, r)
-        return Task(M, r, damping)
+        M, r = np.empty(J.shape), np.empty(J.shape[:1])
+        if row_task_into(J, e, jac_rows, err_rows, gain, M, r):
+            return Task(M, r, damping)
+    if not e.shape == jac_rows.shape == err_rows.shape == J.shape[:1]:
+        raise ShapeError(f"row_task: e, jac_rows and err_rows must have J's {J.shape[0]} rows; got shapes "
+                         f"{e.shape}, {jac_rows.shape} and {err_rows.shape}")
     return Task(jac_rows[:, None] * J, -gain * (err_rows * e), damping)
 
 

@@ -2,6 +2,8 @@
 numpy reference path (Backend.solve on task_qp's QP): the same data, solve and verdict, so the
 same x bit for bit along a sequence of calls, and the same error on a failure."""
 
+from contextlib import nullcontext
+
 import numpy as np
 import pytest
 
@@ -11,7 +13,7 @@ from qpvfs.backends.problem import unit_scales
 from qpvfs.bench.solvers import _raw_us
 from qpvfs.command import Context
 from qpvfs.compiled import compiled, numpy_reference
-from qpvfs.errors import SolverError
+from qpvfs.errors import ShapeError, SolverError
 from qpvfs.formulations.qp import solve_task, task_qp
 from qpvfs.kernels import qp as kernels
 from qpvfs.laws import get_law
@@ -216,3 +218,20 @@ def test_a_zero_hessian_goes_to_the_reference():
     backend.solve(task_qp(Task(np.eye(3), np.ones(3)), 1.0, None), built=True)  # a kept object
     assert backend.solve_task(np.zeros((2, 3)), np.zeros(2), 0.0, None) is None
 
+
+
+@pytest.mark.parametrize("kernels", [True, False])
+def test_tasks_of_inconsistent_shapes_are_refused_before_any_kernel_reads_them(kernels):
+    """The kernels index M, r, e and the row weights as given: a Task whose r has not M's
+    rows, or a row_task whose e or row weights have not J's, is a ShapeError naming them
+    (the kernels would read or write past the arrays), on both paths."""
+    J, ok = np.ones((4, 3)), np.ones(4)
+    with (nullcontext() if kernels else numpy_reference()):
+        with pytest.raises(ShapeError, match=r"Task: M must be \(m, n\) and r \(m,\); got shapes \(4, 3\) and \(3,\)"):
+            Task(J, np.ones(3))
+        with pytest.raises(ShapeError, match=r"Task: M must be .*got shapes \(4,\) and \(4,\)"):
+            Task(ok, ok)
+        for e, jac, err in ((np.ones(5), ok, ok), (ok, np.ones(3), ok), (ok, ok, np.ones(1))):
+            with pytest.raises(ShapeError, match=r"row_task: e, jac_rows and err_rows must have J's 4 rows; got shapes "
+                                                 rf"\({e.size},\), \({jac.size},\) and \({err.size},\)"):
+                row_task(J, e, jac, err, 0.5)

@@ -67,14 +67,18 @@ def _active(J: np.ndarray, e: np.ndarray, h: np.ndarray):
 
 
 @jit
-def row_task_into(J, e, jac_rows, err_rows, gain: float, M, r) -> None:
+def row_task_into(J, e, jac_rows, err_rows, gain: float, M, r) -> bool:
     """M <- diag(jac_rows) J, r <- -gain diag(err_rows) e: :func:`qpvfs.task.row_task`'s
-    arrays by numpy's floating-point operations (the same bits)."""
+    arrays by numpy's floating-point operations (the same bits); False, nothing written,
+    unless e, jac_rows, err_rows and r have J's k rows and M is J's shape."""
     k, n = J.shape
+    if not (e.shape[0] == jac_rows.shape[0] == err_rows.shape[0] == r.shape[0] == k and M.shape == J.shape):
+        return False
     for i in range(k):
         r[i] = -gain * (err_rows[i] * e[i])
         for c in range(n):
             M[i, c] = jac_rows[i] * J[i, c]
+    return True
 
 
 @jit
