@@ -1,5 +1,6 @@
 """wls and hqp formulations: equal to the closed forms, their regularisation, their freedom."""
 
+import contextlib
 from dataclasses import replace
 
 import numpy as np
@@ -583,26 +584,35 @@ def test_the_projector_of_an_active_subnormal_row_is_finite_and_scale_invariant(
     assert np.linalg.matrix_rank(unit, tol=1e-8) == 1  # the decrease row removes one direction
 
 
-def test_hqp_factors_the_task_once_per_command(monkeypatch):
-    """The main part and the part due to g share the task's M: its SVD (the row space held
-    by level 2) is computed once per command, not once per part, for the same command."""
+@pytest.mark.parametrize("reference", [False, True])
+def test_hqp_factors_the_task_once_per_command(monkeypatch, reference):
+    """The main part and the part due to g share the task's M: its factorisation (the null
+    space level 2 moves in) is computed once per command, not once per part, on the numpy
+    reference and on the kernels; and once for a task and its r = 0 twin."""
+    from qpvfs.compiled import numpy_reference
+    from qpvfs.formulations import hqp
+
     rng = np.random.default_rng(3)
     J, e, g = rng.standard_normal((4, 6)), rng.standard_normal(4), rng.standard_normal(6)
-    law = get_law("classical", "hqp", "proxsuite")
-    expected = get_law("classical")(J, e, None, g)
-    calls, svd = [], np.linalg.svd
-    monkeypatch.setattr(np.linalg, "svd", lambda *a, **k: calls.append(1) or svd(*a, **k))
-    qdot = law(J, e, None, g)
-    monkeypatch.undo()
+    with numpy_reference() if reference else contextlib.nullcontext():
+        law = get_law("classical", "hqp", "proxsuite")
+        expected = get_law("classical")(J, e, None, g)
+        calls, row_space = [], hqp.row_space
+        monkeypatch.setattr(hqp, "row_space", lambda *a: calls.append(1) or row_space(*a))
+        qdot = law(J, e, None, g)
+        task = law.law.terms(J, e, np.ones(4))[0].task
+        law.formulation.solve(task, None)
+        law.formulation.solve(task.without_error(), g)
     np.testing.assert_allclose(qdot, expected, atol=1e-6)
-    assert len(calls) == 1  # was 2: once for the main part, once for the part due to g
+    assert len(calls) == 2  # the command (was 2: once per part), the task with its twin
 
 
 @pytest.mark.parametrize("backend", ["numpy", "proxsuite"])
-def test_hqp_with_g_is_one_two_level_cascade(backend):
-    """A command with g and no hard row is the cascade with g, two QPs (it was three: the
-    cascade without g, then that of the r = 0 twin with g); its part due to g is the
-    cascade's projector applied to g, the main part the closed form's."""
+def test_hqp_with_g_is_one_cascade_of_one_qp(backend):
+    """A command with g and no hard row is the cascade with g: one QP, level 1 (it was
+    three: the cascade without g, then that of the r = 0 twin with g; then two), level 2
+    being solved in closed form without hard rows; its part due to g is the cascade's
+    projector applied to g, the main part the closed form's."""
     rng = np.random.default_rng(9)
     J, e, g = rng.standard_normal((8, 6)) @ rng.standard_normal((6, 7)), rng.standard_normal(8), rng.standard_normal(7)
     law = get_law("classical", "hqp", backend)
@@ -615,7 +625,7 @@ def test_hqp_with_g_is_one_two_level_cascade(backend):
         task = formulation.backend.solve_task
         formulation.backend.solve_task = lambda *a: solves.append(a) or task(*a)
     cmd = law.command(J, e, None, g)
-    assert len(solves) == 2
+    assert len(solves) == 1
     np.testing.assert_allclose(cmd.secondary, cmd.projector @ g, rtol=0, atol=1e-14)
     closed = get_law("classical").command(J, e, None, g)
     np.testing.assert_allclose(cmd.qdot - cmd.secondary, closed.qdot - closed.secondary, atol=1e-6)

@@ -1,19 +1,23 @@
 """``hqp``: each task of a law as a lexicographic cascade of QPs.
 
 Level 1 is the law's task min ||M qdot - r||^2 (the active rows; or seed 003's 1-row norm
-task e^T J qdot = -gain ||e||^2), within the hard rows of the constraints. Its optimum is then held
-fixed: every later level keeps V_r^T qdot = V_r^T qdot_1, V_r the right singular vectors of
-M with singular values above ``rtol`` sigma_max (M's row space, the directions level 1
-decides), to the backend's primal tolerance. Level 2 is min ||qdot - g||^2 and the last
-level min ||qdot||^2: level 2 is strictly convex, so the last level only acts without g,
-where it is level 2 with g = 0. The cascade thus returns the closed form
-M^+ r + (I - M^+ M) g, seed 003's (1)-(2) and (8) included, up to level 1's ridge (below).
-Two solves are skipped because their answer is known: level 1 of a task with r = 0 and no
-hard constraints (qdot_1 = 0), and every later level once level 1 has rank n (nothing is
-left to them). Without hard rows a command with g is one cascade (:meth:`Hqp.split`): its
-part due to g is (I - V_r^T V_r) g, the matrix the cascade applies to g, and its main part
-the rest (within hard rows it is the difference of the cascades with and without g,
-:mod:`qpvfs.formulations.base`).
+task e^T J qdot = -gain ||e||^2), within the hard rows of the constraints. Its optimum is then
+held fixed by the standard elimination: M's rank r and an orthonormal basis N (n, n - r) of
+its null space (:func:`row_space`: the singular values above ``rtol`` sigma_max span the
+directions level 1 decides) make every later level a QP on the n - r coordinates left,
+qdot = qdot_1 + N z, so that V_r^T qdot = V_r^T qdot_1 holds exactly, not to a solver's
+tolerance. Level 2, min ||qdot - g||^2, is solved without hard rows: qdot_free = qdot_1 +
+N N^T (g - qdot_1); within them it is the smallest correction of qdot_free in N,
+qdot = qdot_free + N y with min ||y||^2 (the same objective up to a constant) within the
+hard rows in y (:func:`held_rows`). The last level, min ||qdot||^2, is level 2 with g = 0
+(it only acts without g). The cascade thus returns the closed form M^+ r + (I - M^+ M) g,
+seed 003's (1)-(2) and (8) included, up to level 1's ridge (below). Solves whose answer is
+known are skipped: level 1 of a task with r = 0 and no hard constraints (qdot_1 = 0), level
+2 without hard rows (qdot_free), every later level once level 1 has rank n (nothing is left
+to them); a task of rank 0 is one QP, min ||qdot - g||^2. Without hard rows a command with g
+is one cascade (:meth:`Hqp.split`): its part due to g is N N^T g = (I - V_r^T V_r) g, the
+matrix the cascade applies to g, and its main part the rest (within hard rows it is the
+difference of the cascades with and without g, :mod:`qpvfs.formulations.base`).
 
 ``ridge`` (default 1e-12, unit of M^T M) is added to level 1's Hessian M^T M so that solvers
 needing a positive-definite Hessian (quadprog, daqp) accept a rank-deficient task. Level 1
@@ -26,16 +30,84 @@ solved as its single damped QP, like ``wls``.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from qpvfs.backends import Backend
+from qpvfs.backends.problem import MAX_QP_MAGNITUDE
 from qpvfs.compiled import compiled
 from qpvfs.formulations.qp import solve_task
-from qpvfs.task import Hard, Task, empty_task
 from qpvfs.formulations.wls import damped_projector
+from qpvfs.kernels import linalg as kernels
+from qpvfs.task import Hard, Task, empty_task
 from qpvfs.validation import check_nonnegative
 
-__all__ = ["Hqp"]
+__all__ = ["Hqp", "RowSpace", "held_rows", "row_space"]
+
+_EPS = float(np.finfo(float).eps)
+
+
+class RowSpace(NamedTuple):
+    """The split of R^n level 1 makes: M's ``rank`` r (its singular values above ``rtol``
+    sigma_max) and ``nt`` = N^T (n - r, n), an orthonormal basis of its null space;
+    ``kappa`` = sigma_max / sigma_r (or an upper bound): N is accurate to about kappa eps."""
+
+    rtol: float
+    rank: int
+    nt: np.ndarray
+    kappa: float
+
+
+def row_space(M: np.ndarray, rtol: float) -> RowSpace:
+    """M's :class:`RowSpace` at ``rtol``: from the numpy reference's SVD (``np.linalg.svd``:
+    N^T the rows of its full V^T past the rank), or the compiled kernel
+    :func:`qpvfs.kernels.linalg.null_space_into` (QR or Jacobi SVD where certified to make
+    the reference's rank decision, gesdd otherwise): the same rank, an N that may differ by
+    a rotation (the same projector N N^T)."""
+    k, n = M.shape
+    if not k:
+        return RowSpace(rtol, 0, np.eye(n), 1.0)
+    if compiled():
+        nt = np.empty((n, n))
+        try:
+            rank, kappa = kernels.null_space_into(M, rtol, nt)
+            return RowSpace(rtol, rank, nt[rank:], kappa)
+        except np.linalg.LinAlgError:  # gesdd did not converge: numpy's own error, below
+            pass
+    _, s, vt = np.linalg.svd(M)
+    rank = int(np.count_nonzero(s > rtol * s[0])) if s[0] > 0.0 else 0
+    return RowSpace(rtol, rank, vt[rank:], float(s[0] / s[rank - 1]) if rank else 1.0)
+
+
+def held_rows(hard: Hard, nt: np.ndarray, first: np.ndarray, free: np.ndarray, noise: float) -> Hard:
+    """``hard`` on y, qdot = free + N y (``nt`` = N^T): C N y within [min(l, C first) -
+    C free, max(u, C first) - C free], the bounds widened to contain level 1's ``first``
+    (which holds them to the backend's primal tolerance only: a level-2 QP that was
+    feasible stays so) and kept within +-MAX_QP_MAGNITUDE. A row whose reach into N,
+    ||C_i N||, is at most ``noise`` times ||C_i|| (the accuracy of N) lies in M's row
+    space: level 1 fixed it, it is dropped (an exactly zero C_i N included; held at a
+    widened bound it would cut y's space in half along a direction of rounding). None: no
+    row left.
+
+    In y rather than z = y + N^T (free - first): a level 2 that the rows block has z ~ 0,
+    where the verification's primal tolerance (relative to ||C|| ||z|| and the bounds, there
+    ~ 0) is below an exact solver's rounding; the bounds relative to ``free`` carry the
+    rows' scale, as the bounds of a QP on qdot did."""
+    if hard is None:
+        return None
+    C, l, u = hard
+    unit = np.ldexp(C, -np.frexp(np.abs(C).max(axis=1))[1][:, None])  # exact: peaks in [0.5, 1)
+    keep = np.linalg.norm(unit @ nt.T, axis=1) > noise * np.linalg.norm(unit, axis=1)
+    if not keep.any():
+        return None
+    if not keep.all():
+        C, l, u = C[keep], l[keep], u[keep]
+    at_first, at_free = C @ first, C @ free
+    lo, hi = np.minimum(l, at_first) - at_free, np.maximum(u, at_first) - at_free
+    np.maximum(lo, -MAX_QP_MAGNITUDE, out=lo, where=lo > -np.inf)
+    np.minimum(hi, MAX_QP_MAGNITUDE, out=hi, where=hi < np.inf)
+    return C @ nt.T, lo, hi
 
 
 class Hqp:
@@ -67,46 +139,62 @@ class Hqp:
         backend, fast = self.backend, self.fast
         if task.damping:
             return solve_task(backend, task, task.damping, g, hard, fast=fast)
-        Vr = self._row_space(task)
-        last = empty_task(task.M.shape[1])  # min ||qdot - g||^2
-        if not Vr.shape[0]:
-            return solve_task(backend, last, 1.0, g, hard, fast=fast)
-        if hard is None and not task.r.any():  # min ||M qdot||^2: qdot_1 = 0 exactly
-            first = np.zeros(task.M.shape[1])
-        else:
-            first = solve_task(backend, task, self.ridge, None, hard, fast=fast)
-        if Vr.shape[0] == task.M.shape[1]:  # level 1 fixes every direction: nothing left
+        n = task.M.shape[1]
+        split = self._row_space(task)
+        r = split.rank
+        if not r:  # min ||qdot - g||^2
+            return solve_task(backend, empty_task(n), 1.0, g, hard, fast=fast)
+        first = self._first(task, hard)
+        if r == n:  # level 1 fixes every direction: nothing left
             return first
-        return solve_task(backend, last, 1.0, g, hard, Vr, Vr @ first, fast=fast)
+        nt = split.nt
+        free = first + (nt @ (-first if g is None else g - first)) @ nt  # level 2 without rows
+        held = held_rows(hard, nt, first, free, max(task.M.shape) * _EPS * split.kappa)
+        if held is None:
+            return free
+        return free + solve_task(backend, empty_task(n - r), 1.0, None, held, fast=fast) @ nt
 
     def split(self, task: Task, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(main, secondary) of the command of ``task`` with ``g``, without hard rows: qdot is
-        the cascade with g (level 1, then level 2 with g: two QPs), its part due to g the
-        projector's (I - V_r^T V_r) g (the cascade is linear in g), main the rest. A damped
-        task (one QP): the two QPs, without g and of its r = 0 twin with g."""
+        """(main, secondary) of the command of ``task`` with ``g``, without hard rows: the
+        cascade with g is qdot = qdot_1 + N N^T (g - qdot_1) (level 1: one QP), linear in g:
+        its part due to g is the projector's N N^T g, main the rest, qdot_1 - N N^T qdot_1.
+        A damped task (one QP): the two QPs, without g and of its r = 0 twin with g."""
         if task.damping:
             return self.solve(task, None), self.solve(task.without_error(), g)
-        qdot, Vr = self.solve(task, g), self._row_space(task)
-        secondary = np.zeros(g.shape[0]) if Vr.shape[0] == g.shape[0] else g - Vr.T @ (Vr @ g)
-        return qdot - secondary, secondary
+        split = self._row_space(task)
+        r, n = split.rank, g.shape[0]
+        if not r or r == n:  # one QP: min ||qdot - g||^2, or level 1 alone
+            qdot = self.solve(task, g)
+            secondary = g.copy() if not r else np.zeros(n)
+            return qdot - secondary, secondary
+        first, nt = self._first(task, None), split.nt
+        if compiled():
+            return kernels.null_parts(nt, first, g)
+        return first - (nt @ first) @ nt, (nt @ g) @ nt
 
     def projector(self, task: Task) -> np.ndarray:
-        """The matrix the cascade applies to g: I - V_r V_r^T (damped: as ``wls``)."""
+        """The matrix the cascade applies to g: N N^T = I - V_r V_r^T (damped: as ``wls``)."""
         if task.damping:
             return damped_projector(task.M, task.damping)
-        Vr = self._row_space(task)
-        return np.eye(task.M.shape[1]) - Vr.T @ Vr
+        split = self._row_space(task)
+        if not split.rank:
+            return np.eye(task.M.shape[1])
+        return split.nt.T @ split.nt
 
-    def _row_space(self, task: Task) -> np.ndarray:
-        """V_r^T (r, n): an orthonormal basis of the row space of the task's M (its SVD
-        computed once for the task and its r = 0 twin, the part due to g)."""
+    def _first(self, task: Task, hard: Hard) -> np.ndarray:
+        """Level 1's qdot_1: min ||M qdot - r||^2 + ridge ||qdot||^2 within ``hard``."""
+        if hard is None and not task.r.any():  # min ||M qdot||^2: qdot_1 = 0 exactly
+            return np.zeros(task.M.shape[1])
+        return solve_task(self.backend, task, self.ridge, None, hard, fast=self.fast)
+
+    def _row_space(self, task: Task) -> RowSpace:
+        """The task's :class:`RowSpace`, computed once for the task and its r = 0 twin (the
+        part due to g): kept in the task's ``row_factors`` slot, which
+        :meth:`~qpvfs.task.Task.without_error` hands to the twin."""
         M = task.M
-        if not M.shape[0]:
-            return M
-        s, vt = task.row_factors
         rtol = max(M.shape) * _EPS if self.rtol is None else self.rtol
-        # the singular values are in descending order: the rows kept are a prefix
-        return vt[: np.count_nonzero(s > rtol * s[0])] if s[0] > 0.0 else vt[:0]
-
-
-_EPS = float(np.finfo(float).eps)
+        cached = task.__dict__.get("row_factors")
+        if isinstance(cached, RowSpace) and cached.rtol == rtol:
+            return cached
+        split = task.__dict__["row_factors"] = row_space(M, rtol)
+        return split

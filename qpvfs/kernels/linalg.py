@@ -58,6 +58,8 @@ __all__ = [
     "null_projector_into",
     "pinv_into",
     "projector_into",
+    "null_parts",
+    "null_space_into",
     "switching_weight",
     "task_in_range",
 ]
@@ -78,6 +80,8 @@ CUT_MARGIN = 8.0
 KAPPA_DAMPED = 30.0
 #: Sweeps of the Jacobi SVD before it gives up (QR-preconditioned, it takes 2 to 5).
 JACOBI_SWEEPS = 12
+#: the smallest normal float64: below it a square has lost precision
+_NORMAL = float(np.finfo(float).tiny)
 #: qpvfs.operators.NORM_RTOL (not imported: operators imports this module)
 NORM_RTOL = 1e-12
 
@@ -473,6 +477,173 @@ def null_projector_into(A: np.ndarray, rtol: float, P: np.ndarray) -> bool:
     for i in range(n):
         P[i, i] += 1.0
     return True
+
+
+@jit
+def _kappa_frobenius(T, Y, q) -> float:
+    """||R||_F ||R^-1||_F from :func:`_r_inverse`'s T and Y (>= sigma_max / sigma_min)."""
+    r_norm2 = inv_norm2 = 0.0
+    for c in range(q):
+        for r in range(c + 1):
+            r_norm2 += T[c, r] * T[c, r]
+            inv_norm2 += Y[r, c] * Y[r, c]
+    return math.sqrt(r_norm2) * math.sqrt(inv_norm2)
+
+
+@jit
+def _trailing_cut(T, q, rtol, cut, Y):
+    """(r, kappa) for the q x q triangle R of :func:`_householder`'s T, R = [R11 R12; 0 R22]
+    with R22 (q - r square) the largest trailing block of Frobenius norm at most ``cut``
+    times R's largest column norm (a lower bound on sigma_max), where the rank r is
+    certified: sigma_{r+1} <= ||R22||_F, sigma_r >= 1 / ||R11^-1||_F and sigma_max <=
+    ||R||_F, so kappa = ||R||_F ||R11^-1||_F certifies as :func:`_r_inverse`'s. (-1, 0)
+    otherwise, also where the squares underflow. Y[:r, :r] <- R11^-1 (Y zeros on entry)."""
+    column = total = 0.0
+    for c in range(q):
+        acc = 0.0
+        for i in range(c + 1):
+            acc += T[c, i] * T[c, i]
+        column, total = max(column, acc), total + acc
+    limit = cut * cut * column
+    if not (_NORMAL <= limit and total < math.inf):
+        return -1, 0.0
+    tail, r = 0.0, q
+    for j in range(q - 1, 0, -1):  # tail: ||R[j:, j:]||_F^2, row j of R being T[j:, j]
+        for c in range(j, q):
+            tail += T[c, j] * T[c, j]
+        if tail > limit:
+            break
+        r = j
+    if r == q or not _r_inverse(T, r, rtol, Y):
+        return -1, 0.0
+    inv_norm2 = 0.0
+    for c in range(r):
+        for i in range(c + 1):
+            inv_norm2 += Y[i, c] * Y[i, c]
+    kappa = math.sqrt(total) * math.sqrt(inv_norm2)
+    return (r, kappa) if kappa <= KAPPA_QR and rtol * kappa <= 0.5 else (-1, 0.0)
+
+
+@jit
+def _rows_qr(K, d):
+    """(T, tau): :func:`_householder`'s QR of K[:d]^T (n, d), d < n."""
+    T, tau = np.empty((d, K.shape[1])), np.empty(d)
+    _householder(K, np.arange(d), d, T, tau)
+    return T, tau
+
+
+@jit
+def _q_columns_into(T, tau, p, q, first, out) -> None:
+    """Row i of ``out`` (., p) <- Q e_{first + i}: columns of :func:`_householder`'s Q."""
+    out[:, :] = 0.0
+    for i in range(out.shape[0]):
+        out[i, first + i] = 1.0
+    _apply_q(T, tau, p, q, out)
+
+
+@jit
+def null_space_into(A: np.ndarray, rtol: float, Nt: np.ndarray):
+    """Rows r.. of Nt (n, n) <- N^T, an orthonormal basis of the null space of A (k, n), r
+    the reference's numerical rank: the count of the singular values s > rtol s_max of
+    ``np.linalg.svd(A)`` (0 for a zero A: N = I). Returns (r, kappa), kappa = s_max / s_r
+    (on the QR paths its bound ||R||_F ||R11^-1||_F; 1 for r = 0): the accuracy of N, whose
+    directions are known to about kappa eps. Rows before r are left undefined.
+
+    From the QR of A's nonzero rows, as :func:`factored_pinv_into`, where certified: rank
+    q by the QR alone (tall: N empty; wide: N = Q's last n - m columns), or the rank r < q
+    of a triangle R = [R11 R12; 0 R22] whose trailing block R22 is at the rounding level
+    (:func:`_trailing_cut`: the rank-deficient arm's 8 x 7; tall: N spans [-R11^-1 R12; I],
+    wide: Q's last n - r columns); else by the Jacobi SVD of R (:func:`_kept_floor`; tall:
+    the complement of the kept right singular vectors, wide: Q times the cut ones and Q's
+    last n - m columns); else by the reference itself, LAPACK's gesdd of A and its full
+    V^T (the same bits as numpy's). N may differ from the reference's by a rotation: the
+    projectors N N^T agree, to (64 + 8 kappa) eps."""
+    k, n = A.shape
+    rows = np.empty(k, dtype=np.int64)
+    m = _nonzero_rows(A, rows)
+    if m == 0:
+        Nt[:, :] = 0.0
+        for i in range(n):
+            Nt[i, i] = 1.0
+        return 0, 1.0
+    tall = m >= n
+    p, q = (m, n) if tall else (n, m)
+    T, tau, Y = np.empty((q, p)), np.empty(q), np.zeros((q, p))
+    _householder(A, rows, m, T, tau)
+    r, kappa = q, 0.0
+    if _r_inverse(T, q, rtol, Y):
+        kappa = _kappa_frobenius(T, Y, q)
+    else:  # a trailing block of R at the rounding level?
+        Y[:, :] = 0.0
+        r, kappa = _trailing_cut(T, q, rtol, min(rtol, default_rtol(k, n)) / CUT_MARGIN, Y)
+    if r > 0:
+        if not tall:
+            _q_columns_into(T, tau, p, q, r, Nt[r:])
+        elif r < n:  # N spans the columns of [-R11^-1 R12; I]
+            K = np.zeros((n - r, n))
+            for j in range(n - r):
+                for i in range(r):
+                    acc = 0.0
+                    for c in range(i, r):
+                        acc += Y[i, c] * T[r + j, c]  # R12[c, j] = T[r + j, c]
+                    K[j, i] = -acc
+                K[j, r + j] = 1.0
+            T2, tau2 = _rows_qr(K, n - r)
+            _q_columns_into(T2, tau2, n, n - r, 0, Nt[r:])  # Q's first n - r columns span them
+        return r, kappa
+    W, V, s = np.empty((q, q)), np.empty((q, q)), np.empty(q)
+    if _jacobi(T, q, W, V, s):
+        floor = _kept_floor(s, q, rtol)
+        if floor >= 0.0:
+            # tall: A_r = Q V^T W, the kept right singular vectors u_j = W[j] / s_j; wide:
+            # A_r = W^T V [I 0] Q^T, the right singular vectors Q [v_j; 0], v_j row j of V
+            K, r, top, low = np.zeros((q, n)), 0, 0.0, math.inf
+            for j in range(q):
+                if s[j] >= floor:
+                    top, low = max(top, s[j]), min(low, s[j])
+                    r += 1
+            at = 0 if tall else r  # wide: the cut v_j, as rows r.. of Nt
+            for j in range(q):
+                if tall and s[j] >= floor:
+                    for c in range(n):
+                        K[at, c] = W[j, c] / s[j]
+                    at += 1
+                elif not tall and s[j] < floor:
+                    Nt[at, :] = 0.0
+                    for c in range(q):
+                        Nt[at, c] = V[j, c]
+                    at += 1
+            if tall and r < n:  # Q's columns from r on complete the kept ones
+                T2, tau2 = _rows_qr(K, r)
+                _q_columns_into(T2, tau2, n, r, r, Nt[r:])
+            elif not tall:
+                for i in range(q, p):
+                    Nt[i, :] = 0.0
+                    Nt[i, i] = 1.0
+                _apply_q(T, tau, p, q, Nt[r:])
+            return r, (top / low if r else 1.0)
+    u, s, vt = np.linalg.svd(A)
+    r = 0
+    while r < s.size and s[r] > rtol * s[0]:
+        r += 1
+    Nt[r:] = vt[r:]
+    return r, (s[0] / s[r - 1] if r else 1.0)
+
+
+@jit
+def null_parts(Nt: np.ndarray, x: np.ndarray, g: np.ndarray):
+    """(x - N N^T x, N N^T g) for Nt = N^T (d, n) with orthonormal rows: the two parts of
+    an hqp cascade's command, qdot_1 + N N^T (g - qdot_1) (:meth:`qpvfs.formulations.hqp.Hqp.split`)."""
+    main, secondary = x.copy(), np.zeros(x.size)
+    for j in range(Nt.shape[0]):
+        a = b = 0.0
+        for c in range(x.size):
+            a += Nt[j, c] * x[c]
+            b += Nt[j, c] * g[c]
+        for c in range(x.size):
+            main[c] -= a * Nt[j, c]
+            secondary[c] += b * Nt[j, c]
+    return main, secondary
 
 
 @jit
