@@ -542,14 +542,28 @@ def _q_columns_into(T, tau, p, q, first, out) -> None:
 
 
 @jit
+def _unit_scaled(A: np.ndarray) -> np.ndarray:
+    """A 2^-b, b the exponent of its largest |entry| (in [0.5, 1) after; exact)."""
+    top = 0.0
+    for x in A.flat:
+        top = max(top, abs(x))
+    b = math.frexp(top)[1]
+    B = np.empty(A.shape)
+    for i in range(A.shape[0]):
+        for c in range(A.shape[1]):
+            B[i, c] = math.ldexp(A[i, c], -b)
+    return B
+
+
+@jit
 def null_space_into(A: np.ndarray, rtol: float, Nt: np.ndarray):
     """Rows r.. of Nt (n, n) <- N^T, an orthonormal basis of the null space of A (k, n), r
     the reference's numerical rank: the count of the singular values s > rtol s_max of
-    ``np.linalg.svd(A)`` (0 for a zero A: N = I). Returns (r, kappa), kappa = s_max / s_r
+    ``np.linalg.svd(A)`` (0 for a zero A: N = I), A finite. Returns (r, kappa), kappa = s_max / s_r
     (on the QR paths its bound ||R||_F ||R11^-1||_F; 1 for r = 0): the accuracy of N, whose
     directions are known to about kappa eps. Rows before r are left undefined.
 
-    From the QR of A's nonzero rows, as :func:`factored_pinv_into`, where certified: rank
+    From the QR of A's nonzero rows at unit scale, as :func:`factored_pinv_into`, where certified: rank
     q by the QR alone (tall: N empty; wide: N = Q's last n - m columns), or the rank r < q
     of a triangle R = [R11 R12; 0 R22] whose trailing block R22 is at the rounding level
     (:func:`_trailing_cut`: the rank-deficient arm's 8 x 7; tall: N spans [-R11^-1 R12; I],
@@ -559,8 +573,9 @@ def null_space_into(A: np.ndarray, rtol: float, Nt: np.ndarray):
     V^T (the same bits as numpy's). N may differ from the reference's by a rotation: the
     projectors N N^T agree, to (64 + 8 kappa) eps."""
     k, n = A.shape
+    B = _unit_scaled(A)  # exact; no square overflows (data to 1e150)
     rows = np.empty(k, dtype=np.int64)
-    m = _nonzero_rows(A, rows)
+    m = _nonzero_rows(B, rows)
     if m == 0:
         Nt[:, :] = 0.0
         for i in range(n):
@@ -569,7 +584,7 @@ def null_space_into(A: np.ndarray, rtol: float, Nt: np.ndarray):
     tall = m >= n
     p, q = (m, n) if tall else (n, m)
     T, tau, Y = np.empty((q, p)), np.empty(q), np.zeros((q, p))
-    _householder(A, rows, m, T, tau)
+    _householder(B, rows, m, T, tau)
     r, kappa = q, 0.0
     if _r_inverse(T, q, rtol, Y):
         kappa = _kappa_frobenius(T, Y, q)
