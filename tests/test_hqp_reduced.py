@@ -283,7 +283,7 @@ def test_a_level_1_outside_a_row_by_its_tolerance_leaves_level_2_feasible(backen
     monkeypatch.setattr(hqp, "solve_task", lambda b, task, *a, **k: first.copy() if task.M.shape[0] else solve(b, task, *a, **k))
     qdot = Hqp(get_backend(backend)).solve(Task(M, r), g, (C, l, u))
     np.testing.assert_allclose(qdot, [1.0, 0.0], rtol=0, atol=1e-9)
-    tol = 1e-15 if backend in EXACT else 1e-9  # ProxQP's eps_abs
+    tol = 1e-13 if backend in EXACT else 1e-9  # the rows' rounding margin; ProxQP's eps_abs
     assert C[0] @ qdot >= -1e-10 - tol and C[1] @ qdot <= 1.0 + tol
     if backend == "qpsolvers:quadprog":  # the rows in z, not widened: no solution
         CN = C[:, 1:]
@@ -340,16 +340,18 @@ def test_held_rows_judge_each_row_at_unit_scale():
 
 
 def test_held_rows_widen_to_qdot_1_and_stay_within_the_qp_range():
-    """Bounds widened to contain qdot_1, relative to qdot_free; a bound shifted beyond
-    +-MAX_QP_MAGNITUDE is clamped (the QP's data check would refuse it), infinite ones stay."""
+    """Bounds widened to contain qdot_1 (and by the products' rounding, 4 n eps |C| |x|),
+    relative to qdot_free; a bound shifted beyond +-MAX_QP_MAGNITUDE is clamped (the QP's
+    data check would refuse it), infinite ones stay."""
     nt = np.array([[0.0, 1.0]])
     C = np.array([[1.0, 1.0], [0.0, 1.0], [0.0, 1.0]])
     first, free = np.array([1e149, 0.0]), np.array([1e149, 2.0])
     l, u = np.array([-1e150, 0.5, -np.inf]), np.array([1e150, np.inf, -0.5])
     _, lo, hi = held_rows((C, l, u), nt, first, free, 8 * EPS)
-    np.testing.assert_array_equal(lo, [-MAX_QP_MAGNITUDE, -2.0, -np.inf])
-    np.testing.assert_array_equal(hi, [1e150 - (1e149 + 2.0), np.inf, -2.0])
-    assert np.all(lo <= C @ (first - free)) and np.all(C @ (first - free) <= hi)
+    slack = 8 * EPS * np.abs(C) @ (np.abs(first) + np.abs(free))
+    np.testing.assert_array_equal(lo, [-MAX_QP_MAGNITUDE, -2.0 - slack[1], -np.inf])
+    np.testing.assert_array_equal(hi, [1e150 - 1e149 + slack[0], np.inf, -2.0 + slack[2]])
+    assert np.all(lo < C @ (first - free)) and np.all(C @ (first - free) < hi)
 
 
 @pytest.mark.parametrize("reference", PATHS)
@@ -399,3 +401,36 @@ def test_the_kernels_and_the_reference_give_the_same_commands(backend):
             with path(True):
                 ref = Hqp(get_backend(backend)).solve(Task(M, e), g, hard)
             np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-12 * (1.0 + np.linalg.norm(ref)))
+
+
+@pytest.mark.parametrize("backend, tol", [("proxsuite", 1e-8), ("qpsolvers:quadprog", 1e-12)])
+def test_a_level_2_blocked_by_a_speed_box_is_verified(backend, tol, monkeypatch):
+    """|qdot_i| <= 0.1 binding far beyond (the task asks 10x more): level 1 ends at a box
+    corner and the rows block level 2, whose correction is then ~0 in z = N^T (qdot -
+    qdot_1). Posed in z, the verification's primal tolerance (relative to ||C|| ||z|| and
+    bounds of rounding size) fell below quadprog's rounding ("row 3 of C x is -3.70205e-16,
+    outside [-3.60822e-16, 0.2]"); in y, the bounds carry the rows' scale. The box holds to
+    level 1's own excess (quadprog: up to 1.9e-9, its Hessian M^T M + 1e-12 I being of
+    condition 1e12) plus ``tol`` (10 eps_abs on ProxQP; quadprog: the rounding margin of
+    the rows in y, 4 n eps |C| (|qdot_1| + |qdot_free|), up to 1.1e-13 here). At the blocking vertex more rows
+    than directions meet: without the rounding margin of the rows in y, quadprog read 5 of
+    these 40 as infeasible; the equality-constrained cascade had no solution in 21 (V_r
+    qdot = V_r qdot_1 and a box that qdot_1 leaves by its rounding): SolverErrors on
+    feasible problems."""
+    levels = []
+    solve = hqp.solve_task
+    monkeypatch.setattr(hqp, "solve_task", lambda *a, **k: levels.append(solve(*a, **k)) or levels[-1])
+    rng = np.random.default_rng(12)
+    formulation, failed = Hqp(get_backend(backend)), 0
+    for t in range(40):
+        k, n, rank = SHAPES[t % 4]
+        M, r, g = product(rng, k, n, rank), 10.0 * rng.standard_normal(k), 10.0 * rng.standard_normal(n)
+        hard = np.eye(n), np.full(n, -0.1), np.full(n, 0.1)
+        levels.clear()
+        qdot = formulation.solve(Task(M, r), g, hard)
+        assert np.abs(qdot).max() <= 0.1 + max(np.abs(levels[0]).max() - 0.1, 0.0) + tol
+        try:
+            equality_cascade(get_backend(backend), Task(M, r), g, hard)
+        except SolverError:
+            failed += 1
+    assert failed == (21 if backend == "qpsolvers:quadprog" else 0)

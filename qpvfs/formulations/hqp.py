@@ -84,7 +84,9 @@ def held_rows(hard: Hard, nt: np.ndarray, first: np.ndarray, free: np.ndarray, n
     """``hard`` on y, qdot = free + N y (``nt`` = N^T): C N y within [min(l, C first) -
     C free, max(u, C first) - C free], the bounds widened to contain level 1's ``first``
     (which holds them to the backend's primal tolerance only: a level-2 QP that was
-    feasible stays so) and kept within +-MAX_QP_MAGNITUDE. A row whose reach into N,
+    feasible stays so), and by the rounding of the products (4 n eps |C| (|first| +
+    |free|): where more rows than directions meet at ``first``, a vertex that blocks level
+    2, it decided feasibility), kept within +-MAX_QP_MAGNITUDE. A row whose reach into N,
     ||C_i N||, is at most ``noise`` times ||C_i|| (the accuracy of N) lies in M's row
     space: level 1 fixed it, it is dropped (an exactly zero C_i N included; held at a
     widened bound it would cut y's space in half along a direction of rounding). None: no
@@ -104,7 +106,9 @@ def held_rows(hard: Hard, nt: np.ndarray, first: np.ndarray, free: np.ndarray, n
     if not keep.all():
         C, l, u = C[keep], l[keep], u[keep]
     at_first, at_free = C @ first, C @ free
-    lo, hi = np.minimum(l, at_first) - at_free, np.maximum(u, at_first) - at_free
+    slack = 4.0 * C.shape[1] * _EPS * (np.abs(C) @ (np.abs(first) + np.abs(free)))
+    lo = np.minimum(l, at_first) - at_free - slack
+    hi = np.maximum(u, at_first) - at_free + slack
     np.maximum(lo, -MAX_QP_MAGNITUDE, out=lo, where=lo > -np.inf)
     np.minimum(hi, MAX_QP_MAGNITUDE, out=hi, where=hi < np.inf)
     return C @ nt.T, lo, hi

@@ -28,6 +28,14 @@ stable, so they differ by their own rounding, which grows as kappa eps. Cost per
 (kernel entry included, next to numpy's 12 us svd of an 8x6 matrix): the QR path 1.3 us
 at 8x6; at 8x7 of rank 6, the Jacobi path 6 us (5 sweeps), gesdd's 8 us.
 
+hqp's null-space basis (:func:`null_space_into`) takes the same paths on A at unit scale,
+plus one between 1 and 2: a QR whose trailing block R22 is at the rounding level
+(||R22||_F <= min(rtol, max(k, n) eps) / CUT_MARGIN times R's largest column norm) and
+whose R11 certifies as path 1 with ||R||_F in place of ||R11||_F (:func:`_trailing_cut`):
+the arm's 8x7 task of rank 6 in 2 us, against 6 us by the Jacobi path and numpy's 14 us
+full SVD. Its projector N N^T is within (64 + 8 kappa) eps of the reference's
+(tests/test_hqp_reduced.py).
+
 Every kernel writes into arrays the caller allocates (an (n, k) inverse, an (n, n)
 projector) and takes ``rtol`` as a number (the reference's default is
 :func:`default_rtol`).
