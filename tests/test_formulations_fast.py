@@ -93,7 +93,9 @@ def test_solve_task_equals_the_reference_bit_for_bit():
 ])
 def test_laws_equal_the_reference_bit_for_bit(name, formulation, params):
     """A servo-like sequence (J, e, h, g changing) gives the reference's command exactly:
-    qdot and its secondary part, with and without g, rank-deficient J included."""
+    qdot and its secondary part, with and without g, rank-deficient J included; an undamped
+    hqp to 1e-12 of 1 + ||qdot||, its null space N being the kernels' factorisation (a
+    rotation of the reference's SVD basis, the same projector: tests/test_hqp_reduced.py)."""
     rng = np.random.default_rng(1)
     fast = get_law(name, formulation, "proxsuite", **params)
     with numpy_reference():
@@ -108,8 +110,13 @@ def test_laws_equal_the_reference_bit_for_bit(name, formulation, params):
         Ji, ei, gi = J + 0.01 * np.sin(0.1 * i), 0.97**i * e, None if i % 2 else g
         a = fast.command(Ji, ei, h, gi, context=context)
         b = slow.command(Ji, ei, h, gi, context=context)
-        np.testing.assert_array_equal(a.qdot, b.qdot)
-        np.testing.assert_array_equal(a.secondary, b.secondary)
+        if formulation == "hqp" and name != "dls":
+            tol = 1e-12 * (1.0 + np.linalg.norm(b.qdot))
+            np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=tol)
+            np.testing.assert_allclose(a.secondary, b.secondary, rtol=0, atol=tol)
+        else:
+            np.testing.assert_array_equal(a.qdot, b.qdot)
+            np.testing.assert_array_equal(a.secondary, b.secondary)
         if gi is None:
             assert not a.secondary.any()
 

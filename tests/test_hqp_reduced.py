@@ -146,8 +146,7 @@ def test_a_singular_value_near_the_cut_takes_the_reference_decision():
 def test_row_space_on_the_reference_path_is_numpys_svd():
     rng = np.random.default_rng(2)
     A = product(rng, 8, 7, 6)
-    with numpy_reference():
-        split = row_space(A, 8 * EPS)
+    split = row_space(A, 8 * EPS, kernels=False)
     rank, Nt = reference(A, 8 * EPS)
     assert split.rank == rank == 6 and np.array_equal(split.nt, Nt)
     assert row_space(np.zeros((0, 4)), 1e-15).rank == 0
@@ -318,7 +317,7 @@ def test_a_hard_row_of_zero_reach_is_dropped(reference):
     M[:, 6] = 0.0
     r, g = rng.standard_normal(8), rng.standard_normal(7)
     with path(reference):
-        split = row_space(M, 8 * EPS)
+        split = row_space(M, 8 * EPS, not reference)
         assert split.rank == 6 and np.abs(split.nt[0, :6]).max() <= (0.0 if not reference else 1e-15)
         first = np.linalg.pinv(M) @ r
         C = np.eye(7)[:1]
@@ -381,12 +380,14 @@ def test_split_and_projector(reference):
 @pytest.mark.parametrize("backend", backend_params(["proxsuite", "qpsolvers:quadprog"]))
 def test_the_kernels_and_the_reference_give_the_same_commands(backend):
     """The law's command on the kernels and on QPVFS_KERNELS=numpy, to 1e-12 of 1 + ||qdot||:
-    the same level 1, N differing by a rotation (within hard rows on the exact solver)."""
+    the same level 1, N differing by a rotation (within hard rows on the exact solver).
+    Each law keeps the choice it was built with."""
     rng = np.random.default_rng(21)
     laws = {}
     for reference in (False, True):
         with path(reference):
             laws[reference] = get_law("classical", "hqp", backend)
+    assert laws[False].formulation.kernels and not laws[True].formulation.kernels
     for t in range(20):
         k, n, rank = SHAPES[t % 4]
         J, e, g = product(rng, k, n, rank), rng.standard_normal(k), rng.standard_normal(n)
@@ -396,10 +397,8 @@ def test_the_kernels_and_the_reference_give_the_same_commands(backend):
         if backend in EXACT:
             M = -J  # a task of the law's shape within hard rows
             hard = boxed(rng, M, e)
-            with path(False):
-                fast = Hqp(get_backend(backend)).solve(Task(M, e), g, hard)
-            with path(True):
-                ref = Hqp(get_backend(backend)).solve(Task(M, e), g, hard)
+            fast = laws[False].formulation.solve(Task(M, e), g, hard)
+            ref = laws[True].formulation.solve(Task(M, e), g, hard)
             np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-12 * (1.0 + np.linalg.norm(ref)))
 
 

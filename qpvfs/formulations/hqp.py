@@ -39,7 +39,7 @@ from qpvfs.backends.problem import MAX_QP_MAGNITUDE
 from qpvfs.compiled import compiled
 from qpvfs.formulations.qp import solve_task
 from qpvfs.formulations.wls import damped_projector
-from qpvfs.kernels import linalg as kernels
+from qpvfs.kernels import linalg
 from qpvfs.task import Hard, Task, empty_task
 from qpvfs.validation import check_nonnegative
 
@@ -59,19 +59,19 @@ class RowSpace(NamedTuple):
     kappa: float
 
 
-def row_space(M: np.ndarray, rtol: float) -> RowSpace:
+def row_space(M: np.ndarray, rtol: float, kernels: bool = True) -> RowSpace:
     """M's :class:`RowSpace` at ``rtol``: from the numpy reference's SVD (``np.linalg.svd``:
-    N^T the rows of its full V^T past the rank), or the compiled kernel
+    N^T the rows of its full V^T past the rank), or with ``kernels`` the compiled kernel
     :func:`qpvfs.kernels.linalg.null_space_into` (QR or Jacobi SVD where certified to make
     the reference's rank decision, gesdd otherwise): the same rank, an N that may differ by
     a rotation (the same projector N N^T)."""
     k, n = M.shape
     if not k:
         return RowSpace(rtol, 0, np.eye(n), 1.0)
-    if compiled():
+    if kernels:
         nt = np.empty((n, n))
         try:
-            rank, kappa = kernels.null_space_into(M, rtol, nt)
+            rank, kappa = linalg.null_space_into(M, rtol, nt)
             return RowSpace(rtol, rank, nt[rank:], kappa)
         except np.linalg.LinAlgError:  # gesdd did not converge: numpy's own error, below
             pass
@@ -124,8 +124,10 @@ class Hqp:
         self.backend = backend
         self.params = self.check_params(ridge=ridge, rtol=rtol)
         self.ridge, self.rtol = self.params["ridge"], self.params["rtol"]
+        #: whether the kernels are used (:func:`row_space`, the split), fixed at construction
+        self.kernels = compiled()
         #: whether the backend's compiled path is taken (:func:`~qpvfs.formulations.qp.solve_task`)
-        self.fast = compiled() and hasattr(backend, "solve_task")
+        self.fast = self.kernels and hasattr(backend, "solve_task")
 
     @staticmethod
     def check_params(ridge: float = 1e-12, rtol: float | None = None) -> dict:
@@ -172,8 +174,8 @@ class Hqp:
             secondary = g.copy() if not r else np.zeros(n)
             return qdot - secondary, secondary
         first, nt = self._first(task, None), split.nt
-        if compiled():
-            return kernels.null_parts(nt, first, g)
+        if self.kernels:
+            return linalg.null_parts(nt, first, g)
         return first - (nt @ first) @ nt, (nt @ g) @ nt
 
     def projector(self, task: Task) -> np.ndarray:
@@ -200,5 +202,5 @@ class Hqp:
         cached = task.__dict__.get("row_factors")
         if isinstance(cached, RowSpace) and cached.rtol == rtol:
             return cached
-        split = task.__dict__["row_factors"] = row_space(M, rtol)
+        split = task.__dict__["row_factors"] = row_space(M, rtol, self.kernels)
         return split
