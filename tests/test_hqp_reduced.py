@@ -279,7 +279,11 @@ def test_a_level_1_outside_a_row_by_its_tolerance_leaves_level_2_feasible(backen
     C, l, u = np.array([[0.0, 1.0], [1.0, 1.0]]), np.array([0.0, -np.inf]), np.array([np.inf, 1.0])
     first = np.array([1.0 + 1e-10, -1e-10])
     solve = hqp.solve_task
-    monkeypatch.setattr(hqp, "solve_task", lambda b, task, *a, **k: first.copy() if task.M.shape[0] else solve(b, task, *a, **k))
+
+    def level_1_outside(backend, task, *args, **kwargs):  # level 1 returns first
+        return first.copy() if task.M.shape[0] else solve(backend, task, *args, **kwargs)
+
+    monkeypatch.setattr(hqp, "solve_task", level_1_outside)
     qdot = Hqp(get_backend(backend)).solve(Task(M, r), g, (C, l, u))
     np.testing.assert_allclose(qdot, [1.0, 0.0], rtol=0, atol=1e-9)
     tol = 1e-13 if backend in EXACT else 1e-9  # the rows' rounding margin; ProxQP's eps_abs
