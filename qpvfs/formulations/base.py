@@ -54,9 +54,10 @@ class FormulatedLaw:
         self.params = {**(law.params if params is None else params), **formulation.params, **backend}
         #: whether a constraint reads context.s or context.q
         self.needs_context = any(c.needs for c in self.constraints)
-        #: whether a command without g is one verified QP's solution: a law of one task
-        #: (:attr:`~qpvfs.laws.base.Law.task`) without constraints, on a backend
-        self._one_qp = law.task is not None and not self.constraints and formulation.backend is not None
+        #: a law of one task (:attr:`~qpvfs.laws.base.Law.task`) without constraints
+        self._one_task = law.task is not None and not self.constraints
+        #: whether the formulation's solutions are verified finite (a QP on a backend)
+        self._verified = formulation.backend is not None
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, {self.formulation.name!r}, {self.params})"
@@ -72,11 +73,12 @@ class FormulatedLaw:
     def command_unchecked(self, J, e, h, g, context: Context | None = None) -> Command:
         """:meth:`command` on inputs already known valid (the closed loop's hot path); the
         output is still guarded."""
-        if self._one_qp and g is None:
-            # one QP's solution, verified finite by the backend: nothing to sum, nothing to guard
+        if self._one_task:  # no list of terms, nothing to sum
             task = self.law.task(J, e, h)
-            return Command(self.formulation.solve(task, None), np.zeros(J.shape[1]),
-                           lambda: self.formulation.projector(task))
+            if g is None and self._verified:  # one QP's solution, verified finite: nothing to guard
+                return Command(self.formulation.solve(task, None), np.zeros(J.shape[1]),
+                               lambda: self.formulation.projector(task))
+            return guarded_command(self.name, *self._parts(task, g))
         terms = self.law.terms(J, e, h)
         hard = stack(self.constraints, J, e, h, context)
         parts = self._free(terms, g, J.shape[1]) if hard is None else self._within(terms, g, hard, J.shape[1])
@@ -85,15 +87,20 @@ class FormulatedLaw:
     def __call__(self, J, e, h=None, g=None, *, context: Context | None = None) -> np.ndarray:
         return self.command(J, e, h, g, context=context).qdot
 
-    def _free(self, terms, g, n):
+    def _parts(self, task, g):
+        """(main, secondary, projector) of one task of unit weights without hard rows: the
+        formulation's own parts where it has them (hqp's ``split``), else its solutions without
+        g and of the task's r = 0 twin with g."""
         solve, projector = self.formulation.solve, self.formulation.projector
-        if _unit(terms):
-            task = terms[0].task  # one task of unit weights (most laws): no sums to form
-            split = getattr(self.formulation, "split", None)
-            if g is not None and split is not None:  # the formulation's own parts (hqp)
-                return (*split(task, g), lambda: projector(task))
-            return (solve(task, None), None if g is None else solve(task.without_error(), g),
-                    lambda: projector(task))
+        split = getattr(self.formulation, "split", None)
+        if g is not None and split is not None:
+            return (*split(task, g), lambda: projector(task))
+        return solve(task, None), None if g is None else solve(task.without_error(), g), lambda: projector(task)
+
+    def _free(self, terms, g, n):
+        if _unit(terms):  # one task of unit weights: no sums to form
+            return self._parts(terms[0].task, g)
+        solve, projector = self.formulation.solve, self.formulation.projector
         main = _weighted_sum(((t.main, solve(t.task, None)) for t in terms if t.main), n)
 
         def P():
