@@ -9,7 +9,8 @@ constraints l <= C qdot <= u that :mod:`qpvfs.constraints` give.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from collections.abc import Callable
+from functools import lru_cache
 
 import numpy as np
 
@@ -39,18 +40,19 @@ class Task:
         if self.M.ndim != 2 or self.r.shape != self.M.shape[:1]:
             raise ShapeError(f"Task: M must be (m, n) and r (m,); got shapes {self.M.shape} and {self.r.shape}")
 
-    @cached_property
-    def row_factors(self) -> tuple[np.ndarray, np.ndarray]:
-        """(s, V^T) of the thin SVD M = U diag(s) V^T, computed once per task (and shared
-        with :meth:`without_error`'s task, of the same M)."""
-        _, s, vt = np.linalg.svd(self.M, full_matrices=False)
-        return s, vt
+    def factorisation(self, key, compute: Callable[[np.ndarray], object]):
+        """``compute(M)``, computed once under ``key`` for this task and its r = 0 twin
+        (:meth:`without_error`, of the same M): a formulation's factorisation of M (hqp's
+        row space), shared by the command and its projector."""
+        cache = self.__dict__.setdefault("_factorisations", {})
+        if key not in cache:
+            cache[key] = compute(self.M)
+        return cache[key]
 
     def without_error(self) -> Task:
         """The same task with r = 0: its solution with g is the projected g."""
         task = Task(self.M, np.zeros_like(self.r), self.damping)
-        if "row_factors" in self.__dict__:  # already computed: the same M
-            task.__dict__["row_factors"] = self.row_factors
+        task.__dict__["_factorisations"] = self.__dict__.setdefault("_factorisations", {})
         return task
 
 

@@ -49,11 +49,11 @@ _EPS = float(np.finfo(float).eps)
 
 
 class RowSpace(NamedTuple):
-    """The split of R^n level 1 makes: M's ``rank`` r (its singular values above ``rtol``
-    sigma_max) and ``nt`` = N^T (n - r, n), an orthonormal basis of its null space;
-    ``kappa`` = sigma_max / sigma_r (or an upper bound): N is accurate to about kappa eps."""
+    """The split of R^n level 1 makes: M's ``rank`` r (its singular values above the cut
+    rtol sigma_max of :func:`row_space`) and ``nt`` = N^T (n - r, n), an orthonormal basis of
+    its null space; ``kappa`` = sigma_max / sigma_r (or an upper bound): N is accurate to
+    about kappa eps."""
 
-    rtol: float
     rank: int
     nt: np.ndarray
     kappa: float
@@ -67,17 +67,17 @@ def row_space(M: np.ndarray, rtol: float, kernels: bool = True) -> RowSpace:
     a rotation (the same projector N N^T)."""
     k, n = M.shape
     if not k:
-        return RowSpace(rtol, 0, np.eye(n), 1.0)
+        return RowSpace(0, np.eye(n), 1.0)
     if kernels:
         nt = np.empty((n, n))
         try:
             rank, kappa = linalg.null_space_into(M, rtol, nt)
-            return RowSpace(rtol, rank, nt[rank:], kappa)
+            return RowSpace(rank, nt[rank:], kappa)
         except np.linalg.LinAlgError:  # gesdd did not converge: numpy's own error, below
             pass
     _, s, vt = np.linalg.svd(M)
     rank = int(np.count_nonzero(s > rtol * s[0])) if s[0] > 0.0 else 0
-    return RowSpace(rtol, rank, vt[rank:], float(s[0] / s[rank - 1]) if rank else 1.0)
+    return RowSpace(rank, vt[rank:], float(s[0] / s[rank - 1]) if rank else 1.0)
 
 
 def held_rows(hard: Hard, nt: np.ndarray, first: np.ndarray, free: np.ndarray, noise: float) -> Hard:
@@ -195,12 +195,6 @@ class Hqp:
 
     def _row_space(self, task: Task) -> RowSpace:
         """The task's :class:`RowSpace`, computed once for the task and its r = 0 twin (the
-        part due to g): kept in the task's ``row_factors`` slot, which
-        :meth:`~qpvfs.task.Task.without_error` hands to the twin."""
-        M = task.M
-        rtol = max(M.shape) * _EPS if self.rtol is None else self.rtol
-        cached = task.__dict__.get("row_factors")
-        if isinstance(cached, RowSpace) and cached.rtol == rtol:
-            return cached
-        split = task.__dict__["row_factors"] = row_space(M, rtol, self.kernels)
-        return split
+        part due to g, :meth:`~qpvfs.task.Task.factorisation`)."""
+        rtol = max(task.M.shape) * _EPS if self.rtol is None else self.rtol
+        return task.factorisation(("row_space", rtol, self.kernels), lambda M: row_space(M, rtol, self.kernels))
