@@ -8,8 +8,8 @@ constraints l <= C qdot <= u that :mod:`qpvfs.constraints` give.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -25,26 +25,29 @@ __all__ = ["Hard", "Task", "Term", "empty_task", "identity", "norm_task", "row_t
 Hard = tuple[np.ndarray, np.ndarray, np.ndarray] | None
 
 
-@dataclass(frozen=True)
 class Task:
     """Least-squares task min ||M qdot - r||^2 (M (m, n), r (m,)); ``damping`` > 0 makes it the
     single damped problem min ||M qdot - r||^2 + damping ||qdot - g||^2 in every formulation
-    (law (19))."""
+    (law (19)). A value: its arrays are read, never written (a task shares M and its
+    factorisations with its r = 0 twin); a plain class with slots, built once per QP (a
+    frozen dataclass costs twice as much)."""
 
-    M: np.ndarray
-    r: np.ndarray
-    damping: float = 0.0
+    __slots__ = ("M", "_factorisations", "damping", "r")
 
-    def __post_init__(self):
-        """The shapes every formulation reads (the compiled ones index M and r as given)."""
-        if self.M.ndim != 2 or self.r.shape != self.M.shape[:1]:
-            raise ShapeError(f"Task: M must be (m, n) and r (m,); got shapes {self.M.shape} and {self.r.shape}")
+    def __init__(self, M: np.ndarray, r: np.ndarray, damping: float = 0.0):
+        if M.ndim != 2 or r.shape != M.shape[:1]:  # what the compiled formulations index as given
+            raise ShapeError(f"Task: M must be (m, n) and r (m,); got shapes {M.shape} and {r.shape}")
+        self.M, self.r, self.damping = M, r, damping
+        self._factorisations = None
+
+    def __repr__(self) -> str:
+        return f"Task(M={self.M!r}, r={self.r!r}, damping={self.damping!r})"
 
     def factorisation(self, key, compute: Callable[[np.ndarray], object]):
         """``compute(M)``, computed once under ``key`` for this task and its r = 0 twin
         (:meth:`without_error`, of the same M): a formulation's factorisation of M (hqp's
         row space), shared by the command and its projector."""
-        cache = self.__dict__.setdefault("_factorisations", {})
+        cache = self._shared()
         if key not in cache:
             cache[key] = compute(self.M)
         return cache[key]
@@ -52,8 +55,13 @@ class Task:
     def without_error(self) -> Task:
         """The same task with r = 0: its solution with g is the projected g."""
         task = Task(self.M, np.zeros_like(self.r), self.damping)
-        task.__dict__["_factorisations"] = self.__dict__.setdefault("_factorisations", {})
+        task._factorisations = self._shared()
         return task
+
+    def _shared(self) -> dict:
+        if self._factorisations is None:
+            self._factorisations = {}
+        return self._factorisations
 
 
 @dataclass(frozen=True)
