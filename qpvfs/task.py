@@ -52,6 +52,10 @@ class Task:
             cache[key] = compute(self.M)
         return cache[key]
 
+    def factorised(self, key) -> bool:
+        """Whether :meth:`factorisation` holds ``key`` already."""
+        return self._factorisations is not None and key in self._factorisations
+
     def without_error(self) -> Task:
         """The same task with r = 0: its solution with g is the projected g."""
         task = Task(self.M, np.zeros_like(self.r), self.damping)

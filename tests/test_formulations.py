@@ -597,8 +597,10 @@ def test_hqp_factors_the_task_once_per_command(monkeypatch, reference):
     with numpy_reference() if reference else contextlib.nullcontext():
         law = get_law("classical", "hqp", "proxsuite")
         expected = get_law("classical")(J, e, None, g)
-        calls, row_space = [], hqp.row_space
+        calls, row_space, fused = [], hqp.row_space, hqp.linalg.cascade_parts_into
         monkeypatch.setattr(hqp, "row_space", lambda *a: calls.append(1) or row_space(*a))
+        # the kernels' split factorises in the kernel that also forms the parts
+        monkeypatch.setattr(hqp.linalg, "cascade_parts_into", lambda *a: calls.append(1) or fused(*a))
         qdot = law(J, e, None, g)
         task = law.law.terms(J, e, np.ones(4))[0].task
         law.formulation.solve(task, None)

@@ -437,3 +437,28 @@ def test_a_level_2_blocked_by_a_speed_box_is_verified(backend, tol, monkeypatch)
         except SolverError:
             failed += 1
     assert (failed >= 10) == (backend == "qpsolvers:quadprog")  # 21 to 25 of 40, by the QP data's rounding
+
+
+@pytest.mark.parametrize("rank", [0, 1, 4, 6])
+def test_the_kernels_split_is_the_references_at_every_rank(rank):
+    """Hqp.split on the kernels (level 1, then one kernel for the row space and both parts)
+    against the numpy reference's (row space, then the parts): the same parts to 1e-12, at
+    rank 0 (no row: (0, g) exactly), rank n (nothing left to g) and between; the row space
+    the kernel kept gives the reference's projector."""
+    rng = np.random.default_rng(20 + rank)
+    M = rng.standard_normal((8, rank)) @ rng.standard_normal((rank, 6)) if rank else np.zeros((8, 6))
+    task, g = Task(M, rng.standard_normal(8)), rng.standard_normal(6)
+    fast = Hqp(get_backend("proxsuite"))
+    with numpy_reference():
+        slow = Hqp(get_backend("proxsuite"))
+    for _ in range(2):  # the second call on the kept objects (the compiled QP path)
+        parts, expected = fast.split(Task(M, task.r), g), slow.split(Task(M, task.r), g)
+        for a, b in zip(parts, expected):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * (1.0 + np.abs(b).max()))
+    if rank == 0:
+        assert not parts[0].any() and np.array_equal(parts[1], g)
+    if rank == 6:
+        assert not parts[1].any()
+    split = Task(M, task.r)
+    fast.split(split, g)
+    np.testing.assert_allclose(fast.projector(split), slow.projector(Task(M, task.r)), rtol=0, atol=1e-12)

@@ -167,12 +167,16 @@ class Hqp:
         A damped task (one QP): the two QPs, without g and of its r = 0 twin with g."""
         if task.damping:
             return self.solve(task, None), self.solve(task.without_error(), g)
+        if self.kernels and not task.factorised(self._key(task)):
+            parts = self._kernel_split(task, g)
+            if parts is not None:
+                return parts
         split = self._row_space(task)
         r, n = split.rank, g.shape[0]
-        if not r or r == n:  # one QP: min ||qdot - g||^2, or level 1 alone
-            qdot = self.solve(task, g)
-            secondary = g.copy() if not r else np.zeros(n)
-            return qdot - secondary, secondary
+        if not r:  # no row: min ||qdot - g||^2, whose answer is g
+            return np.zeros(n), g.copy()
+        if r == n:  # level 1 alone
+            return self._first(task, None), np.zeros(n)
         first, nt = self._first(task, None), split.nt
         if self.kernels:
             return linalg.null_parts(nt, first, g)
@@ -193,8 +197,27 @@ class Hqp:
             return np.zeros(task.M.shape[1])
         return solve_task(self.backend, task, self.ridge, None, hard, fast=self.fast)
 
+    def _kernel_split(self, task: Task, g: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """:meth:`split` by one kernel after level 1 (:func:`~qpvfs.kernels.linalg.cascade_parts_into`:
+        the row space, kept for the projector, and both parts; at r = n the part due to g is
+        0; at r = 0, (0, g) as the reference's); None where gesdd did not converge (the
+        reference's error follows)."""
+        n = g.shape[0]
+        first, Nt, out = self._first(task, None), np.empty((n, n)), np.empty((2, n))
+        key = self._key(task)
+        try:
+            rank, kappa = linalg.cascade_parts_into(task.M, key[1], first, g, Nt, out)
+        except np.linalg.LinAlgError:
+            return None
+        task.factorisation(key, lambda M: RowSpace(rank, Nt[rank:], kappa))
+        return (out[0], out[1]) if rank else (np.zeros(n), g.copy())
+
+    def _key(self, task: Task) -> tuple:
+        """The task's :meth:`~qpvfs.task.Task.factorisation` key for its :class:`RowSpace`."""
+        return "row_space", max(task.M.shape) * _EPS if self.rtol is None else self.rtol, self.kernels
+
     def _row_space(self, task: Task) -> RowSpace:
         """The task's :class:`RowSpace`, computed once for the task and its r = 0 twin (the
         part due to g, :meth:`~qpvfs.task.Task.factorisation`)."""
-        rtol = max(task.M.shape) * _EPS if self.rtol is None else self.rtol
-        return task.factorisation(("row_space", rtol, self.kernels), lambda M: row_space(M, rtol, self.kernels))
+        key = self._key(task)
+        return task.factorisation(key, lambda M: row_space(M, key[1], self.kernels))

@@ -54,6 +54,7 @@ __all__ = [
     "KAPPA_QR",
     "OK",
     "blend_into",
+    "cascade_parts_into",
     "continuous_inverse_into",
     "continuous_operators_into",
     "damped_pinv_into",
@@ -667,6 +668,17 @@ def null_parts(Nt: np.ndarray, x: np.ndarray, g: np.ndarray):
             main[c] -= a * Nt[j, c]
             secondary[c] += b * Nt[j, c]
     return main, secondary
+
+
+@jit
+def cascade_parts_into(M: np.ndarray, rtol: float, first: np.ndarray, g: np.ndarray, Nt: np.ndarray, out: np.ndarray):
+    """An hqp cascade without hard rows once level 1 gave ``first`` (one call for
+    :meth:`qpvfs.formulations.hqp.Hqp.split`): Nt <- M's null space by :func:`null_space_into`
+    (rows r..), out[0], out[1] <- :func:`null_parts` (the main part first - N N^T first, the
+    part due to g N N^T g). Returns (r, kappa) as :func:`null_space_into`."""
+    r, kappa = null_space_into(M, rtol, Nt)
+    out[0], out[1] = null_parts(Nt[r:], first, g)
+    return r, kappa
 
 
 @jit
