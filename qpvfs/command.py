@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qpvfs.compiled import compiled
 from qpvfs.errors import QpvfsError
+from qpvfs.kernels.linalg import sum_into
 
 __all__ = ["Command", "Context", "guarded_command"]
 
@@ -67,9 +69,14 @@ def guarded_command(law: str, main: np.ndarray, secondary: np.ndarray | None, pr
     inf velocity."""
     if secondary is None:
         qdot, secondary = main, np.zeros(main.shape[0])
+        finite = np.isfinite(qdot).all()
+    elif compiled() and main.shape == secondary.shape and main.dtype == secondary.dtype == np.float64:
+        qdot = np.empty(main.shape[0])  # one kernel call, not three numpy ones
+        finite = sum_into(main, secondary, qdot)
     else:
         qdot = main + secondary
-    if not np.isfinite(qdot).all():
+        finite = np.isfinite(qdot).all()
+    if not finite:
         raise QpvfsError(f"law {law!r} produced a non-finite command {qdot}")
     return Command(qdot, secondary, projector)
 

@@ -150,6 +150,12 @@ class TestSingularSet:
             guarded_command("mine", np.array([1.0, np.inf]), None, np.eye(2))
         cmd = guarded_command("mine", np.array([1.0, 2.0]), None, np.eye(2))
         np.testing.assert_array_equal(cmd.secondary, [0.0, 0.0])
+        for main, secondary in (([1.0, np.nan], [0.0, 0.0]), ([1.0, 2.0], [-np.inf, 0.0]),
+                                ([1e308, 0.0], [1e308, 0.0])):  # the last: a sum that overflows
+            with pytest.raises(QpvfsError, match="law 'mine' produced a non-finite command"):
+                guarded_command("mine", np.array(main), np.array(secondary), np.eye(2))
+        cmd = guarded_command("mine", np.array([1e308, -2.0]), np.array([-1e308, 0.5]), np.eye(2))
+        np.testing.assert_array_equal(cmd.qdot, [0.0, -1.5])
 
     def test_command_is_read_only(self, rng):
         cmd = get_law("classical").command(rng.standard_normal((2, 6)), np.ones(2))

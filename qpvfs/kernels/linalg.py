@@ -69,6 +69,7 @@ __all__ = [
     "projector_into",
     "null_parts",
     "null_space_into",
+    "sum_into",
     "switching_weight",
     "task_in_range",
 ]
@@ -93,6 +94,17 @@ JACOBI_SWEEPS = 12
 _NORMAL = float(np.finfo(float).tiny)
 #: qpvfs.operators.NORM_RTOL (not imported: operators imports this module)
 NORM_RTOL = 1e-12
+
+
+@jit
+def sum_into(main: np.ndarray, secondary: np.ndarray, qdot: np.ndarray) -> bool:
+    """qdot <- main + secondary, the three of one length (numpy's sums); whether every entry
+    is finite (:func:`qpvfs.command.guarded_command`)."""
+    finite = True
+    for i in range(qdot.shape[0]):
+        qdot[i] = main[i] + secondary[i]
+        finite &= math.isfinite(qdot[i])
+    return finite
 
 
 @jit
