@@ -129,3 +129,31 @@ def test_a_backend_object_needs_no_registration(task, formulation):
     law = get_law("classical", formulation, KktBackend())
     np.testing.assert_allclose(law(*task), get_law("classical", formulation, "numpy")(*task), atol=1e-9)
     assert law.params["backend"] == "kkt"
+
+
+class DoubledError(Law):
+    """A law of one task, given as ``task``: the classical law on 2 e with half the gain."""
+
+    name, equation = "doubled_error", "003 (2) on 2 e"
+
+    def task(self, J, e, h):
+        return Task(h[:, None] * J, -(0.5 * self.gain) * (h * (2.0 * e)))
+
+
+@pytest.mark.parametrize(("formulation", "backend"), [*FORMULATIONS, ("wls", "proxsuite"), ("hqp", "proxsuite")])
+def test_a_law_given_by_its_task_is_derived_on_every_formulation(task, formulation, backend):
+    """A user law defining only ``task`` (no ``terms``): its terms are [Term(task)], and every
+    formulation, the QP ones through their path without the list of terms, gives the
+    classical law's command (the same task)."""
+    register_law(DoubledError)
+    try:
+        law = get_law("doubled_error", formulation, backend)
+        ref = get_law("classical", formulation, backend)
+        [term] = law.law.terms(*task[:3]) if formulation != "closed_form" else law.terms(*task[:3])
+        assert term.main == term.secondary == 1.0
+        for g in (None, task[3]):
+            cmd, expected = law.command(*task[:3], g), ref.command(*task[:3], g)
+            np.testing.assert_allclose(cmd.qdot, expected.qdot, atol=1e-10)
+            np.testing.assert_allclose(cmd.secondary, expected.secondary, atol=1e-10)
+    finally:
+        del LAWS["doubled_error"]
