@@ -167,8 +167,9 @@ class Hqp:
         A damped task (one QP): the two QPs, without g and of its r = 0 twin with g."""
         if task.damping:
             return self.solve(task, None), self.solve(task.without_error(), g)
-        if self.kernels and not task.factorised(self._key(task)):
-            parts = self._kernel_split(task, g)
+        key = self._key(task)
+        if self.kernels and not task.factorised(key):
+            parts = self._kernel_split(task, g, key)
             if parts is not None:
                 return parts
         split = self._row_space(task)
@@ -197,14 +198,13 @@ class Hqp:
             return np.zeros(task.M.shape[1])
         return solve_task(self.backend, task, self.ridge, None, hard, fast=self.fast)
 
-    def _kernel_split(self, task: Task, g: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    def _kernel_split(self, task: Task, g: np.ndarray, key: tuple) -> tuple[np.ndarray, np.ndarray] | None:
         """:meth:`split` by one kernel after level 1 (:func:`~qpvfs.kernels.linalg.cascade_parts_into`:
         the row space, kept for the projector, and both parts; at r = n the part due to g is
         0; at r = 0, (0, g) as the reference's); None where gesdd did not converge (the
-        reference's error follows)."""
+        reference's error follows). ``key``: the task's :meth:`_key`."""
         n = g.shape[0]
         first, Nt, out = self._first(task, None), np.empty((n, n)), np.empty((2, n))
-        key = self._key(task)
         try:
             rank, kappa = linalg.cascade_parts_into(task.M, key[1], first, g, Nt, out)
         except np.linalg.LinAlgError:
