@@ -1,4 +1,4 @@
-"""The ``qpvfs`` command: ``report``, ``classify``, ``bench``, ``run``, ``scenarios``, ``sweep``.
+"""The ``qpvfs`` command: ``report``, ``sensitivity``, ``classify``, ``bench``, ``run``, ``scenarios``, ``sweep``.
 
 Conventions (also in ``qpvfs --help``): exit status 0 on success, 1 when a run failed (a
 closed loop ended "diverged", a solver failed) or on an internal error, 2 on a usage or
@@ -18,7 +18,7 @@ import traceback
 from pathlib import Path
 
 from qpvfs import __version__
-from qpvfs.commands import add_run_parser, add_scenarios_parser
+from qpvfs.commands import add_run_parser, add_scenarios_parser, positive_int
 from qpvfs.errors import DomainError, QpvfsError, SolverError, WorkerError
 from qpvfs.sweep.command import add_sweep_parser
 
@@ -81,6 +81,34 @@ def _report(args: argparse.Namespace) -> list[dict]:
     from qpvfs.report import report
 
     return report(args.comparisons, args.out)
+
+
+def _sensitivity(args: argparse.Namespace) -> dict:
+    """Probe the comparisons under every variant; merge into ``out/sensitivity.json``, write its table."""
+    from rich.console import Console
+
+    from qpvfs.comparison import bundled_comparisons
+    from qpvfs.output import out_folder, write_atomic
+    from qpvfs.report.sensitivity import sensitivity_markdown
+    from qpvfs.sensitivity import SENSITIVITY_FILE, STACK_TABLE, load_sensitivity, merge, probe, select_variants
+
+    console = Console(stderr=True)
+    out = out_folder(args.out)
+    names = args.comparisons or [name for name, _ in bundled_comparisons()] + [STACK_TABLE]
+    variants = select_variants(args.variants.split(",") if args.variants else None)
+    console.print(f"probing {len(names)} comparisons under {len(variants)} variants "
+                  f"({', '.join(v.name for v in variants)}), {args.jobs} at once", soft_wrap=True)
+    document = probe(names, out, [v.name for v in variants], args.jobs,
+                     on_variant=lambda name, s: console.print(f"{name}: done in {s:.0f} s", soft_wrap=True))
+    document = merge(load_sensitivity(out) if args.comparisons else None, document)
+    write_atomic(out / SENSITIVITY_FILE, json.dumps(document, indent=2) + "\n")
+    write_atomic(out / "sensitivity.md", sensitivity_markdown(document))
+    chaotic = sum(e["chaotic"] for runs in document["comparisons"].values() for keys in runs.values()
+                  for e in keys.values())
+    print(f"wrote {out / SENSITIVITY_FILE} and {out / 'sensitivity.md'}: {chaotic} chaotic quantities, "
+          f"{sum(not e['verdict_golden'] for e in document.get(STACK_TABLE, {}).values())} Table I verdicts "
+          "not golden")
+    return document
 
 
 def _print_columns(console, title: str, header: list[str], rows: list[list[str]]) -> None:
@@ -185,6 +213,19 @@ def _parser() -> argparse.ArgumentParser:
                              "default: every bundled comparison, plus the Table I and summary reports")
     report.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: %(default)s)")
     report.set_defaults(func=_report)
+    sensitivity = add("sensitivity", help="re-run committed comparisons under other kernels and rounding; "
+                                          "write which quantities rounding moves and their golden tolerances")
+    sensitivity.add_argument("comparisons", nargs="*", metavar="COMPARISON",
+                             help="bundled comparison names, or stack_table1 (default: every one; those named "
+                                  "replace their entries in OUT/sensitivity.json)")
+    sensitivity.add_argument("--variants", metavar="NAME,...",
+                             help="comma-separated variants of qpvfs.sensitivity.VARIANTS (default: every one "
+                                  "this CPU can run)")
+    sensitivity.add_argument("--jobs", type=positive_int, default=2, help="variants run at once (default: %(default)s)")
+    sensitivity.add_argument("--out", type=Path, default=Path("reports"),
+                             help="the reports folder holding the committed metrics.json files; "
+                                  "OUT/sensitivity.json and OUT/sensitivity.md are written (default: %(default)s)")
+    sensitivity.set_defaults(func=_sensitivity)
     classify = add("classify", help="measure Table I of seed 000 in every formulation")
     classify.add_argument("--stack", action="store_true",
                           help="measure the Table I of a two-level stack of tasks instead (qpvfs.hierarchy)")

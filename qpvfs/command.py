@@ -74,7 +74,8 @@ def guarded_command(law: str, main: np.ndarray, secondary: np.ndarray | None, pr
         qdot = np.empty(main.shape[0])  # one kernel call, not three numpy ones
         finite = sum_into(main, secondary, qdot)
     else:
-        qdot = main + secondary
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is the error below, not a warning
+            qdot = main + secondary
         finite = np.isfinite(qdot).all()
     if not finite:
         raise QpvfsError(f"law {law!r} produced a non-finite command {qdot}")

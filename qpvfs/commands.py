@@ -14,13 +14,14 @@ from qpvfs.metrics import convergence
 from qpvfs.scenario import bundled_scenarios, load_scenario
 from qpvfs.simulate import run_scenario
 
-__all__ = ["add_run_parser", "add_scenarios_parser", "run_command", "scenarios_command"]
+__all__ = ["add_run_parser", "add_scenarios_parser", "positive_int", "run_command", "scenarios_command"]
 
 #: Runs with more iterations than this (all laws together) show a progress bar.
 PROGRESS_ITERATIONS = 5000
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1."""
     if not text.isdigit() or int(text) < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1; got {text!r}")
     return int(text)
@@ -34,7 +35,7 @@ def add_run_parser(subparsers, **kwargs) -> argparse.ArgumentParser:
     parser.add_argument("--law", action="append", metavar="NAME",
                         help="run only this label or registry law name (repeatable; default: every run)")
     parser.add_argument("--out", type=Path, help="output directory (default: out/<scenario>)")
-    parser.add_argument("--iterations", type=_positive_int, help="horizon (default: the scenario's control.iterations)")
+    parser.add_argument("--iterations", type=positive_int, help="horizon (default: the scenario's control.iterations)")
     parser.set_defaults(func=run_command)
     return parser
 

@@ -53,8 +53,9 @@ class BackendError(QpvfsError):
 
 
 class WorkerError(QpvfsError, RuntimeError):
-    """A worker process of a parallel sweep died (killed, out of memory, a crash); what
-    the sweep had written stays on disk, and rerunning the command resumes it."""
+    """A worker process died or failed: of a parallel sweep (killed, out of memory, a crash;
+    what the sweep had written stays on disk, and rerunning the command resumes it), or a
+    variant's process of the sensitivity probe (its last lines of stderr in the message)."""
 
 
 class SolverError(QpvfsError, RuntimeError):

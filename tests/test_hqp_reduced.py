@@ -11,7 +11,7 @@ from test_backends import backend_params
 
 from qpvfs.backends import QP, get_backend
 from qpvfs.backends.problem import MAX_QP_MAGNITUDE
-from qpvfs.compiled import numpy_reference
+from qpvfs.compiled import compiled, numpy_reference
 from qpvfs.errors import SolverError
 from qpvfs.formulations import hqp
 from qpvfs.formulations.hqp import Hqp, held_rows, row_space
@@ -381,6 +381,7 @@ def test_split_and_projector(reference):
         assert not formulation.projector(full).any() and not formulation.split(full, rng.standard_normal(6))[1].any()
 
 
+@pytest.mark.skipif(not compiled(), reason="QPVFS_KERNELS=numpy: no kernels to compare with")
 @pytest.mark.parametrize("backend", backend_params(["proxsuite", "qpsolvers:quadprog"]))
 def test_the_kernels_and_the_reference_give_the_same_commands(backend):
     """The law's command on the kernels and on QPVFS_KERNELS=numpy, to 1e-12 of 1 + ||qdot||:

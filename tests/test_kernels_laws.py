@@ -23,7 +23,7 @@ from qpvfs import (
     projector,
     switched_projector,
 )
-from qpvfs.compiled import numpy_reference
+from qpvfs.compiled import compiled, numpy_reference
 from qpvfs.errors import BufferTooLargeError, QpvfsError
 from qpvfs.kernels import linalg
 from qpvfs.laws import LAWS, get_law
@@ -327,6 +327,7 @@ def test_the_agreement_with_the_reference_grows_as_kappa_eps(k, n):
             check(a.projector, b.projector, 64 + 8 * kappa_law, 1.0)
 
 
+@pytest.mark.skipif(not compiled(), reason="QPVFS_KERNELS=numpy: no kernels to compare with")
 def test_command_into_writes_the_kernels_command_or_declines(rng):
     # the closed loop's call: the kernel into its buffers; False for a law on the reference
     # or a declining kernel (then command_unchecked decides, with the reference's error)
@@ -343,6 +344,7 @@ def test_command_into_writes_the_kernels_command_or_declines(rng):
     assert not norm.command_into(big, np.array([1e10, 1.0]), np.ones(2), None, n2, np.empty(2), np.empty((2, 2)))
 
 
+@pytest.mark.skipif(not compiled(), reason="QPVFS_KERNELS=numpy: no kernels to compare with")
 def test_a_law_built_on_the_reference_keeps_it(monkeypatch, rng):
     from qpvfs.kernels import laws as kernels
 

@@ -3,12 +3,16 @@
 Stage by stage on seeded random inputs (projection, activation (48), L of every interaction
 mode, J = L cJc, the SE(3) exponential against pinocchio.exp6, the arm's limited
 integration), then iteration by iteration on every run of every bundled scenario: from the
-same state, both paths log the same row to 1e-12, and the free-running trajectories agree
-to 1e-12 or, where the servo itself amplifies rounding (the norm laws near convergence,
-(19) at eta = 1e-9), no worse than the reference does from a start moved by one rounding.
+same state, both paths log the same row to 1e-12 or, where the one-step map is
+ill-conditioned, no farther than the reference moves at that state when only its rounding
+changes; and the free-running trajectories agree to 1e-12 or, where the servo itself
+amplifies rounding (the norm laws near convergence, (19) at eta = 1e-9), no worse than the
+reference does from a start moved by one ulp. Every OpenBLAS kernel (OPENBLAS_CORETYPE)
+rounds differently: the bounds are the reference's own sensitivity, not a tolerance.
 """
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pinocchio as pin
@@ -199,39 +203,114 @@ def _set_state(loop, state):
         loop.robot.cMo = state
 
 
+def _stepped(loop, states=None):
+    """``loop`` stepped ITERATIONS times, iteration i from ``states[i]`` (None: from where the
+    previous one left it): its log, one row per iteration (the row's quantities, ||e||, the
+    projector and cMo, the behind flags, the state after the step), and the states it
+    stepped from."""
+    homogeneous = (lambda x: x) if loop.robot.joint_space else (lambda M: M.homogeneous)
+    before, norms, after = [], [], []
+    for i in range(ITERATIONS):
+        if states is not None:
+            _set_state(loop, states[i])
+        before.append(_state(loop))
+        norms.append([loop.step(i)])
+        after.append(homogeneous(_state(loop)).ravel())
+    log = {key: loop._rows[:, cols] for key, cols in loop._columns.items() if key != "law_us"}
+    log.update({"||e||": np.array(norms), "projector and cMo": loop._derived, "behind": loop._behind.astype(float),
+                "state after": np.array(after)})
+    return log, before
+
+
+def _reversed_points(scenario):
+    """The same servo with the target points in reverse order: other sums, a pure rounding change."""
+    return dataclasses.replace(scenario, points=scenario.points[::-1].copy())
+
+
+def _points_in_order(log, p):
+    """A log of :func:`_reversed_points` with its feature columns put back in order (in place)."""
+    for key in ("e", "s", "h", "behind"):
+        a = log[key]
+        log[key] = a.reshape(len(a), p, -1)[:, ::-1].reshape(a.shape)
+
+
+def _one_step_spread(scenario, label, states, reference):
+    """How far the reference's log of iteration i moves, the largest |difference| over each
+    row of each key, when it is stepped from the same ``states`` with only its rounding
+    changed: the target points reversed, and the state moved by one ulp toward +inf and toward
+    -inf (every joint of q, or every coordinate of cMo's translation)."""
+    def ulp(state, toward):
+        if isinstance(state, np.ndarray):
+            return np.nextafter(state, toward)
+        return pin.SE3(state.rotation, np.nextafter(state.translation, toward))
+
+    flipped = _reversed_points(scenario)
+    with numpy_reference():
+        others = [_stepped(ClosedLoop(flipped, flipped.run(label), ITERATIONS), states)[0]]
+        others += [_stepped(ClosedLoop(scenario, scenario.run(label), ITERATIONS), [ulp(s, toward) for s in states])[0]
+                   for toward in (np.inf, -np.inf)]
+    _points_in_order(others[0], scenario.points.shape[0])
+    return {key: np.max([np.abs(o[key] - expected).max(axis=1) for o in others], axis=0)
+            for key, expected in reference.items()}
+
+
+def _beyond_one_step_spread(scenario, label, states, mine, theirs):
+    """The keys, iterations and largest error / allowed of ``mine`` (a log stepped from
+    ``states``) against ``theirs`` (the reference's, stepped from the same states), row by
+    row (iteration) of each key: allowed = RTOL max(1, |theirs[key]|_inf) or, where an ill-
+    conditioned one-step map makes a row exceed that, 10x the reference's
+    :func:`_one_step_spread` at that row. The extra loops run only when a row exceeds RTOL."""
+    spread, beyond = None, {}
+    for key, expected in theirs.items():
+        error = np.abs(mine[key] - expected).max(axis=1)
+        allowed = np.full(len(error), RTOL * max(1.0, np.abs(expected).max(initial=0.0)))
+        if (error > allowed).any():
+            spread = _one_step_spread(scenario, label, states, theirs) if spread is None else spread
+            allowed = np.maximum(allowed, 10 * spread[key])
+            if (error > allowed).any():
+                beyond[key] = np.flatnonzero(error > allowed).tolist(), float((error / allowed).max())
+    return beyond
+
+
 @pytest.mark.parametrize(("name", "label"), RUNS)
 def test_every_bundled_run_logs_the_reference_row_from_the_same_state(name, label):
+    """Each iteration from the fast loop's state, both log the same row to RTOL or, at an
+    ill-conditioned state (the continuous inverse near a re-entering point, the adaptive
+    large projection: 1e-10 under some OpenBLAS kernels), within 10x the reference's own
+    one-step spread there."""
     scenario, fast, reference = _loops(name, label)
-    norms, after = [], []
-    for i in range(ITERATIONS):
-        _set_state(reference, _state(fast))
-        norms.append((fast.step(i), reference.step(i)))
-        after.append((_state(fast), _state(reference)))
-    norms = np.array(norms)
-    _close(norms[:, 0], norms[:, 1], err_msg="||e||")
-    for key, cols in fast._columns.items():
-        if key != "law_us":
-            _close(fast._rows[:, cols], reference._rows[:, cols], err_msg=key)
-    _close(fast._derived, reference._derived, err_msg="projector and cMo")
-    np.testing.assert_array_equal(fast._behind, reference._behind)
-    homogeneous = (lambda x: x) if fast.robot.joint_space else (lambda M: M.homogeneous)
-    for i, (mine, theirs) in enumerate(after):
-        _close(homogeneous(mine), homogeneous(theirs), err_msg=f"state after iteration {i}")
+    mine, states = _stepped(fast)
+    assert not _beyond_one_step_spread(scenario, label, states, mine, _stepped(reference, states)[0])
+
+
+def test_the_one_step_spread_still_catches_a_wrong_kernel():
+    """The bound of the test above is not vacuous: on a run where the reference's one-step
+    spread of qdot reaches 1e-7 at one iteration (the adaptive large projection; 1e-15 at
+    the median one), a command off by 1e-6 relative, or one of its signs flipped, is caught
+    at 299 or 300 of the 300 iterations."""
+    scenario = dataclasses.replace(load_scenario("seed003_case3_panda"), stop_at_tolerance=False)
+    label = "large_projection_adaptive"
+    with numpy_reference():
+        theirs, states = _stepped(ClosedLoop(scenario, scenario.run(label), ITERATIONS))
+    flipped = theirs["qdot"].copy()
+    flipped[:, 0] *= -1
+    for qdot in (theirs["qdot"] * (1 + 1e-6), flipped):
+        beyond = _beyond_one_step_spread(scenario, label, states, dict(theirs, qdot=qdot), theirs)
+        assert len(beyond["qdot"][0]) >= 0.9 * ITERATIONS, beyond
 
 
 def _rounding_spread(scenario, run, reference):
     """How far the reference moves, key by key, when only its rounding changes: from a start
-    moved by a few roundings (1e-16 m), and with the target points in reverse order (the same
-    servo, other sums; the feature columns put back in order)."""
-    nudged = dataclasses.replace(scenario, initial=pin.SE3(scenario.initial.rotation,
-                                                           scenario.initial.translation + [1e-16, 0.0, 0.0]))
-    reversed_points = dataclasses.replace(scenario, points=scenario.points[::-1].copy())
-    p = scenario.points.shape[0]
+    whose translation is moved by one ulp toward +inf or -inf along each axis, and with the
+    target points reversed (the feature columns put back in order)."""
+    starts = []
+    for axis, toward in itertools.product(range(3), (np.inf, -np.inf)):
+        t = scenario.initial.translation.copy()
+        t[axis] = np.nextafter(t[axis], toward)
+        starts.append(dataclasses.replace(scenario, initial=pin.SE3(scenario.initial.rotation, t)))
     with numpy_reference():
-        others = [simulate(nudged, run, ITERATIONS).trajectory, simulate(reversed_points, run, ITERATIONS).trajectory]
-    for key in ("e", "s", "h", "behind"):
-        a = others[1][key]
-        others[1][key] = a.reshape(len(a), p, -1)[:, ::-1].reshape(a.shape)
+        others = [simulate(start, run, ITERATIONS).trajectory for start in [*starts, _reversed_points(scenario)]]
+    _points_in_order(others[-1], scenario.points.shape[0])
     return {key: max(np.abs(o[key].astype(float) - reference[key]).max(initial=0.0) for o in others)
             for key in reference}
 

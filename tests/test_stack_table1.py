@@ -13,7 +13,6 @@ from hypothesis import strategies as st
 from strategies import fuzz_settings
 
 from qpvfs.classify import SWEEP, activation_sweep, command_sweep, max_rate
-from qpvfs.compiled import compiled
 from qpvfs.errors import DomainError, QpvfsError, ShapeError, UnknownNameError
 from qpvfs.hierarchy import (
     STACK_CASES,
@@ -29,9 +28,9 @@ from qpvfs.hierarchy import (
 )
 from qpvfs.laws import get_law
 from qpvfs.report.stack_table_i import CAUSES, cause, stack_table1_causes, write_stack_table1_report
+from qpvfs.sensitivity import load_sensitivity, table_cells, table_mismatches
 
 REPORT = Path(__file__).resolve().parents[1] / "reports" / "stack_table1"
-RATE_TOLERANCE = {"rtol": 1e-6, "atol": 0.0}
 
 
 @pytest.fixture(scope="module")
@@ -198,23 +197,11 @@ def test_every_discontinuous_or_failed_cell_is_named_with_a_cause(measured):
 
 # The committed report (golden data).
 
-def _arrays(table: dict) -> dict[str, np.ndarray]:
-    return {f"{key} {label}": np.array([cell.get("rate", np.nan) for cell in row.values()])
-            for key, t in table.items() for label, row in t.items()}
-
-
-def test_the_measured_table_matches_the_committed_report(measured, ndarrays_regression, tmp_path):
-    golden = json.loads((REPORT / "metrics.json").read_text())["measured"]
-    verdicts = {(k, label, c): cell.get("verdict", "failed") for k, t in golden.items() for label, r in t.items()
-                for c, cell in r.items()}
-    assert {(k, label, c): cell.get("verdict", "failed") for k, t in measured.items() for label, r in t.items()
-            for c, cell in r.items()} == verdicts
-    if not compiled():  # the rates at the grid's finest steps carry the kernels' rounding (verdicts do not)
-        pytest.skip("the committed rates are the numba kernels'; QPVFS_KERNELS=numpy")
-    expected = tmp_path / "stack_table1.npz"
-    np.savez(expected, **_arrays(golden))
-    ndarrays_regression.check(_arrays(measured), fullpath=expected,
-                              default_tolerance=RATE_TOLERANCE)
+def test_the_measured_table_matches_the_committed_report(measured):
+    # verdicts exactly and rates to 1e-6, but where the sensitivity probe measured rounding
+    # moving a rate (reports/sensitivity.json): a verdict near the cut is not compared
+    golden = table_cells(json.loads((REPORT / "metrics.json").read_text())["measured"])
+    assert table_mismatches(table_cells(measured), golden, load_sensitivity(REPORT.parent)) == []
 
 
 def test_the_report_names_the_cases_and_every_cause(measured, tmp_path, monkeypatch):

@@ -12,8 +12,10 @@ from qpvfs.comparison import Comparison, run_metrics
 from qpvfs.metrics import METRICS
 from qpvfs.output import inside, staged_folder
 from qpvfs.report.io import json_text
-from qpvfs.report.tables import (columns, csv_text, markdown_table, metrics_rows, page_header, timing_columns,
-                                 timings_header)
+from qpvfs.report.sensitivity import CHAOTIC_MARK, chaotic_keys, chaotic_lines
+from qpvfs.report.tables import (columns, csv_text, format_cell, markdown_table, metrics_rows, page_header,
+                                 timing_columns, timings_header)
+from qpvfs.sensitivity import load_sensitivity
 from qpvfs.simulate import RunResult
 
 __all__ = ["STACK_FIGURES", "TIE_RTOL", "finding", "tied", "write_comparison_report"]
@@ -156,6 +158,7 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
     timing_header, timing_rows = metrics_rows(runs, timing_columns())
     arm = comparison.scenario.robot.kind != "free_camera"
     stack = _is_stack(r.trajectory for r in results if r.iterations)
+    sensitivity = load_sensitivity(out)
     with staged_folder(inside(out, comparison.name)) as folder:
         figures = _figures(comparison, results, folder)
         inside(folder, "metrics.json").write_text(json_text(reproducible))
@@ -172,7 +175,7 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             f"Scenario `{comparison.scenario.name}` ({comparison.scenario.description}); "
             f"dt = {comparison.scenario.dt} s, tolerance ‖e‖ < {comparison.scenario.tolerance}.", "",
             f"**Finding.** {document['finding']}.", "",
-            "## Metrics", "", markdown_table(header, rows, [None] + [c.format for c in columns()]), "",
+            "## Metrics", "", markdown_table(header, _marked(rows, chaotic_keys(sensitivity, comparison.name))), "",
             f"Peak accel is max ‖Δq̇‖/dt, {_accel_unit(arm)}; at events, over the buffer transits of "
             f"{_transits_text(stack)}, widened by {comparison.window} iterations. "
             "Chattering counts the reversals of q̇: (component, iteration) pairs where q̇_j turns back with "
@@ -182,6 +185,7 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             "than the command (velocity or position limits). Findings treat values within "
             f"{TIE_RTOL:.0%} of the best as a tie. The law's cost per iteration on the machine that "
             "ran this report: [timings.md](timings.md).", "",
+            *chaotic_lines(sensitivity, comparison.name),
             *_failures(runs),
             *(_events_section(results, comparison.window, arm) if stack else []),
             "## Figures", "",
@@ -191,6 +195,14 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             lines += [f"![{name}]({name}.png)", "", f"*Figure {number}. {caption(name, arm, buffer)}*", ""]
         inside(folder, "report.md").write_text("\n".join(lines))
     return document
+
+
+def _marked(rows: list[list], chaotic: dict[str, dict]) -> list[list[str]]:
+    """The metrics table's cells as text, :data:`CHAOTIC_MARK` after each chaotic one."""
+    keys = [None] + [".".join(c.path) for c in columns()]
+    formats = [format_cell] + [c.format or format_cell for c in columns()]
+    return [[f(value) + (CHAOTIC_MARK if key in chaotic.get(row[0], {}) else "")
+             for f, key, value in zip(formats, keys, row)] for row in rows]
 
 
 def _transits_text(stack: bool) -> str:

@@ -7,7 +7,9 @@ from pathlib import Path
 
 from qpvfs.output import inside, staged_folder
 from qpvfs.report.io import json_text
+from qpvfs.report.sensitivity import CHAOTIC_MARK
 from qpvfs.report.tables import markdown_table, page_header
+from qpvfs.sensitivity import STACK_TABLE, load_sensitivity
 
 __all__ = ["CAUSES", "cause", "stack_table1_causes", "write_stack_table1_report"]
 
@@ -85,21 +87,23 @@ def _summary(label: str, row: dict) -> str:
     return f"{label} (closed form) continuous only in {', '.join(smooth) or 'no case'}"
 
 
-def _cell(cell: dict) -> str:
+def _cell(cell: dict, undecided: bool = False) -> str:
     if "error" in cell:
         return "failed"
     mark = "" if cell["theory"] in (None, cell["verdict"]) else " **≠ theory**"
     off = "" if cell["deviation"] is None else f"; Δ {cell['deviation']:.1g}"
-    return f"{cell['verdict']} ({cell['rate']:.2g}{off}){mark}"
+    return f"{cell['verdict']} ({cell['rate']:.2g}{off}){mark}" + (CHAOTIC_MARK if undecided else "")
 
 
-def _tables(measured: dict) -> list[str]:
-    """One table per formulation: a row per case, a column per method."""
+def _tables(measured: dict, undecided: set[str]) -> list[str]:
+    """One table per formulation: a row per case, a column per method; the cells of
+    ``undecided`` (:func:`qpvfs.sensitivity.table_cells` keys) marked."""
     lines = []
     for key, table in measured.items():
         labels = list(table)
         cases = list(next(iter(table.values())))
-        rows = [[case, *(_cell(table[label][case]) for label in labels)] for case in cases]
+        rows = [[case, *(_cell(table[label][case], f"{key} | {label} | {case}" in undecided) for label in labels)]
+                for case in cases]
         lines += [f"### {key}", "", markdown_table(["case", *labels], rows, [str] * (len(labels) + 1)), ""]
     return lines
 
@@ -129,6 +133,8 @@ def write_stack_table1_report(out: Path, env: dict) -> dict:
     from qpvfs.hierarchy.table_i import STACK_CASES, STACK_ETA, STACK_SWEEP, STACK_THEORY, stack_table
 
     measured = stack_table()
+    sensitivity = load_sensitivity(out).get(STACK_TABLE, {})
+    undecided = {cell for cell, entry in sensitivity.items() if not entry["verdict_golden"]}
     causes = stack_table1_causes(measured)
     cells = [(label, cell) for table in measured.values() for label, row in table.items() for cell in row.values()]
     checked = [(label, cell) for label, cell in cells if cell["theory"] and "error" not in cell]
@@ -180,7 +186,11 @@ def write_stack_table1_report(out: Path, env: dict) -> dict:
         "((40) over the stack), is continuous in every activation; intermediate has no activation in J~_i. The damped variants are predicted as their undamped method (seed 000 Sec. "
         "IV-D: the damping only smooths a band of width about eta); weighted has no prediction.", "",
         markdown_table(["case", *STACK_THEORY], theory, [str] * (len(STACK_THEORY) + 1)), "",
-        "## Measured", "", *_tables(measured),
+        "## Measured", "", *_tables(measured, undecided),
+        *([f"Verdicts marked{CHAOTIC_MARK} sit at the cut: under the sensitivity probe's variants (other BLAS "
+           "kernels, the numpy reference kernels; [../sensitivity.md](../sensitivity.md)) their rate moves by more "
+           "than a tenth of its distance to the cut, so the verdict depends on the CPU and is not golden "
+           "(a refined grid decides it).", ""] if undecided else []),
         "## Distance from the closed form", "",
         "The largest Δ of each QP formulation over the cases where the method's closed form is continuous (where "
         "the two must agree; the case named), and the cases where the formulation fails.", "",
