@@ -16,12 +16,13 @@ file) is safe; in a working copy, after editing ``qpvfs/kernels/linalg.py`` alon
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 from qpvfs.errors import DomainError
 
-__all__ = ["KERNELS_ENV", "compiled", "jit", "numpy_reference"]
+__all__ = ["COMPILING_MESSAGE", "KERNELS_ENV", "compiled", "jit", "numpy_reference"]
 
 KERNELS_ENV = "QPVFS_KERNELS"
 """Environment variable choosing the kernels: ``numba`` (default) or ``numpy``."""
@@ -53,8 +54,37 @@ def numpy_reference() -> Iterator[None]:
         _state["compiled"] = before
 
 
+#: The line printed on stderr, once per process, when a kernel is compiled rather than
+#: loaded from the cache (a first run, or a first run after an upgrade).
+COMPILING_MESSAGE = "qpvfs: compiling kernels (first run only; later runs load them from the cache)"
+
+
 def jit(function: Callable) -> Callable:
-    """``numba.njit`` with the on-disk cache, for the kernels of the fast path."""
+    """``numba.njit`` with the on-disk cache, for the kernels of the fast path; the first
+    compilation of the process says so on stderr (:data:`COMPILING_MESSAGE`), terminal or not."""
     import numba
 
+    _announce_compilation()
     return numba.njit(cache=True, nogil=True)(function)
+
+
+def _announce_compilation() -> None:
+    """Register, once, the listener of numba's compile events (a cache miss: a load from
+    the cache is no such event) that prints :data:`COMPILING_MESSAGE` at the first one."""
+    if _state.get("listener") is not None:
+        return
+    from numba.core import event
+
+    class FirstCompilation(event.Listener):
+        said = False
+
+        def on_start(self, data):
+            if not self.said:
+                self.said = True
+                print(COMPILING_MESSAGE, file=sys.stderr, flush=True)
+
+        def on_end(self, data):
+            pass
+
+    _state["listener"] = FirstCompilation()
+    event.register("numba:compile", _state["listener"])

@@ -21,6 +21,7 @@ builds one from a :class:`Constraint` or a dict ``{"kind": ..., **params}`` (sce
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping
 from typing import ClassVar
 
@@ -29,7 +30,7 @@ import numpy as np
 from qpvfs.command import Context
 from qpvfs.errors import DomainError, ShapeError, UnknownNameError
 from qpvfs.task import Hard
-from qpvfs.validation import as_vector, check_positive
+from qpvfs.validation import as_vector, check_positive, frozen_copy
 
 __all__ = [
     "CONSTRAINTS",
@@ -44,7 +45,8 @@ __all__ = [
 
 
 class Constraint:
-    """Base class: parameters checked once, at construction; :meth:`rows` at each call.
+    """Base class: parameters copied and checked once, at construction (its arrays read-only
+    copies); :meth:`rows` at each call.
 
     Subclasses set ``kind``, ``defaults`` (parameter -> default; None: required), ``needs``
     (the :class:`Context` fields read), and implement :meth:`_check_params` (the checked
@@ -60,8 +62,9 @@ class Constraint:
         if unknown:
             raise DomainError(f"constraint {self.kind!r} has no parameter {unknown[0]!r}; "
                               f"its parameters are {sorted(self.defaults)}")
-        self.params = {**self.defaults, **params}
-        vars(self).update(self._check_params(self.params))
+        self.params = copy.deepcopy({**self.defaults, **params})  # its own: the caller's may change
+        checked = self._check_params(self.params)
+        vars(self).update({k: frozen_copy(v) if isinstance(v, np.ndarray) else v for k, v in checked.items()})
 
     def _check_params(self, params: dict) -> dict:
         """The parameters, checked: name -> value."""

@@ -37,6 +37,8 @@ __all__ = [
     "check_positive",
     "check_real",
     "check_thresholds",
+    "frozen_copy",
+    "is_canonical",
 ]
 
 #: Largest accepted magnitude of any array entry or scalar argument. Degree-4 products of
@@ -57,10 +59,18 @@ def _is_real(x) -> bool:
     return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
 
 
+def is_canonical(a) -> bool:
+    """Whether ``a`` is the one array type the kernels are compiled for: a numpy array of
+    native float64, C-contiguous, aligned and writeable (taken as it is, never copied)."""
+    return type(a) is np.ndarray and a.dtype == _FLOAT and a.flags.carray
+
+
 def as_float_array(name: str, value) -> np.ndarray:
     """``value`` as a float array of any shape (not checked finite): real numbers only; a
-    complex, bool or string entry is refused, never truncated or parsed."""
-    if type(value) is np.ndarray and value.dtype == _FLOAT:  # the common case, as is
+    complex, bool or string entry is refused, never truncated or parsed. Any layout comes
+    back :func:`is_canonical` (a strided, Fortran-ordered, read-only, byte-swapped, float32
+    or integer array as a float64 copy), so that no kernel compiles again for it."""
+    if is_canonical(value):  # the common case, as is
         return value
     try:
         a = np.asarray(value)
@@ -70,7 +80,15 @@ def as_float_array(name: str, value) -> np.ndarray:
         a = None
     if a is None or a.dtype.kind not in _REAL_KINDS:
         raise DomainError(f"{name} must be a real number or an array of real numbers; got {value!r}")
-    return a.astype(float, copy=False)
+    return np.require(a, dtype=_FLOAT, requirements="CAW")
+
+
+def frozen_copy(a: np.ndarray) -> np.ndarray:
+    """A read-only copy of the array ``a``: data that an object owns, which neither the
+    caller who passed it nor anyone reading it can change afterwards."""
+    out = np.array(a, copy=True)
+    out.setflags(write=False)
+    return out
 
 
 def _index(a: np.ndarray, flat: int) -> str:
@@ -184,13 +202,13 @@ def check_task(J, e, h, g):
 
 
 def _vector(a, size: int) -> bool:
-    return type(a) is np.ndarray and a.dtype == _FLOAT and a.shape == (size,)
+    return is_canonical(a) and a.shape == (size,)
 
 
 def _valid_task(J, e, h, g) -> bool:
     """Whether float64 arrays J, e, h, g pass :func:`check_task` (one kernel pass); False
     for anything else, which then goes through the checks that name the fault."""
-    if not (type(J) is np.ndarray and J.dtype == _FLOAT and J.ndim == 2 and J.shape[1]):
+    if not (is_canonical(J) and J.ndim == 2 and J.shape[1]):
         return False
     k, n = J.shape
     return (_vector(e, k) and (h is None or _vector(h, k)) and (g is None or _vector(g, n))

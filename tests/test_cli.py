@@ -12,6 +12,7 @@ import pytest
 
 from qpvfs import __version__
 from qpvfs.cli import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE, main
+from qpvfs.compiled import COMPILING_MESSAGE
 from qpvfs.errors import SolverError
 from qpvfs.scenario import RunSpec, find_scenario
 
@@ -184,7 +185,8 @@ def test_the_installed_script_runs_a_scenario(tmp_path):
         pytest.skip("no qpvfs script next to this Python")
     done = subprocess.run([str(script), "run", "seed003_case1", "--law", "classical", "--iterations", "3",
                            "--out", "out"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
-    assert (done.returncode, done.stderr) == (EXIT_OK, "")
+    quiet = done.stderr.replace(COMPILING_MESSAGE + "\n", "", 1)  # said where a kernel is not cached yet
+    assert (done.returncode, quiet) == (EXIT_OK, "")
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["classical.npz", "classical_gain_norm.npz"]
 
 

@@ -144,3 +144,30 @@ def test_activation_sweep_known_values():
     np.testing.assert_allclose(qdots[0], get_law("no_approx")(J, E), atol=1e-15)
     np.testing.assert_allclose(qdots[1], get_law("no_approx")(J, E, [1.0, 0.0]), atol=1e-15)
     assert max_rate([1.0, 0.0], qdots) == pytest.approx(np.linalg.norm(qdots[1] - qdots[0]))
+
+
+@pytest.mark.parametrize("ridge", ["x", -1.0, float("nan"), float("inf"), None])
+def test_a_bad_ridge_is_refused_on_every_hqp_backend(ridge):
+    from qpvfs.hierarchy import get_stack
+
+    for backend in ("daqp", "proxsuite"):  # daqp's native hierarchy reads no ridge, but checks it
+        with pytest.raises(DomainError, match=r"^ridge must be"):
+            get_stack("classical", "hqp", backend, ridge=ridge)
+
+
+def test_se3_to_pose_names_what_is_not_a_pose():
+    from qpvfs.robots import se3_to_pose
+
+    with pytest.raises(DomainError, match=r"^M must be a pinocchio.SE3; got None"):
+        se3_to_pose(None)
+
+
+@pytest.mark.parametrize("name", ["large_projection", "large_projection_adaptive"])
+@pytest.mark.parametrize(("formulation", "backend"), [("hqp", "qpsolvers:quadprog"), ("wls", "proxsuite")])
+def test_a_projector_within_hard_rows_is_read_where_its_term_ends_without_g(name, formulation, backend):
+    # the large projection's g term has no main part: without g, its projector is read at
+    # its own constrained solve; the decrease row inactive there, it is the law's own
+    rng = np.random.default_rng(3)
+    J, e = rng.standard_normal((8, 6)), rng.standard_normal(8)
+    constrained = get_law(name, formulation, backend, constraints=[{"kind": "error_decrease"}]).command(J, e)
+    np.testing.assert_allclose(constrained.projector, get_law(name).command(J, e).projector, atol=1e-12)

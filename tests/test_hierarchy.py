@@ -541,3 +541,19 @@ def test_the_null_projector_of_the_rows_held_is_the_reference_s(shape, rank):
     np.testing.assert_allclose(fast @ fast, fast, atol=1e-13)
     assert np.abs(A @ fast).max() < 1e-13 * max(1.0, np.abs(A).max())
     assert round(np.trace(fast)) == shape[1] - rank
+
+
+def test_levels_and_constraints_own_their_data():
+    # the caller's arrays changed after building change nothing; the level's own are read-only
+    J, e, h = np.eye(2, 7), np.array([1.0, 1.0]), np.array([1.0, 0.5])
+    q_min, q_max = -np.ones(7), np.ones(7)
+    limits = {"kind": "joint_limits", "q_min": q_min, "q_max": q_max, "qdot_max": np.ones(7)}
+    level = Level(J, e, h, constraints=[limits])
+    stack, context = get_stack("classical", "hqp", "proxsuite"), Context(q=np.zeros(7))
+    before = stack([level], context=context)
+    J[0, 0], e[0], h[1], q_min[:] = np.nan, np.inf, 2.0, 5.0
+    np.testing.assert_array_equal(stack([level], context=context), before)
+    np.testing.assert_array_equal(level.J, np.eye(2, 7))
+    for array in (level.J, level.e, level.h, level.constraints[0].q_min):
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 0.0

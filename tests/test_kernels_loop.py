@@ -345,7 +345,8 @@ def test_the_kernel_cache_falls_back_to_the_user_cache_when_the_package_is_read_
     """A read-only install (no ``__pycache__`` can be made next to the kernels: here a file
     stands in its place, which stops root too) caches in numba's user-wide folder
     ($XDG_CACHE_HOME/numba), and a second process loads the kernel from there. The copy runs
-    with ``-S``, so that an editable install's import hook does not shadow it."""
+    with ``-S``, so that an editable install's import hook does not shadow it. The first
+    process says on stderr that it compiles (:data:`qpvfs.compiled.COMPILING_MESSAGE`)."""
     import os
     import shutil
     import subprocess
@@ -354,6 +355,7 @@ def test_the_kernel_cache_falls_back_to_the_user_cache_when_the_package_is_read_
     from pathlib import Path
 
     import qpvfs
+    from qpvfs.compiled import COMPILING_MESSAGE
 
     site = tmp_path / "site"
     shutil.copytree(Path(qpvfs.__file__).parent, site / "qpvfs", ignore=shutil.ignore_patterns("__pycache__"))
@@ -371,6 +373,8 @@ def test_the_kernel_cache_falls_back_to_the_user_cache_when_the_package_is_read_
         path.chmod(0o755 if path.is_dir() else 0o644)
     assert [run.stdout.split() for run in runs] == [["0", "1"], ["1", "0"]], [run.stderr for run in runs]
     assert list((tmp_path / "cache" / "numba").rglob("loop._exp6-*.nbi"))
+    # the compilation says so once on stderr (not a terminal here); the load from the cache does not
+    assert [run.stderr for run in runs] == [COMPILING_MESSAGE + "\n", ""]
 
 
 def test_a_log_that_grows_keeps_the_compiled_iteration_on_the_new_rows(monkeypatch):

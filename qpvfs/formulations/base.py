@@ -119,8 +119,9 @@ class FormulatedLaw:
         moved = fixed if g is None else [solve(t.task, g, hard) if t.secondary else None for t in terms]
         main = _weighted_sum(((t.main, x) for t, x in zip(terms, fixed) if t.main), n)
 
-        def P():
-            return _weighted_sum(((t.secondary, _active_projector(t.task.M, hard, x))
+        def P():  # the hard rows active where each term's solve ends (a term of g only, without g: its own)
+            return _weighted_sum(((t.secondary, _active_projector(t.task.M, hard, solve(t.task, None, hard)
+                                                                  if x is None else x))
                                   for t, x in zip(terms, moved) if t.secondary), (n, n))
 
         convex = all(t.main == t.secondary for t in terms) and abs(sum(t.main for t in terms) - 1.0) <= 1e-12

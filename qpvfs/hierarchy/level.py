@@ -1,6 +1,6 @@
 """One level of a stack of tasks: its Jacobian, error, per-row and whole-task activations.
 
-A :class:`Level` is checked when it is built, like every other input
+A :class:`Level` is checked and copied when it is built, like every other input
 (:mod:`qpvfs.validation`); a stack checks that its levels agree (same n, the context its
 constraints read) at each call.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from qpvfs.constraints import make_constraint
 from qpvfs.errors import DomainError
-from qpvfs.validation import check_positive, check_real, check_task
+from qpvfs.validation import check_positive, check_real, check_task, frozen_copy
 
 __all__ = ["Level", "check_unit"]
 
@@ -38,7 +38,8 @@ class Level:
         read with this level's (J, e, h) and the call's context; they hold on this level and
         every level below, whatever the activation (QP formulations only).
 
-    Attributes are read-only; the arrays are the checked float64 arrays.
+    Attributes are read-only; the arrays are read-only float64 copies of the checked ones,
+    made when the level is built (changing the caller's arrays afterwards changes nothing).
     """
 
     __slots__ = ("J", "activation", "constraints", "e", "gain", "h")
@@ -48,9 +49,9 @@ class Level:
         if not isinstance(constraints, (list, tuple)):
             raise DomainError(f"constraints must be a list or tuple of constraints; got {constraints!r}")
         init = object.__setattr__
-        init(self, "J", J)
-        init(self, "e", e)
-        init(self, "h", h)
+        init(self, "J", frozen_copy(J))  # its own data: the caller's arrays may change after
+        init(self, "e", frozen_copy(e))
+        init(self, "h", frozen_copy(h))
         init(self, "activation", check_unit("activation", activation))
         init(self, "gain", None if gain is None else check_positive("gain", gain))
         init(self, "constraints", tuple(map(make_constraint, constraints)) if constraints else ())

@@ -113,6 +113,8 @@ def get_stack(method: str, formulation: str = "closed_form", backend=None, gain:
             raise DomainError(f"the closed_form formulation takes no backend; got backend={backend!r}")
         solver = weighted_closed_form if method == "weighted" else _blended(method, closed_form)
         return Stack(built, formulation, solver, gain, None, shown)
+    if formulation == "hqp":  # checked whatever the backend (daqp's native path does not read it)
+        own["ridge"] = check_nonnegative("ridge", own["ridge"])
     if backend == NATIVE_BACKEND and formulation == "hqp":
         if method != "classical" or built.eta:
             raise UnknownNameError(f"backend {NATIVE_BACKEND!r} (daqp's native hierarchical QP) solves the "
@@ -126,7 +128,6 @@ def get_stack(method: str, formulation: str = "closed_form", backend=None, gain:
     if formulation == "wls":
         _check_resolution(built.damping, backend, "weighted wls damps by damping")
         return Stack(built, formulation, WeightedWls(backend), gain, backend.name, shown)
-    own["ridge"] = check_nonnegative("ridge", own["ridge"])
     if built.eta:  # the damped QPs' ridge is eta^2
         _check_resolution(built.eta ** 2, backend, f"hqp {method!r} damps by eta^2")
     return Stack(built, formulation, _blended(method, Cascade(backend, own["ridge"])), gain, backend.name, shown)

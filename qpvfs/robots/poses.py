@@ -45,6 +45,9 @@ def check_se3(name: str, value) -> pin.SE3:
     return pin.SE3(value)
 
 
-def se3_to_pose(M: pin.SE3) -> np.ndarray:
-    """``pinocchio.SE3`` -> (tx, ty, tz, theta-u x, y, z) in metres and radians."""
+def se3_to_pose(M: pin.SE3, name: str = "M") -> np.ndarray:
+    """``pinocchio.SE3`` -> (tx, ty, tz, theta-u x, y, z) in metres and radians; anything
+    else is a :class:`DomainError` naming ``name``."""
+    if not isinstance(M, pin.SE3):
+        raise DomainError(f"{name} must be a pinocchio.SE3; got {M!r}")
     return np.concatenate([M.translation, pin.log3(M.rotation)])
