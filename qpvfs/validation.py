@@ -80,7 +80,8 @@ def as_float_array(name: str, value) -> np.ndarray:
         a = None
     if a is None or a.dtype.kind not in _REAL_KINDS:
         raise DomainError(f"{name} must be a real number or an array of real numbers; got {value!r}")
-    return np.require(a, dtype=_FLOAT, requirements="CAW")
+    a = a.astype(_FLOAT, copy=False)  # native float64 (a copy of any other dtype or byte order)
+    return a if a.flags.carray else a.copy()  # strided, Fortran, read-only, unaligned: a C copy
 
 
 def frozen_copy(a: np.ndarray) -> np.ndarray:
@@ -218,10 +219,13 @@ def _valid_task(J, e, h, g) -> bool:
 
 def check_real(name: str, value) -> float:
     """A real scalar (int or float, not bool), finite, of magnitude at most MAX_MAGNITUDE."""
-    a = as_float_array(name, value) if _is_real(value) or isinstance(value, np.ndarray) else None
-    if a is None or a.ndim:
-        raise DomainError(f"{name} must be a real number; got {value!r}")
-    x = float(a)
+    if type(value) is float:  # the common case, no array
+        x = value
+    else:
+        a = as_float_array(name, value) if _is_real(value) or isinstance(value, np.ndarray) else None
+        if a is None or a.ndim:
+            raise DomainError(f"{name} must be a real number; got {value!r}")
+        x = float(a)
     if not np.isfinite(x):
         raise DomainError(f"{name} must be finite; got {x}")
     if abs(x) > MAX_MAGNITUDE:

@@ -2,6 +2,8 @@
 cluster; resumable from the batches on disk; a failing sample is a row, not a crash."""
 
 import json
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -230,8 +232,40 @@ def test_a_plan_refuses_unknown_runs_and_bad_arguments(comparison):
 def test_an_unreachable_scheduler_is_an_input_error(plan, tmp_path, monkeypatch):
     pytest.importorskip("distributed")
     monkeypatch.setattr(engine, "CONNECT_TIMEOUT", 0.5)
-    with pytest.raises(DomainError, match=r"scheduler 'tcp://127.0.0.1:9': expected a running Dask scheduler"):
+    with pytest.raises(DomainError, match=r"^scheduler 'tcp://127.0.0.1:9': no Dask scheduler answered at "
+                                          r"tcp://127.0.0.1:9 within 0.5 s \("):
         run_sweep(plan, tmp_path, scheduler="tcp://127.0.0.1:9")
+
+
+def _server(answer: bytes | None):
+    """A TCP server on a free port of 127.0.0.1 that accepts connections and sends ``answer``
+    to each (None: never a byte); its address."""
+    import socket
+
+    server = socket.create_server(("127.0.0.1", 0))
+    kept = []
+
+    def serve():
+        while True:
+            connection, _ = server.accept()
+            kept.append(connection)
+            if answer is not None:
+                connection.sendall(answer)
+
+    threading.Thread(target=serve, daemon=True).start()
+    return f"tcp://127.0.0.1:{server.getsockname()[1]}"
+
+
+@pytest.mark.parametrize("answer", [None, b"\xff" * 64 + b"garbage" * 100, b"\x01" + b"\x7f" * 4096],
+                         ids=["silent", "garbage", "a huge frame"])
+def test_a_server_that_is_no_scheduler_is_an_input_error_within_the_timeout(plan, tmp_path, monkeypatch, answer):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(engine, "CONNECT_TIMEOUT", 1.0)
+    address, start = _server(answer), time.perf_counter()
+    with pytest.raises(DomainError, match=rf"^scheduler '{address}': no Dask scheduler answered at {address} "
+                                          r"within 1 s"):
+        run_sweep(plan, tmp_path, scheduler=address)
+    assert time.perf_counter() - start < 1.0 + 5.0 + 2.0  # the timeout, the 5 s grace, slack
 
 
 _run_batch = engine.run_batch

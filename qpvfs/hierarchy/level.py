@@ -7,6 +7,8 @@ constraints read) at each call.
 
 from __future__ import annotations
 
+import numpy as np
+
 from qpvfs.constraints import make_constraint
 from qpvfs.errors import DomainError
 from qpvfs.validation import check_positive, check_real, check_task, frozen_copy
@@ -55,6 +57,17 @@ class Level:
         init(self, "activation", check_unit("activation", activation))
         init(self, "gain", None if gain is None else check_positive("gain", gain))
         init(self, "constraints", tuple(map(make_constraint, constraints)) if constraints else ())
+
+    def _at(self, h: np.ndarray, activation: float) -> Level:
+        """This level at the per-row activations ``h`` and whole-task ``activation``, both
+        given by a stack method (a fresh (k,) array in [0, 1], which the level takes and
+        freezes, and a float in [0, 1]; not checked again), J, e, gain and constraints shared."""
+        level = object.__new__(Level)
+        h.setflags(write=False)
+        for key, value in (("J", self.J), ("e", self.e), ("h", h), ("activation", activation), ("gain", self.gain),
+                           ("constraints", self.constraints)):
+            object.__setattr__(level, key, value)
+        return level
 
     def __setattr__(self, key, value):
         raise AttributeError(f"Level is read-only; build a new Level (got {key} = ...)")

@@ -31,7 +31,6 @@ from typing import ClassVar
 import numpy as np
 
 from qpvfs.errors import BufferTooLargeError, DomainError
-from qpvfs.hierarchy.level import Level
 from qpvfs.compiled import compiled
 from qpvfs.kernels import linalg as kernels
 from qpvfs.operators import DEFAULT_MAX_BUFFER, _compiled_pinv, _damped_pinv, _default_rtol, _pinv, _subset_table
@@ -198,7 +197,7 @@ class Continuous(Method):
                 h[row] = float(on)
         if a == level.activation and np.array_equal(h, level.h):
             return level
-        return Level(level.J, level.e, h, a, level.gain, level.constraints)
+        return level._at(h, a)
 
 
 class Intermediate(Method):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import re
+import threading
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
@@ -225,6 +226,29 @@ def _joblib(plan: Plan, pending: list[range], jobs: int | None) -> Iterator[dict
             results.close()
 
 
+def _connect(Client, address: str):
+    """A Dask client of the scheduler at ``address``, connected within CONNECT_TIMEOUT s (a
+    server that accepts and never answers is given up on 5 s later: the connection is made
+    in a daemon thread, which is left behind); whatever else fails (refused, an answer that
+    is not Dask's, garbage read as a huge frame) is a DomainError naming the address."""
+    box = {}
+
+    def connect():
+        try:
+            box["client"] = Client(address, timeout=CONNECT_TIMEOUT)
+        except BaseException as err:  # noqa: BLE001 (whatever the wire gave: MemoryError from garbage too)
+            box["error"] = err
+
+    thread = threading.Thread(target=connect, daemon=True, name="qpvfs-dask-connect")
+    thread.start()
+    thread.join(CONNECT_TIMEOUT + 5.0)
+    if "client" in box:
+        return box["client"]
+    why = f" ({_one_line(box['error'])})" if "error" in box else ""
+    raise DomainError(f"scheduler {address!r}: no Dask scheduler answered at {address} within "
+                      f"{CONNECT_TIMEOUT:g} s{why}")
+
+
 def _dask(plan: Plan, pending: list[range], address: str) -> Iterator[dict]:
     try:
         from distributed import Client, KilledWorker, as_completed
@@ -232,12 +256,7 @@ def _dask(plan: Plan, pending: list[range], address: str) -> Iterator[dict]:
         raise DomainError(f"scheduler {address!r}: needs dask.distributed (pip install 'qpvfs[dask]')") from None
     if not isinstance(address, str) or not address:
         raise DomainError(f"scheduler must be the address of a Dask scheduler (tcp://host:port); got {address!r}")
-    try:
-        client = Client(address, timeout=CONNECT_TIMEOUT)
-    except (OSError, TimeoutError, ValueError, TypeError) as err:
-        raise DomainError(f"scheduler {address!r}: expected a running Dask scheduler; cannot connect "
-                          f"({' '.join(str(err).split())})") from None
-    with client:
+    with _connect(Client, address) as client:
         futures = [client.submit(run_batch, plan, b.start, b.stop, pure=False) for b in pending]
         try:
             for future in as_completed(futures):
