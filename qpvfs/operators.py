@@ -30,6 +30,7 @@ from qpvfs.activation import switching_weight
 from qpvfs.compiled import compiled
 from qpvfs.errors import BufferTooLargeError, DomainError, QpvfsError
 from qpvfs.kernels import linalg as kernels
+from qpvfs.scaling import unit_exponent
 from qpvfs.validation import (
     as_activation,
     as_jacobian,
@@ -363,14 +364,9 @@ def _compiled_projector(J: np.ndarray, rtol) -> np.ndarray:
 NORM_RTOL = 1e-12
 
 
-def _exponent(a: np.ndarray) -> int:
-    """x such that max |a| 2^-x lies in [0.5, 1) (0 for a zero or empty array)."""
-    return math.frexp(float(np.abs(a).max(initial=0.0)))[1]
-
-
 def _norm(e: np.ndarray) -> float:
     """||e||, computed on 2^-b e (exact) so that e^T e neither underflows nor overflows."""
-    b = _exponent(e)
+    b = unit_exponent(float(np.abs(e).max(initial=0.0)))
     return math.ldexp(float(np.linalg.norm(np.ldexp(e, -b))), b)
 
 
@@ -383,7 +379,7 @@ def _norm_direction(J: np.ndarray, e: np.ndarray):
     J_||e|| vanishes: the test ||J^T e|| <= NORM_RTOL ||J||_F ||e|| is scale-invariant,
     and so is its evaluation.
     """
-    b = _exponent(e)
+    b = unit_exponent(float(np.abs(e).max(initial=0.0)))
     e = np.ldexp(e, -b)
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is the DomainError below
         w = J.T @ e

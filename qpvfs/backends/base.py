@@ -117,10 +117,16 @@ class Backend:
         return 0.0
 
     @property
+    def eps_abs(self) -> float:
+        """The ``eps_abs`` setting where qpvfs knows (and checked) it, else 0: a setting
+        passed through unchecked to a solver without one is not read."""
+        return float(self.settings["eps_abs"]) if "eps_abs" in self.defaults else 0.0
+
+    @property
     def atol(self) -> float:
         """The solver's stated absolute tolerance on residuals: its ``eps_abs`` setting where
         qpvfs knows it, else :attr:`solver_atol`."""
-        return float(self.settings["eps_abs"]) if "eps_abs" in self.defaults else self.solver_atol
+        return self.eps_abs if "eps_abs" in self.defaults else self.solver_atol
 
     def solve(self, qp: QP, *, built: bool = False) -> Solution:
         """Solve ``qp`` and verify the result (module docstring); raise :class:`SolverError`

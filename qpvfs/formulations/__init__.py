@@ -29,6 +29,7 @@ from qpvfs.peers import Pink
 
 __all__ = [
     "DEFAULT_BACKEND",
+    "RESOLUTION_FACTOR",
     "FORMULATIONS",
     "ClosedForm",
     "Command",
@@ -36,6 +37,7 @@ __all__ = [
     "FormulatedLaw",
     "Hqp",
     "Wls",
+    "check_resolution",
     "make_law",
 ]
 
@@ -56,13 +58,19 @@ def _check_damping(name: str, law, formulation: str, backend: Backend, own: dict
         damping, what = own.get("eps", Wls.defaults["eps"]), "eps"
     else:
         return
-    floor = RESOLUTION_FACTOR * float(backend.settings.get("eps_abs", 0.0))
+    check_resolution(damping, backend, f"{formulation} law {name!r} damps by {what}")
+
+
+def check_resolution(damping: float, backend: Backend, what: str) -> None:
+    """Refuse a ``damping`` below :data:`RESOLUTION_FACTOR` times ``backend``'s eps_abs:
+    the solver would stop at its warm start. ``what`` names it ("hqp law 'dls' damps by
+    eta^2")."""
+    floor = RESOLUTION_FACTOR * backend.eps_abs
     if damping < floor:
         raise DomainError(
-            f"{formulation} law {name!r} damps by {what} = {damping:g}, below what backend "
-            f"{backend.name!r} resolves ({RESOLUTION_FACTOR:g} x eps_abs = {floor:g}): the solver "
-            f"would stop at its warm start. Raise {what}, lower the backend's eps_abs, or use an "
-            f"exact backend (numpy, qpsolvers:daqp, qpsolvers:quadprog)"
+            f"{what} = {damping:g}, below what backend {backend.name!r} resolves ({RESOLUTION_FACTOR:g} x "
+            f"eps_abs = {floor:g}): the solver would stop at its warm start. Raise it, lower the backend's "
+            f"eps_abs, or use an exact backend (numpy, qpsolvers:daqp, qpsolvers:quadprog)"
         )
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from qpvfs.command import Command, Context, guarded_command
 from qpvfs.constraints import stack
 from qpvfs.errors import DomainError
+from qpvfs.scaling import unit_rows
 from qpvfs.task import Hard, empty_task
 from qpvfs.validation import check_task
 
@@ -160,7 +161,7 @@ def _active_projector(M: np.ndarray, hard: Hard, qdot: np.ndarray, tol: float = 
     peak = np.abs(R).max(axis=1, initial=0.0)
     # rows scaled by powers of two to a peak in [0.5, 1) (exact; I - R^+ R does not change),
     # zero rows dropped: a subnormal row (J^T e at a tiny e) would make the pinv NaN
-    R = np.ldexp(R[peak > 0.0], -np.frexp(peak[peak > 0.0])[1][:, None])
+    R = unit_rows(R[peak > 0.0])
     return np.eye(M.shape[1]) - np.linalg.pinv(R) @ R
 
 

@@ -40,6 +40,7 @@ from qpvfs.compiled import compiled
 from qpvfs.formulations.qp import solve_task
 from qpvfs.formulations.wls import damped_projector
 from qpvfs.kernels import linalg
+from qpvfs.scaling import unit_rows
 from qpvfs.task import Hard, Task, empty_task
 from qpvfs.validation import check_nonnegative
 
@@ -99,7 +100,7 @@ def held_rows(hard: Hard, nt: np.ndarray, first: np.ndarray, free: np.ndarray, n
     if hard is None:
         return None
     C, l, u = hard
-    unit = np.ldexp(C, -np.frexp(np.abs(C).max(axis=1))[1][:, None])  # exact: peaks in [0.5, 1)
+    unit = unit_rows(C)  # exact: peaks in [0.5, 1)
     keep = np.linalg.norm(unit @ nt.T, axis=1) > noise * np.linalg.norm(unit, axis=1)
     if not keep.any():
         return None

@@ -84,3 +84,13 @@ class Level:
     def weights(self):
         """(k,) activation * h: each row's weight."""
         return self.activation * self.h
+
+    @property
+    def relative_weights(self):
+        """(k,) h / max(h), zeros at activation 0: the rows' weights up to the positive
+        factor activation max(h), which cancels in a pseudo-inverse (Theorem 4.1 of seed
+        000), without the underflow of activation * h (1e-200 * 1e-200 = 0)."""
+        top = self.h.max(initial=0.0)
+        if self.activation == 0.0 or top == 0.0:
+            return np.zeros_like(self.h)
+        return self.h if top == 1.0 else self.h / top

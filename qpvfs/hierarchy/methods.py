@@ -129,7 +129,7 @@ class Classical(Method):
     name, equation = "classical", "000 (18), recursive"
 
     def step(self, Jt, r, level, rtol):
-        w = level.weights
+        w = self._weights(level)
         M = w[:, None] * Jt
         X = inverse(M, self.eta, rtol)
         return X @ (w * r), X @ M if self.eta else None
@@ -137,15 +137,19 @@ class Classical(Method):
     def held(self, level):
         """The rows with a h above max(k, n) eps of the level's largest (below, the row is
         zero to the pseudo-inverse's cut, and no QP resolves it)."""
-        w = level.weights
-        return None if self.eta else level.J[w > _default_rtol(level.J.shape) * w.max(initial=0.0)]
+        w = level.relative_weights
+        return None if self.eta else level.J[w > _default_rtol(level.J.shape)]
 
     def pieces(self, Jt, r, level):
-        w = level.weights
-        if not self.eta and w.max(initial=0.0) > 0.0:  # min ||W (J~ z - r)||^2 does not change with
-            w = w / w.max()  # W's scale (its damped one does): rows at h ~ 1e-97 made a QP of 1e-194
+        w = self._weights(level)
         M = w[:, None] * Jt
         return [(1.0, M, w * r)]
+
+    def _weights(self, level) -> np.ndarray:
+        """H_i's diagonal: activation h damped (its scale matters there), else h / max(h)
+        (:attr:`~qpvfs.hierarchy.Level.relative_weights`: the factor cancels, Theorem 4.1;
+        rows at h ~ 1e-97 made a QP of 1e-194, a and h at 1e-200 a level of zeros)."""
+        return level.weights if self.eta else level.relative_weights
 
 
 class Continuous(Method):

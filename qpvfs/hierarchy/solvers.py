@@ -10,6 +10,7 @@ the rows of level i hold on levels i..L and on the part due to g.
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
@@ -20,6 +21,7 @@ from qpvfs.formulations.closed_form import ClosedForm
 from qpvfs.formulations.qp import task_qp
 from qpvfs.formulations.wls import Wls, damped_projector
 from qpvfs.hierarchy.methods import null_projector, projected_rtol
+from qpvfs.scaling import row_exponents, unit_exponent, unit_rows
 from qpvfs.task import Task
 
 __all__ = ["KERNEL_TOL", "Blend", "Cascade", "DaqpNative", "WeightedWls", "closed_form", "weighted_closed_form"]
@@ -47,11 +49,13 @@ def closed_form(method, levels, gains, g, hards, n):
 def _next_projector(method, level, P, N, held):
     """(P_i, the rows held so far): the projector onto the null space of every row held
     (:func:`~qpvfs.hierarchy.methods.null_projector`), or P_{i-1} - N_i where the method
-    holds no rows (the damped variant)."""
+    holds no rows (the damped variant). Each row is held at unit scale
+    (:func:`~qpvfs.scaling.unit_rows`): the one SVD of all of them cuts no level's rows
+    relative to another level's scale (a level at 1e15 above one at 1)."""
     rows = method.held(level)
     if rows is None:
         return P - N, held
-    held = np.vstack([held, rows])
+    held = np.vstack([held, unit_rows(rows)])
     return (null_projector(held) if held.shape[0] else P), held
 
 
@@ -129,9 +133,15 @@ class Cascade:
     Without hard rows, the directions of null(M) are penalised as much as M's own: z = M^+ t,
     the closed form, from a well-conditioned QP whatever the solver. With hard rows (those
     of this level and the levels above), x = qdot_{i-1} + z moves in the directions the
-    levels above leave, those they fix fully held (:meth:`_within`); ``ridge`` (unit of
-    M^T M) makes that QP strictly convex. ``eta`` > 0 (the damped variant) is the ridge
-    eta^2: the QP's solution is then the damped inverse's, exactly.
+    levels above leave, those they fix fully held (:meth:`_within`); ``ridge`` makes that QP
+    strictly convex. ``eta`` > 0 (the damped variant) is the ridge eta^2: the QP's solution
+    is then the damped inverse's, exactly.
+
+    Each QP is solved at unit scale, whatever the scale of the rows: M and t divided by the
+    power of two that brings max(|M|, eta) into [0.5, 1) (``ridge`` is relative to that
+    unit: 1e-12 of the largest entry of M, squared), then the right-hand sides by
+    :func:`_solve_at_unit_scale`'s; every scaling is exact, and the answer is the closed
+    form's at rows of 1e-8 as at 1e15.
     """
 
     def __init__(self, backend: Backend, ridge: float):
@@ -155,7 +165,6 @@ class Cascade:
 
     def __call__(self, method, levels, gains, g, hards, n):
         P, qdot, hard, held = np.eye(n), np.zeros(n), None, np.zeros((0, n))
-        ridge = method.eta**2 if method.eta else self.ridge
         exact = all(rows is None for rows in hards)  # no hard rows read the free directions of P
         for i, (level, gain, rows) in enumerate(zip(levels, gains, hards)):
             hard = _merge(hard, rows)
@@ -166,9 +175,12 @@ class Cascade:
             free = None if hard is None else _free(P)
             dq, N = np.zeros(n), np.zeros((n, n))
             for w, M, t in pieces:
-                V, N_M, null = self._row_space(M, method.eta, rtol)
+                k = unit_exponent(max(np.abs(M).max(initial=0.0), method.eta))
+                M, t, eta = np.ldexp(M, -k), np.ldexp(t, -k), math.ldexp(method.eta, -k)
+                V, N_M, null = self._row_space(M, eta, rtol)
                 if not V.shape[0]:
                     continue  # M = 0: nothing to solve, nothing held
+                ridge = eta * eta if eta else self.ridge
                 try:
                     dq += w * (self._update(M, t, null, ridge) if hard is None
                                else self._within(M, t, null, ridge, hard, free, qdot))
@@ -184,8 +196,9 @@ class Cascade:
     def _update(self, M, t, null, ridge):
         """z = M^+ t: min ||M z - t||^2 + ||N z||^2, N the rows spanning null(M) (a
         well-conditioned QP on any solver)."""
-        task = Task(M, t) if null is None else Task(np.vstack([M, null]), np.r_[t, np.zeros(null.shape[0])])
-        return self.backend.solve(task_qp(task, ridge, None), built=True).x
+        if null is not None:
+            M, t = np.vstack([M, null]), np.r_[t, np.zeros(null.shape[0])]
+        return _solve_at_unit_scale(self.backend, M, t, ridge, None, None)
 
     def _reduced(self, M, t, weight, hard, B, x0):
         """argmin ||M x - t||^2 + weight ||x - x0||^2 over x = x0 + B y within ``hard``, B (n, m)
@@ -206,8 +219,7 @@ class Cascade:
             return f
         y0 = B.T @ x0
         rows = _including(CB[keep], (l - Cf)[keep], (u - Cf)[keep], y0) if keep.any() else None
-        qp = task_qp(Task(M @ B, t - M @ f), weight, y0, rows)
-        return f + B @ self.backend.solve(qp, built=True).x
+        return f + B @ _solve_at_unit_scale(self.backend, M @ B, t - M @ f, weight, y0, rows)
 
     def _within(self, M, t, null, ridge, hard, B, qdot):
         """The cascade's level within the hard rows, on x = qdot + B y: the well-conditioned
@@ -241,6 +253,25 @@ class Cascade:
         secondary = None if g is None else last(P @ g)
         total = qdot if secondary is None else qdot + secondary
         return qdot, secondary, lambda: _active_projector(eye - B @ B.T, hard, total)
+
+
+def _solve_at_unit_scale(backend: Backend, M, t, weight: float, x0, rows):
+    """argmin ||M x - t||^2 + weight ||x - x0||^2 (x0 None: 0) within ``rows`` (C, l, u)
+    or None, for M at unit scale. Solved with t, x0 and the bounds divided by the power of
+    two that brings their largest finite entry into [0.5, 1), and each row of C and its
+    bounds by its own: the same minimiser, scaled exactly, on which a solver's absolute
+    tolerances are relative to the problem's scale (a level of rows at 1e-8 has an answer
+    near 1e8, one at 1e15 near 1e-15: at an absolute tolerance of 1e-9, 0 would do)."""
+    sides = [t, np.zeros(0) if x0 is None else x0]
+    if rows is not None:
+        C, l, u = rows
+        sides += [l[np.isfinite(l)], u[np.isfinite(u)]]
+    j = unit_exponent(max(np.abs(side).max(initial=0.0) for side in sides))
+    if rows is not None:
+        k = row_exponents(C)
+        rows = np.ldexp(C, -k[:, None]), np.ldexp(l, -k - j), np.ldexp(u, -k - j)
+    qp = task_qp(Task(M, np.ldexp(t, -j)), weight, None if x0 is None else np.ldexp(x0, -j), rows)
+    return np.ldexp(backend.solve(qp, built=True).x, j)
 
 
 def _infeasible(err: SolverError, where: str, hard) -> SolverError:
@@ -279,26 +310,30 @@ class DaqpNative:
         At = A @ target
         lower = np.concatenate([l for _, l, _ in rows]) - At
         upper = np.concatenate([u for _, _, u in rows]) - At
+        # at unit scale (exact): each row and its bounds by its peak, then every bound by one
+        # power of two, so that daqp's absolute tolerances hold at any scale of the rows
+        k = row_exponents(A)
+        A, lower, upper = np.ldexp(A, -k[:, None]), np.ldexp(lower, -k), np.ldexp(upper, -k)
+        j = unit_exponent(max(np.abs(b[np.isfinite(b)]).max(initial=0.0) for b in (lower, upper)))
         breaks = np.cumsum([0] + [C.shape[0] for C, _, _ in rows]).astype(np.int32)
-        x, _, flag, _ = daqp.solve(None, None, A, upper, lower, np.zeros(A.shape[0], dtype=np.int32),
-                                      breaks, **self.settings)
+        x, _, flag, _ = daqp.solve(None, None, A, np.ldexp(upper, -j), np.ldexp(lower, -j),
+                                      np.zeros(A.shape[0], dtype=np.int32), breaks, **self.settings)
         if flag not in _DAQP_SOLVED or not np.all(np.isfinite(x)):
             raise SolverError(f"daqp's hierarchical QP failed on {len(rows)} levels of {A.shape[0]} rows, "
                               f"n={A.shape[1]}: exit flag {flag}", status=flag)
-        return target + x
+        return target + np.ldexp(x, j)
 
     def __call__(self, method, levels, gains, g, hards, n):
         blocks = []
         for level, gain, rows in zip(levels, gains, hards):
             if rows is not None:
                 blocks.append(rows)
-            w = level.weights
-            keep = (w > 0.0) & (np.abs(level.J).max(axis=1, initial=0.0) > 0.0)
+            keep = (level.relative_weights > 0.0) & (np.abs(level.J).max(axis=1, initial=0.0) > 0.0)
             d = -gain * level.e[keep]
             blocks.append((level.J[keep], d, d))
         main = self._solve(blocks, np.zeros(n))
         secondary = None if g is None else self._solve(blocks, g) - main
-        tasks, hard = np.vstack([level.weights[:, None] * level.J for level in levels]), _merged(hards)
+        tasks, hard = np.vstack([unit_rows(level.relative_weights[:, None] * level.J) for level in levels]), _merged(hards)
         if hard is None:
             return main, secondary, lambda: np.eye(n) - np.linalg.pinv(tasks) @ tasks
         return main, secondary, lambda: _active_projector(tasks, hard, main if g is None else main + secondary)

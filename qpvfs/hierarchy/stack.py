@@ -8,7 +8,7 @@ from qpvfs.backends import Backend, get_backend
 from qpvfs.command import Command, Context, guarded_command
 from qpvfs.constraints import stack as stack_rows
 from qpvfs.errors import BackendError, DomainError, ShapeError, UnknownNameError
-from qpvfs.formulations import DEFAULT_BACKEND, RESOLUTION_FACTOR
+from qpvfs.formulations import DEFAULT_BACKEND, check_resolution
 from qpvfs.hierarchy.level import Level
 from qpvfs.hierarchy.methods import METHODS
 from qpvfs.hierarchy.solvers import Blend, Cascade, DaqpNative, WeightedWls, closed_form, weighted_closed_form
@@ -96,7 +96,8 @@ def get_stack(method: str, formulation: str = "closed_form", backend=None, gain:
     :func:`qpvfs.backends.available_backends` or a :class:`~qpvfs.backends.Backend`
     (default "proxsuite"), or "daqp" for daqp's native hierarchical QP (hqp ``classical``);
     ``gain`` (1/s, > 0) for the levels without their own; ``params``: the method's (eta,
-    max_buffer, factor, damping) and the formulation's (hqp: ridge).
+    max_buffer, factor, damping) and the formulation's (hqp: ridge, relative to each QP's
+    unit scale: the squared fraction of the level's largest entry; see :class:`~qpvfs.hierarchy.solvers.Cascade`).
     """
     if not (isinstance(method, str) and method in METHODS):
         raise UnknownNameError(f"unknown stack method {method!r}; available methods: {', '.join(METHODS)}")
@@ -126,23 +127,13 @@ def get_stack(method: str, formulation: str = "closed_form", backend=None, gain:
     backend = backend if isinstance(backend, Backend) else get_backend(DEFAULT_BACKEND if backend is None else backend)
     shown["backend"] = backend.name
     if formulation == "wls":
-        _check_resolution(built.damping, backend, "weighted wls damps by damping")
+        check_resolution(built.damping, backend, "weighted wls damps by damping")
         return Stack(built, formulation, WeightedWls(backend), gain, backend.name, shown)
     if built.eta:  # the damped QPs' ridge is eta^2
-        _check_resolution(built.eta ** 2, backend, f"hqp {method!r} damps by eta^2")
+        check_resolution(built.eta ** 2, backend, f"hqp {method!r} damps by eta^2")
     return Stack(built, formulation, _blended(method, Cascade(backend, own["ridge"])), gain, backend.name, shown)
 
 
 def _blended(method: str, solver):
     """``solver``, blended over the stack's binary patterns for ``continuous`` (:class:`Blend`)."""
     return Blend(solver) if method == "continuous" else solver
-
-
-def _check_resolution(damping: float, backend: Backend, what: str) -> None:
-    """Refuse a damping the backend cannot resolve (as :func:`qpvfs.formulations.make_law`):
-    ``what`` says which ("weighted wls damps by damping")."""
-    floor = RESOLUTION_FACTOR * float(backend.settings.get("eps_abs", 0.0))
-    if damping < floor:
-        raise DomainError(f"{what} = {damping:g}, below what backend {backend.name!r} resolves "
-                          f"({RESOLUTION_FACTOR:g} x eps_abs = {floor:g}); raise it, lower the backend's eps_abs, "
-                          f"or use an exact backend (numpy, qpsolvers:daqp, qpsolvers:quadprog)")
