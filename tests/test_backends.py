@@ -783,3 +783,23 @@ def test_casadi_proxqp_duality_gap_is_verified():
         backend._verified(qp, None, qp.norms())  # the first solve alone
     assert backend._forget(1) and not backend._forget(2)  # one retry, at the tighter eps_abs
     np.testing.assert_allclose(backend.solve(qp).x, exact, atol=1e-7)
+
+
+@pytest.mark.parametrize("value", ["x", None, 1e-3])
+def test_an_eps_abs_passed_through_to_a_solver_without_one_is_not_read_by_the_damping_check(value):
+    """casadi:qpoases has no eps_abs: the setting goes to the plugin unchecked, and the
+    damping checks of laws and stacks float()ed it (a raw ValueError for 'x', TypeError for
+    None, issue 23). They read Backend.eps_abs, 0 there; the plugin names what it refuses."""
+    from qpvfs.hierarchy import Level, get_stack
+    from qpvfs.laws import get_law
+
+    backend = get_backend("casadi:qpoases", eps_abs=value)
+    assert backend.eps_abs == 0.0 and get_backend("proxsuite", eps_abs=1e-7).eps_abs == 1e-7
+    J, e = np.eye(3, 6), np.ones(3)
+    for run in (lambda: get_law("dls", "wls", backend, eta=1e-1).command(J, e),
+                lambda: get_stack("classical", "hqp", backend, eta=1e-1)([Level(J, e)])):
+        if value is None:  # casadi drops an option of None
+            run()
+        else:
+            with pytest.raises(BackendError, match=r"backend 'casadi:qpoases' rejected its settings .*eps_abs"):
+                run()

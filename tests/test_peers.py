@@ -88,6 +88,18 @@ def test_the_secondary_motion_is_what_the_posture_tasks_aim_at_g_adds(rng, monke
     np.testing.assert_allclose(plain.qdot, np.linalg.pinv(J) @ (-0.5 * e), atol=1e-9)
 
 
+@pytest.mark.parametrize("posture_cost", [1e-160, 1e-100, 1e-3])
+def test_the_projector_is_finite_at_a_posture_cost_whose_square_is_subnormal(posture_cost):
+    """w^2 (A^T A + w^2 I)^-1 at d = 0 on a rank-deficient A: 1 on null(A), w^2 / sigma^2 on
+    its rows (the inverse of A^T A + 1e-320 I was inf and NaN at w = 1e-160, issue 23)."""
+    J = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 0.0])[:, :6]
+    law = get_law("no_approx", "pink", "qpsolvers:daqp", posture_cost=posture_cost, damping=0.0)
+    P = law.command(J, np.ones(6), None, np.ones(6)).projector
+    w2 = posture_cost**2
+    np.testing.assert_allclose(P, np.diag([w2 / (s * s + w2) for s in (1.0, 2.0, 3.0, 4.0, 5.0, 0.0)]),
+                               rtol=1e-12, atol=1e-300)  # w^2 = 1e-320 is subnormal
+
+
 @pytest.mark.parametrize("call, error, match", [
     (lambda: get_law("continuous", "pink", "qpsolvers:daqp"), DomainError,
      r"formulation 'pink' solves the laws that are one weighted least-squares task, no_approx, full_approx, "

@@ -205,14 +205,19 @@ class PinkLaw:
         return v
 
     def _projector(self, J: np.ndarray, cost: np.ndarray):
-        """w^2 (A^T A + (w^2 + d) I)^-1, A = diag(cost) J, on first access (0 without posture)."""
-        w2, n = self.posture_cost**2, J.shape[1]
-        if not w2:
+        """w^2 (A^T A + (w^2 + d) I)^-1, A = diag(cost) J, on first access (0 without posture,
+        or where w^2 underflows, as in pink's QP). On A = U S V^T it is V diag(1 / (1 + (s/w)^2
+        + d/w^2)) V^T: finite for any w > 0, 1 in null(A) at d = 0 (an inverse of
+        A^T A + w^2 I at w = 1e-160 was inf and NaN there)."""
+        w, n = self.posture_cost, J.shape[1]
+        if not w * w:
             return np.zeros((n, n))
 
         def P():
-            A = cost[:, None] * J
-            return w2 * np.linalg.inv(A.T @ A + (w2 + self.damping) * np.eye(n))
+            _, s, Vt = np.linalg.svd(cost[:, None] * J)
+            with np.errstate(over="ignore"):  # (s/w)^2 = inf: that direction gets 0
+                ratio = (np.r_[s, np.zeros(n - s.size)] / w) ** 2 + self.damping / w / w
+            return (Vt.T / (1.0 + ratio)) @ Vt
 
         return P
 
