@@ -51,17 +51,19 @@ def inside(folder, name: str) -> Path:
     return Path(folder) / name
 
 
-def out_folder(folder) -> Path:
+def out_folder(folder, name: str = "out") -> Path:
     """``folder``, created if missing and checked writable before any work is done; a file
-    in its place or a folder that cannot be created or written to is a :class:`DomainError`."""
+    in its place or a folder that cannot be created or written to is a :class:`DomainError`
+    naming the argument ``name``."""
     path = Path(folder)
     if path.exists() and not path.is_dir():
-        raise DomainError(f"out {str(path)!r}: expected a folder; found a file")
+        raise DomainError(f"{name} {str(path)!r}: expected a folder; found a file")
     try:
         path.mkdir(parents=True, exist_ok=True)
         tempfile.TemporaryFile(dir=path).close()
     except OSError as err:
-        raise DomainError(f"out {str(path)!r}: cannot create or write to this folder ({err.strerror or err})") from None
+        raise DomainError(f"{name} {str(path)!r}: cannot create or write to this folder "
+                          f"({err.strerror or err})") from None
     return path
 
 

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from qpvfs.errors import DomainError
-from qpvfs.output import inside, write_atomic
+from qpvfs.output import inside, out_folder, write_atomic
 
 if TYPE_CHECKING:
     from qpvfs.scenario import RunSpec
@@ -70,9 +70,9 @@ class RunResult:
 
 
 def save_trajectory(result: RunResult, run: RunSpec, dt: float, out_dir) -> Path:
-    """Write ``out_dir/<label>.npz`` (arrays and metadata) and return its path."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    """Write ``out_dir/<label>.npz`` (arrays and metadata) and return its path; an
+    ``out_dir`` that is a file or cannot be written to is a :class:`DomainError`."""
+    out = out_folder(out_dir, "out_dir")
     metadata = {"label": result.label, "law": result.law, "params": json.dumps(run.params, default=_jsonable),
                 "status": result.status, "dt": dt}
     path = write_atomic(inside(out, f"{result.label}.npz"),

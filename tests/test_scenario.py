@@ -1,6 +1,7 @@
 """Scenario files: loading, units, inheritance, and errors that name key, type and value."""
 
 import copy
+import re
 from pathlib import Path
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 
 from qpvfs.errors import ScenarioError, UnknownNameError
 from qpvfs.scenario import bundled_scenarios, find_scenario, load_scenario
+from qpvfs.scenario.toml import read_extended
 
 MINIMAL = {
     "description": "a test scenario",
@@ -284,7 +286,7 @@ def test_unreadable_scenario_files_and_sources_are_named_errors(tmp_path):
     ("path", "value", "match"),
     [
         ("poses.initial", [0.0, 0.0, 1.0, 1e160, 0.0, 0.0],
-         r"key 'poses\.initial': expected a pose in range \(pose must have entries of magnitude at most 1e\+50"),
+         r"key 'poses\.initial': expected numbers of magnitude at most 1e\+50 \(MAX_MAGNITUDE\)"),
         ("poses.initial", [0.0, 0.0, 1.0, 1e4, 0.0, 0.0],
          r"key 'poses\.initial': expected a pose in range \(pose rotation theta-u must have norm <= 2 pi rad"),
         ("poses.initial", [0.0, 0.0, 1.0, 0.0, 0.0, 361.0], r"key 'poses\.initial': expected a pose in range"),
@@ -360,7 +362,7 @@ def test_run_constraints_are_parsed_and_passed_to_get_law(monkeypatch):
         return real(name, formulation, backend, **kwargs)
 
     monkeypatch.setattr(specs, "get_law", recording)
-    joint = {"kind": "joint_limits", "q_min": [-1.0] * 6, "q_max": [1.0] * 6, "qdot_max": [2.0] * 6}
+    joint = {"kind": "error_decrease"}
     runs = [{"label": "c", "law": "classical", "formulation": "hqp", "constraints": [VISIBILITY, joint]},
             {"label": "d", "law": "classical", "formulation": "wls", "constraints": [{"kind": "error_decrease"}]},
             {"label": "plain", "law": "classical", "formulation": "hqp"}]
@@ -370,6 +372,40 @@ def test_run_constraints_are_parsed_and_passed_to_get_law(monkeypatch):
     calls.clear()
     scenario.run("c").build_law()
     assert calls == [(VISIBILITY, joint)]
+
+
+@pytest.mark.parametrize("base, constraint, match", [
+    ("seed003_case1", {"kind": "joint_limits", "q_min": [-1.0] * 6, "q_max": [1.0] * 6, "qdot_max": [2.0] * 6},
+     r"constraint 'joint_limits' needs context\.q"),  # a free camera has no joints
+    ("seed003_case1_arm7", {"kind": "joint_limits", "q_min": [-1.0] * 6, "q_max": [1.0] * 6, "qdot_max": [2.0] * 6},
+     r"joint limits have 6 joints; J has n=7"),
+])
+def test_constraints_that_do_not_fit_the_robot_fail_at_load_time(base, constraint, match):
+    """They loaded, then every run diverged at iteration 0 (issue 23): each run's constraint
+    rows are read once at load time, on the robot's dof and the camera task's rows."""
+    data = read_extended(find_scenario(base))
+    data["runs"] = [{"label": "c", "law": "classical", "formulation": "hqp", "constraints": [constraint]}]
+    with pytest.raises(ScenarioError, match=r"^<dict>: key 'runs\[0\]\.constraints': expected constraints valid on "
+                                            r"this robot \(" + match):
+        load_scenario(data)
+
+
+@pytest.mark.parametrize("path, value", [
+    ("levels[1].gain", 1e300), ("levels[1].centre", [1e300, 0.0]), ("secondary.gain", 1e60),
+    ("secondary.g", [1e300] * 7), ("control.tolerance", 1e51),
+])
+def test_numbers_beyond_max_magnitude_fail_at_load_time(path, value):
+    """A level's gain or centre of 1e300 loaded, then every run diverged at iteration 0
+    (issue 23): every number of a scenario file is within MAX_MAGNITUDE, named by its key."""
+    data = read_extended(find_scenario("stack_centering_arm7"))
+    data["secondary"] = {"kind": "joint", "g": [0.0] * 7} if path == "secondary.g" else (
+        {"kind": "posture", "gain": 1.0})
+    table, key = path.rsplit(".", 1)
+    where = data["levels"][1] if table == "levels[1]" else data[table]
+    where[key] = value
+    with pytest.raises(ScenarioError, match=rf"^<dict>: key '{re.escape(path)}': expected (a number|numbers) of "
+                                            r"magnitude at most 1e\+50 \(MAX_MAGNITUDE\); found"):
+        load_scenario(data)
 
 
 @pytest.mark.parametrize(

@@ -374,6 +374,22 @@ def test_save_trajectory_writes_only_inside_its_folder_and_atomically(tmp_path, 
     assert path.read_bytes() == before and [p.name for p in out.iterdir()] == ["classical.npz"]
 
 
+def test_save_trajectory_to_a_file_or_below_one_names_its_folder(tmp_path):
+    """A file where the folder should be, or above it, was a raw FileExistsError or
+    NotADirectoryError (issue 23)."""
+    from qpvfs.simulate import save_trajectory
+
+    scenario = load_scenario("seed003_case1")
+    run = scenario.run("classical")
+    result = simulate(scenario, run, 2)
+    (tmp_path / "file").write_text("not a folder")
+    with pytest.raises(DomainError, match=r"^out_dir '.*file': expected a folder; found a file$"):
+        save_trajectory(result, run, scenario.dt, tmp_path / "file")
+    with pytest.raises(DomainError, match=r"^out_dir '.*file/below': cannot create or write to this folder"):
+        save_trajectory(result, run, scenario.dt, tmp_path / "file" / "below")
+    assert (tmp_path / "file").read_text() == "not a folder"
+
+
 def test_run_scenario_checks_its_folder_before_the_first_run(tmp_path, monkeypatch):
     from qpvfs import simulate as module
 

@@ -15,6 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpvfs.camera import INTERACTION_MODES, Camera
+from qpvfs.command import Context
 from qpvfs.errors import DomainError, QpvfsError, ScenarioError
 from qpvfs.constraints import CONSTRAINTS, make_constraint
 from qpvfs.laws import LAWS, law_names
@@ -290,12 +291,23 @@ def _check_build(scenario: Scenario, source: str) -> None:
             scenario.stack_levels(run)
         except ScenarioError as err:
             raise ScenarioError(f"{source}: key 'runs[{i}].levels': {err}") from None
+    for i, run in enumerate(scenario.runs):
+        entries = hard_rows(run.constraints, robot, scenario.dt) if scenario.levels else run.constraints
         try:
-            for entry in hard_rows(run.constraints, robot, scenario.dt):
-                make_constraint(entry)
+            _dry_rows(entries, robot, features)
         except QpvfsError as err:
             raise ScenarioError(f"{source}: key 'runs[{i}].constraints': expected constraints valid on this robot "
                                 f"({err}); found {list(run.constraints)}") from None
+
+
+def _dry_rows(entries, robot, features) -> None:
+    """Build each constraint and read its rows once, on a zero J of the camera task's shape
+    (k feature rows, the robot's dof) at the initial state: a size that does not fit the
+    robot (joint limits of 6 joints on a 7-joint arm) fails here, not at iteration 0."""
+    k, n = features.s.size, robot.dof
+    context = Context(s=features.s, q=robot.q)
+    for entry in entries:
+        make_constraint(entry).rows(np.zeros((k, n)), np.zeros(k), np.ones(k), context)
 
 
 def load_scenario(source) -> Scenario:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from qpvfs.errors import ScenarioError, UnknownNameError
+from qpvfs.validation import MAX_MAGNITUDE
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -94,6 +95,7 @@ class TomlTable:
         def test(v):
             return is_number(v) and (v > minimum if strict else v >= minimum) and v <= maximum
 
+        self._check_magnitude(key)
         return float(self.get(key, f"a number{bound}", test, default))
 
     def string(self, key: str, choices=None, default=_REQUIRED) -> str:
@@ -104,8 +106,18 @@ class TomlTable:
         def test(v):
             return isinstance(v, list) and all(map(is_number, v)) and (size is None or len(v) == size)
 
+        self._check_magnitude(key)
         value = self.get(key, f"a list of {size or 'n'} numbers", test, default)
         return None if value is None else tuple(float(x) for x in value)
+
+    def _check_magnitude(self, key: str) -> None:
+        """Refuse a number (or a list's) beyond :data:`~qpvfs.validation.MAX_MAGNITUDE`, the
+        library's accepted range: found at load time, not as a run diverging at iteration 0."""
+        value = self.data.get(key)
+        numbers = value if isinstance(value, list) else [value]
+        if any(is_number(x) and abs(x) > MAX_MAGNITUDE for x in numbers):
+            what = "numbers" if isinstance(value, list) else "a number"
+            raise self.fail(key, f"{what} of magnitude at most {MAX_MAGNITUDE:g} (MAX_MAGNITUDE)", value)
 
     def table(self, key: str, default=_REQUIRED) -> TomlTable:
         value = self.get(key, "a table", lambda v: isinstance(v, dict), default)
