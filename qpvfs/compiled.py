@@ -16,7 +16,9 @@ file) is safe; in a working copy, after editing ``qpvfs/kernels/linalg.py`` alon
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -69,8 +71,9 @@ def jit(function: Callable) -> Callable:
 
 
 def _announce_compilation() -> None:
-    """Register, once, the listener of numba's compile events (a cache miss: a load from
-    the cache is no such event) that prints :data:`COMPILING_MESSAGE` at the first one."""
+    """Register, once, the listeners of numba's events: the first compile event (a cache
+    miss: a load from the cache is no such event) prints :data:`COMPILING_MESSAGE`, and
+    Ctrl-C is held while the compiler lock is (:class:`_HeldInterrupt`)."""
     if _state.get("listener") is not None:
         return
     from numba.core import event
@@ -88,3 +91,38 @@ def _announce_compilation() -> None:
 
     _state["listener"] = FirstCompilation()
     event.register("numba:compile", _state["listener"])
+    event.register("numba:compiler_lock", _held_interrupt_listener(event.Listener))
+
+
+def _held_interrupt_listener(base: type):
+    """A listener of numba's compiler lock that holds Ctrl-C (SIGINT) while the main thread
+    holds the lock, and delivers it once the lock is released. A KeyboardInterrupt raised
+    inside numba's compilation can land in one of llvmlite's ctypes callbacks, which swallow
+    it and leave a library without its object code: the interrupted call then failed with
+    RuntimeError "no compiled object yet". Held, Ctrl-C stops the program right after the
+    kernel compiles (a few seconds at most), and the next call works."""
+
+    class HeldInterrupt(base):
+        depth, previous, pending = 0, None, False
+
+        def on_start(self, data):
+            if threading.current_thread() is not threading.main_thread():
+                return
+            if self.depth == 0:
+                self.pending = False
+                self.previous = signal.signal(signal.SIGINT, self._hold)
+            self.depth += 1
+
+        def on_end(self, data):
+            if threading.current_thread() is not threading.main_thread() or self.depth == 0:
+                return
+            self.depth -= 1
+            if self.depth == 0:
+                signal.signal(signal.SIGINT, self.previous)
+                if self.pending:
+                    signal.raise_signal(signal.SIGINT)
+
+        def _hold(self, signum, frame):
+            self.pending = True
+
+    return HeldInterrupt()
