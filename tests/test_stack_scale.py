@@ -162,3 +162,27 @@ def test_a_level_of_small_or_large_rows_is_realised_whatever_the_motion_it_asks(
     for method in methods:
         qdot = get_stack(method, "hqp", backend)([level])
         assert np.linalg.norm(level.J @ qdot + 0.5 * level.e) / np.linalg.norm(level.e) < 1e-8
+
+
+@pytest.mark.parametrize("backend", [*QP_BACKENDS, "daqp"])
+@pytest.mark.parametrize("scale", SCALES)
+def test_binding_joint_limits_give_the_same_command_at_any_row_scale(scale, backend):
+    """Hard rows (speed limits of 0.05 rad/s that bind on level 2): rows and errors at s
+    ask the same motion within the same bounds, on the cascade and daqp's hierarchy."""
+    from qpvfs.command import Context
+    from qpvfs.constraints import JointLimits
+
+    limits = JointLimits(q_min=-np.ones(N), q_max=np.ones(N), qdot_max=np.full(N, 0.05))
+    rng = np.random.default_rng(19)
+    rows = [(rng.standard_normal((1, N)), 0.01 * rng.standard_normal(1)), (rng.standard_normal((2, N)),
+            rng.standard_normal(2)), (rng.standard_normal((2, N)), rng.standard_normal(2))]
+
+    def stack(s):
+        return [Level(s * J, s * e, constraints=[limits] if i == 1 else ()) for i, (J, e) in enumerate(rows)]
+
+    solve = get_stack("classical", "hqp", backend)
+    context = Context(q=np.zeros(N))
+    unit, scaled = solve(stack(1.0), context=context), solve(stack(scale), context=context)
+    tol = 1e-5 if backend == "proxsuite" else 1e-6  # proxsuite: 1.6e-7 off a bound at s = 1 (eps_abs 1e-9)
+    assert np.abs(unit).max() == pytest.approx(0.05, rel=tol)  # a limit binds
+    assert rel(scaled, unit) < tol

@@ -257,17 +257,21 @@ class Cascade:
 
 def _solve_at_unit_scale(backend: Backend, M, t, weight: float, x0, rows):
     """argmin ||M x - t||^2 + weight ||x - x0||^2 (x0 None: 0) within ``rows`` (C, l, u)
-    or None, for M at unit scale. Solved with t, x0 and the bounds divided by the power of
-    two that brings their largest finite entry into [0.5, 1), and each row of C and its
-    bounds by its own: the same minimiser, scaled exactly, on which a solver's absolute
-    tolerances are relative to the problem's scale (a level of rows at 1e-8 has an answer
-    near 1e8, one at 1e15 near 1e-15: at an absolute tolerance of 1e-9, 0 would do)."""
-    sides = [t, np.zeros(0) if x0 is None else x0]
+    or None, for M at unit scale: solved for x 2^-j, j the exponent of max(|t|, |x0|) (the
+    solution's scale; the bounds' where both are 0), each row of C and its bounds divided by
+    its own power of two. Every scaling is exact; the solver's absolute tolerances become
+    relative to the answer (a level of rows at 1e-8 has an answer near 1e8, one at 1e15
+    near 1e-15: at an absolute tolerance of 1e-9, 0 would do). Within hard rows the QP is
+    only scaled down (j >= 0): its directions damped by ``weight`` alone are ill-conditioned,
+    and an iterative solver asked for a tolerance relative to a tiny answer would not meet it
+    (as :func:`qpvfs.backends.problem.unit_scales`, which does not scale small QPs up)."""
+    peak = max(np.abs(t).max(initial=0.0), 0.0 if x0 is None else np.abs(x0).max(initial=0.0))
+    j = unit_exponent(peak)
     if rows is not None:
         C, l, u = rows
-        sides += [l[np.isfinite(l)], u[np.isfinite(u)]]
-    j = unit_exponent(max(np.abs(side).max(initial=0.0) for side in sides))
-    if rows is not None:
+        if not peak:
+            j = unit_exponent(max(np.abs(b[np.isfinite(b)]).max(initial=0.0) for b in (l, u)))
+        j = max(j, 0)
         k = row_exponents(C)
         rows = np.ldexp(C, -k[:, None]), np.ldexp(l, -k - j), np.ldexp(u, -k - j)
     qp = task_qp(Task(M, np.ldexp(t, -j)), weight, None if x0 is None else np.ldexp(x0, -j), rows)
