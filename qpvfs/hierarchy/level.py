@@ -44,7 +44,7 @@ class Level:
     made when the level is built (changing the caller's arrays afterwards changes nothing).
     """
 
-    __slots__ = ("J", "activation", "constraints", "e", "gain", "h")
+    __slots__ = ("J", "_relative", "activation", "constraints", "e", "gain", "h")
 
     def __init__(self, J, e, h=None, activation=1.0, gain=None, constraints=()):
         J, e, h, _ = check_task(J, e, h, None)  # one kernel pass on float64 arrays
@@ -57,6 +57,7 @@ class Level:
         init(self, "activation", check_unit("activation", activation))
         init(self, "gain", None if gain is None else check_positive("gain", gain))
         init(self, "constraints", tuple(map(make_constraint, constraints)) if constraints else ())
+        init(self, "_relative", None)
 
     def _at(self, h: np.ndarray, activation: float) -> Level:
         """This level at the per-row activations ``h`` and whole-task ``activation``, both
@@ -65,7 +66,7 @@ class Level:
         level = object.__new__(Level)
         h.setflags(write=False)
         for key, value in (("J", self.J), ("e", self.e), ("h", h), ("activation", activation), ("gain", self.gain),
-                           ("constraints", self.constraints)):
+                           ("constraints", self.constraints), ("_relative", None)):
             object.__setattr__(level, key, value)
         return level
 
@@ -89,8 +90,11 @@ class Level:
     def relative_weights(self):
         """(k,) h / max(h), zeros at activation 0: the rows' weights up to the positive
         factor activation max(h), which cancels in a pseudo-inverse (Theorem 4.1 of seed
-        000), without the underflow of activation * h (1e-200 * 1e-200 = 0)."""
-        top = self.h.max(initial=0.0)
-        if self.activation == 0.0 or top == 0.0:
-            return np.zeros_like(self.h)
-        return self.h if top == 1.0 else self.h / top
+        000), without the underflow of activation * h (1e-200 * 1e-200 = 0). Computed once."""
+        if self._relative is None:
+            top = self.h.max(initial=0.0)
+            relative = np.zeros_like(self.h) if self.activation == 0.0 or top == 0.0 else (
+                self.h if top == 1.0 else self.h / top)
+            relative.setflags(write=False)
+            object.__setattr__(self, "_relative", relative)
+        return self._relative

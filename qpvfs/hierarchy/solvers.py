@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from qpvfs.backends import Backend
+from qpvfs.backends.problem import UNIT_SCALE_LOG2
 from qpvfs.errors import SolverError
 from qpvfs.formulations.base import FEASIBILITY_TOL, _active_projector
 from qpvfs.formulations.closed_form import ClosedForm
@@ -28,6 +29,8 @@ __all__ = ["KERNEL_TOL", "Blend", "Cascade", "DaqpNative", "WeightedWls", "close
 
 #: an eigenvalue of P_{i-1} at most this counts as a direction the levels above fix fully
 KERNEL_TOL = 1e-10
+#: 2^UNIT_SCALE_LOG2: rows whose peak lies beyond it (or below its inverse) are brought to unit scale
+_LARGE = math.ldexp(1.0, UNIT_SCALE_LOG2)
 
 
 def _residual(level, gain: float, qdot: np.ndarray) -> np.ndarray:
@@ -49,13 +52,15 @@ def closed_form(method, levels, gains, g, hards, n):
 def _next_projector(method, level, P, N, held):
     """(P_i, the rows held so far): the projector onto the null space of every row held
     (:func:`~qpvfs.hierarchy.methods.null_projector`), or P_{i-1} - N_i where the method
-    holds no rows (the damped variant). Each row is held at unit scale
-    (:func:`~qpvfs.scaling.unit_rows`): the one SVD of all of them cuts no level's rows
-    relative to another level's scale (a level at 1e15 above one at 1)."""
+    holds no rows (the damped variant). A level's rows beyond 2^+-16 of unit scale are held
+    at unit scale (divided by a power of two, exact): the one SVD of all of them then cuts
+    each level's rows relative to that level's own, not to another's (a level at 1e15 above
+    one at 1 cut it)."""
     rows = method.held(level)
     if rows is None:
         return P - N, held
-    held = np.vstack([held, unit_rows(rows)])
+    k = unit_exponent(np.abs(rows).max(initial=0.0))
+    held = np.vstack([held, rows if abs(k) <= UNIT_SCALE_LOG2 else np.ldexp(rows, -k)])
     return (null_projector(held) if held.shape[0] else P), held
 
 
@@ -137,11 +142,12 @@ class Cascade:
     strictly convex. ``eta`` > 0 (the damped variant) is the ridge eta^2: the QP's solution
     is then the damped inverse's, exactly.
 
-    Each QP is solved at unit scale, whatever the scale of the rows: M and t divided by the
-    power of two that brings max(|M|, eta) into [0.5, 1) (``ridge`` is relative to that
-    unit: 1e-12 of the largest entry of M, squared), then the right-hand sides by
-    :func:`_solve_at_unit_scale`'s; every scaling is exact, and the answer is the closed
-    form's at rows of 1e-8 as at 1e15.
+    The QPs do not depend on the scale of the rows: ``ridge`` is relative, multiplied by
+    4^k where 2^k is the power of two that brings max(|M|, eta) into [0.5, 1) (1e-12 of the
+    largest entry of M, squared); where M^T M lies beyond 2^+-16 of unit scale (M beyond
+    2^+-8), M, t and eta are divided by 2^k, and a tiny answer is scaled up
+    (:func:`_solve_at_unit_scale`). Every scaling is exact, and the answer is the closed
+    form's at rows of 1e-8 as at 1e15; nearer unit scale the QP is the one solved before.
     """
 
     def __init__(self, backend: Backend, ridge: float):
@@ -175,12 +181,13 @@ class Cascade:
             free = None if hard is None else _free(P)
             dq, N = np.zeros(n), np.zeros((n, n))
             for w, M, t in pieces:
-                k = unit_exponent(max(np.abs(M).max(initial=0.0), method.eta))
-                M, t, eta = np.ldexp(M, -k), np.ldexp(t, -k), math.ldexp(method.eta, -k)
+                k, eta = unit_exponent(max(np.abs(M).max(initial=0.0), method.eta)), method.eta
+                if 2 * abs(k) > UNIT_SCALE_LOG2:  # exact; with M^T M within 2^+-16 the tolerances hold
+                    M, t, eta, k = np.ldexp(M, -k), np.ldexp(t, -k), math.ldexp(eta, -k), 0
                 V, N_M, null = self._row_space(M, eta, rtol)
                 if not V.shape[0]:
                     continue  # M = 0: nothing to solve, nothing held
-                ridge = eta * eta if eta else self.ridge
+                ridge = eta * eta if eta else math.ldexp(self.ridge, 2 * k)  # relative: ridge (2^k)^2
                 try:
                     dq += w * (self._update(M, t, null, ridge) if hard is None
                                else self._within(M, t, null, ridge, hard, free, qdot))
@@ -257,25 +264,21 @@ class Cascade:
 
 def _solve_at_unit_scale(backend: Backend, M, t, weight: float, x0, rows):
     """argmin ||M x - t||^2 + weight ||x - x0||^2 (x0 None: 0) within ``rows`` (C, l, u)
-    or None, for M at unit scale: solved for x 2^-j, j the exponent of max(|t|, |x0|) (the
-    solution's scale; the bounds' where both are 0), each row of C and its bounds divided by
-    its own power of two. Every scaling is exact; the solver's absolute tolerances become
-    relative to the answer (a level of rows at 1e-8 has an answer near 1e8, one at 1e15
-    near 1e-15: at an absolute tolerance of 1e-9, 0 would do). Within hard rows the QP is
-    only scaled down (j >= 0): its directions damped by ``weight`` alone are ill-conditioned,
-    and an iterative solver asked for a tolerance relative to a tiny answer would not meet it
-    (as :func:`qpvfs.backends.problem.unit_scales`, which does not scale small QPs up)."""
-    peak = max(np.abs(t).max(initial=0.0), 0.0 if x0 is None else np.abs(x0).max(initial=0.0))
-    j = unit_exponent(peak)
-    if rows is not None:
-        C, l, u = rows
-        if not peak:
-            j = unit_exponent(max(np.abs(b[np.isfinite(b)]).max(initial=0.0) for b in (l, u)))
-        j = max(j, 0)
-        k = row_exponents(C)
-        rows = np.ldexp(C, -k[:, None]), np.ldexp(l, -k - j), np.ldexp(u, -k - j)
-    qp = task_qp(Task(M, np.ldexp(t, -j)), weight, None if x0 is None else np.ldexp(x0, -j), rows)
-    return np.ldexp(backend.solve(qp, built=True).x, j)
+    or None, for M^T M within 2^+-:data:`~qpvfs.backends.problem.UNIT_SCALE_LOG2` of unit
+    scale. Without hard rows, an answer below 2^-16 (max(|t|, |x0|): rows at 1e15 asked for
+    an error of 1 move by 1e-15, where an absolute tolerance of 1e-9 would take 0) is solved
+    for x 2^-j, exactly; a large one the backend brings to unit scale itself
+    (:func:`qpvfs.backends.problem.unit_scales`), and so the rows of C. Within hard rows the
+    QP is solved as given: its directions damped by ``weight`` alone are ill-conditioned, and
+    an iterative solver asked for a tolerance relative to a tiny answer would not meet it."""
+    j = 0
+    if rows is None:
+        j = unit_exponent(max(np.abs(t).max(initial=0.0), 0.0 if x0 is None else np.abs(x0).max(initial=0.0)))
+        j = j if j < -UNIT_SCALE_LOG2 else 0
+    if j:
+        t, x0 = np.ldexp(t, -j), None if x0 is None else np.ldexp(x0, -j)
+    x = backend.solve(task_qp(Task(M, t), weight, x0, rows), built=True).x
+    return np.ldexp(x, j) if j else x
 
 
 def _infeasible(err: SolverError, where: str, hard) -> SolverError:
@@ -314,18 +317,21 @@ class DaqpNative:
         At = A @ target
         lower = np.concatenate([l for _, l, _ in rows]) - At
         upper = np.concatenate([u for _, _, u in rows]) - At
-        # at unit scale (exact): each row and its bounds by its peak, then every bound by one
-        # power of two, so that daqp's absolute tolerances hold at any scale of the rows
-        k = row_exponents(A)
-        A, lower, upper = np.ldexp(A, -k[:, None]), np.ldexp(lower, -k), np.ldexp(upper, -k)
-        j = unit_exponent(max(np.abs(b[np.isfinite(b)]).max(initial=0.0) for b in (lower, upper)))
+        # rows beyond 2^+-16 of unit scale brought to it, exactly (each row and its bounds by
+        # its peak, then every bound by one power of two): daqp's tolerances are absolute
+        peaks, j = np.abs(A).max(axis=1), 0
+        if peaks.max() > _LARGE or (peaks > 0.0).any() and peaks[peaks > 0.0].min() < 1.0 / _LARGE:
+            k = row_exponents(A)
+            A, lower, upper = np.ldexp(A, -k[:, None]), np.ldexp(lower, -k), np.ldexp(upper, -k)
+            j = unit_exponent(max(np.abs(b[np.isfinite(b)]).max(initial=0.0) for b in (lower, upper)))
+            lower, upper = np.ldexp(lower, -j), np.ldexp(upper, -j)
         breaks = np.cumsum([0] + [C.shape[0] for C, _, _ in rows]).astype(np.int32)
-        x, _, flag, _ = daqp.solve(None, None, A, np.ldexp(upper, -j), np.ldexp(lower, -j),
-                                      np.zeros(A.shape[0], dtype=np.int32), breaks, **self.settings)
+        x, _, flag, _ = daqp.solve(None, None, A, upper, lower, np.zeros(A.shape[0], dtype=np.int32), breaks,
+                                   **self.settings)
         if flag not in _DAQP_SOLVED or not np.all(np.isfinite(x)):
             raise SolverError(f"daqp's hierarchical QP failed on {len(rows)} levels of {A.shape[0]} rows, "
                               f"n={A.shape[1]}: exit flag {flag}", status=flag)
-        return target + np.ldexp(x, j)
+        return target + (np.ldexp(x, j) if j else x)
 
     def __call__(self, method, levels, gains, g, hards, n):
         blocks = []
@@ -337,10 +343,15 @@ class DaqpNative:
             blocks.append((level.J[keep], d, d))
         main = self._solve(blocks, np.zeros(n))
         secondary = None if g is None else self._solve(blocks, g) - main
-        tasks, hard = np.vstack([unit_rows(level.relative_weights[:, None] * level.J) for level in levels]), _merged(hards)
-        if hard is None:
-            return main, secondary, lambda: np.eye(n) - np.linalg.pinv(tasks) @ tasks
-        return main, secondary, lambda: _active_projector(tasks, hard, main if g is None else main + secondary)
+        hard = _merged(hards)
+
+        def projector():  # read on demand only
+            tasks = np.vstack([unit_rows(level.relative_weights[:, None] * level.J) for level in levels])
+            if hard is None:
+                return np.eye(n) - np.linalg.pinv(tasks) @ tasks
+            return _active_projector(tasks, hard, main if g is None else main + secondary)
+
+        return main, secondary, projector
 
 
 _CLOSED_FORM = ClosedForm()
