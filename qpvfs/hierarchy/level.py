@@ -44,7 +44,7 @@ class Level:
     made when the level is built (changing the caller's arrays afterwards changes nothing).
     """
 
-    __slots__ = ("J", "_relative", "activation", "constraints", "e", "gain", "h")
+    __slots__ = ("J", "_norm", "_relative", "activation", "constraints", "e", "gain", "h")
 
     def __init__(self, J, e, h=None, activation=1.0, gain=None, constraints=()):
         J, e, h, _ = check_task(J, e, h, None)  # one kernel pass on float64 arrays
@@ -58,6 +58,7 @@ class Level:
         init(self, "gain", None if gain is None else check_positive("gain", gain))
         init(self, "constraints", tuple(map(make_constraint, constraints)) if constraints else ())
         init(self, "_relative", None)
+        init(self, "_norm", None)
 
     def _at(self, h: np.ndarray, activation: float) -> Level:
         """This level at the per-row activations ``h`` and whole-task ``activation``, both
@@ -66,7 +67,7 @@ class Level:
         level = object.__new__(Level)
         h.setflags(write=False)
         for key, value in (("J", self.J), ("e", self.e), ("h", h), ("activation", activation), ("gain", self.gain),
-                           ("constraints", self.constraints), ("_relative", None)):
+                           ("constraints", self.constraints), ("_relative", None), ("_norm", self._norm)):
             object.__setattr__(level, key, value)
         return level
 
@@ -85,6 +86,13 @@ class Level:
     def weights(self):
         """(k,) activation * h: each row's weight."""
         return self.activation * self.h
+
+    @property
+    def norm(self) -> float:
+        """||J||_F (unit of J), computed once (a level at other activations shares it)."""
+        if self._norm is None:
+            object.__setattr__(self, "_norm", float(np.linalg.norm(self.J)))
+        return self._norm
 
     @property
     def relative_weights(self):

@@ -40,15 +40,15 @@ from qpvfs.validation import check_count, check_damping, check_positive
 __all__ = ["METHODS", "Classical", "Continuous", "Intermediate", "Method", "Weighted"]
 
 
-def projected_rtol(J: np.ndarray, Jt: np.ndarray) -> float:
-    """The relative singular-value threshold of a projected Jacobian J~ = J P: numpy's
-    max(k, n) eps, scaled by ||J||_F / ||J~||_F so that the cut is relative to the level's
-    own J. The projectors of the levels above leave J~ components of rounding size
+def projected_rtol(level, Jt: np.ndarray) -> float:
+    """The relative singular-value threshold of a projected Jacobian J~ = J P of ``level``:
+    numpy's max(k, n) eps, scaled by ||J||_F / ||J~||_F so that the cut is relative to the
+    level's own J. The projectors of the levels above leave J~ components of rounding size
     (~eps ||J||) in the directions they took; relative to ||J~|| alone these pass for
     rank, and their pseudo-inverse reaches 1e13 (a posture below a camera task that
     leaves one direction)."""
-    size, full = np.linalg.norm(Jt), np.linalg.norm(J)
-    rtol = _default_rtol(J.shape)
+    size, full = np.linalg.norm(Jt), level.norm
+    rtol = _default_rtol(Jt.shape)
     return rtol if size >= full else (np.inf if size == 0.0 else rtol * full / size)
 
 

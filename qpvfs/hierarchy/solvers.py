@@ -44,7 +44,7 @@ def closed_form(method, levels, gains, g, hards, n):
     for level, gain in zip(levels, gains):
         if level.J.shape[0]:
             Jt = level.J @ P
-            dq, N = method.step(Jt, _residual(level, gain, qdot), level, projected_rtol(level.J, Jt))
+            dq, N = method.step(Jt, _residual(level, gain, qdot), level, projected_rtol(level, Jt))
             qdot, (P, held) = qdot + dq, _next_projector(method, level, P, N, held)
     return qdot, None if g is None else P @ g, P
 
@@ -52,14 +52,14 @@ def closed_form(method, levels, gains, g, hards, n):
 def _next_projector(method, level, P, N, held):
     """(P_i, the rows held so far): the projector onto the null space of every row held
     (:func:`~qpvfs.hierarchy.methods.null_projector`), or P_{i-1} - N_i where the method
-    holds no rows (the damped variant). A level's rows beyond 2^+-16 of unit scale are held
-    at unit scale (divided by a power of two, exact): the one SVD of all of them then cuts
-    each level's rows relative to that level's own, not to another's (a level at 1e15 above
-    one at 1 cut it)."""
+    holds no rows (the damped variant). A level whose ||J||_F lies beyond 2^+-16 of unit
+    scale has its rows held at unit scale (divided by a power of two, exact): the one SVD of
+    all of them then cuts each level's rows relative to that level's own, not to another's
+    (a level at 1e15 above one at 1 cut it)."""
     rows = method.held(level)
     if rows is None:
         return P - N, held
-    k = unit_exponent(np.abs(rows).max(initial=0.0))
+    k = unit_exponent(level.norm)
     held = np.vstack([held, rows if abs(k) <= UNIT_SCALE_LOG2 else np.ldexp(rows, -k)])
     return (null_projector(held) if held.shape[0] else P), held
 
@@ -144,8 +144,8 @@ class Cascade:
 
     The QPs do not depend on the scale of the rows: ``ridge`` is relative, multiplied by
     4^k where 2^k is the power of two that brings max(|M|, eta) into [0.5, 1) (1e-12 of the
-    largest entry of M, squared); where M^T M lies beyond 2^+-16 of unit scale (M beyond
-    2^+-8), M, t and eta are divided by 2^k, and a tiny answer is scaled up
+    largest entry of M, squared); where that scale lies beyond 2^+-8 of 1 (M^T M beyond
+    2^+-16), M, t and eta are divided by 2^k, and a tiny answer is scaled up
     (:func:`_solve_at_unit_scale`). Every scaling is exact, and the answer is the closed
     form's at rows of 1e-8 as at 1e15; nearer unit scale the QP is the one solved before.
     """
@@ -177,7 +177,7 @@ class Cascade:
             if not level.J.shape[0]:
                 continue
             Jt = level.J @ P
-            pieces, rtol = method.pieces(Jt, _residual(level, gain, qdot), level), projected_rtol(level.J, Jt)
+            pieces, rtol = method.pieces(Jt, _residual(level, gain, qdot), level), projected_rtol(level, Jt)
             free = None if hard is None else _free(P)
             dq, N = np.zeros(n), np.zeros((n, n))
             for w, M, t in pieces:
@@ -307,29 +307,41 @@ class DaqpNative:
     #: 1e-12 made it stop short of a level's optimum under an inequality level)
     settings = {"primal_tol": 1e-12}
 
-    def _solve(self, blocks, target: np.ndarray) -> np.ndarray:
-        import daqp
-
+    @staticmethod
+    def _system(blocks):
+        """(A, lower, upper, break points, scaled) of the blocks' non-empty levels, or None:
+        rows beyond 2^+-16 of unit scale brought to it with their bounds (each divided by a
+        power of two, exact: daqp's tolerances are absolute); ``scaled`` says so."""
         rows = [(C, l, u) for C, l, u in blocks if C.shape[0]]
         if not rows:
-            return target.copy()
+            return None
         A = np.vstack([C for C, _, _ in rows])
-        At = A @ target
-        lower = np.concatenate([l for _, l, _ in rows]) - At
-        upper = np.concatenate([u for _, _, u in rows]) - At
-        # rows beyond 2^+-16 of unit scale brought to it, exactly (each row and its bounds by
-        # its peak, then every bound by one power of two): daqp's tolerances are absolute
-        peaks, j = np.abs(A).max(axis=1), 0
-        if peaks.max() > _LARGE or (peaks > 0.0).any() and peaks[peaks > 0.0].min() < 1.0 / _LARGE:
+        lower, upper = np.concatenate([l for _, l, _ in rows]), np.concatenate([u for _, _, u in rows])
+        peaks = np.abs(A).max(axis=1)
+        scaled = not (1.0 / _LARGE <= peaks.min() and peaks.max() <= _LARGE)
+        if scaled:
             k = row_exponents(A)
             A, lower, upper = np.ldexp(A, -k[:, None]), np.ldexp(lower, -k), np.ldexp(upper, -k)
+        breaks = np.cumsum([0] + [C.shape[0] for C, _, _ in rows]).astype(np.int32)
+        return A, lower, upper, breaks, scaled
+
+    def _solve(self, system, target: np.ndarray) -> np.ndarray:
+        """The hierarchy's point nearest ``target``; with scaled rows, the bounds relative to
+        ``target`` divided by one more power of two (their largest finite one into [0.5, 1))."""
+        import daqp
+
+        if system is None:
+            return target.copy()
+        A, lower, upper, breaks, scaled = system
+        At = A @ target
+        lower, upper, j = lower - At, upper - At, 0
+        if scaled:
             j = unit_exponent(max(np.abs(b[np.isfinite(b)]).max(initial=0.0) for b in (lower, upper)))
             lower, upper = np.ldexp(lower, -j), np.ldexp(upper, -j)
-        breaks = np.cumsum([0] + [C.shape[0] for C, _, _ in rows]).astype(np.int32)
         x, _, flag, _ = daqp.solve(None, None, A, upper, lower, np.zeros(A.shape[0], dtype=np.int32), breaks,
                                    **self.settings)
         if flag not in _DAQP_SOLVED or not np.all(np.isfinite(x)):
-            raise SolverError(f"daqp's hierarchical QP failed on {len(rows)} levels of {A.shape[0]} rows, "
+            raise SolverError(f"daqp's hierarchical QP failed on {breaks.size - 1} levels of {A.shape[0]} rows, "
                               f"n={A.shape[1]}: exit flag {flag}", status=flag)
         return target + (np.ldexp(x, j) if j else x)
 
@@ -341,8 +353,9 @@ class DaqpNative:
             keep = (level.relative_weights > 0.0) & (np.abs(level.J).max(axis=1, initial=0.0) > 0.0)
             d = -gain * level.e[keep]
             blocks.append((level.J[keep], d, d))
-        main = self._solve(blocks, np.zeros(n))
-        secondary = None if g is None else self._solve(blocks, g) - main
+        system = self._system(blocks)
+        main = self._solve(system, np.zeros(n))
+        secondary = None if g is None else self._solve(system, g) - main
         hard = _merged(hards)
 
         def projector():  # read on demand only

@@ -96,8 +96,8 @@ def get_stack(method: str, formulation: str = "closed_form", backend=None, gain:
     :func:`qpvfs.backends.available_backends` or a :class:`~qpvfs.backends.Backend`
     (default "proxsuite"), or "daqp" for daqp's native hierarchical QP (hqp ``classical``);
     ``gain`` (1/s, > 0) for the levels without their own; ``params``: the method's (eta,
-    max_buffer, factor, damping) and the formulation's (hqp: ridge, relative to each QP's
-    unit scale: the squared fraction of the level's largest entry; see :class:`~qpvfs.hierarchy.solvers.Cascade`).
+    max_buffer, factor, damping) and the formulation's (hqp: ridge, relative to the
+    level's scale: a fraction of max |M|^2, M its weighted projected rows; see :class:`~qpvfs.hierarchy.solvers.Cascade`).
     """
     if not (isinstance(method, str) and method in METHODS):
         raise UnknownNameError(f"unknown stack method {method!r}; available methods: {', '.join(METHODS)}")
