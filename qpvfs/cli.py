@@ -1,4 +1,4 @@
-"""The ``qpvfs`` command: ``report``, ``sensitivity``, ``classify``, ``bench``, ``run``, ``scenarios``, ``sweep``.
+"""The ``qpvfs`` command: ``report``, ``sensitivity``, ``refine``, ``classify``, ``bench``, ``run``, ``scenarios``, ``sweep``.
 
 Conventions (also in ``qpvfs --help``): exit status 0 on success, 1 when a run failed (a
 closed loop ended "diverged", a solver failed) or on an internal error, 2 on a usage or
@@ -109,6 +109,45 @@ def _sensitivity(args: argparse.Namespace) -> dict:
           f"{sum(not e['verdict_golden'] for e in document.get(STACK_TABLE, {}).values())} Table I verdicts "
           "not golden")
     return document
+
+
+def _refine(args: argparse.Namespace) -> list:
+    """Re-run each comparison at dt / f for every factor; write OUT/<name>/refinement.csv and .md."""
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from qpvfs.comparison import load_comparison
+    from qpvfs.refinement import refine, verdict
+    from qpvfs.report.io import environment
+    from qpvfs.report.refinement import write_refinement_report
+
+    console, env, every = Console(stderr=True), environment(), []
+    comparisons = [load_comparison(name) for name in args.comparisons]  # every file checked before a run
+    factors = _factors(args.factors)
+    with Progress(console=console, transient=True, disable=not console.is_terminal) as progress:
+        for comparison in comparisons:
+            task = progress.add_task(comparison.name, total=len(comparison.runs) * len(factors))
+
+            def on_run(factor, label, task=task, name=comparison.name):
+                progress.update(task, description=f"{name}: {label} at dt/{factor}")
+                progress.advance(task)
+
+            rows = refine(comparison, factors, on_run)
+            folder = write_refinement_report(comparison, rows, args.out, env)
+            verdicts = {label: verdict([r for r in rows if r.run == label])[0] for label in dict.fromkeys(r.run for r in rows)}
+            console.print(f"{comparison.name}: " + ", ".join(f"{label} {v}" for label, v in verdicts.items())
+                          + f"; wrote {folder / 'refinement.csv'} and refinement.md", soft_wrap=True, markup=False)
+            every += rows
+    return every
+
+
+def _factors(text: str) -> tuple[int, ...]:
+    """'1,2,4' -> (1, 2, 4); anything else a usage error."""
+    try:
+        return tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise _UsageError(f"qpvfs refine: error: --factors must be comma-separated integers (e.g. 1,2,4); "
+                          f"got {text!r}") from None
 
 
 def _print_columns(console, title: str, header: list[str], rows: list[list[str]]) -> None:
@@ -226,6 +265,16 @@ def _parser() -> argparse.ArgumentParser:
                              help="the reports folder holding the committed metrics.json files; "
                                   "OUT/sensitivity.json and OUT/sensitivity.md are written (default: %(default)s)")
     sensitivity.set_defaults(func=_sensitivity)
+    refine = add("refine", help="re-run comparisons at dt, dt/2, dt/4 (same horizon) and classify each run's "
+                                "events as jumps or continuous from how their peak grows")
+    refine.add_argument("comparisons", nargs="+", metavar="COMPARISON",
+                        help="bundled comparison names or .toml paths of comparison files")
+    refine.add_argument("--factors", default="1,2,4",
+                        help="comma-separated integers f: each run at dt / f (default: %(default)s)")
+    refine.add_argument("--out", type=Path, default=Path("reports"),
+                        help="reports folder: OUT/<comparison>/refinement.csv and refinement.md are written "
+                             "(default: %(default)s)")
+    refine.set_defaults(func=_refine)
     classify = add("classify", help="measure Table I of seed 000 in every formulation")
     classify.add_argument("--stack", action="store_true",
                           help="measure the Table I of a two-level stack of tasks instead (qpvfs.hierarchy)")

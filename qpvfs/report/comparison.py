@@ -4,6 +4,7 @@ table, failed runs, for a stack comparison its insertions and removals, figures)
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ from qpvfs.comparison import Comparison, run_metrics
 from qpvfs.metrics import METRICS
 from qpvfs.output import inside, staged_folder
 from qpvfs.report.io import json_text
+from qpvfs.report.refinement import REFINEMENT_FILES, read_refinement, refinement_lines
 from qpvfs.report.sensitivity import CHAOTIC_MARK, chaotic_keys, chaotic_lines
 from qpvfs.report.tables import (columns, csv_text, format_cell, markdown_table, metrics_rows, page_header,
                                  timing_columns, timings_header)
@@ -159,7 +161,11 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
     arm = comparison.scenario.robot.kind != "free_camera"
     stack = _is_stack(r.trajectory for r in results if r.iterations)
     sensitivity = load_sensitivity(out)
-    with staged_folder(inside(out, comparison.name)) as folder:
+    final = inside(out, comparison.name)
+    refined = read_refinement(final)  # written by qpvfs refine: kept, and summarised below
+    with staged_folder(final) as folder:
+        for name in REFINEMENT_FILES if refined else ():
+            shutil.copy2(final / name, folder / name)
         figures = _figures(comparison, results, folder)
         inside(folder, "metrics.json").write_text(json_text(reproducible))
         inside(folder, "metrics.csv").write_text(csv_text(header, rows))
@@ -188,6 +194,7 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             *chaotic_lines(sensitivity, comparison.name),
             *_failures(runs),
             *(_events_section(results, comparison.window, arm) if stack else []),
+            *(_refinement_section(comparison.name, refined, arm) if refined else []),
             "## Figures", "",
         ]
         for number, name in enumerate(figures, 1):
@@ -195,6 +202,13 @@ def write_comparison_report(comparison: Comparison, results: list[RunResult], ou
             lines += [f"![{name}]({name}.png)", "", f"*Figure {number}. {caption(name, arm, buffer)}*", ""]
         inside(folder, "report.md").write_text("\n".join(lines))
     return document
+
+
+def _refinement_section(name: str, refined: list[dict], arm: bool) -> list[str]:
+    """The dt refinement of ``qpvfs refine`` (refinement.csv, kept from the last run of it)."""
+    return ["## dt refinement", "", f"From [refinement.csv](refinement.csv) (`qpvfs refine {name}`; "
+            "[refinement.md](refinement.md)); not re-run by `qpvfs report`.", "",
+            *refinement_lines(refined, arm)]
 
 
 def _marked(rows: list[list], chaotic: dict[str, dict]) -> list[list[str]]:
