@@ -108,18 +108,19 @@ def _held_interrupt_listener(base: type):
         def on_start(self, data):
             if threading.current_thread() is not threading.main_thread():
                 return
-            if self.depth == 0:
-                self.pending = False
-                self.previous = signal.signal(signal.SIGINT, self._hold)
+            if self.depth == 0:  # a handler not set from Python (None) cannot be put back: left alone
+                self.pending, self.previous = False, signal.getsignal(signal.SIGINT)
+                if self.previous is not None:
+                    signal.signal(signal.SIGINT, self._hold)
             self.depth += 1
 
         def on_end(self, data):
             if threading.current_thread() is not threading.main_thread() or self.depth == 0:
                 return
             self.depth -= 1
-            if self.depth == 0:
+            if self.depth == 0 and self.previous is not None:
                 signal.signal(signal.SIGINT, self.previous)
-                if self.pending:
+                if self.pending:  # delivered to the handler put back (ignored if it was SIG_IGN)
                     signal.raise_signal(signal.SIGINT)
 
         def _hold(self, signum, frame):

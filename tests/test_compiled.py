@@ -1,6 +1,7 @@
 """The switch between the compiled kernels and the numpy reference."""
 
 import os
+import signal
 import subprocess
 import sys
 
@@ -38,10 +39,12 @@ def test_numpy_reference_selects_the_reference_for_its_block_only():
 
 def _python(code: str, cache, **env) -> subprocess.Popen:
     """A child process running ``code`` with numba's cache in ``cache`` (empty: every
-    kernel compiles)."""
+    kernel compiles), SIGINT at its default disposition (a background job, as CI runs the
+    suite, would hand down an ignored one, which Python keeps)."""
     environ = {**os.environ, "NUMBA_CACHE_DIR": str(cache), **env}
     return subprocess.Popen([sys.executable, "-c", code], env=environ, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 HELD = """

@@ -146,7 +146,7 @@ class Cascade:
     4^k where 2^k is the power of two that brings max(|M|, eta) into [0.5, 1) (1e-12 of the
     largest entry of M, squared); where that scale lies beyond 2^+-8 of 1 (M^T M beyond
     2^+-16), M, t and eta are divided by 2^k, and a tiny answer is scaled up
-    (:func:`_solve_at_unit_scale`). Every scaling is exact, and the answer is the closed
+    (:meth:`_update`). Every scaling is exact, and the answer is the closed
     form's at rows of 1e-8 as at 1e15; nearer unit scale the QP is the one solved before.
     """
 
@@ -182,14 +182,15 @@ class Cascade:
             dq, N = np.zeros(n), np.zeros((n, n))
             for w, M, t in pieces:
                 k, eta = unit_exponent(max(np.abs(M).max(initial=0.0), method.eta)), method.eta
-                if 2 * abs(k) > UNIT_SCALE_LOG2:  # exact; with M^T M within 2^+-16 the tolerances hold
+                scaled = 2 * abs(k) > UNIT_SCALE_LOG2  # exact; with M^T M within 2^+-16 the tolerances hold
+                if scaled:
                     M, t, eta, k = np.ldexp(M, -k), np.ldexp(t, -k), math.ldexp(eta, -k), 0
                 V, N_M, null = self._row_space(M, eta, rtol)
                 if not V.shape[0]:
                     continue  # M = 0: nothing to solve, nothing held
                 ridge = eta * eta if eta else math.ldexp(self.ridge, 2 * k)  # relative: ridge (2^k)^2
                 try:
-                    dq += w * (self._update(M, t, null, ridge) if hard is None
+                    dq += w * (self._update(M, t, null, ridge, scaled) if hard is None
                                else self._within(M, t, null, ridge, hard, free, qdot))
                 except SolverError as err:
                     raise _infeasible(err, f"levels[{i}]", hard) from err
@@ -200,12 +201,19 @@ class Cascade:
                 qdot, P = qdot + dq, P - N  # degenerate on test_hierarchy's inequality stacks (not root-caused)
         return self._last(qdot, P, g, hard)
 
-    def _update(self, M, t, null, ridge):
+    def _update(self, M, t, null, ridge, scaled: bool):
         """z = M^+ t: min ||M z - t||^2 + ||N z||^2, N the rows spanning null(M) (a
-        well-conditioned QP on any solver)."""
+        well-conditioned QP on any solver). ``scaled``: M was brought to unit scale from far
+        from it, and an answer below 2^-16 (rows at 1e15 asked for an error of 1 move by
+        1e-15, where an absolute tolerance of 1e-9 would take 0) is solved for z 2^-j,
+        exactly; a large one the backend brings to unit scale itself
+        (:func:`qpvfs.backends.problem.unit_scales`)."""
         if null is not None:
             M, t = np.vstack([M, null]), np.r_[t, np.zeros(null.shape[0])]
-        return _solve_at_unit_scale(self.backend, M, t, ridge, None, None)
+        j = unit_exponent(np.abs(t).max(initial=0.0)) if scaled else 0
+        j = j if j < -UNIT_SCALE_LOG2 else 0
+        z = self.backend.solve(task_qp(Task(M, np.ldexp(t, -j) if j else t), ridge, None), built=True).x
+        return np.ldexp(z, j) if j else z
 
     def _reduced(self, M, t, weight, hard, B, x0):
         """argmin ||M x - t||^2 + weight ||x - x0||^2 over x = x0 + B y within ``hard``, B (n, m)
@@ -226,7 +234,8 @@ class Cascade:
             return f
         y0 = B.T @ x0
         rows = _including(CB[keep], (l - Cf)[keep], (u - Cf)[keep], y0) if keep.any() else None
-        return f + B @ _solve_at_unit_scale(self.backend, M @ B, t - M @ f, weight, y0, rows)
+        qp = task_qp(Task(M @ B, t - M @ f), weight, y0, rows)
+        return f + B @ self.backend.solve(qp, built=True).x
 
     def _within(self, M, t, null, ridge, hard, B, qdot):
         """The cascade's level within the hard rows, on x = qdot + B y: the well-conditioned
@@ -260,25 +269,6 @@ class Cascade:
         secondary = None if g is None else last(P @ g)
         total = qdot if secondary is None else qdot + secondary
         return qdot, secondary, lambda: _active_projector(eye - B @ B.T, hard, total)
-
-
-def _solve_at_unit_scale(backend: Backend, M, t, weight: float, x0, rows):
-    """argmin ||M x - t||^2 + weight ||x - x0||^2 (x0 None: 0) within ``rows`` (C, l, u)
-    or None, for M^T M within 2^+-:data:`~qpvfs.backends.problem.UNIT_SCALE_LOG2` of unit
-    scale. Without hard rows, an answer below 2^-16 (max(|t|, |x0|): rows at 1e15 asked for
-    an error of 1 move by 1e-15, where an absolute tolerance of 1e-9 would take 0) is solved
-    for x 2^-j, exactly; a large one the backend brings to unit scale itself
-    (:func:`qpvfs.backends.problem.unit_scales`), and so the rows of C. Within hard rows the
-    QP is solved as given: its directions damped by ``weight`` alone are ill-conditioned, and
-    an iterative solver asked for a tolerance relative to a tiny answer would not meet it."""
-    j = 0
-    if rows is None:
-        j = unit_exponent(max(np.abs(t).max(initial=0.0), 0.0 if x0 is None else np.abs(x0).max(initial=0.0)))
-        j = j if j < -UNIT_SCALE_LOG2 else 0
-    if j:
-        t, x0 = np.ldexp(t, -j), None if x0 is None else np.ldexp(x0, -j)
-    x = backend.solve(task_qp(Task(M, t), weight, x0, rows), built=True).x
-    return np.ldexp(x, j) if j else x
 
 
 def _infeasible(err: SolverError, where: str, hard) -> SolverError:
