@@ -26,7 +26,9 @@ def _run(capsys, *argv):
 
 
 def _one_error_line(err: str) -> str:
-    lines = err.splitlines()
+    """The one line of ``err``, beside the notice of a first compilation (a child process on
+    a cold kernel cache, as on a fresh clone, says it compiles: qpvfs.compiled)."""
+    lines = err.replace(COMPILING_MESSAGE + "\n", "", 1).splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err
     return lines[0]
 
