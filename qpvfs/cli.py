@@ -117,7 +117,7 @@ def _refine(args: argparse.Namespace) -> list:
     from rich.progress import Progress
 
     from qpvfs.comparison import load_comparison
-    from qpvfs.refinement import refine, verdict
+    from qpvfs.refinement import refine, verdicts
     from qpvfs.report.io import environment
     from qpvfs.report.refinement import write_refinement_report
 
@@ -134,8 +134,7 @@ def _refine(args: argparse.Namespace) -> list:
 
             rows = refine(comparison, factors, on_run)
             folder = write_refinement_report(comparison, rows, args.out, env)
-            verdicts = {label: verdict([r for r in rows if r.run == label])[0] for label in dict.fromkeys(r.run for r in rows)}
-            console.print(f"{comparison.name}: " + ", ".join(f"{label} {v}" for label, v in verdicts.items())
+            console.print(f"{comparison.name}: " + ", ".join(f"{label} {v}" for label, (v, _) in verdicts(rows).items())
                           + f"; wrote {folder / 'refinement.csv'} and refinement.md", soft_wrap=True, markup=False)
             every += rows
     return every

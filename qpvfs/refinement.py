@@ -22,7 +22,7 @@ from qpvfs.comparison import Comparison, run_comparison, run_metrics
 from qpvfs.errors import DomainError
 
 __all__ = ["CONTINUOUS_SLOPE", "FACTORS", "JUMP_SLOPE", "Refined", "refine", "refined_comparison", "slope",
-           "verdict"]
+           "verdict", "verdicts"]
 
 #: the default refinement factors: dt, dt/2, dt/4
 FACTORS = (1, 2, 4)
@@ -93,6 +93,11 @@ def verdict(rows: list[Refined]) -> tuple[str, float | None]:
     if fitted >= JUMP_SLOPE:
         return "jump", fitted
     return ("continuous" if fitted <= CONTINUOUS_SLOPE else "undecided"), fitted
+
+
+def verdicts(rows: list[Refined]) -> dict[str, tuple[str, float | None]]:
+    """Each run's :func:`verdict`, by label in the order of ``rows``."""
+    return {label: verdict([row for row in rows if row.run == label]) for label in dict.fromkeys(r.run for r in rows)}
 
 
 def _checked(factors) -> tuple[int, ...]:

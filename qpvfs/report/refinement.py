@@ -10,7 +10,7 @@ from pathlib import Path
 
 from qpvfs.comparison import Comparison
 from qpvfs.output import inside, out_folder, write_atomic
-from qpvfs.refinement import CONTINUOUS_SLOPE, JUMP_SLOPE, Refined, verdict
+from qpvfs.refinement import CONTINUOUS_SLOPE, JUMP_SLOPE, Refined, verdicts
 from qpvfs.report.tables import csv_text, format_cell, markdown_table, page_header
 
 __all__ = ["REFINEMENT_FILES", "read_refinement", "refinement_lines", "write_refinement_report"]
@@ -24,9 +24,9 @@ def write_refinement_report(comparison: Comparison, rows: list[Refined], out: Pa
     """Write ``out/<name>/refinement.csv`` (one row per run and dt) and ``refinement.md``;
     return the folder."""
     folder = out_folder(inside(out_folder(out), comparison.name))
-    verdicts = {label: verdict([r for r in rows if r.run == label]) for label in dict.fromkeys(r.run for r in rows)}
+    found = verdicts(rows)
     table = [[r.run, r.factor, r.dt, r.status, r.events, r.event_peak_acceleration, r.event_max_jump,
-              *verdicts[r.run]] for r in rows]
+              *found[r.run]] for r in rows]
     write_atomic(inside(folder, "refinement.csv"), csv_text(_HEADER, table))
     arm = comparison.scenario.robot.kind != "free_camera"
     lines = page_header(f"{comparison.name}: dt refinement", env) + [
@@ -59,8 +59,9 @@ def refinement_lines(rows: list[dict], arm: bool) -> list[str]:
     by_run = {}
     for row in rows:
         by_run.setdefault(row["run"], {})[row["dt"]] = row
+    first = {label: next(iter(runs.values())) for label, runs in by_run.items()}  # verdict and slope: per run
     header = ["run", "verdict", "slope"] + [f"peak at {dt:g} s" for dt in dts] + [f"jump at {dt:g} s" for dt in dts]
-    table = [[label, next(iter(runs.values()))["verdict"], next(iter(runs.values()))["slope"]]
+    table = [[label, first[label]["verdict"], first[label]["slope"]]
              + [runs[dt]["event_peak_acceleration"] if dt in runs else None for dt in dts]
              + [runs[dt]["event_max_jump"] if dt in runs else None for dt in dts] for label, runs in by_run.items()]
     lines = [
@@ -71,10 +72,9 @@ def refinement_lines(rows: list[dict], arm: bool) -> list[str]:
         f"**continuous**, in between undecided. A ratio of peaks between a jump and a continuous run grows as "
         f"1/dt: it is no headline; the jump is.", "",
         markdown_table(header, [[format_cell(c) if not isinstance(c, str) else c for c in row] for row in table]), ""]
-    verdicts = {label: next(iter(runs.values()))["verdict"] for label, runs in by_run.items()}
-    smooth = [label for label, v in verdicts.items() if v == "continuous"]
+    smooth = [label for label in by_run if first[label]["verdict"] == "continuous"]
     converging = [label for label in smooth if all(row["status"] == "converged" for row in by_run[label].values())]
-    jumps = [label for label, v in verdicts.items() if v == "jump"]
+    jumps = [label for label in by_run if first[label]["verdict"] == "jump"]
     pool = [label for label in converging or smooth if set(by_run[label]) >= set(dts)]
     if pool and jumps:
         best = {dt: min(pool, key=lambda label: by_run[label][dt]["event_peak_acceleration"]) for dt in dts}
